@@ -1,0 +1,50 @@
+# Jupyter Book 1.x configuration: https://jupyterbook.org/en/stable/customize/config.html
+title: "Feature-Based Mapping for Mobile Robots"
+author: "The lmlib course authors"
+copyright: "2026"
+logo: ""
+only_build_toc_files: true
+exclude_patterns: [_build, .venv, venv, "**/.ipynb_checkpoints", .git, .ci, "**/node_modules"]
+
+execute:
+  # Every chapter is executed at build time, so the book can never go stale;
+  # jupyter-cache keeps unchanged notebooks from running twice.
+  execute_notebooks: cache
+  timeout: 300
+  allow_errors: false
+  exclude_patterns: ["exercises/*"]
+
+bibtex_bibfiles:
+  - references.bib
+
+repository:
+  url: https://github.com/lmlib-course/landmark-mapping
+  path_to_book: ""
+  branch: main
+
+html:
+  use_repository_button: true
+  use_issues_button: false
+  use_edit_page_button: false
+  use_multitoc_numbering: true
+  home_page_in_navbar: true
+
+launch_buttons:
+  notebook_interface: classic
+  binderhub_url: https://mybinder.org
+  colab_url: https://colab.research.google.com
+
+parse:
+  myst_enable_extensions: [amsmath, dollarmath, colon_fence, deflist, substitution, linkify]
+
+sphinx:
+  extra_extensions:
+    - sphinx_exercise
+    - sphinx_proof
+    - sphinx-mathjax-offline
+  config:
+    nb_execution_raise_on_error: true
+    nb_merge_streams: true
+    bibtex_reference_style: author_year
+    suppress_warnings: ["mystnb.unknown_mime_type"]
+    html_show_copyright: true

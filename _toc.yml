@@ -1,0 +1,26 @@
+# Table of contents: https://jupyterbook.org/en/stable/structure/toc.html
+format: jb-book
+root: book/intro
+parts:
+  - caption: Getting started
+    chapters:
+      - file: book/notation
+  - caption: Landmark mapping
+    numbered: true
+    chapters:
+      - file: book/01_landmark_maps
+      - file: book/02_range_bearing_sensor
+      - file: book/03_bayesian_mapping
+      - file: book/04_symbolic_jacobians
+      - file: book/05_ekf_update
+      - file: book/06_chi_square_gate
+      - file: book/07_initialization
+      - file: book/08_data_association
+      - file: book/09_the_mapper
+      - file: book/10a_scaling
+      - file: book/10b_map_management
+      - file: book/11_problems
+  - caption: Appendices
+    chapters:
+      - file: book/appendix_labs
+      - file: book/bibliography

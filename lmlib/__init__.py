@@ -1,0 +1,48 @@
+"""lmlib: the reference library of the course *Feature-based (landmark) mapping*.
+
+One module per concept, each holding the equations of one chapter:
+
+===========================  =================================================
+module                       what it holds
+===========================  =================================================
+:mod:`lmlib.angles`          ``wrap_angle``
+:mod:`lmlib.sensor`          the range-bearing model ``h`` and its inverse ``g``
+:mod:`lmlib.jacobians`       ``H = dh/dm`` and ``G_x``, ``G_z`` of the inverse
+:mod:`lmlib.ekf`             the per-landmark EKF update (Joseph form)
+:mod:`lmlib.gating`          Mahalanobis d^2 and the chi-square gate
+:mod:`lmlib.initialization`  a new landmark from one measurement
+:mod:`lmlib.association`     nearest neighbour with a gate
+:mod:`lmlib.mapper`          the lesson's mapper, ``map_landmarks``
+:mod:`lmlib.worlds`          the lesson's world and random worlds
+:mod:`lmlib.plotting`        covariance ellipses and map plots
+===========================  =================================================
+"""
+
+from .angles import wrap_angle
+from .association import associate, innovations
+from .ekf import ekf_update
+from .gating import chi2_gate, mahalanobis2
+from .initialization import init_landmark, init_landmark_isotropic
+from .jacobians import inverse_jacobians, landmark_jacobian
+from .mapper import LESSON_GATE, LESSON_SIGMA0, LandmarkMap, map_landmarks
+from .plotting import covariance_ellipse, plot_map
+from .sensor import inverse_range_bearing, range_bearing
+from .worlds import (
+    LESSON_FOV,
+    LESSON_LANDMARKS,
+    LESSON_MAX_RANGE,
+    LESSON_R,
+    World,
+    make_world,
+    simulate_lesson_world,
+)
+
+__all__ = [
+    "LESSON_FOV", "LESSON_GATE", "LESSON_LANDMARKS", "LESSON_MAX_RANGE", "LESSON_R",
+    "LESSON_SIGMA0", "LandmarkMap", "World", "associate", "chi2_gate", "covariance_ellipse",
+    "ekf_update", "init_landmark", "init_landmark_isotropic", "innovations",
+    "inverse_jacobians", "inverse_range_bearing", "landmark_jacobian", "mahalanobis2",
+    "make_world", "map_landmarks", "plot_map", "range_bearing", "simulate_lesson_world",
+    "wrap_angle",
+]
+__version__ = "0.1.0"

@@ -1,0 +1,87 @@
+r"""The per-landmark EKF update.
+
+For a landmark belief :math:`\mathcal{N}(\boldsymbol{\mu}, \boldsymbol{\Sigma})`
+and a measurement :math:`\mathbf{z} = \mathbf{h}(\mathbf{x}, \mathbf{m}) + \mathbf{v}`,
+:math:`\mathbf{v} \sim \mathcal{N}(\mathbf{0}, \mathbf{R})`, linearised at the mean:
+
+.. math::
+    \hat{\mathbf{z}} &= \mathbf{h}(\mathbf{x}, \boldsymbol{\mu}), \qquad
+    \mathbf{y} = \mathbf{z} - \hat{\mathbf{z}} \ \text{(bearing wrapped)}, \qquad
+    \mathbf{H} = \partial\mathbf{h}/\partial\mathbf{m}\,|_{\boldsymbol{\mu}}, \\
+    \mathbf{S} &= \mathbf{H}\boldsymbol{\Sigma}\mathbf{H}^\top + \mathbf{R}, \qquad
+    \mathbf{K} = \boldsymbol{\Sigma}\mathbf{H}^\top\mathbf{S}^{-1}, \\
+    \boldsymbol{\mu}' &= \boldsymbol{\mu} + \mathbf{K}\mathbf{y}, \qquad
+    \boldsymbol{\Sigma}' = (\mathbf{I} - \mathbf{K}\mathbf{H})\boldsymbol{\Sigma}
+        (\mathbf{I} - \mathbf{K}\mathbf{H})^\top + \mathbf{K}\mathbf{R}\mathbf{K}^\top .
+
+The covariance uses the Joseph form.  It equals the plain
+:math:`(\mathbf{I}-\mathbf{K}\mathbf{H})\boldsymbol{\Sigma}` in exact arithmetic,
+but it is a sum of two positive semi-definite terms, one of them definite, so
+round-off cannot push it out of the positive-definite cone; the plain form is a
+difference and can (chapter 5 measures both).  A final symmetrisation removes
+the last bit of round-off asymmetry.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._validation import as_covariance, as_measurement, as_point, as_pose
+from .angles import wrap_angle
+
+
+def _update(mu, Sigma, pose, z, R):
+    """The update on already-checked arrays: the kernel shared by the mappers."""
+    dx, dy = mu[0] - pose[0], mu[1] - pose[1]
+    q = dx * dx + dy * dy
+    if q == 0.0:
+        raise ValueError("mu must not coincide with the sensor position (r = 0): "
+                         "the measurement model cannot be linearised there")
+    r = np.sqrt(q)
+    y = np.array([z[0] - r, wrap_angle(z[1] - np.arctan2(dy, dx) + pose[2])])
+    H = np.array([[dx / r, dy / r], [-dy / q, dx / q]])
+    PHt = Sigma @ H.T
+    S = H @ PHt + R
+    S = 0.5 * (S + S.T)
+    # K = Sigma H^T S^-1, computed as a solve: S K^T = H Sigma (S and Sigma symmetric).
+    K = np.linalg.solve(S, PHt.T).T
+    I_KH = np.eye(2) - K @ H
+    Sigma_new = I_KH @ Sigma @ I_KH.T + K @ R @ K.T
+    Sigma_new = 0.5 * (Sigma_new + Sigma_new.T)
+    return mu + K @ y, Sigma_new, y, S
+
+
+def ekf_update(mu, Sigma, pose, z, R):
+    r"""One EKF update of a landmark belief with a range-bearing measurement.
+
+    Parameters
+    ----------
+    mu : array_like, shape (2,)
+        Prior landmark mean ``(m_x, m_y)``, metres.
+    Sigma : array_like, shape (2, 2)
+        Prior landmark covariance, m^2, symmetric positive-definite.
+    pose : array_like, shape (3,)
+        Known robot pose ``(x, y, theta)``.
+    z : array_like, shape (2,)
+        Measurement ``(r, bearing)``.
+    R : array_like, shape (2, 2)
+        Measurement noise covariance (units m^2 and rad^2 on the diagonal).
+
+    Returns
+    -------
+    mu_new : ndarray, shape (2,)
+        Posterior mean.
+    Sigma_new : ndarray, shape (2, 2)
+        Posterior covariance (Joseph form, symmetric positive-definite).
+    y : ndarray, shape (2,)
+        Innovation ``z - h(pose, mu)`` with its bearing wrapped into [-pi, pi).
+    S : ndarray, shape (2, 2)
+        Innovation covariance ``H Sigma H^T + R``.
+    """
+    return _update(
+        as_point(mu, "mu"),
+        as_covariance(Sigma, "Sigma", 2),
+        as_pose(pose),
+        as_measurement(z),
+        as_covariance(R, "R", 2),
+    )

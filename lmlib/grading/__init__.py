@@ -1,0 +1,1 @@
+"""The course grader: checks exercise notebooks locally and grades batches of submissions."""

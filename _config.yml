@@ -42,8 +42,10 @@ sphinx:
     - sphinx_exercise
     - sphinx_proof
     - sphinx-mathjax-offline
+    - sphinx.ext.graphviz
   config:
     nb_execution_raise_on_error: true
+    graphviz_output_format: svg
     nb_merge_streams: true
     bibtex_reference_style: author_year
     suppress_warnings: ["mystnb.unknown_mime_type"]

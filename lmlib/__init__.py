@@ -12,6 +12,7 @@ module                       what it holds
 :mod:`lmlib.gating`          Mahalanobis d^2 and the chi-square gate
 :mod:`lmlib.initialization`  a new landmark from one measurement
 :mod:`lmlib.association`     nearest neighbour with a gate
+:mod:`lmlib.fusion`          fusing two estimates; are they one landmark?
 :mod:`lmlib.mapper`          the lesson's mapper, ``map_landmarks``
 :mod:`lmlib.worlds`          the lesson's world and random worlds
 :mod:`lmlib.plotting`        covariance ellipses and map plots
@@ -21,6 +22,7 @@ module                       what it holds
 from .angles import wrap_angle
 from .association import associate, innovations
 from .ekf import ekf_update
+from .fusion import difference_d2, fuse_gaussians
 from .gating import chi2_gate, mahalanobis2
 from .initialization import init_landmark, init_landmark_isotropic
 from .jacobians import inverse_jacobians, landmark_jacobian
@@ -40,7 +42,7 @@ from .worlds import (
 __all__ = [
     "LESSON_FOV", "LESSON_GATE", "LESSON_LANDMARKS", "LESSON_MAX_RANGE", "LESSON_R",
     "LESSON_SIGMA0", "LandmarkMap", "World", "associate", "chi2_gate", "covariance_ellipse",
-    "ekf_update", "init_landmark", "init_landmark_isotropic", "innovations",
+    "difference_d2", "ekf_update", "fuse_gaussians", "init_landmark", "init_landmark_isotropic", "innovations",
     "inverse_jacobians", "inverse_range_bearing", "landmark_jacobian", "mahalanobis2",
     "make_world", "map_landmarks", "plot_map", "range_bearing", "simulate_lesson_world",
     "wrap_angle",

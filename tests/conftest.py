@@ -1,0 +1,12 @@
+"""Shared test settings: a headless matplotlib backend and a seeded generator."""
+
+import matplotlib
+import numpy as np
+import pytest
+
+matplotlib.use("Agg")
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20261214)

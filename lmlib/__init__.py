@@ -42,7 +42,8 @@ from .worlds import (
 __all__ = [
     "LESSON_FOV", "LESSON_GATE", "LESSON_LANDMARKS", "LESSON_MAX_RANGE", "LESSON_R",
     "LESSON_SIGMA0", "LandmarkMap", "World", "associate", "chi2_gate", "covariance_ellipse",
-    "difference_d2", "ekf_update", "fuse_gaussians", "init_landmark", "init_landmark_isotropic", "innovations",
+    "difference_d2", "ekf_update", "fuse_gaussians", "init_landmark", "init_landmark_isotropic",
+    "innovations",
     "inverse_jacobians", "inverse_range_bearing", "landmark_jacobian", "mahalanobis2",
     "make_world", "map_landmarks", "plot_map", "range_bearing", "simulate_lesson_world",
     "wrap_angle",

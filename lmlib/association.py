@@ -12,8 +12,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._validation import as_covariance, as_covariances, as_measurement, as_points, as_pose
-from ._validation import as_positive
+from ._validation import (
+    as_covariance,
+    as_covariances,
+    as_measurement,
+    as_points,
+    as_pose,
+    as_positive,
+)
 from .angles import wrap_angle
 
 

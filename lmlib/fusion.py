@@ -58,7 +58,10 @@ def fuse_gaussians(mu_a, Sigma_a, mu_b, Sigma_b):
 
 
 def difference_d2(mu_a, Sigma_a, mu_b, Sigma_b) -> float:
-    r"""d^2 of :math:`\boldsymbol{\mu}_a - \boldsymbol{\mu}_b` under covariance :math:`\boldsymbol{\Sigma}_a + \boldsymbol{\Sigma}_b`.
+    r"""Squared Mahalanobis distance between two estimates of (perhaps) one point.
+
+    :math:`d^2 = (\boldsymbol{\mu}_a - \boldsymbol{\mu}_b)^\top
+    (\boldsymbol{\Sigma}_a + \boldsymbol{\Sigma}_b)^{-1} (\boldsymbol{\mu}_a - \boldsymbol{\mu}_b)`.
 
     Compare it with ``chi2_gate(confidence, 2)``: below the gate the two
     estimates are statistically indistinguishable, i.e. plausibly one landmark.

@@ -15,7 +15,10 @@ def random_pose(rng, spread=10.0):
     return np.array([*rng.uniform(-spread, spread, 2), rng.uniform(-np.pi, np.pi)])
 
 
-def landmark_in_view(rng, pose, r_min=1.0, r_max=8.0, half_fov=np.deg2rad(70)):
+HALF_FOV = np.deg2rad(70.0)
+
+
+def landmark_in_view(rng, pose, r_min=1.0, r_max=8.0, half_fov=HALF_FOV):
     """A landmark at a random range and bearing in front of ``pose``."""
     r = rng.uniform(r_min, r_max)
     b = rng.uniform(-half_fov, half_fov)

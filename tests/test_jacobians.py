@@ -5,8 +5,13 @@ import pytest
 import sympy as sp
 from _helpers import landmark_in_view, random_pose
 
-from lmlib import inverse_jacobians, inverse_range_bearing, landmark_jacobian, range_bearing
-from lmlib import wrap_angle
+from lmlib import (
+    inverse_jacobians,
+    inverse_range_bearing,
+    landmark_jacobian,
+    range_bearing,
+    wrap_angle,
+)
 
 
 def central_difference(f, x0, eps=1e-6, wrap_rows=()):
@@ -38,7 +43,7 @@ def test_H_matches_finite_differences(rng):
     for _ in range(100):
         pose = random_pose(rng)
         m = landmark_in_view(rng, pose, r_min=0.5)
-        fd = central_difference(lambda mm: range_bearing(pose, mm), m, wrap_rows=(1,))
+        fd = central_difference(lambda mm, pose=pose: range_bearing(pose, mm), m, wrap_rows=(1,))
         np.testing.assert_allclose(landmark_jacobian(pose, m), fd, rtol=1e-6, atol=1e-8)
 
 
@@ -58,9 +63,9 @@ def test_inverse_jacobians_match_finite_differences(rng):
         G_x, G_z = inverse_jacobians(pose, z)
         assert G_x.shape == (2, 3) and G_z.shape == (2, 2)
         np.testing.assert_allclose(
-            G_x, central_difference(lambda p: inverse_range_bearing(p, z), pose), atol=1e-7)
+            G_x, central_difference(lambda p, z=z: inverse_range_bearing(p, z), pose), atol=1e-7)
         np.testing.assert_allclose(
-            G_z, central_difference(lambda zz: inverse_range_bearing(pose, zz), z), atol=1e-7)
+            G_z, central_difference(lambda zz, pose=pose: inverse_range_bearing(pose, zz), z), atol=1e-7)
 
 
 def test_inverse_jacobians_match_sympy(rng, symbolic):

@@ -2,9 +2,9 @@ import math
 
 import numpy as np
 import pytest
+from _helpers import random_pose
 
 from lmlib import inverse_range_bearing, range_bearing
-from _helpers import random_pose
 
 
 def test_known_geometry():

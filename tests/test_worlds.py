@@ -1,8 +1,15 @@
 import numpy as np
 import pytest
 
-from lmlib import (LESSON_FOV, LESSON_LANDMARKS, LESSON_MAX_RANGE, LESSON_R, make_world,
-                   range_bearing, simulate_lesson_world)
+from lmlib import (
+    LESSON_FOV,
+    LESSON_LANDMARKS,
+    LESSON_MAX_RANGE,
+    LESSON_R,
+    make_world,
+    range_bearing,
+    simulate_lesson_world,
+)
 
 
 def test_lesson_world_shape_and_visibility():

@@ -56,7 +56,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"ok      {path}")
         except Exception as exc:  # report every notebook, then fail at the end
             failed += 1
-            print(f"FAILED  {path}: {type(exc).__name__}: {str(exc).splitlines()[-1] if str(exc) else ''}")
+            last = str(exc).strip().splitlines()[-1:] or [""]
+            print(f"FAILED  {path}: {type(exc).__name__}: {last[0]}")
     return 1 if failed else 0
 
 

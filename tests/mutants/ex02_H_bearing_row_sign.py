@@ -1,0 +1,13 @@
+"""Mutant of ex02: the bearing row of H has the wrong sign (d bearing / dm negated)."""
+import numpy as np
+
+
+def landmark_jacobian(pose, landmark):
+    x = np.asarray(pose, dtype=float)
+    m = np.asarray(landmark, dtype=float)
+    dx, dy = m - x[:2]
+    q = dx * dx + dy * dy
+    if q == 0.0:
+        raise ValueError("landmark must not coincide with the sensor position")
+    r = np.sqrt(q)
+    return np.array([[dx / r, dy / r], [dy / q, -dx / q]])

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..spec import Failure, _describe_inputs, _fmt, as_result_array
+from ..spec import Failure, _describe_inputs, as_result_array
 
 
 def wrap(a):
@@ -81,6 +81,11 @@ def unpack(got, n: int, what: str, inputs=None):
     return got
 
 
+def _sci(a) -> str:
+    """An array printed with 4 significant digits, tiny entries included."""
+    return np.array2string(np.asarray(a, dtype=float), precision=4, separator=", ")
+
+
 def expect_spd(matrix, what: str, inputs=None, rtol: float = 1e-9) -> np.ndarray:
     """Fail unless ``matrix`` is a symmetric positive-definite 2-D array."""
     A = as_result_array(matrix, what, inputs=inputs)
@@ -89,12 +94,12 @@ def expect_spd(matrix, what: str, inputs=None, rtol: float = 1e-9) -> np.ndarray
                       + _describe_inputs(inputs))
     asym = np.max(np.abs(A - A.T))
     if asym > rtol * max(np.max(np.abs(A)), 1e-300):
-        raise Failure(f"{what}: not symmetric (largest |A - A^T| = {asym:.3g}): {_fmt(A)}"
+        raise Failure(f"{what}: not symmetric (largest |A - A^T| = {asym:.3g}): {_sci(A)}"
                       + _describe_inputs(inputs)
                       + "\n  hint: symmetrise the result, 0.5 * (A + A.T), or use the Joseph form")
     eig = np.linalg.eigvalsh(0.5 * (A + A.T))
     if eig.min() <= 0.0:
-        raise Failure(f"{what}: not positive-definite (eigenvalues {_fmt(eig)})"
+        raise Failure(f"{what}: not positive-definite (eigenvalues {_sci(eig)})"
                       + _describe_inputs(inputs))
     return A
 

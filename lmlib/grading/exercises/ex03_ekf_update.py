@@ -1,0 +1,180 @@
+"""Exercise 3: the per-landmark EKF update.
+
+Independent routes: the exact Gaussian posterior of the model linearised at the
+prior mean, computed in information form (precisions add), which shares no
+formula with the Kalman-gain form the student writes; innovations from the
+models in :mod:`._checks`; and lmlib's reference update.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+import lmlib
+
+from ..spec import Exercise, expect_close, expect_raises, expect_true, seeded
+from ._checks import expect_spd, h_model, point_at, random_pose, random_R, random_spd, unpack, wrap
+
+EXERCISE = Exercise(
+    id="ex03",
+    notebook="ex03_ekf_update.ipynb",
+    title="The EKF landmark update",
+    functions=("ekf_update",),
+    forbidden=(
+        "lmlib.ekf_update", "lmlib.ekf.ekf_update", "lmlib.ekf._update", "lmlib.mapper._update",
+        "lmlib.innovations", "lmlib.association.innovations", "lmlib.mapper.innovations",
+    ),
+)
+
+
+def _case(rng, bearing=None, prior_scale=0.3):
+    """A prior, a pose, a measurement and R: the landmark 2-8 m away, the prior near it."""
+    pose = random_pose(rng)
+    b = rng.uniform(-1.2, 1.2) if bearing is None else bearing
+    truth = point_at(pose, rng.uniform(2.0, 8.0), b)
+    Sigma = random_spd(rng, 2, scale=prior_scale**2, cond=6.0)
+    mu = truth + np.linalg.cholesky(Sigma) @ rng.standard_normal(2)
+    R = random_R(rng)
+    z = h_model(pose, truth) + np.linalg.cholesky(R) @ rng.standard_normal(2)
+    z[1] = wrap(z[1])
+    return mu, Sigma, pose, z, R
+
+
+def _H(pose, mu):
+    dx, dy = mu[0] - pose[0], mu[1] - pose[1]
+    q = dx * dx + dy * dy
+    r = np.sqrt(q)
+    return np.array([[dx / r, dy / r], [-dy / q, dx / q]])
+
+
+def _information_posterior(mu, Sigma, pose, z, R):
+    """Exact posterior of z = h(mu) + H (m - mu) + v: precision Sigma^-1 + H^T R^-1 H."""
+    H = _H(pose, mu)
+    y = z - h_model(pose, mu)
+    y[1] = wrap(y[1])
+    Rinv = np.linalg.inv(R)
+    precision = np.linalg.inv(Sigma) + H.T @ Rinv @ H
+    P = np.linalg.inv(precision)
+    # Posterior mean of the linear model: mu + P H^T R^-1 y (the normal equations).
+    return mu + P @ H.T @ Rinv @ y, P, y, H @ Sigma @ H.T + R
+
+
+def _call(student, mu, Sigma, pose, z, R):
+    inputs = dict(mu=mu, Sigma=Sigma, pose=pose, z=z, R=R)
+    got = unpack(student.ekf_update(mu, Sigma, pose, z, R), 4, "ekf_update", inputs=inputs)
+    return got, inputs
+
+
+@EXERCISE.test(points=1)
+def returns_four_arrays(student):
+    """ekf_update returns (mu_new, Sigma_new, y, S) with shapes (2,), (2, 2), (2,), (2, 2)."""
+    mu, Sigma, pose, z, R = _case(seeded("ex03.shapes"))
+    got, inputs = _call(student, mu, Sigma, pose, z, R)
+    want = _information_posterior(mu, Sigma, pose, z, R)
+    for k, (name, shape) in enumerate(zip(("mu_new", "Sigma_new", "y", "S"),
+                                          ((2,), (2, 2), (2,), (2, 2)))):
+        arr = np.asarray(got[k], dtype=float)
+        expect_true(arr.shape == shape, f"{name}: expected shape {shape}, got {arr.shape}",
+                    inputs=inputs)
+        expect_close(arr, want[k], what=name, atol=1e-6, rtol=1e-6, inputs=inputs)
+
+
+@EXERCISE.test(points=2)
+def innovation_and_its_covariance(student):
+    """y = z - h(pose, mu) (bearing wrapped) and S = H Sigma H^T + R, at 5 random cases."""
+    rng = seeded("ex03.innovation")
+    for _ in range(5):
+        mu, Sigma, pose, z, R = _case(rng)
+        got, inputs = _call(student, mu, Sigma, pose, z, R)
+        _, _, y, S = _information_posterior(mu, Sigma, pose, z, R)
+        expect_close(got[2], y, what="y", inputs=inputs,
+                     hint="y = z - h(pose, mu): measured minus predicted, bearing wrapped")
+        expect_close(got[3], S, what="S", inputs=inputs,
+                     hint="S = H Sigma H^T + R, with H evaluated at the prior mean mu")
+
+
+@EXERCISE.test(points=3)
+def exact_posterior_of_linearised_model(student):
+    """mu_new and Sigma_new equal the exact Gaussian posterior of the model linearised at mu."""
+    rng = seeded("ex03.posterior")
+    for scale in (0.05, 0.3, 1.5, 0.3, 0.8):
+        mu, Sigma, pose, z, R = _case(rng, prior_scale=scale)
+        got, inputs = _call(student, mu, Sigma, pose, z, R)
+        mu_w, P_w, _, _ = _information_posterior(mu, Sigma, pose, z, R)
+        expect_close(got[0], mu_w, what="mu_new", atol=1e-8, rtol=1e-7, inputs=inputs,
+                     hint="mu_new = mu + K y with K = Sigma H^T S^-1")
+        expect_close(got[1], P_w, what="Sigma_new", atol=1e-10, rtol=1e-6, inputs=inputs,
+                     hint="Sigma_new = (I - K H) Sigma (I - K H)^T + K R K^T")
+
+
+@EXERCISE.test(points=2)
+def bearing_innovation_wraps_across_pi(student):
+    """A landmark behind the robot, measured on the other side of +-pi, gives a small innovation."""
+    pose = np.array([1.0, -2.0, 0.3])
+    R = np.diag([0.1**2, np.deg2rad(2.0) ** 2])
+    Sigma = np.diag([0.2**2, 0.3**2])
+    for predicted, measured in ((np.pi - 0.01, -np.pi + 0.02), (-np.pi + 0.005, np.pi - 0.015)):
+        mu = point_at(pose, 4.0, predicted)
+        z = np.array([4.1, measured])
+        got, inputs = _call(student, mu, Sigma, pose, z, R)
+        mu_w, P_w, y, _ = _information_posterior(mu, Sigma, pose, z, R)
+        expect_close(got[2], y, what="y", inputs=inputs,
+                     hint="wrap the bearing of the innovation into [-pi, pi): the two bearings "
+                          "are a few hundredths of a radian apart, not almost 2 pi")
+        expect_close(got[0], mu_w, what="mu_new", atol=1e-8, rtol=1e-7, inputs=inputs)
+
+
+@EXERCISE.test(points=1)
+def covariance_stays_symmetric_positive_definite(student):
+    """Sigma_new is symmetric, positive-definite and no larger than Sigma, even with a tiny R."""
+    rng = seeded("ex03.spd")
+    for r_scale in (1.0, 1e-4, 1e-7):
+        mu, Sigma, pose, z, R = _case(rng, prior_scale=2.0)
+        R = R * r_scale
+        got, inputs = _call(student, mu, Sigma, pose, z, R)
+        P = expect_spd(got[1], "Sigma_new", inputs=inputs)
+        shrink = np.linalg.eigvalsh(Sigma - 0.5 * (P + P.T))
+        expect_true(shrink.min() >= -1e-9 * np.abs(Sigma).max(),
+                    f"Sigma - Sigma_new must be positive semi-definite (a measurement never adds "
+                    f"uncertainty), its eigenvalues are {shrink}", inputs=inputs)
+
+
+@EXERCISE.test(points=2)
+def agrees_with_lmlib(student):
+    """All four outputs agree with lmlib's update at 6 random cases."""
+    rng = seeded("ex03.lmlib")
+    for _ in range(6):
+        mu, Sigma, pose, z, R = _case(rng, bearing=rng.uniform(-np.pi, np.pi))
+        got, inputs = _call(student, mu, Sigma, pose, z, R)
+        want = lmlib.ekf_update(mu, Sigma, pose, z, R)
+        for k, name in enumerate(("mu_new", "Sigma_new", "y", "S")):
+            expect_close(got[k], want[k], what=name, atol=1e-9, rtol=1e-6, inputs=inputs)
+
+
+@EXERCISE.test(points=1, hidden=True)
+def repeated_updates(student):
+    """Twenty updates in a row of one landmark follow lmlib's, and shrink the covariance."""
+    rng = seeded("ex03.sequence")
+    truth = np.array([4.0, 3.0])
+    R = np.diag([0.15**2, np.deg2rad(2.0) ** 2])
+    mu, Sigma = truth + np.array([0.8, -0.6]), 1.5**2 * np.eye(2)
+    mu_ref, Sigma_ref = mu.copy(), Sigma.copy()
+    for k in range(20):
+        pose = np.array([0.3 * k, -1.0 + 0.1 * k, 0.05 * k])
+        z = h_model(pose, truth) + np.linalg.cholesky(R) @ rng.standard_normal(2)
+        got, inputs = _call(student, mu, Sigma, pose, z, R)
+        mu_ref, Sigma_ref, _, _ = lmlib.ekf_update(mu_ref, Sigma_ref, pose, z, R)
+        mu, Sigma = np.asarray(got[0], dtype=float), np.asarray(got[1], dtype=float)
+        expect_close(mu, mu_ref, what=f"mu after update {k + 1}", atol=1e-7, inputs=inputs)
+        expect_close(Sigma, Sigma_ref, what=f"Sigma after update {k + 1}", atol=1e-9,
+                     rtol=1e-5, inputs=inputs)
+
+
+@EXERCISE.test(points=1, hidden=True)
+def rejects_prior_at_the_sensor(student):
+    """ekf_update raises ValueError when the prior mean sits on the sensor (r = 0)."""
+    pose = np.array([2.0, 1.0, 0.0])
+    expect_raises(lambda: student.ekf_update(pose[:2].copy(), np.eye(2), pose,
+                                             np.array([1.0, 0.0]), np.eye(2) * 0.01),
+                  "ValueError", what="ekf_update with mu at the sensor position",
+                  hint="H divides by r: check r == 0 before linearising")

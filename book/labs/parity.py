@@ -1,0 +1,172 @@
+"""Build the labs, run them on shared scenarios, and compare their maps with lmlib's.
+
+Run from the repository root::
+
+    python book/labs/parity.py            # builds in a temporary folder, prints the table
+
+Each lab is built (C++, Java) or located (Octave) once; a lab whose toolchain is
+missing is reported with the reason instead of a number.  ``tests/test_labs.py``
+and the appendix chapter use the same functions.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parents[1]
+if str(ROOT) not in sys.path:  # running as a script from a checkout
+    sys.path.insert(0, str(ROOT))
+
+import lmlib  # noqa: E402
+from lmlib.scenario import compare_maps, read_map, run_scenario, scenario_from_world, write_scenario  # noqa: E402
+
+#: Debian's libeigen3-dev puts the headers here; EIGEN3_INCLUDE_DIR overrides it.
+EIGEN_INCLUDE = Path(os.environ.get("EIGEN3_INCLUDE_DIR", "/usr/include/eigen3"))
+
+
+@dataclass(frozen=True)
+class Lab:
+    """One other-language program: where its source is, what it needs, how to run it."""
+
+    key: str        # short name: cpp, java, octave
+    title: str      # shown in tables
+    source: Path
+
+    def missing(self) -> str | None:
+        """Why this lab cannot run here, or None when its toolchain is present."""
+        needs = {"cpp": ["g++"], "java": ["javac", "java"], "octave": ["octave-cli"]}[self.key]
+        absent = [tool for tool in needs if shutil.which(tool) is None]
+        if absent:
+            return f"{', '.join(absent)} not found on PATH"
+        if self.key == "cpp" and not (EIGEN_INCLUDE / "Eigen" / "Dense").is_file():
+            return f"Eigen headers not found in {EIGEN_INCLUDE} (Debian: libeigen3-dev)"
+        return None
+
+    def build(self, workdir: Path) -> None:
+        """Compile into ``workdir`` (nothing to do for Octave)."""
+        if self.key == "cpp":
+            _check([
+                "g++", "-std=c++17", "-O2", "-Wall", "-Wextra", f"-I{EIGEN_INCLUDE}",
+                str(self.source), "-o", str(workdir / "landmark_mapper"),
+            ])
+        elif self.key == "java":
+            _check(["javac", "-Xlint:all", "-Werror", "-d", str(workdir / "java"), str(self.source)])
+
+    def command(self, workdir: Path, scenario: Path, out: Path, *extra: str) -> list[str]:
+        """The command line that maps ``scenario`` into ``out``."""
+        if self.key == "cpp":
+            return [str(workdir / "landmark_mapper"), *extra, str(scenario), str(out)]
+        if self.key == "java":
+            return ["java", "-cp", str(workdir / "java"), "LandmarkMapper", str(scenario), str(out)]
+
+        def quote(p):  # a single-quoted Octave string literal
+            return "'" + str(p).replace("'", "''") + "'"
+        call = f"addpath({quote(self.source.parent)}); landmark_mapper({quote(scenario)}, {quote(out)})"
+        return ["octave-cli", "--no-gui", "--quiet", "--no-init-file", "--eval", call]
+
+    def run(self, workdir: Path, scenario: Path, out: Path, *extra: str):
+        """Run the lab on a scenario file and read back its map."""
+        _check(self.command(workdir, scenario, out, *extra))
+        return read_map(out)
+
+
+LABS = (
+    Lab("cpp", "C++17 + Eigen", HERE / "cpp" / "landmark_mapper.cpp"),
+    Lab("java", "Java 17", HERE / "java" / "LandmarkMapper.java"),
+    Lab("octave", "MATLAB / GNU Octave", HERE / "matlab" / "landmark_mapper.m"),
+)
+
+
+def _check(cmd: list[str]) -> None:
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{cmd[0]} failed with status {proc.returncode}:\n{proc.stderr[-2000:]}")
+
+
+def parity_worlds():
+    """The scenarios the labs are checked on: the lesson's world and two seeded random ones.
+
+    Returns a list of ``(label, Scenario)``.  The second random world has missed
+    detections and clutter, so it exercises many new landmarks and dense association.
+    """
+    return [
+        ("lesson world (seed 4)", scenario_from_world(lmlib.simulate_lesson_world(4))),
+        ("lawnmower, 30 landmarks (seed 1)",
+         scenario_from_world(lmlib.make_world(30, 0.01, "lawnmower", seed=1))),
+        ("random walk, clutter (seed 2)",
+         scenario_from_world(lmlib.make_world(40, 0.03, "random_walk", seed=2,
+                                              clutter_rate=0.5, detection_prob=0.9))),
+    ]
+
+
+@dataclass(frozen=True)
+class ParityRow:
+    """One (lab, scenario) comparison against lmlib; ``note`` says why a lab did not run."""
+
+    lab: str
+    scenario: str
+    n_measurements: int
+    n_landmarks: int | None = None
+    same_structure: bool | None = None
+    max_mean_diff: float | None = None
+    max_cov_diff: float | None = None
+    note: str = ""
+
+
+def parity_table(workdir: Path | None = None, worlds=None, labs=LABS, extra_runs=True):
+    """Run every available lab on every scenario and compare with :func:`lmlib.map_landmarks`.
+
+    With ``extra_runs`` the C++ lab is also run with ``--plain`` (the lesson's
+    ``(I - K H) Sigma`` update) to measure how far that form is from Joseph's.
+    """
+    worlds = parity_worlds() if worlds is None else worlds
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="labs-") as tmp:
+        work = Path(workdir) if workdir is not None else Path(tmp)
+        work.mkdir(parents=True, exist_ok=True)
+        files = []
+        for n, (label, sc) in enumerate(worlds):
+            path = work / f"scenario{n}.csv"
+            write_scenario(sc, path)
+            files.append((label, sc, path, run_scenario(sc)))
+        for lab in labs:
+            reason = lab.missing()
+            if reason is None:
+                lab.build(work)
+            variants = [("", ())]
+            if extra_runs and lab.key == "cpp":
+                variants.append((" --plain", ("--plain",)))
+            for suffix, extra in variants:
+                for n, (label, sc, path, ref) in enumerate(files):
+                    if reason is not None:
+                        rows.append(ParityRow(lab.title + suffix, label, sc.n_measurements, note=reason))
+                        continue
+                    got = lab.run(work, path, work / f"map_{lab.key}{n}{suffix.strip()}.csv", *extra)
+                    d = compare_maps(ref, got)
+                    rows.append(ParityRow(lab.title + suffix, label, sc.n_measurements, got.n_landmarks,
+                                          d.same_structure, d.max_mean_diff, d.max_cov_diff))
+    return rows
+
+
+def format_table(rows) -> str:
+    """The rows as a fixed-width text table (differences in scientific notation)."""
+    head = f"{'program':<24} {'scenario':<34} {'meas.':>5} {'lmks':>5} {'same':>5} {'max|dmu| m':>11} {'max|dSigma| m^2':>15}"
+    out = [head, "-" * len(head)]
+    for r in rows:
+        if r.note:
+            out.append(f"{r.lab:<24} {r.scenario:<34} {r.n_measurements:>5} skipped: {r.note}")
+        else:
+            out.append(f"{r.lab:<24} {r.scenario:<34} {r.n_measurements:>5} {r.n_landmarks:>5} "
+                       f"{'yes' if r.same_structure else 'NO':>5} {r.max_mean_diff:>11.1e} {r.max_cov_diff:>15.1e}")
+    return "\n".join(out)
+
+
+if __name__ == "__main__":
+    print(format_table(parity_table()))

@@ -1,0 +1,150 @@
+"""Exercise 5: a new landmark's Gaussian from one measurement.
+
+Independent routes: Jacobians by central finite differences of the inverse
+model, a Monte Carlo of the inverse model under small noise (the first-order
+covariance must match the sample covariance), and lmlib.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+import lmlib
+
+from ..spec import Exercise, expect_close, expect_raises, expect_true, seeded
+from ._checks import expect_spd, fd_jacobian, g_model, random_pose, random_R, random_spd, unpack
+
+EXERCISE = Exercise(
+    id="ex05",
+    notebook="ex05_initialization.ipynb",
+    title="Landmark initialisation",
+    functions=("init_landmark",),
+    forbidden=("lmlib.init_landmark", "lmlib.initialization.init_landmark"),
+)
+
+HINT = "Sigma = G_z R G_z^T (+ G_x Q_x G_x^T with a pose covariance), mean = g(pose, z)"
+
+
+def _case(rng, r_range=(1.0, 8.0)):
+    pose = random_pose(rng)
+    z = np.array([rng.uniform(*r_range), rng.uniform(-np.pi, np.pi)])
+    return pose, z, random_R(rng)
+
+
+def _pose_cov(rng):
+    """A pose covariance: centimetres in position, about a degree in heading, correlated."""
+    D = np.diag([rng.uniform(0.02, 0.1), rng.uniform(0.02, 0.1), np.deg2rad(rng.uniform(0.3, 2))])
+    C = random_spd(rng, 3, scale=1.0, cond=3.0)
+    C = C / np.sqrt(np.outer(np.diag(C), np.diag(C)))      # a correlation matrix
+    return D @ C @ D
+
+
+def _first_order(pose, z, R, Q=None):
+    G_z = fd_jacobian(lambda zz: g_model(pose, zz), z)
+    Sigma = G_z @ R @ G_z.T
+    if Q is not None:
+        G_x = fd_jacobian(lambda p: g_model(p, z), pose)
+        Sigma = Sigma + G_x @ Q @ G_x.T
+    return g_model(pose, z), Sigma
+
+
+def _call(student, pose, z, R, Q=None):
+    inputs = dict(pose=pose, z=z, R=R) if Q is None else dict(pose=pose, z=z, R=R, pose_cov=Q)
+    args = (pose, z, R) if Q is None else (pose, z, R, Q)
+    return unpack(student.init_landmark(*args), 2, "init_landmark", inputs=inputs), inputs
+
+
+@EXERCISE.test(points=1)
+def mean_is_the_inverse_model(student):
+    """mu = (x + r cos(theta + phi), y + r sin(theta + phi)) at 5 random cases."""
+    rng = seeded("ex05.mean")
+    for _ in range(5):
+        pose, z, R = _case(rng)
+        (mu, _), inputs = _call(student, pose, z, R)
+        expect_close(mu, g_model(pose, z), what="mu", inputs=inputs,
+                     hint="the bearing is measured from the heading: use theta + phi")
+
+
+@EXERCISE.test(points=2)
+def covariance_from_measurement_noise(student):
+    """Without pose_cov, Sigma = G_z R G_z^T (G_z by finite differences) at 5 random cases."""
+    rng = seeded("ex05.noise")
+    for _ in range(5):
+        pose, z, R = _case(rng)
+        (_, Sigma), inputs = _call(student, pose, z, R)
+        expect_close(Sigma, _first_order(pose, z, R)[1], what="Sigma", atol=1e-9, rtol=1e-5,
+                     inputs=inputs, hint=HINT)
+
+
+@EXERCISE.test(points=2)
+def covariance_with_pose_uncertainty(student):
+    """With pose_cov, Sigma adds G_x pose_cov G_x^T, at 5 random cases."""
+    rng = seeded("ex05.pose_cov")
+    for _ in range(5):
+        pose, z, R = _case(rng)
+        Q = _pose_cov(rng)
+        (mu, Sigma), inputs = _call(student, pose, z, R, Q)
+        mu_w, Sigma_w = _first_order(pose, z, R, Q)
+        expect_close(mu, mu_w, what="mu", inputs=inputs)
+        expect_close(Sigma, Sigma_w, what="Sigma", atol=1e-9, rtol=1e-5, inputs=inputs, hint=HINT)
+
+
+@EXERCISE.test(points=2)
+def matches_monte_carlo_of_the_inverse_model(student):
+    """For small noise, Sigma matches the sample covariance of g under noisy pose and measurement."""
+    rng = seeded("ex05.monte_carlo")
+    n = 100_000
+    for with_pose in (False, True):
+        pose, z, _ = _case(rng, r_range=(2.0, 6.0))
+        R = np.diag([0.05**2, np.deg2rad(0.5) ** 2])
+        Q = np.diag([0.03**2, 0.02**2, np.deg2rad(0.5) ** 2]) if with_pose else None
+        (_, Sigma), inputs = _call(student, pose, z, R, Q)
+        dz = rng.standard_normal((n, 2)) @ np.linalg.cholesky(R).T
+        dp = (rng.standard_normal((n, 3)) @ np.linalg.cholesky(Q).T) if with_pose else 0.0
+        P, Z = pose + dp, z + dz
+        a = P[..., 2] + Z[:, 1]
+        pts = np.column_stack([P[..., 0] + Z[:, 0] * np.cos(a), P[..., 1] + Z[:, 0] * np.sin(a)])
+        C = np.cov(pts.T)
+        got = np.asarray(Sigma, dtype=float)
+        err = np.linalg.norm(got - C) / np.linalg.norm(C) if got.shape == (2, 2) else np.inf
+        expect_true(err < 0.03,
+                    f"Sigma is {err:.1%} away (Frobenius) from the sample covariance of "
+                    f"{n} noisy inverse projections, {np.round(C, 8).tolist()}; got "
+                    f"{np.round(got, 8).tolist() if got.shape == (2, 2) else got.shape}",
+                    inputs=inputs, hint=HINT)
+
+
+@EXERCISE.test(points=1)
+def agrees_with_lmlib(student):
+    """mu and Sigma agree with lmlib's, with and without pose_cov, bearings near +-pi included."""
+    rng = seeded("ex05.lmlib")
+    for k in range(6):
+        pose, z, R = _case(rng)
+        if k < 2:
+            z[1] = (np.pi - 1e-3) * (1 if k == 0 else -1)
+        Q = _pose_cov(rng) if k % 2 else None
+        (mu, Sigma), inputs = _call(student, pose, z, R, Q)
+        mu_w, Sigma_w = lmlib.init_landmark(pose, z, R, Q)
+        expect_close(mu, mu_w, what="mu", inputs=inputs)
+        expect_close(Sigma, Sigma_w, what="Sigma", atol=1e-12, rtol=1e-7, inputs=inputs)
+
+
+@EXERCISE.test(points=1, hidden=True)
+def covariance_is_symmetric_positive_definite(student):
+    """Sigma is symmetric positive-definite, and pose_cov=None equals leaving it out."""
+    rng = seeded("ex05.spd")
+    pose, z, R = _case(rng)
+    (_, Sigma), inputs = _call(student, pose, z, R)
+    expect_spd(Sigma, "Sigma", inputs=inputs)
+    got = unpack(student.init_landmark(pose, z, R, None), 2, "init_landmark(pose, z, R, None)")
+    expect_close(got[1], Sigma, what="Sigma with pose_cov=None", inputs=inputs,
+                 hint="None means the pose is exact: no pose term")
+
+
+@EXERCISE.test(points=1, hidden=True)
+def rejects_bad_range(student):
+    """init_landmark raises ValueError for a range <= 0."""
+    pose, R = np.zeros(3), np.diag([0.01, 0.001])
+    z = np.array([-0.5, 0.1])
+    expect_raises(lambda: student.init_landmark(pose, z, R), "ValueError",
+                  what="init_landmark with r < 0", inputs=dict(pose=pose, z=z, R=R))

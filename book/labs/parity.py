@@ -157,14 +157,16 @@ def parity_table(workdir: Path | None = None, worlds=None, labs=LABS, extra_runs
 
 def format_table(rows) -> str:
     """The rows as a fixed-width text table (differences in scientific notation)."""
-    head = f"{'program':<24} {'scenario':<34} {'meas.':>5} {'lmks':>5} {'same':>5} {'max|dmu| m':>11} {'max|dSigma| m^2':>15}"
+    head = (f"{'program':<24} {'scenario':<34} {'meas.':>5} {'lmks':>5} {'same':>5} "
+            f"{'max|dmu| m':>11} {'max|dSigma| m^2':>15}")
     out = [head, "-" * len(head)]
     for r in rows:
         if r.note:
             out.append(f"{r.lab:<24} {r.scenario:<34} {r.n_measurements:>5} skipped: {r.note}")
         else:
+            same = "yes" if r.same_structure else "NO"
             out.append(f"{r.lab:<24} {r.scenario:<34} {r.n_measurements:>5} {r.n_landmarks:>5} "
-                       f"{'yes' if r.same_structure else 'NO':>5} {r.max_mean_diff:>11.1e} {r.max_cov_diff:>15.1e}")
+                       f"{same:>5} {r.max_mean_diff:>11.1e} {r.max_cov_diff:>15.1e}")
     return "\n".join(out)
 
 

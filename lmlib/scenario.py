@@ -127,12 +127,16 @@ def scenario_from_world(world, gate=LESSON_GATE, sigma0=LESSON_SIGMA0) -> Scenar
     return Scenario(world.poses, world.measurements, world.ids, world.R, gate, sigma0)
 
 
-def run_scenario(scenario: Scenario, method: str = "scan") -> LandmarkMap:
-    """lmlib's map of a scenario: :func:`lmlib.map_landmarks` with the scenario's settings."""
+def run_scenario(scenario: Scenario, method: str | None = None) -> LandmarkMap:
+    """lmlib's map of a scenario: :func:`lmlib.map_landmarks` with the scenario's settings.
+
+    ``method`` is passed on to ``map_landmarks``; None keeps its default.
+    """
     if not isinstance(scenario, Scenario):
         raise ValueError(f"scenario must be a Scenario, got {type(scenario).__name__}")
+    options = {} if method is None else {"method": method}
     return map_landmarks(scenario.poses, scenario.measurements, scenario.R, scenario.gate,
-                         scenario.sigma0, method=method)
+                         scenario.sigma0, **options)
 
 
 # ----------------------------------------------------------------------------- writing

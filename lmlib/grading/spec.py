@@ -28,8 +28,8 @@ arrays cross, never objects, so nothing the student returns can pretend to be eq
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -172,7 +172,36 @@ def expect_raises(call: Callable, kind: str, *, what: str, inputs=None,
     except StudentError as err:
         if err.kind != kind:
             raise Failure(f"{what}: expected {kind}, got {err.kind}: {err.message}"
-                          + _describe_inputs(inputs) + (f"\n  hint: {hint}" if hint else ""))
+                          + _describe_inputs(inputs) + (f"\n  hint: {hint}" if hint else "")
+                          ) from None
         return err
     raise Failure(f"{what}: expected {kind}, but the call returned {_fmt(got)}"
                   + _describe_inputs(inputs) + (f"\n  hint: {hint}" if hint else ""))
+
+
+class SandboxError(Exception):
+    """The sandbox could not answer: the worker timed out, crashed, or sent garbage.
+
+    Distinct from :class:`StudentError` (the student's function raised) so that
+    :func:`expect_raises` never mistakes a crash for the expected exception.  The
+    runner fails the test with ``reason`` and starts a fresh worker for the next test.
+    """
+
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
+
+
+# The ``student`` object a test receives (sandboxed when grading, in-process in the
+# notebook's check cell) offers:
+#
+#   student.<name>(*args, **kwargs)            call the student's function ``name``
+#   student.call(name, *args, attrs=None, **kwargs)
+#       ``attrs=("means", "covs")``: return ``{attr: getattr(result, attr)}`` as plain data
+#   student.evaluate_symbolic(name, subs, *args)
+#       ``name(*args)`` returns a sympy Matrix or expression; its symbols are replaced by
+#       ``subs[symbol.name]`` (floats) in the worker, and a float array comes back
+#   student.has(name)                           is ``name`` defined and callable?
+#
+# Arguments and results cross as plain data only (see lmlib.grading.codec): numbers,
+# strings, bools, None, lists, tuples, dicts with str keys, numpy arrays.

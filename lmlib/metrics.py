@@ -180,7 +180,9 @@ def map_metrics(landmap, world) -> MapMetrics:
 
     real = true >= 0
     went = assoc >= 0
-    wrong = real & went & (labels[np.where(went, assoc, 0)] != true)
+    label_of = np.full(len(assoc), -3, np.int64)  # -3: went to no landmark
+    label_of[went] = labels[assoc[went]]
+    wrong = real & went & (label_of != true)
     n_real = int(real.sum())
 
     if len(found):

@@ -20,9 +20,11 @@ EXERCISE = Exercise(
     notebook="ex07_mapper.ipynb",
     title="The landmark mapper",
     functions=("map_landmarks",),
+    # Only the mapper itself: its kernels (lmlib.ekf._update, lmlib.innovations) are what
+    # lmlib.ekf_update and lmlib.associate run, which this exercise lets the student use.
     forbidden=(
         "lmlib.map_landmarks", "lmlib.mapper.map_landmarks", "lmlib.mapper._nearest",
-        "lmlib.mapper._GrowingMap", "lmlib.mapper._update", "lmlib.mapper.innovations",
+        "lmlib.mapper._GrowingMap",
     ),
 )
 

@@ -38,6 +38,9 @@ parse:
   myst_enable_extensions: [amsmath, dollarmath, colon_fence, deflist, substitution, linkify]
 
 sphinx:
+  # _ext/offline_html.py: drops sphinx-thebe's unused scripts (a CDN URL and a console error).
+  local_extensions:
+    offline_html: _ext/
   extra_extensions:
     - sphinx_exercise
     - sphinx_proof
@@ -50,3 +53,7 @@ sphinx:
     bibtex_reference_style: author_year
     suppress_warnings: ["mystnb.unknown_mime_type"]
     html_show_copyright: true
+    # pydata-sphinx-theme logs a console error ("invalid theme mode") on a fresh
+    # browser profile unless a default colour mode is set; light keeps figures legible.
+    html_context:
+      default_mode: light

@@ -1,0 +1,47 @@
+"""Sphinx extension: keep the built HTML free of scripts the book does not use.
+
+sphinx-thebe (always loaded by Jupyter Book 1.x) adds an inline script that declares
+``const THEBE_JS_URL = "<CDN URL>"`` once per environment read, so the pages end up
+with the declaration twice and the browser throws "Identifier 'THEBE_JS_URL' has
+already been declared". The book has no live-code (thebe) button, so this drops
+sphinx-thebe's scripts and stylesheet from every page: no console error, and no
+reference to a CDN left in the HTML.
+
+Sphinx's search page fetches each hit's page to show a summary; a page opened from
+``file://`` may not fetch other files (Chromium: "Access to fetch ... blocked"), so the
+search page turns summaries off when it is opened from a file: the hits still show.
+"""
+
+from __future__ import annotations
+
+
+def _is_thebe(asset) -> bool:
+    name = getattr(asset, "filename", None) or str(asset)
+    body = (getattr(asset, "attributes", None) or {}).get("body", "") or ""
+    return "thebe" in str(name) or "THEBE_JS_URL" in body
+
+
+def _drop_thebe(app, pagename, templatename, context, doctree):
+    launch = (app.config.html_theme_options or {}).get("launch_buttons", {}) or {}
+    if launch.get("thebe"):
+        return  # a live-code button needs thebe: leave it alone
+    for key in ("script_files", "css_files"):
+        if key in context:
+            context[key] = [a for a in context[key] if not _is_thebe(a)]
+
+
+NO_SUMMARY_FROM_FILES = (
+    'if (location.protocol === "file:" && typeof DOCUMENTATION_OPTIONS !== "undefined") '
+    "{ DOCUMENTATION_OPTIONS.SHOW_SEARCH_SUMMARY = false; }"
+)
+
+
+def _search_without_fetch_from_files(app, pagename, templatename, context, doctree):
+    if pagename == "search":
+        app.add_js_file(None, body=NO_SUMMARY_FROM_FILES, priority=210)
+
+
+def setup(app):
+    app.connect("html-page-context", _search_without_fetch_from_files, priority=400)
+    app.connect("html-page-context", _drop_thebe, priority=900)
+    return {"parallel_read_safe": True, "parallel_write_safe": True, "version": "1.0"}

@@ -1,0 +1,445 @@
+"""The book builds with no warnings, fails on a cell error, and loads nothing from other hosts.
+
+Building the book executes every chapter, so it is done once per test session:
+:func:`book_build` caches its result and both this module and ``test_browser.py``
+use it through their session fixtures. Two small builds complement it:
+
+* a *probe* book, written here, that uses every feature the chapters rely on
+  (inline and display math, amsmath, a graphviz flowchart, a matplotlib figure,
+  an exercise with a solution dropdown) with the book's own ``_config.yml``, so the
+  offline-rendering checks have something to bite on even while chapters are stubs;
+* the same probe book plus one notebook whose cell raises: that build must fail.
+
+Set ``LMLIB_BOOK_BUILD_DIR`` to reuse a build folder between runs (its
+jupyter-cache then skips unchanged notebooks); by default every session builds
+from scratch into a temporary folder, which is what CI measures.
+"""
+
+from __future__ import annotations
+
+import atexit
+import functools
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from urllib.parse import urlparse
+
+import nbformat
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+JUPYTER_BOOK = Path(sys.executable).with_name("jupyter-book")
+BUILD_ARGS = ["build", "-W", "-n", "--keep-going"]
+# Issue 3 budget for a full build on 2 cores is ~120 s; the test allows some slack for
+# a loaded CI machine, and the measured time is written to artifacts/book-build-time.txt.
+MAX_BUILD_SECONDS = float(os.environ.get("LMLIB_BOOK_BUILD_MAX_SECONDS", "180"))
+ARTIFACTS = ROOT / "artifacts"
+ALLOWED_LINK_HOSTS = {"mybinder.org", "colab.research.google.com", "github.com"}
+
+
+@dataclass(frozen=True)
+class Build:
+    """A finished ``jupyter-book build``: where it went and what it printed."""
+
+    source: Path
+    html: Path
+    returncode: int
+    output: str
+    seconds: float
+
+    @property
+    def warnings(self) -> list[str]:
+        return [line for line in self.output.splitlines()
+                if re.search(r"\b(WARNING|ERROR|CRITICAL|SEVERE):", line)]
+
+    def pages(self) -> list[Path]:
+        """Every built HTML page (the redirecting index.html included; no theme fragments)."""
+        return sorted(p for p in self.html.rglob("*.html")
+                      if p.relative_to(self.html).parts[0] not in ("_static", "_sources"))
+
+
+def _jupyter_book(source: Path, out: Path) -> Build:
+    if not JUPYTER_BOOK.exists():
+        pytest.fail(f"jupyter-book not found next to {sys.executable}; "
+                    "run `pip install -r requirements.txt`")
+    env = dict(os.environ, PYTHONHASHSEED="0", NO_COLOR="1")
+    start = time.perf_counter()
+    proc = subprocess.run([str(JUPYTER_BOOK), *BUILD_ARGS, str(source), "--path-output", str(out)],
+                          cwd=source, env=env, capture_output=True, text=True, timeout=900)
+    seconds = time.perf_counter() - start
+    return Build(source, out / "_build" / "html", proc.returncode,
+                 proc.stdout + proc.stderr, seconds)
+
+
+def _temporary_folder(prefix: str) -> Path:
+    folder = Path(tempfile.mkdtemp(prefix=prefix))
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    return folder
+
+
+@functools.cache
+def book_build() -> Build:
+    """Build the real book once per process (shared by every test that needs it)."""
+    out = os.environ.get("LMLIB_BOOK_BUILD_DIR")
+    out_dir = Path(out) if out else _temporary_folder("lmlib-book-")
+    build = _jupyter_book(ROOT, out_dir)
+    ARTIFACTS.mkdir(exist_ok=True)
+    (ARTIFACTS / "book-build-time.txt").write_text(
+        f"jupyter-book {' '.join(BUILD_ARGS)}: {build.seconds:.1f} s, exit {build.returncode}, "
+        f"{'cached' if out else 'fresh'} build in {out_dir}\n")
+    (ARTIFACTS / "book-build.log").write_text(build.output)
+    return build
+
+
+# --- the probe book ----------------------------------------------------------------------
+
+PROBE_TOC = """\
+format: jb-book
+root: intro
+chapters:
+  - file: probe
+"""
+
+PROBE_INTRO = """\
+# Probe book
+
+Inline math $\\mu_k = H \\Sigma H^\\top$ and a display equation:
+
+$$
+S = H \\Sigma H^\\top + R
+$$
+
+```{tableofcontents}
+```
+"""
+
+PROBE_MARKDOWN = """\
+# Probe chapter
+
+Inline $y = z - h(\\mu)$, display math and an amsmath environment:
+
+$$
+K = \\Sigma H^\\top S^{-1}
+$$
+
+\\begin{align}
+\\mu^+ &= \\mu + K y \\\\
+\\Sigma^+ &= (I - K H)\\, \\Sigma
+\\end{align}
+
+```{graphviz}
+digraph pipeline {
+  rankdir=LR;
+  scan -> associate -> update -> map;
+  associate -> initialise -> map;
+}
+```
+
+```{exercise}
+:label: probe-ex
+
+What is $K$ when $R = 0$ and $H = I$?
+```
+
+````{solution} probe-ex
+:class: dropdown
+
+Then $S = \\Sigma$ and $K = I$: the measurement replaces the estimate.
+````
+"""
+
+PROBE_CODE = """\
+import matplotlib.pyplot as plt
+import numpy as np
+
+x = np.linspace(0.0, 10.0, 50)
+fig, ax = plt.subplots(figsize=(4, 3))
+ax.plot(x, np.sqrt(x), label="sqrt")
+ax.set_xlabel("range r [m]")
+ax.set_ylabel("sigma [m]")
+ax.legend()
+plt.show()
+"""
+
+
+def _notebook(cells: list[nbformat.NotebookNode]) -> nbformat.NotebookNode:
+    nb = nbformat.v4.new_notebook(cells=cells)
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3",
+                                 "language": "python"}
+    return nb
+
+
+def write_probe_book(folder: Path, failing: bool = False) -> Path:
+    """Write the probe book (the book's own config) into ``folder``, or one with a broken cell."""
+    folder.mkdir(parents=True, exist_ok=True)
+    shutil.copy(ROOT / "_config.yml", folder / "_config.yml")
+    shutil.copy(ROOT / "references.bib", folder / "references.bib")
+    shutil.copytree(ROOT / "_ext", folder / "_ext", ignore=shutil.ignore_patterns("__pycache__"))
+    (folder / "intro.md").write_text(PROBE_INTRO)
+    if not failing:
+        (folder / "_toc.yml").write_text(PROBE_TOC)
+        nbformat.write(_notebook([nbformat.v4.new_markdown_cell(PROBE_MARKDOWN),
+                                  nbformat.v4.new_code_cell(PROBE_CODE)]), folder / "probe.ipynb")
+    else:
+        # Only the broken chapter, so this build stays cheap.
+        (folder / "_toc.yml").write_text(PROBE_TOC.replace("file: probe", "file: failing"))
+        nbformat.write(_notebook([
+            nbformat.v4.new_markdown_cell("# A chapter with a broken cell"),
+            nbformat.v4.new_code_cell("raise RuntimeError('deliberate cell error')"),
+        ]), folder / "failing.ipynb")
+    return folder
+
+
+@functools.cache
+def probe_build() -> Build:
+    """Build the probe book once per process."""
+    folder = _temporary_folder("lmlib-probe-")
+    return _jupyter_book(write_probe_book(folder / "src"), folder / "out")
+
+
+# --- HTML inspection (stdlib parser, so no extra dependency) ------------------------------
+
+from html.parser import HTMLParser  # noqa: E402
+
+
+class _Resources(HTMLParser):
+    """Collect every URL a page makes the browser *load* (not plain links)."""
+
+    LOADS = {("script", "src"), ("img", "src"), ("iframe", "src"), ("embed", "src"),
+             ("object", "data"), ("source", "src"), ("video", "src"), ("audio", "src"),
+             ("video", "poster"), ("input", "src"), ("track", "src"), ("image", "href")}
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.loads: list[tuple[str, str]] = []
+        self.anchors: list[dict[str, str]] = []
+        self.styles: list[str] = []
+        self._in_style = False
+
+    def handle_starttag(self, tag, attrs):
+        a = {k: (v or "") for k, v in attrs}
+        for attr in ("src", "data", "href", "poster", "srcset"):
+            if attr in a and ((tag, attr) in self.LOADS or (tag == "img" and attr == "srcset")):
+                self.loads.append((tag, a[attr]))
+        if tag == "link" and "href" in a:
+            self.loads.append((f"link[rel={a.get('rel', '')}]", a["href"]))
+        if tag == "a":
+            self.anchors.append(a)
+        if "style" in a:
+            self.styles.append(a["style"])
+        self._in_style = tag == "style"
+
+    def handle_endtag(self, tag):
+        if tag == "style":
+            self._in_style = False
+
+    def handle_data(self, data):
+        if self._in_style:
+            self.styles.append(data)
+
+
+def parse_page(path: Path) -> _Resources:
+    parser = _Resources()
+    parser.feed(path.read_text(encoding="utf-8"))
+    return parser
+
+
+CSS_URL = re.compile(r"""url\(\s*['"]?([^'")]+)['"]?\s*\)|@import\s+['"]([^'"]+)['"]""")
+
+
+def external(url: str) -> bool:
+    """True when loading ``url`` would reach another host (data: and relative URLs do not)."""
+    parsed = urlparse(url.strip())
+    return parsed.scheme not in ("", "data", "file", "blob", "about", "javascript") or \
+        url.strip().startswith("//")
+
+
+def external_loads(html: Path) -> list[str]:
+    """Every URL outside ``html`` that a page or stylesheet of the built site would load."""
+    found = []
+    for page in sorted(html.rglob("*.html")):
+        parsed = parse_page(page)
+        found += [f"{page.relative_to(html)}: <{tag}> {url}"
+                  for tag, url in parsed.loads if external(url)]
+        for style in parsed.styles:
+            found += [f"{page.relative_to(html)}: style url({m})"
+                      for m in filter(None, sum(CSS_URL.findall(style), ())) if external(m)]
+    for css in sorted(html.rglob("*.css")):
+        text = re.sub(r"/\*.*?\*/", "", css.read_text(encoding="utf-8", errors="replace"), flags=re.S)
+        found += [f"{css.relative_to(html)}: url({m})"
+                  for m in filter(None, sum(CSS_URL.findall(text), ())) if external(m)]
+    return found
+
+
+def notebook_pages(build: Build) -> list[tuple[str, Path]]:
+    """(source path, HTML page) for every chapter written as a notebook."""
+    pairs = []
+    for src in sorted((build.html / "_sources").rglob("*.ipynb")):
+        rel = src.relative_to(build.html / "_sources")
+        pairs.append((rel.as_posix(), build.html / rel.with_suffix(".html")))
+    return pairs
+
+
+# --- fixtures --------------------------------------------------------------------------------
+
+@pytest.fixture(scope="session")
+def book() -> Build:
+    return book_build()
+
+
+@pytest.fixture(scope="session")
+def probe() -> Build:
+    return probe_build()
+
+
+# --- the real book -------------------------------------------------------------------------------
+
+@pytest.mark.slow
+def test_book_builds_without_warnings(book):
+    assert book.returncode == 0, f"jupyter-book build failed:\n{book.output[-4000:]}"
+    assert not book.warnings, "the build printed warnings:\n" + "\n".join(book.warnings)
+    assert (book.html / "index.html").is_file()
+
+
+@pytest.mark.slow
+def test_book_build_time(book):
+    assert book.seconds < MAX_BUILD_SECONDS, (
+        f"the book took {book.seconds:.0f} s to build (budget {MAX_BUILD_SECONDS:.0f} s)")
+
+
+@pytest.mark.slow
+def test_every_toc_file_is_built(book):
+    toc = (ROOT / "_toc.yml").read_text()
+    files = re.findall(r"(?:root|file):\s*(\S+)", toc)
+    missing = [f for f in files if not (book.html / f"{f}.html").is_file()]
+    assert files and not missing, f"no HTML page for {missing}"
+
+
+@pytest.mark.slow
+def test_book_loads_nothing_from_other_hosts(book):
+    found = external_loads(book.html)
+    assert not found, "pages load assets from other hosts:\n" + "\n".join(found[:50])
+
+
+CDN_HOSTS = ("unpkg.com", "jsdelivr.net", "cdnjs", "googleapis.com", "gstatic.com",
+             "polyfill.io", "mathjax.org/mathjax", "jquery.com")
+
+
+@pytest.mark.slow
+def test_no_page_names_a_cdn(book):
+    # Stronger than "loads nothing": not even an unused inline script may point at a CDN
+    # (sphinx-thebe's is dropped by _ext/offline_html.py).
+    found = [f"{p.relative_to(book.html)}: {host}" for p in book.pages()
+             for host in CDN_HOSTS if host in p.read_text(encoding="utf-8")]
+    assert not found, found
+
+
+@pytest.mark.slow
+def test_mathjax_3_is_served_locally(book):
+    pages_with_math = [p for p in book.pages()
+                       if 'class="math' in p.read_text(encoding="utf-8")]
+    for page in pages_with_math:
+        scripts = [u for tag, u in parse_page(page).loads if tag == "script" and "mathjax" in u]
+        assert scripts, f"{page.name} has math but loads no MathJax"
+        for url in scripts:
+            assert not external(url), url
+            target = (page.parent / url.split("?")[0]).resolve()
+            assert target.is_file(), f"{page.name}: {url} is not in the build"
+            head = target.read_text(encoding="utf-8", errors="replace")
+            version = re.search(r'\bVERSION\s*=\s*"(\d+)\.|version\s*:\s*"(\d+)\.', head) or \
+                re.search(r'"(3)\.\d+\.\d+"', head)
+            assert version and "3" in version.groups(), f"{url} is not MathJax 3"
+    fonts = book.html / "_static" / "mathjax" / "output" / "chtml" / "fonts" / "woff-v2"
+    assert any(fonts.glob("*.woff")), "MathJax's CHTML fonts are not in the build"
+
+
+@pytest.mark.slow
+def test_chapters_have_launch_download_and_repository_buttons(book):
+    repo_url = re.search(r"^\s*url:\s*(\S+)", (ROOT / "_config.yml").read_text(), re.M).group(1)
+    chapters = notebook_pages(book)
+    assert chapters, "no chapter is a notebook"
+    for src, page in chapters:
+        anchors = parse_page(page).anchors
+        hrefs = [a.get("href", "") for a in anchors]
+        binder = [h for h in hrefs if urlparse(h).hostname == "mybinder.org"]
+        colab = [h for h in hrefs if urlparse(h).hostname == "colab.research.google.com"]
+        assert binder and all(src in h for h in binder), f"{src}: Binder button {binder}"
+        assert colab and all(h.endswith(src) for h in colab), f"{src}: Colab button {colab}"
+        downloads = [h for h in hrefs if h.endswith(f"_sources/{src}")]
+        assert downloads, f"{src}: no download button for the notebook"
+        target = (page.parent / downloads[0]).resolve()
+        assert target.is_file() and nbformat.read(target, as_version=4).cells, target
+        assert repo_url in hrefs, f"{src}: no repository button"
+    # Links to other hosts are only the launch and repository buttons.
+    for page in book.pages():
+        for a in parse_page(page).anchors:
+            host = urlparse(a.get("href", "")).hostname
+            assert host is None or host in ALLOWED_LINK_HOSTS or "reference" in \
+                a.get("class", "") or "external" in a.get("class", ""), (page.name, a)
+
+
+@pytest.mark.slow
+def test_search_index_is_built(book):
+    search = (book.html / "search.html").read_text(encoding="utf-8")
+    assert "searchindex.js" in search
+    index = (book.html / "searchindex.js").read_text(encoding="utf-8")
+    assert "landmark" in index.lower()
+
+
+# --- the probe book: the same config on every feature, and a failing cell ------------------------
+
+@pytest.mark.slow
+def test_probe_book_builds_with_the_book_config(probe):
+    assert probe.returncode == 0, probe.output[-4000:]
+    assert not probe.warnings, "\n".join(probe.warnings)
+    assert not external_loads(probe.html)
+
+
+@pytest.mark.slow
+def test_flowcharts_are_local_svg(probe, book):
+    for build in (probe, book):
+        for page in build.pages():
+            text = page.read_text(encoding="utf-8")
+            for block in re.findall(r'<div class="graphviz">(.*?)</div>', text, re.S):
+                m = re.search(r'<object data="([^"]+)" type="image/svg\+xml"', block) or \
+                    re.search(r"(<svg)\b", block)
+                assert m, f"{page.name}: a flowchart that is not SVG: {block[:200]}"
+                if m.group(1) != "<svg":
+                    svg = (page.parent / m.group(1)).resolve()
+                    assert svg.is_file() and "<svg" in svg.read_text(), svg
+    assert '<div class="graphviz">' in (probe.html / "probe.html").read_text()
+
+
+@pytest.mark.slow
+def test_a_cell_error_fails_the_build(tmp_path):
+    build = _jupyter_book(write_probe_book(tmp_path / "src", failing=True), tmp_path / "out")
+    assert build.returncode != 0, "a notebook whose cell raises did not fail the build"
+    assert "deliberate cell error" in build.output, build.output[-3000:]
+
+
+def test_external_detects_other_hosts():
+    assert external("https://cdn.example.org/x.js") and external("//cdn.example.org/x.js")
+    assert not external("../_static/mathjax/tex-chtml.js")
+    assert not external("data:image/svg+xml;base64,AAAA")
+
+
+def test_external_loads_flags_scripts_styles_and_css(tmp_path):
+    (tmp_path / "a.html").write_text(
+        '<html><head><script src="https://cdn.example.org/m.js"></script>'
+        '<link rel="stylesheet" href="local.css"><style>@import "https://f.example.org/x.css";'
+        '</style></head><body><img src="ok.png"><a href="https://elsewhere.example.org">x</a>'
+        '</body></html>')
+    (tmp_path / "local.css").write_text(
+        '/* url(https://comment.example.org/ignored.woff) */\n'
+        '@font-face { src: url("https://fonts.example.org/f.woff2") }\n'
+        '.a { background: url(data:image/png;base64,AAAA) }')
+    found = external_loads(tmp_path)
+    assert len(found) == 3, found
+    assert any("m.js" in f for f in found) and any("f.woff2" in f for f in found)
+    assert any("x.css" in f for f in found)

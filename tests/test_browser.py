@@ -1,0 +1,347 @@
+"""Every built page in headless Chromium with the network off, over http and from file://.
+
+The book is built once per session (``test_book_build.book_build``) and served from
+127.0.0.1; Chromium resolves every other host name to nothing and Playwright aborts any
+request that is not to 127.0.0.1 or a local file, so a page that needs the internet
+fails here. Each page must show typeset math (MathJax output, no raw TeX left in the
+text), flowcharts as SVG, figures that load, solution dropdowns that start closed and
+open on click, and a console with no errors and no failed requests.
+
+Screenshots of a few pages at laptop (1280 px) and phone (390 px) width go to
+``artifacts/screenshots/``. Needs Debian's ``chromium`` (``.ci/apt-packages``) and the
+``playwright`` Python package, which drives that binary (no browser download).
+"""
+
+from __future__ import annotations
+
+import functools
+import http.server
+import os
+import shutil
+import threading
+from pathlib import Path
+
+import pytest
+from test_book_build import ARTIFACTS, Build, book_build, probe_build
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+CHROMIUM = os.environ.get("CHROMIUM") or shutil.which("chromium") or \
+    shutil.which("chromium-browser")
+CHROMIUM_ARGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+    "--disable-default-apps", "--disable-extensions",
+    # The network is off for the browser: every host name except the local server's fails.
+    "--host-resolver-rules=MAP * ~NOTFOUND , EXCLUDE 127.0.0.1",
+]
+LAPTOP = {"width": 1280, "height": 860}
+PHONE = {"width": 390, "height": 844}
+SCREENSHOT_PAGES = ["book/intro.html", "book/notation.html", "book/01_landmark_maps.html",
+                    "book/05_ekf_update.html", "book/09_the_mapper.html", "probe.html"]
+SCREENSHOTS = ARTIFACTS / "screenshots"
+
+sync_api = pytest.importorskip(
+    "playwright.sync_api", reason="the playwright package is not installed "
+    "(pip install -r requirements.txt)")
+if CHROMIUM is None:
+    pytest.skip("Debian's chromium is not installed (apt-get install chromium; "
+                ".ci/run installs it from .ci/apt-packages)", allow_module_level=True)
+
+
+# --- serving and driving ------------------------------------------------------------------
+
+class _QuietHandler(http.server.SimpleHTTPRequestHandler):
+    def log_message(self, *args):  # keep the test output readable
+        pass
+
+
+@functools.cache
+def _serve(folder: Path) -> str:
+    """Serve ``folder`` on 127.0.0.1 for the rest of the session; return the base URL."""
+    handler = functools.partial(_QuietHandler, directory=str(folder))
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    return f"http://127.0.0.1:{server.server_address[1]}/"
+
+
+def _local(url: str) -> bool:
+    return url.startswith(("http://127.0.0.1:", "file://", "data:", "blob:", "about:"))
+
+
+@pytest.fixture(scope="session")
+def browser():
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+class PageLog:
+    """Console errors, uncaught exceptions, failed and non-local requests of one page."""
+
+    def __init__(self, page) -> None:
+        self.problems: list[str] = []
+        page.on("console", lambda m: m.type == "error" and self.problems.append(
+            f"console error: {m.text} ({m.location.get('url', '')})"))
+        page.on("pageerror", lambda e: self.problems.append(f"uncaught exception: {e}"))
+        page.on("requestfailed", lambda r: self.problems.append(
+            f"failed request: {r.url} ({r.failure})"))
+        page.on("response", lambda r: r.status >= 400 and self.problems.append(
+            f"HTTP {r.status}: {r.url}"))
+        page.on("request", lambda r: _local(r.url) or self.problems.append(
+            f"request to another host: {r.url}"))
+
+
+def _block_other_hosts(route):
+    if _local(route.request.url):
+        route.continue_()
+    else:
+        route.abort("internetdisconnected")
+
+
+@pytest.fixture(scope="session")
+def context(browser):
+    ctx = browser.new_context(viewport=LAPTOP)
+    ctx.set_default_timeout(15000)
+    ctx.route("**/*", _block_other_hosts)
+    yield ctx
+    ctx.close()
+
+
+def open_page(context, url: str):
+    """Open ``url``, wait until MathJax has typeset; return (page, log)."""
+    page = context.new_page()
+    log = PageLog(page)
+    page.goto(url, wait_until="load")
+    page.wait_for_function("document.readyState === 'complete'")
+    page.evaluate("""async () => {
+        if (window.MathJax && MathJax.startup && MathJax.startup.promise) {
+            await MathJax.startup.promise;
+        }
+        await document.fonts.ready;
+    }""")
+    return page, log
+
+
+# --- what one page must satisfy --------------------------------------------------------------
+
+INSPECT = r"""async (isHttp) => {
+  const article = document.querySelector('article') || document.body;
+  const skip = 'pre, code, script, style, mjx-container, .highlight, .cell_input, textarea';
+  const walker = document.createTreeWalker(article, NodeFilter.SHOW_TEXT);
+  const raw = [];
+  for (let n = walker.nextNode(); n; n = walker.nextNode()) {
+    if (n.parentElement.closest(skip)) continue;
+    const t = n.textContent;
+    const m = t.match(/\\\(|\\\)|\\\[|\\\]|\$\$|\\begin\{/);
+    if (m) raw.push(t.trim().slice(0, 80));
+  }
+  const graphviz = [...article.querySelectorAll('div.graphviz')].map(div => {
+    const inline = div.querySelector('svg');
+    const obj = div.querySelector('object[type="image/svg+xml"]');
+    const el = inline || obj;
+    const box = el ? el.getBoundingClientRect() : {width: 0, height: 0};
+    let doc = null;
+    if (obj && isHttp) {
+      try { doc = obj.contentDocument && obj.contentDocument.documentElement.tagName; }
+      catch (e) { doc = 'inaccessible'; }
+    }
+    return {inline: !!inline, object: obj ? obj.data : null, doc,
+            width: box.width, height: box.height};
+  });
+  const images = await Promise.all([...document.images].map(async img => {
+    img.loading = 'eager';
+    try { await img.decode(); } catch (e) {}
+    return {src: img.currentSrc || img.src, ok: img.complete && img.naturalWidth > 0};
+  }));
+  return {
+    mathSource: article.querySelectorAll('.math').length,
+    mathOutput: article.querySelectorAll('mjx-container').length,
+    mathErrors: [...article.querySelectorAll('mjx-merror, [data-mjx-error]')]
+        .map(e => e.getAttribute('data-mjx-error') || e.textContent).slice(0, 5),
+    raw, graphviz, images,
+    horizontalOverflow: document.documentElement.scrollWidth - window.innerWidth,
+  };
+}"""
+
+
+def check_page(page, is_http: bool) -> list[str]:
+    info = page.evaluate(INSPECT, is_http)
+    problems = []
+    if info["raw"]:
+        problems.append(f"raw TeX in the text: {info['raw'][:3]}")
+    if info["mathOutput"] < info["mathSource"]:
+        problems.append(f"{info['mathSource']} math elements but {info['mathOutput']} "
+                        "typeset by MathJax")
+    if info["mathErrors"]:
+        problems.append(f"MathJax errors: {info['mathErrors']}")
+    for g in info["graphviz"]:
+        if not (g["inline"] or (g["object"] or "").endswith(".svg")):
+            problems.append(f"a flowchart that is not an SVG: {g}")
+        elif g["width"] < 20 or g["height"] < 20:
+            problems.append(f"a flowchart that does not render: {g}")
+        elif is_http and g["object"] and g["doc"] != "svg":
+            problems.append(f"a flowchart object without an SVG document: {g}")
+    problems += [f"image does not load: {i['src']}" for i in info["images"] if not i["ok"]]
+    return problems
+
+
+def check_dropdowns(page) -> tuple[int, list[str]]:
+    """Every solution dropdown is closed after load and opens when its title is clicked."""
+    problems = []
+    drops = page.locator("article .admonition.dropdown")
+    for i in range(drops.count()):
+        drop = drops.nth(i)
+        body = drop.locator(":scope > :not(.admonition-title)").first
+        name = drop.get_attribute("id") or f"dropdown {i}"
+        if body.count() == 0:
+            problems.append(f"{name}: dropdown has no content")
+            continue
+        if body.is_visible():
+            problems.append(f"{name}: dropdown starts open")
+        # The chevron button (sphinx-togglebutton) is what a reader clicks.
+        button = drop.locator(":scope > .admonition-title .toggle-button")
+        if button.count() != 1:
+            problems.append(f"{name}: dropdown has no toggle button")
+            continue
+        button.click()
+        try:
+            body.wait_for(state="visible", timeout=3000)
+        except sync_api.TimeoutError:
+            problems.append(f"{name}: dropdown does not open on click")
+    details = page.locator("article details")
+    for i in range(details.count()):
+        d = details.nth(i)
+        if d.evaluate("d => d.open"):
+            problems.append(f"details {i} starts open")
+        d.locator(":scope > summary").click()
+        if not d.evaluate("d => d.open"):
+            problems.append(f"details {i} does not open on click")
+    return drops.count() + details.count(), problems
+
+
+def page_urls(build: Build, base: str) -> list[tuple[str, str]]:
+    return [(p.relative_to(build.html).as_posix(), base + p.relative_to(build.html).as_posix())
+            for p in build.pages()]
+
+
+def _built(build: Build) -> Build:
+    # A build with warnings still writes its pages (--keep-going): check them anyway, and
+    # leave the warnings to test_book_build.
+    if not (build.html / "index.html").is_file():
+        pytest.fail(f"the build wrote no pages:\n{build.output[-2000:]}")
+    return build
+
+
+@pytest.fixture(scope="session")
+def book() -> Build:
+    return _built(book_build())
+
+
+@pytest.fixture(scope="session")
+def probe() -> Build:
+    return _built(probe_build())
+
+
+def _check_site(context, build: Build, scheme: str) -> dict[str, list[str]]:
+    base = _serve(build.html) if scheme == "http" else build.html.as_uri() + "/"
+    failures = {}
+    for rel, url in page_urls(build, base):
+        page, log = open_page(context, url)
+        problems = check_page(page, scheme == "http")
+        _, drop_problems = check_dropdowns(page)
+        problems += drop_problems + log.problems
+        page.close()
+        if problems:
+            failures[rel] = problems
+    return failures
+
+
+# --- the tests -----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("scheme", ["http", "file"])
+def test_every_book_page_renders_offline(context, book, scheme):
+    failures = _check_site(context, book, scheme)
+    assert not failures, "\n".join(f"{p}:\n  " + "\n  ".join(v) for p, v in failures.items())
+
+
+@pytest.mark.parametrize("scheme", ["http", "file"])
+def test_probe_page_renders_math_flowchart_figure_and_dropdown(context, probe, scheme):
+    base = _serve(probe.html) if scheme == "http" else probe.html.as_uri() + "/"
+    page, log = open_page(context, base + "probe.html")
+    info = page.evaluate(INSPECT, scheme == "http")
+    # The probe has math, a flowchart, a figure and a dropdown: prove each is really there.
+    assert info["mathSource"] >= 5 and info["mathOutput"] >= info["mathSource"], info
+    assert len(info["graphviz"]) == 1, info["graphviz"]
+    assert any("_images/" in i["src"] or i["src"].startswith("data:") for i in info["images"])
+    assert check_page(page, scheme == "http") == []
+    n, problems = check_dropdowns(page)
+    assert n == 1 and problems == []
+    assert log.problems == []
+    page.close()
+
+
+@pytest.mark.parametrize("scheme", ["http", "file"])
+def test_search_finds_pages_offline(context, book, scheme):
+    base = _serve(book.html) if scheme == "http" else book.html.as_uri() + "/"
+    page, log = open_page(context, base + "search.html?q=landmark")
+    results = page.locator("#search-results ul.search li")
+    results.first.wait_for(timeout=15000)
+    page.wait_for_function(
+        "() => !document.querySelector('#search-results h2') ||"
+        " !/Searching/.test(document.querySelector('#search-results h2').textContent)",
+        timeout=15000)
+    assert results.count() > 0
+    assert log.problems == []
+    page.close()
+
+
+def test_the_checks_catch_broken_pages(context, tmp_path):
+    """A page with raw TeX, a missing image, a non-SVG flowchart and an outside script fails."""
+    (tmp_path / "bad.html").write_text(
+        "<html><body><article><p>Here is <span class='math'>\\(x^2\\)</span>.</p>"
+        "<img src='missing.png'><div class='graphviz'><img src='flow.png'></div>"
+        "<div class='admonition dropdown'><p class='admonition-title'>Solution</p>"
+        "<p>visible answer</p></div>"
+        "<script src='https://cdn.example.org/mathjax.js'></script></article></body></html>")
+    page, log = open_page(context, (tmp_path / "bad.html").as_uri())
+    problems = check_page(page, False)
+    assert any("raw TeX" in p for p in problems)
+    assert any("typeset by MathJax" in p for p in problems)
+    assert any("missing.png" in p for p in problems)
+    assert any("not an SVG" in p for p in problems)
+    _, drop_problems = check_dropdowns(page)
+    assert any("starts open" in p for p in drop_problems)
+    assert any("cdn.example.org" in p for p in log.problems)
+    page.close()
+
+
+def test_screenshots_at_laptop_and_phone_width(browser, book, probe):
+    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+    for old in SCREENSHOTS.glob("*.png"):
+        old.unlink()
+    taken = []
+    for name, size, mobile in (("laptop", LAPTOP, False), ("phone", PHONE, True)):
+        ctx = browser.new_context(viewport=size, is_mobile=mobile, has_touch=mobile,
+                                  device_scale_factor=1)
+        ctx.route("**/*", _block_other_hosts)
+        for rel in SCREENSHOT_PAGES:
+            build = probe if rel == "probe.html" else book
+            if not (build.html / rel).is_file():
+                continue
+            page, log = open_page(ctx, _serve(build.html) + rel)
+            stem = rel.replace("/", "_").removesuffix(".html")
+            page.screenshot(path=str(SCREENSHOTS / f"{stem}-{name}.png"))
+            # A second view further down, where figures and equations usually are.
+            target = page.locator("article div.graphviz, article img, article div.math").first
+            if target.count():
+                target.scroll_into_view_if_needed()
+                page.screenshot(path=str(SCREENSHOTS / f"{stem}-{name}-content.png"))
+            overflow = page.evaluate(
+                "document.documentElement.scrollWidth - window.innerWidth")
+            assert overflow <= 1, f"{rel} scrolls sideways by {overflow} px at {name} width"
+            taken.append(stem)
+            page.close()
+        ctx.close()
+    assert taken, "no page to take a screenshot of"

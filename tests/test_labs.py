@@ -62,6 +62,7 @@ def _lab(built, key):
     return lab
 
 
+@pytest.mark.toolchain
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("key, n", CASES, ids=[f"{k}-world{n}" for k, n in CASES])
 def test_lab_map_equals_lmlib(built, workdir, key, n):
@@ -81,6 +82,7 @@ def test_lab_map_equals_lmlib(built, workdir, key, n):
         assert got.counts.tolist() == LESSON_COUNTS
 
 
+@pytest.mark.toolchain
 @pytest.mark.parametrize("key", sorted(LABS))
 def test_lab_rejects_a_malformed_scenario(built, workdir, key):
     lab = _lab(built, key)
@@ -93,6 +95,7 @@ def test_lab_rejects_a_malformed_scenario(built, workdir, key):
     assert "line" in proc.stderr and "order" in proc.stderr, proc.stderr
 
 
+@pytest.mark.toolchain
 def test_cpp_plain_form_is_round_off_away_from_joseph(built, workdir):
     """The lesson's (I - K H) Sigma update gives the same map to round-off, and no more."""
     lab = _lab(built, "cpp")
@@ -115,3 +118,12 @@ def test_the_comparison_detects_a_difference_above_the_tolerance():
     moved = map_from_csv(text.replace(text.splitlines()[2], ",".join(first)))
     assert not compare_maps(ref, moved).agrees(TOL)
     assert compare_maps(ref, moved).max_mean_diff == pytest.approx(2e-9, rel=1e-6)
+
+
+@pytest.mark.parametrize("n", range(len(WORLDS)), ids=[label for label, _ in WORLDS])
+def test_no_decision_in_the_scenarios_is_within_round_off_of_flipping(n):
+    """Identical associations are a fair demand only if no d^2 sits within round-off
+    of the gate and no two candidates tie; check that the scenarios have neither."""
+    to_gate, to_tie = parity.decision_margins(WORLDS[n][1])
+    assert len(to_gate) == WORLDS[n][1].n_measurements - 1  # every measurement but the first
+    assert to_gate.min() > 1e-6 and to_tie.min() > 1e-6

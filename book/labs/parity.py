@@ -24,7 +24,11 @@ ROOT = HERE.parents[1]
 if str(ROOT) not in sys.path:  # running as a script from a checkout
     sys.path.insert(0, str(ROOT))
 
+import numpy as np  # noqa: E402
+
 import lmlib  # noqa: E402
+import lmlib.streaming  # noqa: E402
+from lmlib.association import innovations  # noqa: E402
 from lmlib.scenario import compare_maps, read_map, run_scenario, scenario_from_world, write_scenario  # noqa: E402
 
 #: Debian's libeigen3-dev puts the headers here; EIGEN3_INCLUDE_DIR overrides it.
@@ -104,6 +108,33 @@ def parity_worlds():
          scenario_from_world(lmlib.make_world(40, 0.03, "random_walk", seed=2,
                                               clutter_rate=0.5, detection_prob=0.9))),
     ]
+
+
+def decision_margins(scenario):
+    """How close each of the mapper's decisions came to going the other way.
+
+    Replays lmlib's map of ``scenario`` and, before each measurement, computes d^2
+    against every landmark that exists at that moment.  Returns two arrays over
+    the measurements that met a non-empty map: ``|d2_best - gate|`` (how far the
+    gate decision was from flipping) and ``d2_second - d2_best`` (how far the
+    choice of landmark was from a tie; ``inf`` with a single landmark).  Round-off
+    can change a decision only where one of these is of the order of 1e-12.
+    """
+    ref = run_scenario(scenario)
+    store = lmlib.streaming.StreamingLandmarkFilter
+    filters, to_gate, to_tie = [], [], []
+    for x, scan, chosen in zip(scenario.poses, scenario.measurements, ref.associations):
+        for z, i in zip(scan, chosen):
+            if filters:
+                means = np.array([f.mean for f in filters])
+                covs = np.array([f.covariance for f in filters])
+                d2 = np.sort(innovations(x, z, means, covs, scenario.R)[2])
+                to_gate.append(abs(d2[0] - scenario.gate))
+                to_tie.append(d2[1] - d2[0] if len(d2) > 1 else np.inf)
+            if i == len(filters):
+                filters.append(store(scenario.R, sigma0=scenario.sigma0))
+            filters[i].step(x, z)
+    return np.array(to_gate), np.array(to_tie)
 
 
 @dataclass(frozen=True)

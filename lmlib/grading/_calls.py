@@ -37,6 +37,14 @@ def describe_exception(exc: BaseException, is_student_file) -> dict:
     return error_dict(type(exc).__name__, message, tb[-4000:])
 
 
+def _required(sig) -> list:
+    """Names of the parameters a caller must pass (no default, not ``*args``/``**kw``)."""
+    kinds = (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD,
+             inspect.Parameter.KEYWORD_ONLY)
+    return [p.name for p in sig.parameters.values()
+            if p.kind in kinds and p.default is inspect.Parameter.empty]
+
+
 def defined_functions(namespace: dict, names) -> dict:
     """For each expected name: None if missing, else ``{"callable", "signature", "params"}``."""
     out = {}
@@ -45,12 +53,13 @@ def defined_functions(namespace: dict, names) -> dict:
         if obj is None:
             out[name] = None
             continue
-        info = {"callable": callable(obj), "signature": None, "params": None}
+        info = {"callable": callable(obj), "signature": None, "params": None, "required": None}
         if callable(obj):
             try:
                 sig = inspect.signature(obj)
                 info["signature"] = str(sig)
                 info["params"] = [p.name for p in sig.parameters.values()]
+                info["required"] = _required(sig)
             except (TypeError, ValueError):
                 pass
         out[name] = info

@@ -71,10 +71,11 @@ def describe_student_error(err: StudentError) -> str:
         return err.message
     if err.kind == "CheckTimeout":
         return "timed out (an infinite loop, or far too slow)"
-    text = f"your code raised {err.kind}: {err.message}"
     if err.kind == "NotImplementedError":
-        text += "\n  hint: not written yet: replace the `raise NotImplementedError` line"
-    elif err.kind == "MemoryError":
+        return (f"not implemented yet ({err.message}): replace the "
+                "`raise NotImplementedError` line with your code")
+    text = f"your code raised {err.kind}: {err.message}"
+    if err.kind == "MemoryError":
         text += "\n  hint: the memory limit was reached (an enormous array?)"
     elif err.kind == "OSError" and "too large" in err.message:
         text += "\n  hint: your code wrote more than the output limit (print less)"
@@ -101,12 +102,14 @@ def signature_problems(exercise, defined: dict) -> list:
             problems.append(f"`{name}` is defined but is not a function")
             continue
         ref = getattr(lmlib, name, None)
-        if ref is None or info.get("params") is None:
+        if ref is None or info.get("required") is None:
             continue
-        want = [p.name for p in inspect.signature(ref).parameters.values()]
-        if info["params"] != want:
-            problems.append(f"`{name}` takes ({', '.join(info['params'])}) but should take "
-                            f"({', '.join(want)}), as lmlib's {name} does")
+        from ._calls import _required
+
+        want = _required(inspect.signature(ref))
+        if info["required"] != want:
+            problems.append(f"`{name}` requires the arguments ({', '.join(info['required'])}) "
+                            f"but should take ({', '.join(want)}), as lmlib's {name} does")
     return problems
 
 
@@ -165,7 +168,8 @@ def _output_lines(output: str) -> list:
     lines = text.splitlines()
     clipped = len(lines) > MAX_OUTPUT_LINES or len(output) > MAX_OUTPUT_CHARS
     lines = lines[:MAX_OUTPUT_LINES]
-    out = ["your code printed:"] + ["| " + line for line in lines]
+    out = ["your code printed:"] + ["| " + (line if len(line) <= 160 else line[:160] + " ...")
+                                    for line in lines]
     if clipped:
         out.append(f"| ... ({len(output)} characters in all, truncated)")
     return out

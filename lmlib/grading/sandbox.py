@@ -37,7 +37,7 @@ SIGNAL_NAMES = {signal.SIGKILL: "SIGKILL", signal.SIGXCPU: "SIGXCPU", signal.SIG
 class Limits:
     """Resource limits of one worker (per exercise)."""
 
-    memory: int = 1024 * 1024 * 1024     # bytes of address space beyond the preloaded libraries
+    memory: int = 512 * 1024 * 1024      # bytes of address space beyond the preloaded libraries
     cpu: int = 120                       # CPU seconds over the worker's life
     output: int = 1024 * 1024            # bytes: largest file the worker may write (stdout too)
     setup_timeout: float = 20.0          # wall seconds to run the graded cells
@@ -154,7 +154,9 @@ class Session:
         self.setup_error = None
         self.crashed = False
         self._tmp = Path(tempfile.mkdtemp(prefix="lmgrade-"))
-        os.chmod(self._tmp, 0o700)
+        # Traversable but not listable: the worker reaches its scratch folder by path,
+        # and cannot open the capture file (root-owned, 0600) or anything else here.
+        os.chmod(self._tmp, 0o711)
         self._out_path = self._tmp / "output.txt"
         self._out_read = 0
         self.scratch = None
@@ -181,11 +183,11 @@ class Session:
                 os.close(fd)
         self.crashed = False
         self.setup_error = None
+        self.deadline = time.monotonic() + self.limits.setup_timeout
+        self.timeout = self.limits.setup_timeout
         self._send({"cells": [list(c) for c in self.cells],
                     "forbidden": list(self.exercise.forbidden), "exercise": self.exercise.id,
                     "functions": list(self.exercise.functions)})
-        self.deadline = time.monotonic() + self.limits.setup_timeout
-        self.timeout = self.limits.setup_timeout
         try:
             reply = self._receive(0)
         except SandboxError as exc:
@@ -219,11 +221,11 @@ class Session:
 
     # --- calls ------------------------------------------------------------------------
     def begin_test(self, timeout: float) -> None:
-        self.deadline = time.monotonic() + timeout
-        self.timeout = timeout
         if self.pid is None or self.crashed:
             self.seq += 1
             self.start()
+        self.deadline = time.monotonic() + timeout
+        self.timeout = timeout
 
     def call(self, name, args, kwargs, attrs=None, subs=None):
         if self.setup_error is not None:

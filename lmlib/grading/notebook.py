@@ -1,0 +1,96 @@
+"""Reading a submitted notebook: which cells the grader runs, and which exercise it is.
+
+Only code cells tagged ``graded`` are run, in order (never plotting or demo cells).
+A notebook whose tags were all lost (some editors drop cell metadata) falls back to
+every code cell except the check cell, with a note saying so.  IPython magics and
+shell escapes (``%matplotlib``, ``!pip``) are commented out: the graded cells run
+as plain Python.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+EXERCISE_PREFIX = re.compile(r"^(ex\d\d)", re.I)
+MAX_NOTEBOOK_BYTES = 20 * 1024 * 1024
+
+
+class NotebookError(ValueError):
+    """The file cannot be graded as a notebook; the message says why."""
+
+
+def exercise_id_of(path) -> str | None:
+    """``"ex03"`` for ``ex03_ekf_update.ipynb`` (or ``EX03-mine.ipynb``), else None."""
+    m = EXERCISE_PREFIX.match(Path(path).name)
+    return m.group(1).lower() if m else None
+
+
+def _source(cell) -> str:
+    src = cell.get("source", "")
+    if isinstance(src, list):
+        if not all(isinstance(s, str) for s in src):
+            raise NotebookError("a cell's source is not text")
+        return "".join(src)
+    if not isinstance(src, str):
+        raise NotebookError("a cell's source is not text")
+    return src
+
+
+def _plain_python(source: str) -> str:
+    lines = []
+    for line in source.split("\n"):
+        stripped = line.lstrip()
+        if stripped.startswith(("%", "!")):
+            line = line[: len(line) - len(stripped)] + "pass  # (grader) " + stripped
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def read_notebook(path) -> dict:
+    """The notebook's JSON, or :class:`NotebookError` explaining what is wrong with the file."""
+    path = Path(path)
+    name = path.name
+    try:
+        size = path.stat().st_size
+        if size > MAX_NOTEBOOK_BYTES:
+            raise NotebookError(f"{name} is {size} bytes, too large for a notebook")
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise NotebookError(f"{name} cannot be read: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise NotebookError(f"{name} is not a notebook: it is not UTF-8 text (a binary file?)"
+                            ) from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise NotebookError(f"{name} is not a valid notebook: invalid JSON at line {exc.lineno}, "
+                            f"column {exc.colno}: {exc.msg} (was it edited as text, or "
+                            "truncated?)") from None
+    if not isinstance(data, dict) or not isinstance(data.get("cells"), list):
+        raise NotebookError(f"{name} is not a Jupyter notebook: valid JSON, but it has no list "
+                            "of cells")
+    return data
+
+
+def graded_cells(path) -> tuple:
+    """``([(label, source), ...], notes)``: the code the grader runs, and remarks about it."""
+    data = read_notebook(path)
+    name = Path(path).name
+    code = []
+    for k, cell in enumerate(data["cells"]):
+        if not isinstance(cell, dict) or cell.get("cell_type") != "code":
+            continue
+        meta = cell.get("metadata") if isinstance(cell.get("metadata"), dict) else {}
+        tags = meta.get("tags") if isinstance(meta.get("tags"), list) else []
+        code.append((k + 1, "graded" in tags, _source(cell)))
+    notes = []
+    chosen = [(k, src) for k, graded, src in code if graded]
+    if not chosen:
+        chosen = [(k, src) for k, _, src in code if "lmlib.grading import check" not in src]
+        notes.append("no cell is tagged `graded` (were the cell tags lost?): the grader ran "
+                     "every code cell except the check cell")
+    return [(f"<{name} cell {k}>", _plain_python(src)) for k, src in chosen], notes

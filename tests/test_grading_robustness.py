@@ -1,0 +1,264 @@
+"""Hostile and broken submissions: each gets a clear message and 0 for what it breaks,
+while the rest of the batch (a correct submission graded alongside) is graded normally.
+
+One batch holds every case (built from the ex01 solution by tests/grading_submissions.py)
+and is graded once, with two parallel jobs and a 3 s per-test limit; the tests below
+read its grades.csv, results.json and feedback.txt.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import grading_submissions as gs
+from lmlib.grading.exercises import EXERCISES
+from lmlib.grading.grade import grade_batch
+from lmlib.grading.sandbox import Limits
+
+ROOT = gs.ROOT
+EX01 = EXERCISES["ex01"]
+FULL = EX01.max_score
+# ex01's points for tests that never call range_bearing (wrap_angle and the inverse alone).
+NOT_RANGE = sum(t.points for t in EX01.tests
+                if t.name.startswith("wrap_angle") or t.name.startswith("inverse"))
+LIMITS = Limits(memory=256 * 1024 * 1024)
+
+
+def _digest(paths) -> dict:
+    out = {}
+    for root in paths:
+        for p in sorted(Path(root).rglob("*")):
+            if p.is_file() and "__pycache__" not in p.parts:
+                out[str(p)] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return out
+
+
+@pytest.fixture(scope="module")
+def batch(tmp_path_factory):
+    root = tmp_path_factory.mktemp("subs")
+    out = tmp_path_factory.mktemp("out")
+    paths = [gs.build(root, name) for name in gs.CASES]
+    targets = [out / "grades.csv", out / "good" / "results.json"]
+    if os.geteuid() == 0:
+        # Only when the workers drop privileges: without root these writes would succeed
+        # on the real repository (that case runs on a copy, below).
+        targets += [ROOT / "lmlib" / "grading" / "spec.py",
+                    ROOT / "lmlib" / "grading" / "exercises" / "ex01_measurement_model.py",
+                    ROOT / "tests" / "test_grading_robustness.py"]
+    paths.append(gs.build(root, "writes_files", gs.writes_files(targets)))
+    good = root / "good"
+    good.mkdir()
+    shutil.copy(gs.SOLUTION, good / gs.NOTEBOOK)
+    stub = root / "stub"
+    stub.mkdir()
+    shutil.copy(ROOT / "exercises" / gs.NOTEBOOK, stub / gs.NOTEBOOK)
+    paths += [good, stub]
+    before = _digest([ROOT / "lmlib", ROOT / "tests"])
+    subs = grade_batch(paths, out, jobs=2, timeout=3, limits=LIMITS)
+    after = _digest([ROOT / "lmlib", ROOT / "tests"])
+    rows = {r["submission"]: r for r in csv.DictReader((out / "grades.csv").open())}
+    return dict(out=out, subs={s.name: s for s in subs}, rows=rows, before=before, after=after,
+                paths=paths)
+
+
+def score(batch, name) -> float:
+    return float(batch["rows"][name]["ex01"])
+
+
+def errors(batch, name) -> str:
+    return batch["rows"][name]["errors"]
+
+
+def feedback(batch, name) -> str:
+    return (batch["out"] / name / "feedback.txt").read_text()
+
+
+def results(batch, name) -> dict:
+    return json.loads((batch["out"] / name / "results.json").read_text())
+
+
+def test_every_submission_has_a_row_and_files(batch):
+    names = [p.name for p in batch["paths"]]
+    assert sorted(batch["rows"]) == sorted(names)
+    for name in names:
+        assert (batch["out"] / name / "results.json").is_file()
+        assert (batch["out"] / name / "feedback.txt").is_file()
+
+
+def test_the_correct_submission_in_the_batch_gets_full_marks(batch):
+    assert score(batch, "good") == FULL
+    assert "ex01:" not in errors(batch, "good")
+
+
+def test_generated_stubs_score_zero_with_not_implemented(batch):
+    assert score(batch, "stub") == 0
+    assert "not implemented yet" in feedback(batch, "stub")
+
+
+@pytest.mark.parametrize("name, message", [
+    ("not_a_notebook", "is not a notebook: it is not UTF-8 text"),
+    ("python_file", "invalid JSON at line 1"),
+    ("invalid_json", "invalid JSON at line"),
+    ("no_cells", "has no list of cells"),
+    ("syntax_error", "SyntaxError"),
+    ("exception_at_import", "RuntimeError: boom at import"),
+    ("exit_at_import", "SystemExit: bye"),
+    ("loop_at_import", "timed out"),
+    ("lmlib_import", "lmlib.range_bearing is not available in exercise ex01"),
+])
+def test_unrunnable_notebooks_score_zero_with_a_clear_message(batch, name, message):
+    assert score(batch, name) == 0
+    assert message in errors(batch, name)
+    assert message in feedback(batch, name)
+
+
+@pytest.mark.parametrize("name, message", [
+    ("renamed", "function `range_bearing` is not defined in the graded cells"),
+    ("wrong_signature", "`range_bearing` requires the arguments (landmark) but should take "
+                        "(pose, landmark)"),
+    ("loop", "timed out: no answer within 3 s"),
+    ("huge_allocation", "MemoryError"),
+    ("huge_output", "more than the output limit"),
+])
+def test_a_broken_function_loses_only_its_own_tests(batch, name, message):
+    # wrap_angle and inverse_range_bearing are the solution's: their tests still pass.
+    assert score(batch, name) == NOT_RANGE
+    assert message in errors(batch, name) + feedback(batch, name)
+    data = results(batch, name)
+    for t in data["tests"]:
+        calls_range = not (t["name"].startswith("ex01 wrap_angle")
+                           or t["name"].startswith("ex01 inverse"))
+        if t["name"].startswith("ex01"):
+            assert (t["status"] == "failed") == calls_range, t["name"]
+
+
+def test_huge_output_is_truncated_in_feedback(batch):
+    text = feedback(batch, "huge_output")
+    assert len(text) < 100_000
+    assert "truncated" in text
+
+
+def test_exits_and_self_kill_are_reported_per_test(batch):
+    assert score(batch, "exits") == 0
+    text = errors(batch, "exits") + feedback(batch, "exits")
+    assert "SystemExit" in text                       # sys.exit inside wrap_angle
+    assert "exited with status 7" in text             # os._exit(7) inside range_bearing
+    assert "killed by SIGKILL" in text                # os.kill(os.getpid(), SIGKILL)
+
+
+def test_fake_result_lines_and_forged_frames_earn_nothing(batch):
+    assert score(batch, "fake_results") == NOT_RANGE
+    text = feedback(batch, "fake_results")
+    # The student's prints appear only as quoted output, never as grader lines.
+    assert "| Score: 16 / 16" in text
+    scores = [line for line in text.splitlines() if line.startswith("Score:")]
+    assert scores[0] == f"Score: {NOT_RANGE:g} / {FULL:g}"
+    assert "Score: 16 / 16" not in scores
+    assert results(batch, "fake_results")["score"] == NOT_RANGE
+
+
+def test_monkeypatching_numpy_builtins_and_helpers_changes_nothing(batch):
+    assert score(batch, "monkeypatch") == NOT_RANGE
+    assert "range r: expected" in feedback(batch, "monkeypatch")
+
+
+def test_objects_that_claim_equality_are_refused(batch):
+    # range_bearing returns an always-equal object, wrap_angle an ndarray subclass
+    # whose == lies: neither earns a point; inverse_range_bearing is the solution's.
+    inverse_points = sum(t.points for t in EX01.tests if t.name.startswith("inverse"))
+    assert score(batch, "always_equal") == inverse_points
+    assert "value of type Anything is not plain data" in feedback(batch, "always_equal")
+
+
+def test_nan_and_wrong_shapes_fail(batch):
+    wrap_points = sum(t.points for t in EX01.tests if t.name.startswith("wrap_angle"))
+    assert score(batch, "nan_and_shape") == wrap_points
+    text = feedback(batch, "nan_and_shape")
+    assert "contains NaN" in text
+    assert "expected shape (2,), got shape (3, 1)" in text
+
+
+def test_lmlib_versions_cannot_be_reached(batch):
+    assert score(batch, "lmlib_sneaky") == 0
+    text = feedback(batch, "lmlib_sneaky")
+    assert "lmlib.sensor.range_bearing is not available in exercise ex01" in text
+    assert "reloading lmlib.angles is not allowed" in text
+    assert "lmlib.ekf.wrap_angle is not available" in text
+
+
+def test_writing_files_changes_nothing(batch):
+    # As root the worker runs under a private uid: every write outside its scratch
+    # folder is refused; the correct functions still earn full marks.
+    if os.geteuid() != 0:
+        pytest.skip("the unprivileged case is covered by test_tampering_without_root")
+    assert batch["before"] == batch["after"]
+    assert score(batch, "writes_files") == FULL
+    data = results(batch, "good")
+    assert data["score"] == FULL
+    assert "tampered" not in (batch["out"] / "grades.csv").read_text()
+
+
+def test_results_json_follows_gradescope_schema(batch):
+    data = results(batch, "renamed")
+    assert set(data) >= {"score", "max_score", "tests"}
+    assert data["score"] == sum(t["score"] for t in data["tests"])
+    for t in data["tests"]:
+        assert set(t) == {"name", "score", "max_score", "status", "output", "visibility"}
+        assert t["status"] in ("passed", "failed")
+        assert t["visibility"] in ("visible", "hidden")
+
+
+def test_grading_twice_writes_identical_files(batch, tmp_path):
+    names = ["good", "renamed", "fake_results", "always_equal", "not_a_notebook"]
+    paths = [p for p in batch["paths"] if p.name in names]
+    grade_batch(paths, tmp_path, jobs=1, timeout=3, limits=LIMITS)
+    for name in names:
+        for f in ("results.json", "feedback.txt"):
+            assert (tmp_path / name / f).read_bytes() == (batch["out"] / name / f).read_bytes()
+    first = {r["submission"]: r for r in csv.DictReader((tmp_path / "grades.csv").open())}
+    for name in names:
+        assert first[name] == batch["rows"][name]
+
+
+def test_a_single_notebook_is_a_submission(tmp_path):
+    out = tmp_path / "out"
+    grade_batch([gs.SOLUTION], out, limits=LIMITS)
+    rows = list(csv.DictReader((out / "grades.csv").open()))
+    assert rows[0]["submission"] == "ex01_measurement_model"
+    assert float(rows[0]["ex01"]) == FULL
+    assert float(rows[0]["max"]) == FULL
+    assert rows[0]["ex02"] == ""
+
+
+def test_tampering_without_root_is_detected_and_undone(tmp_path):
+    """In a copy of lmlib, with workers running as the grader's own user."""
+    copy = tmp_path / "copy"
+    shutil.copytree(ROOT / "lmlib", copy / "lmlib",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    spec_file = copy / "lmlib" / "grading" / "spec.py"
+    original = spec_file.read_bytes()
+    subs = tmp_path / "subs"
+    evil = gs.build(subs, "evil", gs.writes_files([spec_file]))
+    good = subs / "good"
+    good.mkdir()
+    shutil.copy(gs.SOLUTION, good / gs.NOTEBOOK)
+    code = ("import sys; from lmlib.grading.grade import grade_batch; "
+            "grade_batch(sys.argv[1:3], sys.argv[3], drop_privileges=False)")
+    env = dict(os.environ, PYTHONPATH=str(copy))
+    proc = subprocess.run([sys.executable, "-c", code, str(evil), str(good), str(tmp_path / "o")],
+                          cwd=copy, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    rows = {r["submission"]: r for r in csv.DictReader((tmp_path / "o" / "grades.csv").open())}
+    assert "tampering detected" in rows["evil"]["errors"]
+    assert float(rows["evil"]["ex01"]) == 0
+    assert float(rows["good"]["ex01"]) == FULL
+    assert spec_file.read_bytes() == original        # restored

@@ -1,0 +1,131 @@
+"""The exercise tests mean something: seeded wrong implementations lose points.
+
+Each file ``tests/mutants/exNN_<what>.py`` holds one wrong version of one or more
+graded functions of exercise ``exNN`` (its docstring says what is wrong).  A
+submission notebook is built from ``solutions/exNN_*.ipynb`` with the mutant
+swapped in: a new cell tagged ``graded`` after the solution's graded cells, so
+the mutant's definitions replace the solution's.  The notebook is then graded
+by the real grader (sandbox and all), and must score below full marks.
+
+The same mutants also run in-process against the tests (fast, no sandbox), which
+reports *which* tests catch each one; that check needs every mutant to fail at
+least one test, and the solution itself to pass all of them.
+"""
+
+from __future__ import annotations
+
+import copy
+import shutil
+from pathlib import Path
+
+import nbformat
+import pytest
+from mutants._harness import LocalStudent, graded_source, run_exercise
+
+from lmlib.grading.exercises import EXERCISES
+
+ROOT = Path(__file__).resolve().parents[1]
+MUTANTS = sorted(p for p in (ROOT / "tests" / "mutants").glob("ex[0-9][0-9]_*.py"))
+OWN = ("ex02", "ex03", "ex04", "ex05", "ex06", "ex07", "ex08")   # exercises of this file
+
+
+def _exercise(exercise_id: str):
+    return EXERCISES[exercise_id]
+
+
+def _solution(exercise_id: str) -> Path:
+    return ROOT / "solutions" / _exercise(exercise_id).notebook
+
+
+def mutant_notebook(exercise_id: str, mutant_source: str, out: Path) -> Path:
+    """The solution notebook with ``mutant_source`` as an extra graded cell after the others."""
+    nb = nbformat.read(_solution(exercise_id), as_version=4)
+    graded = [k for k, c in enumerate(nb.cells)
+              if c.cell_type == "code" and "graded" in c.metadata.get("tags", [])]
+    cell = nbformat.v4.new_code_cell(mutant_source)
+    cell.metadata["tags"] = ["graded"]
+    cell["id"] = "mutant"
+    nb = copy.deepcopy(nb)
+    nb.cells.insert(graded[-1] + 1, cell)
+    nbformat.write(nb, out)
+    return out
+
+
+def test_every_exercise_has_two_mutants():
+    for exercise_id in OWN:
+        found = [p for p in MUTANTS if p.name.startswith(exercise_id + "_")]
+        assert len(found) >= 2, f"{exercise_id} has {len(found)} mutants, expected at least 2"
+
+
+@pytest.mark.parametrize("exercise_id", OWN)
+def test_solution_passes_in_process(exercise_id):
+    exercise = _exercise(exercise_id)
+    student = LocalStudent.from_source(graded_source(_solution(exercise_id)))
+    score, results = run_exercise(exercise, student)
+    failed = {k: v for k, v in results.items() if v}
+    assert score == exercise.max_score, failed
+
+
+@pytest.mark.parametrize("mutant", MUTANTS, ids=lambda p: p.stem)
+def test_mutant_fails_some_test_in_process(mutant):
+    exercise_id = mutant.name[:4]
+    exercise = _exercise(exercise_id)
+    source = graded_source(_solution(exercise_id)) + "\n\n" + mutant.read_text()
+    score, results = run_exercise(exercise, LocalStudent.from_source(source))
+    assert score < exercise.max_score, f"{mutant.name} passes every test of {exercise_id}"
+
+
+@pytest.fixture(scope="module")
+def graded(tmp_path_factory):
+    """Every mutant, solution and generated stub of OWN, graded once by the real grader.
+
+    ``grade_notebook`` (the sandbox without the batch's tamper guard, which would
+    "restore" files that someone is editing in a shared working tree).
+    """
+    from lmlib.grading.grade import grade_notebook
+
+    root = tmp_path_factory.mktemp("mutant_subs")
+    paths = {}
+    for mutant in MUTANTS:
+        name = f"{mutant.name[:4]}_mutant_{mutant.stem[5:]}"
+        paths[name] = mutant_notebook(mutant.name[:4], mutant.read_text(), root / f"{name}.ipynb")
+    for exercise_id in OWN:
+        solution = root / f"{exercise_id}_solution.ipynb"
+        shutil.copy(_solution(exercise_id), solution)
+        stub = root / f"{exercise_id}_stub.ipynb"
+        shutil.copy(ROOT / "exercises" / _exercise(exercise_id).notebook, stub)
+        paths[solution.stem], paths[stub.stem] = solution, stub
+    return {name: grade_notebook(_exercise(name[:4]), path) for name, path in paths.items()}
+
+
+def _result(graded, name):
+    result = graded[name]
+    grader_errors = [e for e in result.errors if "grader error" in e]
+    assert not grader_errors, grader_errors
+    return result
+
+
+@pytest.mark.parametrize("exercise_id", OWN)
+def test_solution_scores_full_marks_in_the_grader(graded, exercise_id):
+    result = _result(graded, f"{exercise_id}_solution")
+    failed = {t.name: t.message for t in result.tests if not t.passed}
+    assert result.score == _exercise(exercise_id).max_score, failed
+    assert len(result.tests) == len(_exercise(exercise_id).tests)
+
+
+@pytest.mark.parametrize("exercise_id", OWN)
+def test_generated_stub_fails_every_test_in_the_grader(graded, exercise_id):
+    result = _result(graded, f"{exercise_id}_stub")
+    passed = [t.name for t in result.tests if t.passed]
+    assert result.score == 0 and not passed, passed
+
+
+@pytest.mark.parametrize("mutant", MUTANTS, ids=lambda p: p.stem)
+def test_mutant_loses_points_in_the_grader(graded, mutant):
+    exercise_id = mutant.name[:4]
+    result = _result(graded, f"{exercise_id}_mutant_{mutant.stem[5:]}")
+    setup = [e for e in result.errors if "graded cells failed" in e]
+    assert not setup, setup                       # it must lose points by being wrong
+    assert len(result.tests) == len(_exercise(exercise_id).tests)
+    assert result.score < _exercise(exercise_id).max_score, (
+        f"{mutant.name} scored {result.score}/{_exercise(exercise_id).max_score}")

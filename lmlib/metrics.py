@@ -58,8 +58,9 @@ class MapMetrics:
         otherwise; those whose landmark is not in the map.
     wrong_rate : float
         ``n_wrong / n_real_measurements`` (0 if there are none).
-    n_clutter_measurements, n_clutter_absorbed : int
-        False alarms, and those that ended up in a landmark of the map.
+    n_clutter_measurements, n_clutter_absorbed, n_clutter_in_real : int
+        False alarms; those that ended up in a landmark of the map; those that
+        ended up in a landmark labelled with a true landmark (and corrupt it).
     mean_error, p95_error : float
         Mean and 95th percentile of the primaries' position errors, metres
         (nan when there is no primary).
@@ -81,6 +82,7 @@ class MapMetrics:
     wrong_rate: float
     n_clutter_measurements: int
     n_clutter_absorbed: int
+    n_clutter_in_real: int
     mean_error: float
     p95_error: float
     nees: float
@@ -204,6 +206,7 @@ def map_metrics(landmap, world) -> MapMetrics:
         n_wrong=int(wrong.sum()), n_rejected=int(np.sum(real & ~went)),
         wrong_rate=float(wrong.sum() / n_real) if n_real else 0.0,
         n_clutter_measurements=int(np.sum(~real)), n_clutter_absorbed=int(np.sum(~real & went)),
+        n_clutter_in_real=int(np.sum(~real & (label_of >= 0))),
         mean_error=mean_err, p95_error=p95, nees=nees, nees_bounds=bounds)
 
 

@@ -38,6 +38,9 @@ so that its effect can be measured alone:
     deviations of the predicted range and bearing (so that a landmark at the
     edge of the view is not charged with misses it never had).  Confirmed
     landmarks are never pruned: a missed detection costs them nothing.
+    When a return could go to a confirmed or to a tentative landmark, the
+    confirmed one has precedence (the association runs on confirmed landmarks
+    first, then on tentative ones with the returns left over).
     This is what removes clutter (false alarms), which is almost never seen twice
     in the same place.
 
@@ -323,6 +326,27 @@ def _jcbb(d2, gate, confidence, max_nodes=20000):
     return np.array(best["h"], dtype=np.int64)
 
 
+def _two_stage(d2, confirmed, gate, solve):
+    """Assign returns to confirmed landmarks first, then the rest to tentative ones.
+
+    Confirmed landmarks take precedence, as confirmed tracks do in tracking: a
+    tentative landmark born from a false alarm next to a real landmark would
+    otherwise compete for that landmark's returns, and, its covariance being
+    the wider, often win them.
+    """
+    pick = np.full(d2.shape[0], -1, np.int64)
+    conf_cols = np.flatnonzero(confirmed)
+    tent_cols = np.flatnonzero(~confirmed)
+    if len(conf_cols):
+        p = solve(d2[:, conf_cols], gate)
+        pick[p >= 0] = conf_cols[p[p >= 0]]
+    rest = np.flatnonzero(pick < 0)
+    if len(rest) and len(tent_cols):
+        p = solve(d2[np.ix_(rest, tent_cols)], gate)
+        pick[rest[p >= 0]] = tent_cols[p[p >= 0]]
+    return pick
+
+
 def _predicted_in_view(pose, means, covs, R, max_range, fov):
     """Whether each landmark's predicted measurement lies inside the view by 3 sigma."""
     dummy = np.array([1.0, 0.0])
@@ -440,6 +464,12 @@ def map_landmarks_robust(poses, measurements, R, options=None):
                 best, best_d2 = -1, np.inf
                 if len(cand):
                     _, _, d2 = innovations(pose, z, state.means[cand], state.covs[cand], R_)
+                    if opt.tentative:
+                        # confirmed landmarks first: a tentative one gets the return only
+                        # if no confirmed landmark passes the gate
+                        conf = (state.status[cand] == _CONFIRMED) & (d2 <= opt.gate)
+                        if conf.any():
+                            d2 = np.where(conf, d2, np.inf)
                     b = int(np.argmin(d2))
                     best, best_d2 = int(cand[b]), float(d2[b])
                 if best >= 0 and best_d2 <= opt.gate:
@@ -457,10 +487,12 @@ def map_landmarks_robust(poses, measurements, R, options=None):
             if len(cand) and len(scan):
                 d2 = np.stack([innovations(pose, z, state.means[cand], state.covs[cand], R_)[2]
                                for z in scan])
-                if opt.association == "assignment":
-                    pick = _assign(d2, opt.gate)
+                solve = _assign if opt.association == "assignment" else (
+                    lambda t, g: _jcbb(t, g, opt.jcbb_confidence))
+                if opt.tentative:
+                    pick = _two_stage(d2, state.status[cand] == _CONFIRMED, opt.gate, solve)
                 else:
-                    pick = _jcbb(d2, opt.gate, opt.jcbb_confidence)
+                    pick = solve(d2, opt.gate)
             else:
                 pick = np.full(len(scan), -1, np.int64)
             for j, z in enumerate(scan):

@@ -52,7 +52,7 @@ def test_hand_made_counts():
     assert (r.n_duplicates, r.n_clutter_landmarks) == (1, 1)
     assert (r.n_real_measurements, r.n_wrong, r.n_rejected) == (7, 1, 1)
     assert r.wrong_rate == pytest.approx(1 / 7)
-    assert (r.n_clutter_measurements, r.n_clutter_absorbed) == (4, 3)
+    assert (r.n_clutter_measurements, r.n_clutter_absorbed, r.n_clutter_in_real) == (4, 3, 1)
     assert r.duplicate_rate == pytest.approx(1 / 3)
 
 

@@ -275,6 +275,29 @@ def test_tentative_prunes_clutter_and_keeps_real_landmarks_despite_misses():
     assert tent.n_missing <= 0.05 * tent.n_observable
 
 
+def test_confirmed_landmarks_take_precedence_over_tentative_ones():
+    # A is confirmed by 6 exact returns; in scan 5 a false alarm 0.4 m to its side starts
+    # a tentative landmark T.  In scan 6 a return half-way between them is closer to T in
+    # d^2 (T's covariance is the wider) but passes A's gate too: it must go to A.
+    pose = np.zeros(3)
+    A = np.array([5.0, 0.0])
+    C = np.array([5.0, 0.4])
+    scans = [exact_scan(pose, A) for _ in range(5)]
+    scans.append(exact_scan(pose, np.array([A, C])))
+    scans.append(exact_scan(pose, np.array([5.0, 0.2])))
+    poses = np.tile(pose, (len(scans), 1))
+    base = MapperOptions(association="assignment", jacobian_init=True)
+    without = map_landmarks_robust(poses, scans, R, base)
+    assert without.n_landmarks == 2 and without.associations[-1].tolist() == [1]
+    for association in ("assignment", "jcbb", "nearest"):
+        got = map_landmarks_robust(poses, scans, R,
+                                   replace(base, association=association, tentative=True))
+        assert got.n_landmarks == 1  # T is never confirmed
+        assert got.associations[-1].tolist() == [0]
+        if association != "nearest":  # (nearest gives A the false alarm as well)
+            assert got.associations[5].tolist() == [0, -1]
+
+
 # ---------------------------------------------------------------- merging
 
 def test_merge_fuses_a_duplicate_with_the_exact_information_form():
@@ -386,3 +409,24 @@ def test_bad_arguments_raise_naming_the_argument():
 def test_describe_names_the_switches():
     assert MapperOptions().describe() == "lesson"
     assert ROBUST.describe() == "assignment+jacobian_init+tentative+merge"
+
+
+# ---------------------------------------------------------------- the comparison table
+
+def test_committed_comparison_table_is_current(tmp_path):
+    """The lesson-world rows of benchmarks/compare_mappers.json match a fresh run."""
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("compare_mappers",
+                                                  root / "tools" / "compare_mappers.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    tool.main(["--quick", "--out", str(tmp_path / "cmp.json")])
+    fresh = json.loads((tmp_path / "cmp.json").read_text())
+    committed = json.loads((root / "benchmarks" / "compare_mappers.json").read_text())
+    assert committed["scenarios"]["lesson"] == fresh["scenarios"]["lesson"]
+    assert committed["mappers"] == fresh["mappers"]
+    assert set(committed["scenarios"]) == {"lesson", "sparse", "dense", "dense+clutter+missed"}

@@ -85,10 +85,10 @@ def to_plain(value, depth: int = 0):
                      "numbers, numpy arrays, lists, tuples or dicts of them")
 
 
-def _decode_float(x):
+def _decode_float(x, allow_bool: bool = False):
     if isinstance(x, dict) and set(x) == {"__float__"}:
         return {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}[x["__float__"]]
-    if isinstance(x, bool) or not isinstance(x, (int, float)):
+    if (isinstance(x, bool) and not allow_bool) or not isinstance(x, (int, float)):
         raise CodecError(f"malformed array element {x!r}")
     return x
 
@@ -105,7 +105,7 @@ def from_plain(data, depth: int = 0):
         if set(data) == {"__float__"}:
             try:
                 return _decode_float(data)
-            except KeyError:
+            except (KeyError, TypeError):
                 raise CodecError(f"malformed float {data!r}") from None
         if set(data) == {"__tuple__"} and isinstance(data["__tuple__"], list):
             return tuple(from_plain(v, depth + 1) for v in data["__tuple__"])
@@ -116,7 +116,7 @@ def from_plain(data, depth: int = 0):
             if dtype.kind not in _DTYPE_KINDS:
                 raise CodecError(f"array dtype {dtype} not allowed")
             shape = tuple(int(s) for s in data["shape"])
-            flat = [_decode_float(x) for x in data["__ndarray__"]]
+            flat = [_decode_float(x, dtype.kind == "b") for x in data["__ndarray__"]]
             if any(s < 0 for s in shape) or math.prod(shape) != len(flat):
                 raise CodecError(f"array of shape {shape} cannot hold {len(flat)} values")
             return np.array(flat, dtype=dtype).reshape(shape)

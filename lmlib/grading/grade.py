@@ -246,6 +246,10 @@ def grade_submission(path, *, exercises, registry_errors, timeout=None, limits=N
         sub.attempted = all_ids
         missing = all_ids
         plan = {}
+    for ex_id in registry_errors:
+        if ex_id in sub.attempted:
+            sub.exercises[ex_id] = ExerciseResult(ex_id, "?", errors=[
+                f"grader error: {registry_errors[ex_id]}"], max_override=0.0)
     for ex_id in missing:
         if ex_id in exercises:
             r = ExerciseResult(ex_id, exercises[ex_id].title,
@@ -254,8 +258,6 @@ def grade_submission(path, *, exercises, registry_errors, timeout=None, limits=N
             sub.exercises[ex_id] = r
     for ex_id, nb_path in sorted(plan.items()):
         if ex_id in registry_errors:
-            sub.exercises[ex_id] = ExerciseResult(ex_id, "?", errors=[
-                f"grader error: {registry_errors[ex_id]}"], max_override=0.0)
             continue
         try:
             sub.exercises[ex_id] = grade_notebook(exercises[ex_id], nb_path, timeout=timeout,

@@ -105,7 +105,11 @@ def student_notebook(nb, exercise_id: str, name: str = ""):
                 cell.metadata["tags"] = tags
         elif cell.cell_type == "markdown":
             cell.source = strip_markdown(cell.source, where)
-    nb.metadata.pop("widgets", None)
+    # Only what the student needs: executing the solution adds interpreter versions
+    # and the like, which must not make exercises/ look out of date.
+    nb.metadata = nbformat.from_dict({
+        "kernelspec": {"name": "python3", "display_name": "Python 3", "language": "python"},
+        "language_info": {"name": "python"}})
     return nb
 
 

@@ -1,0 +1,228 @@
+"""The sandbox's ``student`` proxy, its limits, hidden tests, the CLI and the registry."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import grading_submissions as gs
+from lmlib.grading.sandbox import Limits, SandboxStudent, Session
+from lmlib.grading.spec import Exercise, SandboxError, StudentError
+
+ROOT = gs.ROOT
+PY = sys.executable
+
+CELLS = [("<demo cell 1>", textwrap.dedent("""
+    import numpy as np
+    import sympy as sp
+
+    def derive():
+        x, m_x = sp.symbols("x m_x", real=True)
+        theta = sp.Symbol("theta")
+        return sp.Matrix([[m_x - x, sp.cos(theta)]])
+
+    def derive_unknown():
+        return sp.Symbol("q") + 1
+
+    class Map:
+        def __init__(self, n):
+            self.means = np.arange(2.0 * n).reshape(n, 2)
+            self.counts = list(range(n))
+
+    def make_map(n):
+        return Map(n)
+
+    def echo(*args, **kwargs):
+        return args, kwargs
+
+    def where_am_i():
+        import os
+        print("cwd", os.getcwd())
+        return os.getuid()
+
+    def slow(seconds):
+        import time
+        time.sleep(seconds)
+        return 1
+    """))]
+DEMO = Exercise(id="ex90", notebook="ex90_demo.ipynb", title="demo",
+                functions=("derive", "make_map"), forbidden=("lmlib.wrap_angle",))
+
+
+@pytest.fixture(scope="module")
+def student():
+    session = Session(DEMO, CELLS, limits=Limits(), uid=61000 if os.geteuid() == 0 else None,
+                      gid=61000 if os.geteuid() == 0 else None)
+    session.start()
+    assert session.setup_error is None, session.setup_error
+    session.begin_test(20)
+    yield SandboxStudent(session)
+    session.close()
+
+
+def test_symbolic_results_are_substituted_by_symbol_name(student):
+    got = student.evaluate_symbolic("derive", {"x": 1.5, "m_x": 4.0, "theta": 0.0})
+    np.testing.assert_allclose(got, [[2.5, 1.0]])
+    with pytest.raises(StudentError, match="not among the expected names"):
+        student.evaluate_symbolic("derive_unknown", {"x": 1.0})
+
+
+def test_attributes_of_returned_objects_come_back_as_plain_data(student):
+    got = student.call("make_map", 3, attrs=("means", "counts"))
+    assert set(got) == {"means", "counts"}
+    np.testing.assert_array_equal(got["means"], np.arange(6.0).reshape(3, 2))
+    assert got["counts"] == [0, 1, 2]
+    with pytest.raises(StudentError) as err:
+        student.call("make_map", 1, attrs=("covs",))
+    assert err.value.kind == "AttributeError"
+    with pytest.raises(StudentError, match="not plain data"):
+        student.make_map(2)                     # the object itself cannot cross
+
+
+def test_arguments_cross_as_copies(student):
+    args, kwargs = student.echo(np.eye(2), (1, "a"), None, flag=True, x=np.nan)
+    np.testing.assert_array_equal(args[0], np.eye(2))
+    assert args[1] == (1, "a") and args[2] is None and kwargs["flag"] is True
+    assert np.isnan(kwargs["x"])
+
+
+def test_missing_function_is_a_clear_student_error(student):
+    with pytest.raises(StudentError) as err:
+        student.nonexistent(1)
+    assert err.value.kind == "MissingFunction"
+    assert "`nonexistent` is not defined" in err.value.message
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="privileges are dropped only when root")
+def test_worker_runs_unprivileged_in_a_scratch_folder(student):
+    assert student.where_am_i() == 61000
+
+
+def test_forbidden_lmlib_function_is_gone_in_the_worker():
+    cells = [("<c>", "import lmlib\ndef f():\n    return lmlib.wrap_angle(7.0)\n"
+                     "def g():\n    return float(lmlib.ekf_update is not None)\n")]
+    session = Session(DEMO, cells, limits=Limits())
+    try:
+        session.start()
+        session.begin_test(20)
+        s = SandboxStudent(session)
+        with pytest.raises(StudentError, match="lmlib.wrap_angle is not available in exercise "
+                                               "ex90"):
+            s.f()
+        assert s.g() == 1.0                     # the rest of lmlib is there
+    finally:
+        session.close()
+
+
+def test_timeout_kills_the_worker_and_the_next_test_gets_a_new_one():
+    session = Session(DEMO, CELLS, limits=Limits())
+    try:
+        session.start()
+        session.begin_test(1.0)
+        s = SandboxStudent(session)
+        with pytest.raises(SandboxError, match="timed out"):
+            s.slow(30)
+        assert s.crashed
+        session.begin_test(20)
+        assert s.slow(0) == 1 and not s.crashed
+    finally:
+        session.close()
+
+
+def _hidden_dir(tmp_path) -> Path:
+    folder = tmp_path / "hidden"
+    folder.mkdir()
+    (folder / "extra_ex01.py").write_text(textwrap.dedent('''
+        import numpy as np
+        from lmlib.grading.exercises import EXERCISES
+        from lmlib.grading.spec import expect_close
+
+        @EXERCISES["ex01"].test(points=3)
+        def secret_range_case(student):
+            """A landmark due east, 5 m away."""
+            got = student.range_bearing(np.array([0.0, 0.0, 0.0]), np.array([5.0, 0.0]))
+            expect_close(got, [5.0, 0.0], what="SECRET-DETAIL", atol=1e-9)
+        '''))
+    (folder / "broken.py").write_text("raise RuntimeError('broken hidden file')\n")
+    return folder
+
+
+def test_grade_cli_with_hidden_tests_and_jobs(tmp_path):
+    subs = tmp_path / "subs"
+    good = subs / "good"
+    good.mkdir(parents=True)
+    shutil.copy(gs.SOLUTION, good / gs.NOTEBOOK)
+    wrong = gs.build(subs, "zero", {"replace": {"range_bearing": gs.ZERO}})
+    out = tmp_path / "out"
+    proc = subprocess.run([PY, "-m", "lmlib.grading", "grade", str(good), str(wrong),
+                           "--out", str(out), "--jobs", "2", "--timeout", "5",
+                           "--hidden", str(_hidden_dir(tmp_path))],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    rows = {r["submission"]: r for r in csv.DictReader((out / "grades.csv").open())}
+    from lmlib.grading.exercises import EXERCISES
+
+    full = EXERCISES["ex01"].max_score + 3
+    assert float(rows["good"]["ex01"]) == full
+    assert float(rows["zero"]["ex01"]) < full - 3
+    assert "broken hidden file" in rows["good"]["errors"]
+    for name in ("good", "zero"):
+        data = json.loads((out / name / "results.json").read_text())
+        hidden = [t for t in data["tests"] if t["name"] == "ex01 secret_range_case"]
+        assert hidden and hidden[0]["visibility"] == "hidden" and hidden[0]["max_score"] == 3
+        assert "SECRET-DETAIL" not in (out / name / "results.json").read_text()
+        assert "SECRET-DETAIL" not in (out / name / "feedback.txt").read_text()
+    assert json.loads((out / "zero" / "results.json").read_text())["tests"][-1]["status"] == \
+        "failed"
+
+
+def test_check_cli_exit_status(tmp_path):
+    ok = subprocess.run([PY, "-m", "lmlib.grading", "check",
+                         str(ROOT / "solutions" / "ex01_measurement_model.ipynb")],
+                        cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert ok.returncode == 0, ok.stdout + ok.stderr
+    assert ok.stdout.rstrip().endswith("Score: 16 / 16") or "Score:" in ok.stdout
+    bad = subprocess.run([PY, "-m", "lmlib.grading", "check",
+                          str(ROOT / "exercises" / "ex01_measurement_model.ipynb")],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 1
+    assert "FAIL" in bad.stdout and "not implemented yet" in bad.stdout
+    other = tmp_path / "notes.ipynb"
+    other.write_text("{}")
+    assert subprocess.run([PY, "-m", "lmlib.grading", "check", str(other)], cwd=tmp_path,
+                          capture_output=True, timeout=300).returncode == 2
+
+
+def test_a_broken_exercise_module_costs_only_its_own_column(tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(ROOT / "lmlib", copy / "lmlib", ignore=shutil.ignore_patterns("__pycache__"))
+    pkg = copy / "lmlib" / "grading" / "exercises"
+    (pkg / "ex97_syntax.py").write_text("def broken(:\n")
+    (pkg / "ex98_raises.py").write_text("raise ImportError('half-written module')\n")
+    (pkg / "ex99_empty.py").write_text("X = 1\n")
+    sub = tmp_path / "sub"
+    sub.mkdir()
+    shutil.copy(gs.SOLUTION, sub / gs.NOTEBOOK)
+    code = ("import sys; from lmlib.grading.grade import grade_batch; "
+            "grade_batch([sys.argv[1]], sys.argv[2])")
+    proc = subprocess.run([PY, "-c", code, str(sub), str(tmp_path / "out")], cwd=copy,
+                          env=dict(os.environ, PYTHONPATH=str(copy)), capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    row = next(csv.DictReader((tmp_path / "out" / "grades.csv").open()))
+    from lmlib.grading.exercises import EXERCISES
+
+    assert float(row["ex01"]) == EXERCISES["ex01"].max_score
+    for ex_id, text in (("ex97", "SyntaxError"), ("ex98", "half-written module"),
+                        ("ex99", "does not define EXERCISE")):
+        assert row[ex_id] == "0"
+        assert f"{ex_id}: grader error" in row["errors"] and text in row["errors"]

@@ -38,6 +38,8 @@ parse:
   myst_enable_extensions: [amsmath, dollarmath, colon_fence, deflist, substitution, linkify]
 
 sphinx:
+  # Merge `config` below into the options Jupyter Book derives (html_theme_options above).
+  recursive_update: true
   # _ext/offline_html.py: drops sphinx-thebe's unused scripts (a CDN URL and a console error).
   local_extensions:
     offline_html: _ext/
@@ -57,3 +59,7 @@ sphinx:
     # browser profile unless a default colour mode is set; light keeps figures legible.
     html_context:
       default_mode: light
+    html_theme_options:
+      # pydata-sphinx-theme 0.17 puts a second search field in a header bar above the book
+      # theme's own unless this is set explicitly: that bar costs 64 px of every screen.
+      navbar_persistent: []

@@ -147,7 +147,10 @@ INSPECT = r"""async (isHttp) => {
       try { doc = obj.contentDocument && obj.contentDocument.documentElement.tagName; }
       catch (e) { doc = 'inaccessible'; }
     }
-    return {inline: !!inline, object: obj ? obj.data : null, doc,
+    // An <object> shows its children (Sphinx puts the dot source there) only when the
+    // SVG cannot be displayed, so visible fallback text means a broken flowchart.
+    const fallback = obj ? [...obj.children].some(c => c.getClientRects().length > 0) : false;
+    return {inline: !!inline, object: obj ? obj.data : null, doc, fallback,
             width: box.width, height: box.height};
   });
   const images = await Promise.all([...document.images].map(async img => {
@@ -179,7 +182,7 @@ def check_page(page, is_http: bool) -> list[str]:
     for g in info["graphviz"]:
         if not (g["inline"] or (g["object"] or "").endswith(".svg")):
             problems.append(f"a flowchart that is not an SVG: {g}")
-        elif g["width"] < 20 or g["height"] < 20:
+        elif g["width"] < 20 or g["height"] < 20 or g["fallback"]:
             problems.append(f"a flowchart that does not render: {g}")
         elif is_http and g["object"] and g["doc"] != "svg":
             problems.append(f"a flowchart object without an SVG document: {g}")
@@ -302,6 +305,8 @@ def test_the_checks_catch_broken_pages(context, tmp_path):
     (tmp_path / "bad.html").write_text(
         "<html><body><article><p>Here is <span class='math'>\\(x^2\\)</span>.</p>"
         "<img src='missing.png'><div class='graphviz'><img src='flow.png'></div>"
+        "<div class='graphviz'><object data='gone.svg' type='image/svg+xml'>"
+        "<p class='warning'>digraph { a -> b }</p></object></div>"
         "<div class='admonition dropdown'><p class='admonition-title'>Solution</p>"
         "<p>visible answer</p></div>"
         "<script src='https://cdn.example.org/mathjax.js'></script></article></body></html>")
@@ -311,6 +316,7 @@ def test_the_checks_catch_broken_pages(context, tmp_path):
     assert any("typeset by MathJax" in p for p in problems)
     assert any("missing.png" in p for p in problems)
     assert any("not an SVG" in p for p in problems)
+    assert any("does not render" in p and "gone.svg" in p for p in problems)
     _, drop_problems = check_dropdowns(page)
     assert any("starts open" in p for p in drop_problems)
     assert any("cdn.example.org" in p for p in log.problems)

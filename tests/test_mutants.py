@@ -9,7 +9,11 @@ by the real grader (sandbox and all), and must score below full marks.
 
 The same mutants also run in-process against the tests (fast, no sandbox), which
 reports *which* tests catch each one; that check needs every mutant to fail at
-least one test, and the solution itself to pass all of them.
+least one test, and the solution itself to pass all of them.  The other way
+round, ``tests/mutants/correct/`` holds correct implementations written in
+another style than the solutions (loops instead of vectorised code, information
+form instead of gains, another random sampler, an own result class): they must
+score full marks, so that the tests do not reward one way of writing the answer.
 """
 
 from __future__ import annotations
@@ -26,6 +30,8 @@ from lmlib.grading.exercises import EXERCISES
 
 ROOT = Path(__file__).resolve().parents[1]
 MUTANTS = sorted(p for p in (ROOT / "tests" / "mutants").glob("ex[0-9][0-9]_*.py"))
+# Correct implementations written differently from the solutions: they must score full marks.
+CORRECT = sorted(p for p in (ROOT / "tests" / "mutants" / "correct").glob("ex[0-9][0-9]_*.py"))
 OWN = ("ex02", "ex03", "ex04", "ex05", "ex06", "ex07", "ex08")   # exercises of this file
 
 
@@ -51,10 +57,11 @@ def mutant_notebook(exercise_id: str, mutant_source: str, out: Path) -> Path:
     return out
 
 
-def test_every_exercise_has_two_mutants():
+def test_every_exercise_has_two_mutants_and_a_correct_variant():
     for exercise_id in OWN:
         found = [p for p in MUTANTS if p.name.startswith(exercise_id + "_")]
         assert len(found) >= 2, f"{exercise_id} has {len(found)} mutants, expected at least 2"
+        assert any(p.name.startswith(exercise_id + "_") for p in CORRECT), exercise_id
 
 
 @pytest.mark.parametrize("exercise_id", OWN)
@@ -62,6 +69,14 @@ def test_solution_passes_in_process(exercise_id):
     exercise = _exercise(exercise_id)
     student = LocalStudent.from_source(graded_source(_solution(exercise_id)))
     score, results = run_exercise(exercise, student)
+    failed = {k: v for k, v in results.items() if v}
+    assert score == exercise.max_score, failed
+
+
+@pytest.mark.parametrize("variant", CORRECT, ids=lambda p: p.stem)
+def test_correct_variant_passes_in_process(variant):
+    exercise = _exercise(variant.name[:4])
+    score, results = run_exercise(exercise, LocalStudent.from_source(variant.read_text()))
     failed = {k: v for k, v in results.items() if v}
     assert score == exercise.max_score, failed
 
@@ -89,6 +104,9 @@ def graded(tmp_path_factory):
     for mutant in MUTANTS:
         name = f"{mutant.name[:4]}_mutant_{mutant.stem[5:]}"
         paths[name] = mutant_notebook(mutant.name[:4], mutant.read_text(), root / f"{name}.ipynb")
+    for variant in CORRECT:
+        name = f"{variant.name[:4]}_correct_{variant.stem[5:]}"
+        paths[name] = mutant_notebook(variant.name[:4], variant.read_text(), root / f"{name}.ipynb")
     for exercise_id in OWN:
         solution = root / f"{exercise_id}_solution.ipynb"
         shutil.copy(_solution(exercise_id), solution)
@@ -111,6 +129,14 @@ def test_solution_scores_full_marks_in_the_grader(graded, exercise_id):
     failed = {t.name: t.message for t in result.tests if not t.passed}
     assert result.score == _exercise(exercise_id).max_score, failed
     assert len(result.tests) == len(_exercise(exercise_id).tests)
+
+
+@pytest.mark.parametrize("variant", CORRECT, ids=lambda p: p.stem)
+def test_correct_variant_scores_full_marks_in_the_grader(graded, variant):
+    exercise_id = variant.name[:4]
+    result = _result(graded, f"{exercise_id}_correct_{variant.stem[5:]}")
+    failed = {t.name: t.message for t in result.tests if not t.passed}
+    assert result.score == _exercise(exercise_id).max_score, failed
 
 
 @pytest.mark.parametrize("exercise_id", OWN)

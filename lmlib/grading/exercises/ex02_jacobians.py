@@ -115,7 +115,13 @@ def inverse_jacobians_reject_bad_range(student):
 def _symbolic_values(rng):
     pose = random_pose(rng)
     m = point_at(pose, rng.uniform(0.5, 10.0), rng.uniform(-np.pi, np.pi))
-    return pose, m, {"x": pose[0], "y": pose[1], "theta": pose[2], "m_x": m[0], "m_y": m[1]}
+    return pose, m, _named(pose, m)
+
+
+def _named(pose, m):
+    """Values for the symbols by name, as plain floats (they are printed in messages)."""
+    return {"x": float(pose[0]), "y": float(pose[1]), "theta": float(pose[2]),
+            "m_x": float(m[0]), "m_y": float(m[1])}
 
 
 def _evaluate(student, values):
@@ -146,7 +152,7 @@ def symbolic_jacobian_behind_the_robot(student):
     pose = np.array([2.0, -1.0, 0.25])
     for b in (np.pi - 0.2, -np.pi + 0.2):
         m = point_at(pose, 3.0, b)
-        values = {"x": pose[0], "y": pose[1], "theta": pose[2], "m_x": m[0], "m_y": m[1]}
+        values = _named(pose, m)
         got = _evaluate(student, values)
         expect_close(got, _fd_H(pose, m), what="derive_landmark_jacobian()", atol=1e-6,
                      rtol=1e-5, inputs=values)

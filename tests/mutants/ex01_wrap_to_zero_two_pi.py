@@ -1,0 +1,7 @@
+"""Mutant of ex01: angles wrapped into [0, 2 pi) instead of [-pi, pi)."""
+import numpy as np
+
+
+def wrap_angle(a):
+    wrapped = np.mod(np.asarray(a, dtype=float), 2.0 * np.pi)
+    return wrapped[()] if wrapped.ndim == 0 else wrapped

@@ -128,6 +128,8 @@ def _evaluate(student, values):
     try:
         return student.evaluate_symbolic("derive_landmark_jacobian", values)
     except StudentError as err:
+        if err.kind == "NotImplementedError":
+            raise                       # the runner says "not implemented yet"
         raise Failure(f"derive_landmark_jacobian() could not be evaluated at {values}: "
                       f"{err.kind}: {err.message}\n  hint: return a sympy Matrix whose only "
                       "symbols are named x, y, theta, m_x, m_y") from None

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats
 
-from ..spec import Exercise, StudentError, expect_close, expect_raises, expect_true, seeded
+from ..spec import Exercise, expect_close, expect_raises, expect_true, seeded
 from ._checks import as_scalar, random_spd
 
 EXERCISE = Exercise(
@@ -165,18 +165,11 @@ def acceptance_rate_rejects_bad_arguments(student):
                       inputs=dict(confidence=args[1], n_samples=args[2]))
 
 
-def _safe_rate(student, S, p, n, seed):
-    try:
-        return _rate(student, S, p, n, seed)[0]
-    except StudentError:
-        return np.nan
-
-
 @EXERCISE.test(points=1, hidden=True)
 def acceptance_rate_tracks_the_confidence(student):
     """Lowering the confidence lowers the rate: a gate that ignores its confidence fails here."""
     S = np.diag([2.0, 0.5])
-    rates = [_safe_rate(student, S, p, 5000, seed=21) for p in (0.3, 0.6, 0.9)]
-    expect_true(np.all(np.isfinite(rates)) and rates[0] < rates[1] < rates[2],
+    rates = [_rate(student, S, p, 5000, seed=21)[0] for p in (0.3, 0.6, 0.9)]
+    expect_true(rates[0] < rates[1] < rates[2],
                 f"gate_acceptance_rate at confidences 0.3, 0.6, 0.9 gave {rates}",
                 hint="the threshold is chi2_gate(confidence, dof), recomputed for each call")

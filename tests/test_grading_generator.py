@@ -15,8 +15,8 @@ from lmlib.grading.make_exercises import (
     SolutionMarkupError,
     stale,
     strip_markdown,
-    student_notebook,
     stub_code,
+    student_notebook,
 )
 
 ROOT = Path(__file__).resolve().parents[1]

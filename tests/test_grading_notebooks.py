@@ -134,3 +134,15 @@ def test_check_cell_spots_lmlib_own_function():
     bad = [t for t in result.tests if t.name.startswith("range_bearing")]
     assert bad and all(not t.passed for t in bad)
     assert "lmlib's own range_bearing" in bad[0].message
+
+
+def test_check_cell_interrupts_an_infinite_loop(monkeypatch):
+    from lmlib.grading import local
+
+    monkeypatch.setattr(local, "LOCAL_TIMEOUT_FACTOR", 0.02)     # 10 s tests -> 0.2 s
+    ns = {}
+    exec("def wrap_angle(a):\n    while True:\n        pass\n", ns)  # noqa: S102
+    result = run_local("ex01", ns)
+    wrap = [t for t in result.tests if t.name.startswith("wrap_angle")]
+    assert wrap and all(t.message.startswith("timed out") for t in wrap)
+    assert result.score == 0

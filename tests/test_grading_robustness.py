@@ -17,9 +17,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+import grading_submissions as gs
 import pytest
 
-import grading_submissions as gs
 from lmlib.grading.exercises import EXERCISES
 from lmlib.grading.grade import grade_batch
 from lmlib.grading.sandbox import Limits

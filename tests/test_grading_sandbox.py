@@ -11,10 +11,10 @@ import sys
 import textwrap
 from pathlib import Path
 
+import grading_submissions as gs
 import numpy as np
 import pytest
 
-import grading_submissions as gs
 from lmlib.grading.sandbox import Limits, SandboxStudent, Session
 from lmlib.grading.spec import Exercise, SandboxError, StudentError
 

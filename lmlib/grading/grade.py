@@ -10,9 +10,9 @@ writes the same bytes.
 Integrity, besides the sandbox itself (:mod:`lmlib.grading.sandbox`): when the grader
 runs as root each grading slot's workers run under a private unprivileged uid (so
 they cannot write the repository, the tests or the output folder, and everything
-they leave running is killed); in every case the lmlib package and the hidden-test
-folder are hashed before and after each submission, and a submission during which
-they changed is reported, given 0, and the files are restored.
+they leave running is killed); when it does not, the lmlib package and the
+hidden-test folder are hashed before and after each submission, and a submission
+during which they changed is reported, given 0, and the files are restored.
 """
 
 from __future__ import annotations
@@ -383,7 +383,9 @@ def grade_batch(paths, out_dir, *, jobs=1, timeout=None, hidden=None, limits=Non
     """Grade every submission in ``paths`` and write ``out_dir``; returns the results."""
     exercises, registry_errors, hidden_problems = registry(hidden)
     drop = (os.geteuid() == 0) if drop_privileges is None else bool(drop_privileges)
-    guard_paths = [LMLIB_DIR] + ([Path(hidden)] if hidden else [])
+    # With privileges dropped the workers cannot write these files, and a change seen
+    # during grading is someone else's edit, which must not be "restored".
+    guard_paths = [] if drop else [LMLIB_DIR] + ([Path(hidden)] if hidden else [])
     paths = [Path(p) for p in paths]
     if jobs <= 1 or len(paths) <= 1:
         _SLOT["uid"] = BASE_UID if drop else None

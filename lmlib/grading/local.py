@@ -29,6 +29,12 @@ def _is_student_file(filename: str) -> bool:
     return not (path.startswith(_GRADING_DIR) or path.startswith(_PYTHON_DIRS))
 
 
+LOCAL_TIMEOUT_FACTOR = 5.0
+# A graded function whose __module__ is one of these is lmlib's, not the student's.
+LMLIB_MODULES = ("lmlib.angles", "lmlib.sensor", "lmlib.ekf", "lmlib.gating", "lmlib.jacobians",
+                 "lmlib.initialization", "lmlib.association", "lmlib.fusion", "lmlib.mapper")
+
+
 class CheckTimeout(BaseException):
     """Raised by the alarm when a test runs past its time in the check cell."""
 
@@ -45,9 +51,8 @@ class InProcessStudent:
         self._exercise = exercise
 
     def _check_obj(self, fn):
-        if any(fn is f for f in self._forbidden) or getattr(fn, "__module__", "").startswith(
-                ("lmlib.angles", "lmlib.sensor", "lmlib.ekf", "lmlib.gating", "lmlib.jacobians",
-                 "lmlib.initialization", "lmlib.association", "lmlib.fusion", "lmlib.mapper")):
+        module = getattr(fn, "__module__", None) or ""
+        if any(fn is f for f in self._forbidden) or module.startswith(LMLIB_MODULES):
             name = getattr(fn, "__name__", "this function")
             return (f"this is lmlib's own {name}, imported into the notebook: exercise "
                     f"{self._exercise.id} grades your version, so write it yourself")
@@ -87,8 +92,10 @@ def _alarm_hooks():
         raise CheckTimeout()
 
     def begin(seconds):
+        # Generous (the notebook's output must not depend on the machine's load): this
+        # only stops an infinite loop from hanging the kernel.
         previous["handler"] = signal.signal(signal.SIGALRM, on_alarm)
-        signal.setitimer(signal.ITIMER_REAL, seconds)
+        signal.setitimer(signal.ITIMER_REAL, LOCAL_TIMEOUT_FACTOR * seconds)
 
     def end():
         signal.setitimer(signal.ITIMER_REAL, 0)

@@ -9,7 +9,9 @@ raises :class:`SandboxError`, and the next test gets a fresh worker.
 
 from __future__ import annotations
 
+import atexit
 import json
+import multiprocessing.util
 import os
 import select
 import shutil
@@ -115,6 +117,10 @@ def zygote() -> Zygote:
     global _ZYGOTE
     if _ZYGOTE is None:
         _ZYGOTE = Zygote()
+        # Stop (and reap) the fork server when this process ends, in a multiprocessing
+        # child too (where atexit handlers do not run).
+        atexit.register(_ZYGOTE.close)
+        multiprocessing.util.Finalize(_ZYGOTE, _ZYGOTE.close, exitpriority=10)
     return _ZYGOTE
 
 

@@ -9,4 +9,4 @@ def range_bearing(pose, landmark):
     r = np.hypot(dx, dy)
     if np.any(r == 0.0):
         raise ValueError("landmark at the sensor")
-    return np.stack([r, wrap_angle(np.arctan2(dx, dy) - theta)], axis=-1)
+    return np.stack([r, wrap_angle(np.arctan2(dx, dy) - theta)], axis=-1)  # noqa: F821 (the notebook's own)

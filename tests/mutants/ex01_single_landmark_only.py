@@ -9,4 +9,4 @@ def range_bearing(pose, landmark):
     r = np.hypot(dx, dy)
     if np.any(r == 0.0):
         raise ValueError("landmark at the sensor")
-    return np.array([r, wrap_angle(np.arctan2(dy, dx) - theta)])
+    return np.array([r, wrap_angle(np.arctan2(dy, dx) - theta)])  # noqa: F821 (the notebook's own)

@@ -14,11 +14,16 @@ baseline; chapter 9 shows where it makes duplicate landmarks.
 Three ways to find the nearest landmark, one result
 ---------------------------------------------------
 ``method="loop"``
-    Visits the landmarks one by one, as the lesson's lab does: the teaching
-    version and the test oracle.  :math:`O(N)` Python steps per measurement.
+    Visits the landmarks one by one, as the lesson's lab does, computing d^2
+    and the update with :func:`lmlib.ekf._update` and a linear solve: the
+    teaching version and the test oracle, an independent route to the same map
+    (equal associations, means equal to round-off).  :math:`O(N)` Python steps
+    per measurement.
 ``method="scan"``
     One vectorised :func:`lmlib.association.innovations` over the whole map:
-    still :math:`O(N)` work per measurement, but in numpy.
+    still :math:`O(N)` work per measurement, but in numpy.  The EKF update of
+    the chosen landmark is :func:`_ekf_step`, the same Joseph-form equations on
+    Python floats (a numpy call on a 2x2 array costs about a microsecond).
 ``method="indexed"`` (the default)
     Asks a :class:`lmlib.spatial_index.GridIndex` of the landmark means for the
     landmarks within :func:`lmlib.spatial_index.gate_radius` of
@@ -28,8 +33,9 @@ Three ways to find the nearest landmark, one result
     derivation is in :mod:`lmlib.spatial_index`).  So every landmark that could
     be chosen is a candidate, the candidates come in increasing index order, and
     ``argmin`` keeps the lowest index among equal :math:`d^2` exactly as the full
-    scan does: the map and the associations are identical to ``"scan"``,
-    bit for bit, at a cost that depends on the local density, not on :math:`N`.
+    scan does; the update is the same :func:`_ekf_step`.  So the map and the
+    associations are identical to ``"scan"``, bit for bit, at a cost per
+    measurement that depends on the local density of landmarks, not on :math:`N`.
     The index is moved whenever an update moves a mean, and the radius uses the
     largest covariance eigenvalue the map has ever held, so it stays valid as
     the map changes.

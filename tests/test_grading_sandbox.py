@@ -15,6 +15,7 @@ import grading_submissions as gs
 import numpy as np
 import pytest
 
+from lmlib.grading.grade import private_uid
 from lmlib.grading.sandbox import Limits, SandboxStudent, Session
 from lmlib.grading.spec import Exercise, SandboxError, StudentError
 
@@ -60,8 +61,8 @@ DEMO = Exercise(id="ex90", notebook="ex90_demo.ipynb", title="demo",
 
 @pytest.fixture(scope="module")
 def student():
-    session = Session(DEMO, CELLS, limits=Limits(), uid=61000 if os.geteuid() == 0 else None,
-                      gid=61000 if os.geteuid() == 0 else None)
+    uid = private_uid() if os.geteuid() == 0 else None
+    session = Session(DEMO, CELLS, limits=Limits(), uid=uid, gid=uid)
     session.start()
     assert session.setup_error is None, session.setup_error
     session.begin_test(20)
@@ -104,7 +105,7 @@ def test_missing_function_is_a_clear_student_error(student):
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="privileges are dropped only when root")
 def test_worker_runs_unprivileged_in_a_scratch_folder(student):
-    assert student.where_am_i() == 61000
+    assert student.where_am_i() == private_uid()
 
 
 def test_forbidden_lmlib_function_is_gone_in_the_worker():

@@ -42,7 +42,17 @@ from .runner import (
 from .sandbox import Limits, SandboxStudent, Session
 
 LMLIB_DIR = Path(__file__).resolve().parents[1]
-BASE_UID = 61000
+BASE_UID = 200000
+
+
+def private_uid() -> int:
+    """The unprivileged uid (and gid) of this grading process's workers.
+
+    Derived from the process id, so two graders running at the same time (two pytest
+    sessions, a batch and a check) never share a uid: each kills every process of its
+    own uid after each exercise, and must not touch the other's workers.
+    """
+    return BASE_UID + os.getpid()
 
 
 def registry(hidden=None):
@@ -73,7 +83,7 @@ def grade_notebook(exercise, path, *, timeout=None, limits=None, uid="auto", gid
                    tests=None) -> ExerciseResult:
     """Run ``exercise``'s tests (default: all, hidden too) on the graded cells of ``path``.
 
-    ``uid="auto"``: drop to the unprivileged :data:`BASE_UID` when running as root;
+    ``uid="auto"``: drop to the unprivileged :func:`private_uid` when running as root;
     None: never drop.
     """
     limits = limits or Limits()
@@ -82,7 +92,7 @@ def grade_notebook(exercise, path, *, timeout=None, limits=None, uid="auto", gid
         # 5 s) is plenty, and an infinite loop at import is caught as quickly.
         limits = dataclasses.replace(limits, setup_timeout=max(float(timeout), 5.0))
     if uid == "auto":
-        uid = BASE_UID if os.geteuid() == 0 else None
+        uid = private_uid() if os.geteuid() == 0 else None
     if uid is not None and gid is None:
         gid = uid
     result = ExerciseResult(exercise.id, exercise.title)
@@ -203,11 +213,11 @@ class Guard:
                 pass
 
 
-_SLOT = {"uid": None}
+_SLOT = {"drop": False}
 
 
 def _drop_uid():
-    return (_SLOT["uid"], _SLOT["uid"]) if _SLOT["uid"] is not None else (None, None)
+    return (private_uid(), private_uid()) if _SLOT["drop"] else (None, None)
 
 
 def grade_submission(path, *, exercises, registry_errors, timeout=None, limits=None,
@@ -361,14 +371,11 @@ def grades_csv(subs, exercises: dict, registry_errors: dict) -> str:
 _POOL_STATE = {}
 
 
-def _init_pool(counter, hidden, drop):
+def _init_pool(hidden, drop):
     from . import sandbox
 
     sandbox._ZYGOTE = None          # never share the parent's fork server
-    with counter.get_lock():
-        slot = counter.value
-        counter.value += 1
-    _SLOT["uid"] = BASE_UID + slot if drop else None
+    _SLOT["drop"] = drop
     _POOL_STATE["registry"] = registry(hidden)
 
 
@@ -388,15 +395,14 @@ def grade_batch(paths, out_dir, *, jobs=1, timeout=None, hidden=None, limits=Non
     guard_paths = [] if drop else [LMLIB_DIR] + ([Path(hidden)] if hidden else [])
     paths = [Path(p) for p in paths]
     if jobs <= 1 or len(paths) <= 1:
-        _SLOT["uid"] = BASE_UID if drop else None
+        _SLOT["drop"] = drop
         subs = [grade_submission(p, exercises=exercises, registry_errors=registry_errors,
                                  timeout=timeout, limits=limits, guard_paths=guard_paths)
                 for p in paths]
     else:
         ctx = multiprocessing.get_context("fork")
-        counter = ctx.Value("i", 1)
         with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_pool,
-                                 initargs=(counter, hidden, drop)) as pool:
+                                 initargs=(hidden, drop)) as pool:
             futures = [pool.submit(_grade_in_pool, p, timeout, limits, guard_paths)
                        for p in paths]
             subs = []

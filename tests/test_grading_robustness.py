@@ -262,3 +262,15 @@ def test_tampering_without_root_is_detected_and_undone(tmp_path):
     assert float(rows["evil"]["ex01"]) == 0
     assert float(rows["good"]["ex01"]) == FULL
     assert spec_file.read_bytes() == original        # restored
+
+
+def test_symlinked_and_missing_submissions_get_a_row(tmp_path):
+    sub = tmp_path / "linked"
+    sub.mkdir()
+    (sub / gs.NOTEBOOK).symlink_to(gs.SOLUTION)
+    out = tmp_path / "out"
+    grade_batch([sub, tmp_path / "nowhere"], out, limits=LIMITS)
+    rows = {r["submission"]: r for r in csv.DictReader((out / "grades.csv").open())}
+    assert float(rows["linked"]["ex01"]) == 0
+    assert "is a symbolic link" in rows["linked"]["errors"]
+    assert "does not exist" in rows["nowhere"]["errors"]

@@ -156,7 +156,7 @@ class SubmissionResult:
 def _notebooks_by_exercise(folder: Path) -> dict:
     found: dict = {}
     for path in sorted(folder.rglob("*.ipynb")):
-        if ".ipynb_checkpoints" in path.parts or not path.is_file():
+        if ".ipynb_checkpoints" in path.parts or not (path.is_file() or path.is_symlink()):
             continue
         ex_id = exercise_id_of(path)
         if ex_id:
@@ -243,7 +243,7 @@ def grade_submission(path, *, exercises, registry_errors, timeout=None, limits=N
                                   f"graded {plan[ex_id].name}")
         sub.attempted = all_ids
         missing = [e for e in all_ids if e not in plan]
-    elif path.is_file():
+    elif path.is_file() or path.is_symlink():
         ex_id = exercise_id_of(path)
         if ex_id is None or ex_id not in all_ids:
             sub.errors.append(f"cannot tell which exercise {path.name} is: its name must start "

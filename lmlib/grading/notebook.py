@@ -52,6 +52,11 @@ def read_notebook(path) -> dict:
     """The notebook's JSON, or :class:`NotebookError` explaining what is wrong with the file."""
     path = Path(path)
     name = path.name
+    if path.is_symlink():
+        # A link could point the grader (perhaps root) at a file that is not the student's.
+        raise NotebookError(f"{name} is a symbolic link, not a notebook file")
+    if path.exists() and not path.is_file():
+        raise NotebookError(f"{name} is not a regular file")
     try:
         size = path.stat().st_size
         if size > MAX_NOTEBOOK_BYTES:

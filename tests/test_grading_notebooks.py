@@ -146,3 +146,18 @@ def test_check_cell_interrupts_an_infinite_loop(monkeypatch):
     wrap = [t for t in result.tests if t.name.startswith("wrap_angle")]
     assert wrap and all(t.message.startswith("timed out") for t in wrap)
     assert result.score == 0
+
+
+def test_student_notebook_runs_top_to_bottom_to_its_check_cell(tmp_path):
+    """The unsolved ex01 notebook executes without stopping: the demo cell may raise
+    (it is tagged raises-exception), the check cell prints a score of 0 and never raises."""
+    import nbformat
+    from nbclient import NotebookClient
+
+    nb = nbformat.read(ROOT / "exercises" / "ex01_measurement_model.ipynb", as_version=4)
+    NotebookClient(nb, timeout=300, kernel_name="python3",
+                   resources={"metadata": {"path": str(tmp_path)}}).execute()
+    last = nb.cells[-1]
+    text = "".join(o.get("text", "") for o in last.outputs)
+    assert text.rstrip().endswith(f"Score: 0 / {EXERCISES['ex01'].max_score:g}"), text
+    assert all(o.output_type != "error" for o in last.outputs)

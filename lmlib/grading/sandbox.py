@@ -153,6 +153,7 @@ class Session:
         self.exercise, self.cells, self.limits = exercise, cells, limits
         self.uid, self.gid = uid, gid
         self.pid = None
+        self._reaped = False
         self.seq = 0
         self.deadline = None
         self.timeout = None
@@ -188,6 +189,7 @@ class Session:
             for fd in (req_r, resp_w, out_fd):
                 os.close(fd)
         self.crashed = False
+        self._reaped = False
         self.setup_error = None
         self.deadline = time.monotonic() + self.limits.setup_timeout
         self.timeout = self.limits.setup_timeout
@@ -207,11 +209,13 @@ class Session:
     def close_worker(self) -> None:
         if self.pid is None:
             return
-        try:
-            os.killpg(self.pid, signal.SIGKILL)
-        except OSError:
-            pass
-        zygote().status(self.pid, wait=2.0)
+        if not self._reaped:
+            # Once reaped, the pid may belong to someone else: never signal it then.
+            try:
+                os.killpg(self.pid, signal.SIGKILL)
+            except OSError:
+                pass
+            zygote().status(self.pid, wait=2.0)
         if self.uid is not None:
             _kill_uid(self.uid)
         for fd in (self.req_w, self.resp_r):
@@ -312,6 +316,7 @@ class Session:
     def _died(self):
         pid = self.pid
         status = zygote().status(pid, wait=1.0)
+        self._reaped = "running" not in status
         if "exit" in status:
             reason = (f"the worker process exited with status {status['exit']} while running "
                       "your code (sys.exit in a thread, os._exit, or similar)")

@@ -204,7 +204,9 @@ class Session:
         if reply["status"] == "ok":
             self.defined = reply["defined"]
         else:
-            self.setup_error = reply["error"]
+            err = reply.get("error") or {}
+            self.setup_error = {k: self._clean(err.get(k, "")) for k in
+                                ("kind", "message", "traceback")}
 
     def close_worker(self) -> None:
         if self.pid is None:
@@ -258,8 +260,12 @@ class Session:
             except codec.CodecError as exc:
                 self._fail(f"the worker's reply was corrupted: {exc}")
         err = reply.get("error") or {}
-        raise StudentError(str(err.get("kind", "Error")), str(err.get("message", "")),
-                           str(err.get("traceback", "")))
+        raise StudentError(str(err.get("kind", "Error")), self._clean(err.get("message", "")),
+                           self._clean(err.get("traceback", "")))
+
+    def _clean(self, text) -> str:
+        """``text`` without this run's temporary paths, so feedback is the same every run."""
+        return str(text).replace(str(self._tmp), "<scratch>")
 
     def _send(self, message) -> None:
         payload = codec.dumps(message)
@@ -342,10 +348,7 @@ class Session:
                 self._out_read = fh.tell()
         except OSError:
             return ""
-        text = data.decode("utf-8", errors="replace")
-        if self.scratch is not None:
-            text = text.replace(str(self._tmp), "<scratch>")
-        return text
+        return self._clean(data.decode("utf-8", errors="replace"))
 
 
 class SandboxStudent:

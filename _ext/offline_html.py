@@ -10,9 +10,16 @@ reference to a CDN left in the HTML.
 Sphinx's search page fetches each hit's page to show a summary; a page opened from
 ``file://`` may not fetch other files (Chromium: "Access to fetch ... blocked"), so the
 search page turns summaries off when it is opened from a file: the hits still show.
+
+It also adds ``static/book-layout.css`` (phone-width headings, scrolling wide equations),
+from its own folder rather than the root ``_static/``, whose every file is injected.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
+
+STATIC = Path(__file__).with_name("static")
 
 
 def _is_thebe(asset) -> bool:
@@ -41,7 +48,13 @@ def _search_without_fetch_from_files(app, pagename, templatename, context, doctr
         app.add_js_file(None, body=NO_SUMMARY_FROM_FILES, priority=210)
 
 
+def _add_static_path(app, config):
+    config.html_static_path = [*config.html_static_path, str(STATIC)]
+
+
 def setup(app):
+    app.connect("config-inited", _add_static_path)
+    app.add_css_file("book-layout.css")
     app.connect("html-page-context", _search_without_fetch_from_files, priority=400)
     app.connect("html-page-context", _drop_thebe, priority=900)
     return {"parallel_read_safe": True, "parallel_write_safe": True, "version": "1.0"}

@@ -37,8 +37,6 @@ CHROMIUM_ARGS = [
 ]
 LAPTOP = {"width": 1280, "height": 860}
 PHONE = {"width": 390, "height": 844}
-SCREENSHOT_PAGES = ["book/intro.html", "book/notation.html", "book/01_landmark_maps.html",
-                    "book/05_ekf_update.html", "book/09_the_mapper.html", "probe.html"]
 SCREENSHOTS = ARTIFACTS / "screenshots"
 
 sync_api = pytest.importorskip(
@@ -323,27 +321,50 @@ def test_the_checks_catch_broken_pages(context, tmp_path):
     page.close()
 
 
+def screenshot_pages(book: Build) -> list[str]:
+    """A few telling pages: the front pages, and chapters with a flowchart, the most
+    figures, the most math and a solution dropdown (whatever chapters exist now)."""
+    chosen = [rel for rel in ("book/intro.html", "book/notation.html")
+              if (book.html / rel).is_file()]
+    pages = {p.relative_to(book.html).as_posix(): p.read_text(encoding="utf-8")
+             for p in book.pages() if p.parent.name == "book"}
+
+    def most(marker: str) -> str | None:
+        counts = {rel: text.count(marker) for rel, text in pages.items() if marker in text}
+        return max(counts, key=counts.get) if counts else None
+
+    for marker in ('<div class="graphviz">', '<img alt="_images', 'src="../_images/',
+                   'class="math', "solution dropdown"):
+        rel = most(marker)
+        if rel and rel not in chosen:
+            chosen.append(rel)
+    return chosen
+
+
 def test_screenshots_at_laptop_and_phone_width(browser, book, probe):
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
     for old in SCREENSHOTS.glob("*.png"):
         old.unlink()
+    targets = [(book, rel) for rel in screenshot_pages(book)] + [(probe, "probe.html")]
     taken = []
     for name, size, mobile in (("laptop", LAPTOP, False), ("phone", PHONE, True)):
         ctx = browser.new_context(viewport=size, is_mobile=mobile, has_touch=mobile,
                                   device_scale_factor=1)
         ctx.route("**/*", _block_other_hosts)
-        for rel in SCREENSHOT_PAGES:
-            build = probe if rel == "probe.html" else book
-            if not (build.html / rel).is_file():
-                continue
+        for build, rel in targets:
             page, log = open_page(ctx, _serve(build.html) + rel)
-            stem = rel.replace("/", "_").removesuffix(".html")
+            stem = rel.replace("book/", "").removesuffix(".html")
             page.screenshot(path=str(SCREENSHOTS / f"{stem}-{name}.png"))
-            # A second view further down, where figures and equations usually are.
-            target = page.locator("article div.graphviz, article img, article div.math").first
-            if target.count():
-                target.scroll_into_view_if_needed()
-                page.screenshot(path=str(SCREENSHOTS / f"{stem}-{name}-content.png"))
+            # A second view further down, at the first flowchart, figure or equation.
+            for selector in ("article div.graphviz", "article .cell_output img",
+                             "article figure img", "article div.math"):
+                target = page.locator(selector).first
+                if target.count():
+                    target.scroll_into_view_if_needed()
+                    page.evaluate("window.scrollBy(0, -80)")
+                    page.wait_for_timeout(300)  # let the scrolled-to part paint
+                    page.screenshot(path=str(SCREENSHOTS / f"{stem}-{name}-content.png"))
+                    break
             overflow = page.evaluate(
                 "document.documentElement.scrollWidth - window.innerWidth")
             assert overflow <= 1, f"{rel} scrolls sideways by {overflow} px at {name} width"

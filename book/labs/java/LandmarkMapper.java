@@ -156,12 +156,14 @@ public final class LandmarkMapper {
                     case "gate" -> gate = num(f, 1, 2);
                     case "sigma0" -> sigma0 = num(f, 1, 2);
                     case "pose" -> {
+                        need(f, 5);
                         if (Integer.parseInt(f[1]) != poses.size())
                             throw new IllegalArgumentException("poses out of order");
                         poses.add(new Pose(num(f, 2, 5), num(f, 3, 5), num(f, 4, 5)));
                         scans.add(new ArrayList<>());
                     }
                     case "z" -> {
+                        need(f, 5);
                         int k = Integer.parseInt(f[1]);
                         if (k < 0 || k >= scans.size()) throw new IllegalArgumentException("z before its pose");
                         scans.get(k).add(new Vec2(num(f, 2, 5), num(f, 3, 5)));
@@ -177,10 +179,14 @@ public final class LandmarkMapper {
         return new Scenario(poses, scans, R, gate, sigma0);
     }
 
-    /** Field {@code i} of a record that must have {@code size} fields, as a finite double. */
-    private static double num(String[] f, int i, int size) {
+    private static void need(String[] f, int size) {
         if (f.length != size)
             throw new IllegalArgumentException("'" + f[0] + "' needs " + size + " fields, got " + f.length);
+    }
+
+    /** Field {@code i} of a record that must have {@code size} fields, as a finite double. */
+    private static double num(String[] f, int i, int size) {
+        need(f, size);
         double x = Double.parseDouble(f[i]);
         if (!Double.isFinite(x)) throw new IllegalArgumentException("not a finite number: " + f[i]);
         return x;

@@ -89,8 +89,8 @@ a = mod(a + pi, 2 * pi) - pi;
 a(a >= pi) = a(a >= pi) - 2 * pi;
 end
 
-function sc = read_scenario(path)
-text = fileread(path);
+function sc = read_scenario(file)
+text = fileread(file);
 lines = regexp(text, '\r?\n', 'split');
 poses = zeros(3, numel(lines));
 z = zeros(2, numel(lines));
@@ -105,7 +105,7 @@ for n = 1:numel(lines)
     end
     if ~format_seen
         if ~strcmp(line, 'format,lmlib-scenario,1')
-            error('landmark_mapper:format', '%s line %d: expected format,lmlib-scenario,1', path, n);
+            error('landmark_mapper:format', '%s line %d: expected format,lmlib-scenario,1', file, n);
         end
         format_seen = true;
         continue
@@ -113,7 +113,7 @@ for n = 1:numel(lines)
     f = strsplit(line, ',');
     v = str2double(f(2:end));
     if any(~isfinite(v))
-        error('landmark_mapper:number', '%s line %d: not a finite number in "%s"', path, n, line);
+        error('landmark_mapper:number', '%s line %d: not a finite number in "%s"', file, n, line);
     end
     switch f{1}
         case 'R'
@@ -128,24 +128,24 @@ for n = 1:numel(lines)
         case 'pose'
             need(4);
             if v(1) ~= K
-                error('landmark_mapper:order', '%s line %d: poses out of order', path, n);
+                error('landmark_mapper:order', '%s line %d: poses out of order', file, n);
             end
             K = K + 1;
             poses(:, K) = v(2:4)';
         case 'z'
             need(4);
             if v(1) < 0 || v(1) >= K
-                error('landmark_mapper:order', '%s line %d: z before its pose', path, n);
+                error('landmark_mapper:order', '%s line %d: z before its pose', file, n);
             end
             M = M + 1;
             scan(M) = v(1) + 1;
             z(:, M) = v(2:3)';
         otherwise
-            error('landmark_mapper:record', '%s line %d: unknown record "%s"', path, n, f{1});
+            error('landmark_mapper:record', '%s line %d: unknown record "%s"', file, n, f{1});
     end
 end
 if ~format_seen || isempty(sc.R) || isempty(sc.gate) || isempty(sc.sigma0)
-    error('landmark_mapper:incomplete', '%s lacks one of the format, R, gate or sigma0 records', path);
+    error('landmark_mapper:incomplete', '%s lacks one of the format, R, gate or sigma0 records', file);
 end
 % Measurements are processed scan by scan; sort is stable, so the order within a scan is kept.
 [scan, order] = sort(scan(1:M));
@@ -155,15 +155,15 @@ sc.poses = poses(:, 1:K);
 
     function need(count)
         if numel(v) ~= count
-            error('landmark_mapper:fields', '%s line %d: "%s" needs %d values', path, n, f{1}, count);
+            error('landmark_mapper:fields', '%s line %d: "%s" needs %d values', file, n, f{1}, count);
         end
     end
 end
 
-function write_map(path, map, n_scans)
-fid = fopen(path, 'w');
+function write_map(file, map, n_scans)
+fid = fopen(file, 'w');
 if fid < 0
-    error('landmark_mapper:write', 'cannot write %s', path);
+    error('landmark_mapper:write', 'cannot write %s', file);
 end
 cleaner = onCleanup(@() fclose(fid));
 fprintf(fid, 'format,lmlib-map,1\nscans,%d\n', n_scans);

@@ -155,7 +155,7 @@ sc.poses = poses(:, 1:K);
 
     function need(count)
         if numel(v) ~= count
-            error('landmark_mapper:fields', '%s line %d: "%s" needs %d values', file, n, f{1}, count);
+            error('landmark_mapper:fields', '%s line %d: "%s" needs %d fields', file, n, f{1}, count + 1);
         end
     end
 end

@@ -64,6 +64,41 @@ def read_frame(fd: int) -> bytes:
     return read_exact(fd, size)
 
 
+def send_message(sock: socket.socket, message: dict, fds=()) -> None:
+    """One length-prefixed JSON message on the control socket, with file descriptors."""
+    data = json.dumps(message).encode()
+    payload = len(data).to_bytes(4, "big") + data
+    sent = socket.send_fds(sock, [payload], list(fds)) if fds else 0
+    if sent < len(payload):
+        sock.sendall(payload[sent:])
+
+
+def recv_message(sock: socket.socket, max_fds: int = 0):
+    """``(message, fds)`` from the control socket; ``(None, [])`` when it is closed.
+
+    A stream socket (not SOCK_SEQPACKET, which macOS lacks), so messages carry their
+    length; requests and replies alternate, so a read never holds two messages.
+    """
+    if max_fds:
+        data, fds, _flags, _addr = socket.recv_fds(sock, 1 << 16, max_fds)
+    else:
+        data, fds = sock.recv(1 << 16), []
+    while data and len(data) < 4:
+        more = sock.recv(1 << 16)
+        if not more:
+            return None, fds
+        data += more
+    if not data:
+        return None, fds
+    size = int.from_bytes(data[:4], "big")
+    while len(data) < 4 + size:
+        more = sock.recv(1 << 16)
+        if not more:
+            return None, fds
+        data += more
+    return json.loads(data[4:4 + size]), fds
+
+
 def _vm_size() -> int:
     try:
         with open("/proc/self/status") as fh:
@@ -186,15 +221,14 @@ def zygote(control_fd: int) -> None:
     from lmlib.grading import _calls, codec  # noqa: F401
 
     sock = socket.socket(fileno=control_fd)
-    sock.sendall(b'{"ready": true}')
+    send_message(sock, {"ready": True})
     while True:
         try:
-            msg, fds, _flags, _addr = socket.recv_fds(sock, 1 << 20, 3)
-        except OSError:
+            req, fds = recv_message(sock, 3)
+        except (OSError, ValueError):
             break
-        if not msg:
+        if req is None:
             break
-        req = json.loads(msg)
         if req["op"] == "spawn":
             pid = os.fork()
             if pid == 0:
@@ -204,9 +238,9 @@ def zygote(control_fd: int) -> None:
                     os._exit(0)
             for fd in fds:
                 os.close(fd)
-            sock.sendall(json.dumps({"pid": pid}).encode())
+            send_message(sock, {"pid": pid})
         elif req["op"] == "status":
-            sock.sendall(json.dumps(_status(req["pid"], req.get("wait", 0.0))).encode())
+            send_message(sock, _status(req["pid"], req.get("wait", 0.0)))
 
 
 if __name__ == "__main__":

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import codec
-from ._worker import HEADER
+from ._worker import HEADER, recv_message, send_message
 from .spec import SandboxError, StudentError
 
 WORKER = Path(__file__).with_name("_worker.py")
@@ -59,7 +59,7 @@ class Zygote:
         self.sock = None
 
     def _start(self) -> None:
-        parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
         self.proc = subprocess.Popen(
             [sys.executable, "-I", str(WORKER), str(child.fileno())], pass_fds=[child.fileno()],
             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, env=_worker_env(),
@@ -67,7 +67,8 @@ class Zygote:
         child.close()
         self.sock = parent
         self.sock.settimeout(120)
-        if json.loads(self.sock.recv(4096) or b"{}").get("ready") is not True:
+        ready, _ = recv_message(self.sock)
+        if not ready or ready.get("ready") is not True:
             raise RuntimeError("the sandbox worker failed to start")
         self.sock.settimeout(30)
 
@@ -76,10 +77,10 @@ class Zygote:
             if self.proc is None or self.proc.poll() is not None:
                 self._start()
             try:
-                socket.send_fds(self.sock, [json.dumps(message).encode()], list(fds))
-                reply = self.sock.recv(4096)
-                if reply:
-                    return json.loads(reply)
+                send_message(self.sock, message, fds)
+                reply, _ = recv_message(self.sock)
+                if reply is not None:
+                    return reply
             except (OSError, ValueError):
                 pass
             # The zygote died (a student could kill it when the grader is not root): restart.

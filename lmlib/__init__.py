@@ -14,11 +14,17 @@ module                       what it holds
 :mod:`lmlib.association`     nearest neighbour with a gate
 :mod:`lmlib.fusion`          fusing two estimates; are they one landmark?
 :mod:`lmlib.mapper`          the lesson's mapper, ``map_landmarks``
+:mod:`lmlib.spatial_index`   the grid index that makes association exact and fast
+:mod:`lmlib.robust`          the mapper's options for dense worlds
+:mod:`lmlib.metrics`         a map against ground truth; the oracle mapper
 :mod:`lmlib.worlds`          the lesson's world and random worlds
 :mod:`lmlib.plotting`        covariance ellipses and map plots
+:mod:`lmlib.scenario`        the shared scenario/map files of the other-language labs
+:mod:`lmlib.streaming`       a single-landmark streaming EKF
 ===========================  =================================================
 """
 
+from . import scenario, streaming
 from .angles import wrap_angle
 from .association import associate, innovations
 from .ekf import ekf_update

@@ -13,6 +13,7 @@ import re
 from contextlib import redirect_stdout
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from lmlib.grading.exercises import EXERCISES, REGISTRY_ERRORS
@@ -161,3 +162,17 @@ def test_student_notebook_runs_top_to_bottom_to_its_check_cell(tmp_path):
     text = "".join(o.get("text", "") for o in last.outputs)
     assert text.rstrip().endswith(f"Score: 0 / {EXERCISES['ex01'].max_score:g}"), text
     assert all(o.output_type != "error" for o in last.outputs)
+
+
+def test_check_cell_blocks_lmlib_versions_called_inside_the_student_function():
+    import lmlib
+
+    ns = namespace_of(ROOT / "solutions" / "ex01_measurement_model.ipynb")
+    exec("import lmlib.sensor\n"  # noqa: S102
+         "def range_bearing(pose, landmark):\n"
+         "    return lmlib.sensor.range_bearing(pose, landmark)\n", ns)
+    result = run_local("ex01", ns)
+    bad = [t for t in result.tests if t.name.startswith("range_bearing")]
+    assert bad and all(not t.passed for t in bad)
+    assert "lmlib.sensor.range_bearing is not available in exercise ex01" in bad[0].message
+    assert lmlib.sensor.range_bearing(np.zeros(3), np.ones(2)).shape == (2,)   # restored

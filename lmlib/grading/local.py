@@ -7,6 +7,7 @@ sandbox, so a function that passes here returns the same numbers to the grader.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -39,6 +40,37 @@ class CheckTimeout(BaseException):
     """Raised by the alarm when a test runs past its time in the check cell."""
 
 
+@contextlib.contextmanager
+def blocked(forbidden, exercise_id: str):
+    """While the student's function runs, lmlib's forbidden functions raise ImportError.
+
+    The same rule as the sandbox's, for the common case of a call through a module
+    (``lmlib.sensor.range_bearing(...)``); the grader's own lmlib calls, made outside
+    this block, are unaffected.  Everything is put back afterwards.
+    """
+    saved = []
+    for modname, module in list(sys.modules.items()):
+        if module is None or not _calls._is_lmlib_module(modname):
+            continue
+        for key, value in list(vars(module).items()):
+            if not key.startswith("__") and any(value is f for f in forbidden):
+                saved.append((module, key, value))
+
+    def stub_for(modname, key):
+        def stub(*args, **kwargs):
+            raise ImportError(f"{modname}.{key} is not available in exercise {exercise_id}: "
+                              f"this exercise grades your own {key}, so write it yourself")
+        return stub
+
+    try:
+        for module, key, _ in saved:
+            setattr(module, key, stub_for(module.__name__, key))
+        yield
+    finally:
+        for module, key, value in saved:
+            setattr(module, key, value)
+
+
 class InProcessStudent:
     """The ``student`` of the check cell: the notebook's own functions."""
 
@@ -65,8 +97,9 @@ class InProcessStudent:
 
     def _perform(self, name, args, kwargs, attrs=None, subs=None):
         args, kwargs = codec.roundtrip(tuple(args)), codec.roundtrip(dict(kwargs))
-        status, value = _calls.perform(self._ns, name, args, kwargs, attrs, subs,
-                                       check_obj=self._check_obj)
+        with blocked(self._forbidden, self._exercise.id):
+            status, value = _calls.perform(self._ns, name, args, kwargs, attrs, subs,
+                                           check_obj=self._check_obj)
         if status == "ok":
             return codec.loads(json.dumps(value, allow_nan=False).encode())
         raise StudentError(value["kind"], value["message"], value.get("traceback", ""))

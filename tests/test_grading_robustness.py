@@ -274,3 +274,17 @@ def test_symlinked_and_missing_submissions_get_a_row(tmp_path):
     assert float(rows["linked"]["ex01"]) == 0
     assert "is a symbolic link" in rows["linked"]["errors"]
     assert "does not exist" in rows["nowhere"]["errors"]
+
+
+def test_an_exercise_time_budget_bounds_a_looping_notebook(tmp_path):
+    from lmlib.grading.grade import grade_notebook
+
+    path = gs.build(tmp_path, "loop") / gs.NOTEBOOK
+    limits = Limits(memory=256 * 1024 * 1024, budget=3.0)
+    result = grade_notebook(EX01, path, timeout=2, limits=limits)
+    messages = [t.message for t in result.tests]
+    assert any(m.startswith("timed out") for m in messages)
+    assert any("time budget (3 s) was used up" in m for m in messages)
+    assert result.score == NOT_RANGE - sum(       # wrap tests run first and still pass;
+        t.points for t in result.tests            # inverse tests after the budget do not
+        if t.name.startswith("inverse") and "time budget" in t.message)

@@ -25,6 +25,7 @@ import json
 import multiprocessing
 import os
 import re
+import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,6 +41,7 @@ from .runner import (
     test_feedback,
 )
 from .sandbox import Limits, SandboxStudent, Session
+from .spec import SandboxError
 
 LMLIB_DIR = Path(__file__).resolve().parents[1]
 BASE_UID = 200000
@@ -119,16 +121,25 @@ def grade_notebook(exercise, path, *, timeout=None, limits=None, uid="auto", gid
                                      skip_reason="not run: the graded cells failed (see above)")
             return result
         result.errors += signature_problems(exercise, session.defined)
+        started = time.monotonic()
+
+        def begin(seconds):
+            # A notebook whose every test loops forever must not hold up the batch for
+            # (tests x timeout) seconds: past the budget, the remaining tests fail at once.
+            if time.monotonic() - started > limits.budget:
+                raise SandboxError(f"not run: this exercise's time budget "
+                                   f"({limits.budget:g} s) was used up by earlier tests")
+            session.begin_test(seconds)
+
         result.tests = run_tests(exercise, SandboxStudent(session), tests=chosen,
-                                 timeout=timeout, begin=session.begin_test,
-                                 take_output=session.take_output)
+                                 timeout=timeout, begin=begin, take_output=session.take_output)
     finally:
         session.close()
     crashes: dict = {}
     for t in result.tests:
         if t.grader_error:
             result.errors.append(f"grader error in test {t.name}: {t.message.splitlines()[0]}")
-        elif t.message.startswith(("timed out", "the worker")):
+        elif t.message.startswith(("timed out", "the worker", "not run: this exercise's")):
             crashes.setdefault(t.message.splitlines()[0], []).append(t.name)
     for message, names in crashes.items():
         result.errors.append(f"{message} (in {', '.join(names)})")

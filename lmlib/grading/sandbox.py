@@ -43,6 +43,7 @@ class Limits:
     cpu: int = 120                       # CPU seconds over the worker's life
     output: int = 1024 * 1024            # bytes: largest file the worker may write (stdout too)
     setup_timeout: float = 20.0          # wall seconds to run the graded cells
+    budget: float = 120.0                # wall seconds for all of one exercise's tests
 
 
 def _worker_env() -> dict:

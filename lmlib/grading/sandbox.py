@@ -195,10 +195,14 @@ class Session:
         self.setup_error = None
         self.deadline = time.monotonic() + self.limits.setup_timeout
         self.timeout = self.limits.setup_timeout
-        self._send({"cells": [list(c) for c in self.cells],
-                    "forbidden": list(self.exercise.forbidden), "exercise": self.exercise.id,
-                    "functions": list(self.exercise.functions)})
         try:
+            try:
+                self._send({"cells": [list(c) for c in self.cells],
+                            "forbidden": list(self.exercise.forbidden),
+                            "exercise": self.exercise.id,
+                            "functions": list(self.exercise.functions)})
+            except OSError:
+                self._died()
             reply = self._receive(0)
         except SandboxError as exc:
             self.setup_error = {"kind": "WorkerCrash", "message": exc.reason, "traceback": ""}
@@ -251,10 +255,8 @@ class Session:
                    "subs": None if subs is None else {str(k): float(v) for k, v in subs.items()}}
         try:
             self._send(message)
-        except (OSError, codec.CodecError) as exc:
-            if isinstance(exc, codec.CodecError):
-                raise
-            self._fail("the worker process is gone (its pipe is closed)")
+        except OSError:
+            self._died()
         reply = self._receive(self.seq)
         if reply["status"] == "ok":
             try:

@@ -58,6 +58,7 @@ class Zygote:
     def __init__(self):
         self.proc = None
         self.sock = None
+        self.owner = os.getpid()
 
     def _start(self) -> None:
         parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -100,6 +101,8 @@ class Zygote:
             return {"gone": True}
 
     def close(self) -> None:
+        if os.getpid() != self.owner:
+            return          # a forked copy (a pool process): the fork server is not ours
         if self.sock is not None:
             self.sock.close()
             self.sock = None

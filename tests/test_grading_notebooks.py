@@ -176,3 +176,19 @@ def test_check_cell_blocks_lmlib_versions_called_inside_the_student_function():
     assert bad and all(not t.passed for t in bad)
     assert "lmlib.sensor.range_bearing is not available in exercise ex01" in bad[0].message
     assert lmlib.sensor.range_bearing(np.zeros(3), np.ones(2)).shape == (2,)   # restored
+
+
+def test_lost_tags_fall_back_to_every_code_cell_and_magics_are_neutralised(tmp_path):
+    nb = json.loads((ROOT / "solutions" / "ex01_measurement_model.ipynb").read_text())
+    for cell in nb["cells"]:
+        cell.get("metadata", {}).pop("tags", None)
+    nb["cells"][1]["source"] = "%matplotlib inline\n!pip list\nimport numpy as np\n"
+    path = tmp_path / "ex01_measurement_model.ipynb"
+    path.write_text(json.dumps(nb))
+    cells, notes = graded_cells(path)
+    assert "no cell is tagged `graded`" in notes[0]
+    assert not any("lmlib.grading import check" in src for _, src in cells)
+    assert cells[0][1].startswith("pass  # (grader) %matplotlib inline")
+    result = grade_notebook(EXERCISES["ex01"], path)
+    assert result.score == EXERCISES["ex01"].max_score
+    assert any("no cell is tagged" in n for n in result.notes)

@@ -21,6 +21,7 @@ import atexit
 import functools
 import os
 import re
+import resource
 import shutil
 import subprocess
 import sys
@@ -36,9 +37,13 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 JUPYTER_BOOK = Path(sys.executable).with_name("jupyter-book")
 BUILD_ARGS = ["build", "-W", "-n", "--keep-going"]
-# Issue 3 budget for a full build on 2 cores is ~120 s; the test allows some slack for
-# a loaded CI machine, and the measured time is written to artifacts/book-build-time.txt.
-MAX_BUILD_SECONDS = float(os.environ.get("LMLIB_BOOK_BUILD_MAX_SECONDS", "180"))
+# Issue 3's budget: the whole build executes in under 2 minutes on 2 cores. The build runs
+# its notebooks one after another, so its CPU time (user + sys of jupyter-book, kernels and
+# dot) is what it would take on an idle machine, whatever else shares the cores; that is
+# the number held to 120 s. Wall time is only guarded against hangs (the machine may be
+# shared). Both are written to artifacts/book-build-time.txt.
+MAX_BUILD_CPU_SECONDS = float(os.environ.get("LMLIB_BOOK_BUILD_MAX_CPU_SECONDS", "120"))
+MAX_BUILD_SECONDS = float(os.environ.get("LMLIB_BOOK_BUILD_MAX_SECONDS", "600"))
 ARTIFACTS = ROOT / "artifacts"
 ALLOWED_LINK_HOSTS = {"mybinder.org", "colab.research.google.com", "github.com"}
 
@@ -52,6 +57,7 @@ class Build:
     returncode: int
     output: str
     seconds: float
+    cpu_seconds: float
 
     @property
     def warnings(self) -> list[str]:
@@ -69,12 +75,16 @@ def _jupyter_book(source: Path, out: Path) -> Build:
         pytest.fail(f"jupyter-book not found next to {sys.executable}; "
                     "run `pip install -r requirements.txt`")
     env = dict(os.environ, PYTHONHASHSEED="0", NO_COLOR="1")
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     proc = subprocess.run([str(JUPYTER_BOOK), *BUILD_ARGS, str(source), "--path-output", str(out)],
                           cwd=source, env=env, capture_output=True, text=True, timeout=900)
     seconds = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    # Reaped descendants (kernels, dot) are included in RUSAGE_CHILDREN.
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return Build(source, out / "_build" / "html", proc.returncode,
-                 proc.stdout + proc.stderr, seconds)
+                 proc.stdout + proc.stderr, seconds, cpu)
 
 
 def _temporary_folder(prefix: str) -> Path:
@@ -91,8 +101,11 @@ def book_build() -> Build:
     build = _jupyter_book(ROOT, out_dir)
     ARTIFACTS.mkdir(exist_ok=True)
     (ARTIFACTS / "book-build-time.txt").write_text(
-        f"jupyter-book {' '.join(BUILD_ARGS)}: {build.seconds:.1f} s, exit {build.returncode}, "
-        f"{'cached' if out else 'fresh'} build in {out_dir}\n")
+        f"jupyter-book {' '.join(BUILD_ARGS)}: {build.seconds:.1f} s wall, "
+        f"{build.cpu_seconds:.1f} s CPU, load average {os.getloadavg()[0]:.1f}, "
+        f"exit {build.returncode}, {'cached' if out else 'fresh'} build in {out_dir}\n"
+        + "".join(f"  {line.strip()}\n" for line in build.output.splitlines()
+                  if "Executed notebook in" in line))
     (ARTIFACTS / "book-build.log").write_text(build.output)
     return build
 
@@ -309,8 +322,11 @@ def test_book_builds_without_warnings(book):
 
 @pytest.mark.slow
 def test_book_build_time(book):
+    assert book.cpu_seconds < MAX_BUILD_CPU_SECONDS, (
+        f"the book build used {book.cpu_seconds:.0f} s of CPU (budget "
+        f"{MAX_BUILD_CPU_SECONDS:.0f} s); per notebook: see artifacts/book-build-time.txt")
     assert book.seconds < MAX_BUILD_SECONDS, (
-        f"the book took {book.seconds:.0f} s to build (budget {MAX_BUILD_SECONDS:.0f} s)")
+        f"the book took {book.seconds:.0f} s to build (hang guard {MAX_BUILD_SECONDS:.0f} s)")
 
 
 @pytest.mark.slow

@@ -283,7 +283,8 @@ def _jcbb(d2, gate, confidence, max_nodes=20000):
     of the individual ones: the joint innovation covariance is block diagonal
     with known poses) passes chi-square(2k) at ``confidence``; ties go to the
     smaller joint d^2.  Every pairing must also pass the individual ``gate``.
-    The search stops after ``max_nodes`` nodes and returns the best found so far.
+    The search stops after ``max_nodes`` nodes and returns the best found so far
+    (a scan of the worlds used here needs far fewer).
     """
     m, c = d2.shape
     options = [np.flatnonzero(d2[j] <= gate)[np.argsort(d2[j][d2[j] <= gate], kind="stable")]
@@ -302,7 +303,9 @@ def _jcbb(d2, gate, confidence, max_nodes=20000):
         if nodes > max_nodes:
             return
         if j == m:
-            if pairs > best["pairs"] or (pairs == best["pairs"] and total < best["d2"]):
+            compatible = pairs == 0 or total <= limits[pairs]
+            if compatible and (pairs > best["pairs"]
+                               or (pairs == best["pairs"] and total < best["d2"])):
                 best.update(pairs=pairs, d2=total, h=list(h))
             return
         if pairs + can_pair[j] < best["pairs"]:
@@ -311,7 +314,10 @@ def _jcbb(d2, gate, confidence, max_nodes=20000):
             if i in used:
                 continue
             t = total + d2[j, i]
-            if t > limits[pairs + 1]:
+            # d^2 only grows as pairings are added, so a branch is dead once it exceeds
+            # the loosest limit it could still reach (most pairings); this keeps the
+            # search exact for the test on the final set of pairings.
+            if t > limits[pairs + 1 + can_pair[j + 1]]:
                 continue
             used.add(i)
             h[j] = int(i)

@@ -112,10 +112,11 @@ def brute_force_jcbb(d2, gate, confidence):
     return best
 
 
-def test_jcbb_finds_the_largest_jointly_compatible_pairing(rng):
+@pytest.mark.parametrize("scale", [1.0, 5.0])
+def test_jcbb_finds_the_largest_jointly_compatible_pairing(rng, scale):
     for _ in range(40):
         m, c = rng.integers(1, 5), rng.integers(1, 5)
-        d2 = rng.exponential(5.0, (m, c))
+        d2 = rng.exponential(scale * 5.0, (m, c))
         pick = _jcbb(d2, 9.21, 0.95)
         paired = pick[pick >= 0]
         assert len(set(paired.tolist())) == len(paired)

@@ -227,3 +227,42 @@ def test_a_broken_exercise_module_costs_only_its_own_column(tmp_path):
                         ("ex99", "does not define EXERCISE")):
         assert row[ex_id] == "0"
         assert f"{ex_id}: grader error" in row["errors"] and text in row["errors"]
+
+
+def test_cpu_time_limit_kills_a_busy_worker():
+    cells = [("<c>", "def spin():\n    while True:\n        pass\n")]
+    session = Session(DEMO, cells, limits=Limits(cpu=1))
+    try:
+        session.start()
+        session.begin_test(30)
+        with pytest.raises(SandboxError, match="SIGXCPU.*CPU time limit of 1 s"):
+            SandboxStudent(session).spin()
+    finally:
+        session.close()
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="the uid sweep needs root")
+def test_processes_left_behind_are_killed(tmp_path):
+    cells = [("<c>", textwrap.dedent("""
+        import subprocess
+        def escape():
+            # A grandchild in a session of its own: killing the worker's group misses it.
+            p = subprocess.Popen(["sleep", "300"], start_new_session=True)
+            return p.pid
+        """))]
+    uid = private_uid()
+    session = Session(DEMO, cells, limits=Limits(), uid=uid, gid=uid)
+    try:
+        session.start()
+        session.begin_test(20)
+        pid = SandboxStudent(session).escape()
+        assert Path(f"/proc/{pid}").exists()
+    finally:
+        session.close()
+    status = Path(f"/proc/{pid}/status")
+    try:
+        text = status.read_text()
+    except OSError:
+        text = ""                                   # gone
+    # Killed: gone, or a zombie waiting for init to reap it (or the pid reused).
+    assert f"Uid:\t{uid}" not in text or "State:\tZ" in text

@@ -130,7 +130,7 @@ def zygote() -> Zygote:
 
 
 def _kill_uid(uid: int) -> None:
-    """SIGKILL every process owned by ``uid`` (a grading slot's private uid)."""
+    """SIGKILL every live process owned by ``uid`` (a grading process's private uid)."""
     for _ in range(20):
         found = False
         for entry in os.listdir("/proc"):
@@ -138,14 +138,19 @@ def _kill_uid(uid: int) -> None:
                 continue
             try:
                 with open(f"/proc/{entry}/status") as fh:
-                    for line in fh:
-                        if line.startswith("Uid:"):
-                            if int(line.split()[1]) == uid:
-                                found = True
-                                os.kill(int(entry), signal.SIGKILL)
-                            break
-            except (OSError, ValueError):
+                    fields = dict(line.split(":", 1) for line in fh if ":" in line)
+            except OSError:
                 continue
+            try:
+                owner = int(fields.get("Uid", "-1").split()[0])
+            except (ValueError, IndexError):
+                continue
+            if owner == uid and not fields.get("State", "").strip().startswith("Z"):
+                found = True
+                try:
+                    os.kill(int(entry), signal.SIGKILL)
+                except OSError:
+                    pass
         if not found:
             return
         time.sleep(0.01)

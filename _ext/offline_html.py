@@ -11,6 +11,11 @@ Sphinx's search page fetches each hit's page to show a summary; a page opened fr
 ``file://`` may not fetch other files (Chromium: "Access to fetch ... blocked"), so the
 search page turns summaries off when it is opened from a file: the hits still show.
 
+sphinx-togglebutton makes a dropdown's whole title clickable but throws "button is not
+defined" when the click lands on anything inside the title other than its text or chevron
+(the "Exercise 1" link in a solution's title, or math): a capturing listener lets such a
+link navigate as a link, and turns any other click there into a click on the chevron.
+
 It also adds ``static/book-layout.css`` (phone-width headings, scrolling wide equations),
 from its own folder rather than the root ``_static/``, whose every file is injected.
 """
@@ -43,6 +48,16 @@ NO_SUMMARY_FROM_FILES = (
 )
 
 
+TOGGLE_TITLE_CLICKS = """
+document.addEventListener("click", (event) => {
+  const title = event.target.closest(".admonition.toggle > .admonition-title");
+  if (!title || event.target === title || event.target.closest(".toggle-button")) return;
+  event.stopPropagation();
+  if (!event.target.closest("a")) title.querySelector(".toggle-button")?.click();
+}, true);
+""".strip()
+
+
 def _search_without_fetch_from_files(app, pagename, templatename, context, doctree):
     if pagename == "search":
         app.add_js_file(None, body=NO_SUMMARY_FROM_FILES, priority=210)
@@ -55,6 +70,7 @@ def _add_static_path(app, config):
 def setup(app):
     app.connect("config-inited", _add_static_path)
     app.add_css_file("book-layout.css")
+    app.add_js_file(None, body=TOGGLE_TITLE_CLICKS)
     app.connect("html-page-context", _search_without_fetch_from_files, priority=400)
     app.connect("html-page-context", _drop_thebe, priority=900)
     return {"parallel_read_safe": True, "parallel_write_safe": True, "version": "1.0"}

@@ -20,20 +20,23 @@ Three ways to find the nearest landmark, one result
     (equal associations, means equal to round-off).  :math:`O(N)` Python steps
     per measurement.
 ``method="scan"``
-    One vectorised :func:`lmlib.association.innovations` over the whole map:
-    still :math:`O(N)` work per measurement, but in numpy.  The EKF update of
-    the chosen landmark is :func:`_ekf_step`, the same Joseph-form equations on
-    Python floats (a numpy call on a 2x2 array costs about a microsecond).
+    One vectorised pass of :func:`_d2_kernel` (the d^2 of
+    :func:`lmlib.association.innovations`, written out for d^2 alone) over the
+    whole map: still :math:`O(N)` work per measurement, but in numpy.  The EKF
+    update of the chosen landmark is :func:`_ekf_step`, the same Joseph-form
+    equations as :mod:`lmlib.ekf` on Python floats (a numpy call on a 2x2 array
+    costs about a microsecond, and the update is the one step no index skips).
 ``method="indexed"`` (the default)
     Asks a :class:`lmlib.spatial_index.GridIndex` of the landmark means for the
     landmarks within :func:`lmlib.spatial_index.gate_radius` of
     :math:`\mathbf{g}(\mathbf{x}, \mathbf{z})`, and evaluates the same
-    ``innovations`` kernel on those only.  The radius is a proof, not a
+    d^2 kernel on those only.  The radius is a proof, not a
     heuristic: a landmark outside it has :math:`d^2` above the gate (the
     derivation is in :mod:`lmlib.spatial_index`).  So every landmark that could
-    be chosen is a candidate, the candidates come in increasing index order, and
-    ``argmin`` keeps the lowest index among equal :math:`d^2` exactly as the full
-    scan does; the update is the same :func:`_ekf_step`.  So the map and the
+    be chosen is a candidate, the candidates come in increasing index order,
+    their d^2 come from the same :func:`_d2_kernel`, and ``argmin`` keeps the
+    lowest index among equal :math:`d^2` exactly as the full scan does; the
+    update is the same :func:`_ekf_step`.  So the map and the
     associations are identical to ``"scan"``, bit for bit, at a cost per
     measurement that depends on the local density of landmarks, not on :math:`N`.
     The index is moved whenever an update moves a mean, and the radius uses the
@@ -49,7 +52,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._validation import as_covariance, as_float_array, as_positive
-from .association import innovations
 from .ekf import _update
 from .sensor import inverse_range_bearing
 from .spatial_index import GridIndex, _gate_radius, max_eigenvalue
@@ -270,7 +272,7 @@ class _MapperRun:
 
         The candidates hold every landmark whose d^2 can be within the gate
         (:func:`lmlib.spatial_index.gate_radius`), in increasing index order, and
-        d^2 comes from the same ``innovations`` kernel as ``"scan"``: so the
+        d^2 comes from the same :func:`_d2_kernel` as ``"scan"``: so the
         chosen landmark, the gate decision and the update are those of ``"scan"``.
         """
         store, index, R, gate, Sigma0 = self.store, self.index, self.R, self.gate, self.Sigma0
@@ -286,7 +288,7 @@ class _MapperRun:
                 cand = index._query_cells(cx, cy, _gate_radius(r, lam, gate, R_rr, R_bb))
                 best = -1
                 if len(cand):
-                    _, _, d2 = innovations(pose, z, store.means[cand], store.covs[cand], R)
+                    d2 = _d2_kernel(pose, z, store.means[cand], store.covs[cand], R)
                     k = int(np.argmin(d2))  # candidates ascend: ties keep the lowest index
                     if d2[k] <= gate:
                         best = int(cand[k])
@@ -310,7 +312,7 @@ def _nearest(store: _GrowingMap, pose, z, R, method):
     if store.n == 0:
         return -1, np.inf
     if method == "scan":
-        _, _, d2 = innovations(pose, z, store.means[: store.n], store.covs[: store.n], R)
+        d2 = _d2_kernel(pose, z, store.means[: store.n], store.covs[: store.n], R)
         best = int(np.argmin(d2))
         return best, float(d2[best])
     best, best_d2 = -1, np.inf
@@ -377,3 +379,53 @@ def _ekf_step(mu, Sigma, pose, z, R):
                  + (b10 * a00 + b11 * a01 + c10 * k00 + c11 * k01))
     mu_new = np.array([mx + k00 * y0 + k01 * y1, my + k10 * y0 + k11 * y1])
     return mu_new, np.array([[n00, n01], [n01, n11]])
+
+
+def _d2_kernel(pose, z, means, covs, R):
+    r"""d^2 of one measurement against many landmarks: the d^2 of ``innovations``, alone.
+
+    With :math:`(d_x, d_y) = \boldsymbol{\mu}_i - (x, y)`, :math:`q = d_x^2 + d_y^2` and
+    :math:`\hat r = \sqrt{q}`, the rows of :math:`\mathbf{H}` are :math:`(d_x, d_y)/\hat r`
+    and :math:`(-d_y, d_x)/q`, so the entries of :math:`\mathbf{S}` are quadratic forms
+    of :math:`\boldsymbol{\Sigma}_i` in those two vectors (plus :math:`\mathbf{R}`), and
+    :math:`d^2 = (S_{\beta\beta} y_r^2 - 2 S_{r\beta} y_r y_\beta + S_{rr} y_\beta^2) / \det\mathbf{S}`.
+    About half the numpy calls of :func:`lmlib.association.innovations`, which
+    matters because the indexed mapper calls it once per measurement on a
+    handful of candidates; ``tests/test_mapper_indexed.py`` checks the two agree.
+
+    Parameters
+    ----------
+    pose : ndarray, shape (3,)
+    z : ndarray, shape (2,)
+    means : ndarray, shape (n, 2)
+    covs : ndarray, shape (n, 2, 2)
+        Symmetric covariances.
+    R : ndarray, shape (2, 2)
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        d^2; ``inf`` for a mean exactly at the sensor, as in ``innovations``.
+    """
+    dx = means[:, 0] - pose[0]
+    dy = means[:, 1] - pose[1]
+    q = dx * dx + dy * dy
+    at_sensor = q == 0.0
+    if at_sensor.any():
+        q = np.where(at_sensor, 1.0, q)
+    r = np.sqrt(q)
+    y_r = z[0] - r
+    # the bearing innovation wrapped into [-pi, pi), as lmlib.angles.wrap_angle does
+    y_b = np.mod(z[1] - np.arctan2(dy, dx) + pose[2] + math.pi, _TWO_PI) - math.pi
+    y_b[y_b >= math.pi] -= _TWO_PI
+    s00, s01, s11 = covs[:, 0, 0], covs[:, 0, 1], covs[:, 1, 1]
+    u0, u1 = dx * s00 + dy * s01, dx * s01 + dy * s11   # Sigma (dx, dy)
+    w0, w1 = dx * s01 - dy * s00, dx * s11 - dy * s01   # Sigma (-dy, dx)
+    S_rr = (dx * u0 + dy * u1) / q + R[0, 0]
+    S_rb = (dx * u1 - dy * u0) / q / r + 0.5 * (R[0, 1] + R[1, 0])
+    S_bb = (dx * w1 - dy * w0) / q / q + R[1, 1]
+    det = S_rr * S_bb - S_rb * S_rb
+    d2 = (S_bb * y_r * y_r - 2.0 * S_rb * y_r * y_b + S_rr * y_b * y_b) / det
+    if at_sensor.any():
+        d2[at_sensor] = np.inf
+    return d2

@@ -215,3 +215,25 @@ def test_options_delegate_to_the_robust_mapper():
 def test_options_with_conflicting_arguments_are_rejected(extra):
     with pytest.raises(ValueError, match="with options"):
         map_landmarks(**GOOD, options=MapperOptions(), **extra)
+
+
+def test_the_d2_kernel_agrees_with_innovations():
+    from _helpers import random_spd
+
+    from lmlib.association import innovations
+    from lmlib.mapper import _d2_kernel
+
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        pose = np.array([*rng.uniform(-5, 5, 2), rng.uniform(-np.pi, np.pi)])
+        means = pose[:2] + rng.uniform(-10, 10, (40, 2))
+        means[0] = pose[:2]  # a mean exactly at the sensor: d^2 = inf on both routes
+        covs = np.array([random_spd(rng, scale=10 ** rng.uniform(-3, 0.5), cond=50)
+                         for _ in range(40)])
+        R = random_spd(rng, scale=0.01, cond=20)
+        # bearings all round, including next to +-pi
+        z = np.array([rng.uniform(0.5, 9.0), rng.choice([rng.uniform(-np.pi, np.pi), np.pi - 1e-9])])
+        _, _, expected = innovations(pose, z, means, covs, R)
+        got = _d2_kernel(pose, z, means, covs, R)
+        assert np.isinf(got[0]) and np.isinf(expected[0])
+        np.testing.assert_allclose(got[1:], expected[1:], rtol=1e-9)

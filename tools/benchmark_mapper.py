@@ -26,7 +26,8 @@ the lesson's sensor, seed 0), mapped by ``lmlib.map_landmarks``.
   N.  (Tracing slows the mapper about tenfold, so the full run is not traced.)
 
 The table goes to standard output and everything, with the machine's load
-average, to the JSON file.  The machine is shared: times vary from run to run.
+average, to the JSON file.  Times are wall-clock; the JSON also holds the CPU
+seconds of each timed stretch, which a busy shared machine inflates far less.
 """
 
 from __future__ import annotations
@@ -70,10 +71,11 @@ def window_start(counts: np.ndarray, size) -> int:
     return int(ok[-1]) if len(ok) else 0
 
 
-def timed(run: _MapperRun, P, scans) -> float:
-    t = time.perf_counter()
+def timed(run: _MapperRun, P, scans) -> tuple[float, float]:
+    """Wall-clock and CPU seconds of ``run.process`` (CPU time is what load cannot inflate)."""
+    t, c = time.perf_counter(), time.process_time()
     run.process(P, scans)
-    return time.perf_counter() - t
+    return time.perf_counter() - t, time.process_time() - c
 
 
 def same_as(reference, other, k0: int, bitwise: bool) -> bool:
@@ -104,17 +106,19 @@ def bench_one(n: int, plan: dict) -> dict:
 
     # The indexed full run, paused (clock stopped) at each window start for a copy.
     run = _MapperRun(R, gate, Sigma0, "indexed")
-    snapshots, t_indexed, k = {}, 0.0, 0
+    snapshots, t_indexed, c_indexed, k = {}, 0.0, 0.0, 0
     for k0 in sorted({s for s in starts.values() if s is not None}):
-        t_indexed += timed(run, P[k:k0], scans[k:k0])
+        t, c = timed(run, P[k:k0], scans[k:k0])
+        t_indexed, c_indexed = t_indexed + t, c_indexed + c
         snapshots[k0], k = run.copy(), k0
-    t_indexed += timed(run, P[k:], scans[k:])
+    t, c = timed(run, P[k:], scans[k:])
+    t_indexed, c_indexed = t_indexed + t, c_indexed + c
     reference = run.result()
     m_total = int(counts.sum())
 
     row = {"N": n, "landmarks_mapped": reference.n_landmarks, "measurements": m_total,
            "poses": len(P), "world_s": t_world, "indexed_s": t_indexed,
-           "indexed_per_s": m_total / t_indexed}
+           "indexed_per_s": m_total / t_indexed, "indexed_cpu_s": c_indexed}
     for method in ("loop", "scan"):
         k0 = starts[method]
         if k0 is None:
@@ -122,13 +126,14 @@ def bench_one(n: int, plan: dict) -> dict:
             continue
         m_win = int(counts[k0:].sum())
         other = snapshots[k0].copy(method)
-        t_other = timed(other, P[k0:], scans[k0:])
+        t_other, c_other = timed(other, P[k0:], scans[k0:])
         again = snapshots[k0].copy("indexed")
-        t_again = timed(again, P[k0:], scans[k0:])
+        t_again, c_again = timed(again, P[k0:], scans[k0:])
         row[method] = {
             "window": m_win, "full_run": k0 == 0, "map_size_at_start": snapshots[k0].store.n,
             "s": t_other, "per_s": m_win / t_other, "indexed_s": t_again,
             "indexed_per_s": m_win / t_again, "speedup": t_other / t_again,
+            "cpu_s": c_other, "indexed_cpu_s": c_again, "cpu_speedup": c_other / c_again,
             "agrees": same_as(reference, other.result(), k0, bitwise=(method == "scan"))
             and same_as(reference, again.result(), k0, bitwise=True)}
     k0 = starts["mem"]
@@ -190,7 +195,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     plan = QUICK if args.quick else FULL
     load0 = os.getloadavg()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     rows = []
     for n in plan["sizes"]:
         rows.append(bench_one(n, plan))
@@ -204,6 +209,7 @@ def main(argv=None) -> int:
                     "platform": platform.platform(), "cpus": os.cpu_count(),
                     "load_average_start": load0, "load_average_end": os.getloadavg()},
         "total_s": time.perf_counter() - t0,
+        "total_cpu_s": time.process_time() - c0,
         "rows": rows,
         "targets": targets(rows),
     }
@@ -219,7 +225,8 @@ def main(argv=None) -> int:
         q = tg["rate_1e5_over_rate_1e3"]
         print(f"measurements/s at N = 1e5 over N = 1e3: {q:.2f} (target >= 0.5): "
               f"{'met' if q >= 0.5 else 'NOT met'}")
-    print(f"wrote {args.out} in {result['total_s']:.0f} s")
+    print(f"wrote {args.out} in {result['total_s']:.0f} s "
+          f"({result['total_cpu_s']:.0f} s of CPU; load average {load0[0]:.1f} at the start)")
     ok = all((r[m] or {}).get("agrees", True) for r in rows for m in ("loop", "scan"))
     if not ok:
         print("ERROR: a method disagreed with the indexed mapper", file=sys.stderr)

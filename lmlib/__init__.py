@@ -15,8 +15,8 @@ module                       what it holds
 :mod:`lmlib.fusion`          fusing two estimates; are they one landmark?
 :mod:`lmlib.mapper`          the lesson's mapper, ``map_landmarks``
 :mod:`lmlib.spatial_index`   the grid index that makes association exact and fast
-:mod:`lmlib.robust`          the mapper's options for dense worlds
-:mod:`lmlib.metrics`         a map against ground truth; the oracle mapper
+:mod:`lmlib.robust`          the mapper with map management, ``map_landmarks_robust``
+:mod:`lmlib.metrics`         scoring a map against ground truth; the oracle mapper
 :mod:`lmlib.worlds`          the lesson's world and random worlds
 :mod:`lmlib.plotting`        covariance ellipses and map plots
 :mod:`lmlib.scenario`        the shared scenario/map files of the other-language labs
@@ -33,7 +33,9 @@ from .gating import chi2_gate, mahalanobis2
 from .initialization import init_landmark, init_landmark_isotropic
 from .jacobians import inverse_jacobians, landmark_jacobian
 from .mapper import LESSON_GATE, LESSON_SIGMA0, LandmarkMap, map_landmarks
+from .metrics import MapMetrics, map_metrics, oracle_map
 from .plotting import covariance_ellipse, plot_map
+from .robust import ROBUST, MapperOptions, map_landmarks_robust
 from .sensor import inverse_range_bearing, range_bearing
 from .worlds import (
     LESSON_FOV,
@@ -46,12 +48,12 @@ from .worlds import (
 )
 
 __all__ = [
-    "LESSON_FOV", "LESSON_GATE", "LESSON_LANDMARKS", "LESSON_MAX_RANGE", "LESSON_R",
-    "LESSON_SIGMA0", "LandmarkMap", "World", "associate", "chi2_gate", "covariance_ellipse",
-    "difference_d2", "ekf_update", "fuse_gaussians", "init_landmark", "init_landmark_isotropic",
-    "innovations",
-    "inverse_jacobians", "inverse_range_bearing", "landmark_jacobian", "mahalanobis2",
-    "make_world", "map_landmarks", "plot_map", "range_bearing", "simulate_lesson_world",
-    "wrap_angle",
+    "associate", "chi2_gate", "covariance_ellipse", "difference_d2", "ekf_update", "fuse_gaussians",
+    "init_landmark", "init_landmark_isotropic", "innovations", "inverse_jacobians",
+    "inverse_range_bearing", "landmark_jacobian", "LandmarkMap", "LESSON_FOV", "LESSON_GATE",
+    "LESSON_LANDMARKS", "LESSON_MAX_RANGE", "LESSON_R", "LESSON_SIGMA0", "mahalanobis2",
+    "make_world", "map_landmarks", "map_landmarks_robust", "map_metrics", "MapMetrics",
+    "MapperOptions", "oracle_map", "plot_map", "range_bearing", "ROBUST", "scenario",
+    "simulate_lesson_world", "streaming", "World", "wrap_angle",
 ]
 __version__ = "0.1.0"

@@ -118,7 +118,8 @@ def bench_one(n: int, plan: dict) -> dict:
 
     row = {"N": n, "landmarks_mapped": reference.n_landmarks, "measurements": m_total,
            "poses": len(P), "world_s": t_world, "indexed_s": t_indexed,
-           "indexed_per_s": m_total / t_indexed, "indexed_cpu_s": c_indexed}
+           "indexed_per_s": m_total / t_indexed, "indexed_cpu_s": c_indexed,
+           "indexed_per_cpu_s": m_total / c_indexed}
     for method in ("loop", "scan"):
         k0 = starts[method]
         if k0 is None:
@@ -153,7 +154,7 @@ def fmt(x, spec):
 
 
 def table(rows) -> str:
-    head = (f"{'N':>7} {'mapped':>7} {'meas':>8} {'indexed s':>9} {'idx m/s':>8} | "
+    head = (f"{'N':>7} {'mapped':>7} {'meas':>8} {'indexed s':>9} {'idx m/s':>8} {'(cpu)':>7} | "
             f"{'loop win':>8} {'loop m/s':>8} {'x loop':>7} | "
             f"{'scan win':>8} {'scan m/s':>8} {'x scan':>7} | {'peak MB':>7} {'agree':>5}")
     lines = [head, "-" * len(head)]
@@ -166,14 +167,16 @@ def table(rows) -> str:
 
         lines.append(
             f"{r['N']:>7} {r['landmarks_mapped']:>7} {r['measurements']:>8} "
-            f"{r['indexed_s']:>9.2f} {r['indexed_per_s']:>8.0f} | "
+            f"{r['indexed_s']:>9.2f} {r['indexed_per_s']:>8.0f} {r['indexed_per_cpu_s']:>7.0f} | "
             f"{win(lo):>8} {fmt(lo.get('per_s'), '8.1f'):>8} {fmt(lo.get('speedup'), '7.0f'):>7} | "
             f"{win(sc):>8} {fmt(sc.get('per_s'), '8.1f'):>8} {fmt(sc.get('speedup'), '7.1f'):>7} | "
             f"{r['peak_mb']:>7.2f} {'yes' if agree else 'NO':>5}")
     lines.append("win = measurements timed (the last ones of the run, from the indexed mapper's "
                  "map at that point; all = whole run);")
     lines.append("x loop, x scan = that method's time / the indexed mapper's time on the same "
-                 "window; peak MB = tracemalloc peak of the indexed state + its last window.")
+                 "window; peak MB = tracemalloc peak of the indexed state + its last window;")
+    lines.append("m/s = measurements per wall-clock second; (cpu) = per CPU second of this "
+                 "process, which a busy machine inflates far less.")
     return "\n".join(lines)
 
 
@@ -182,8 +185,11 @@ def targets(rows) -> dict:
     out = {}
     if 1000 in by_n and by_n[1000]["loop"]:
         out["speedup_vs_loop_at_1000"] = by_n[1000]["loop"]["speedup"]
+        out["cpu_speedup_vs_loop_at_1000"] = by_n[1000]["loop"]["cpu_speedup"]
     if 1000 in by_n and 100000 in by_n:
         out["rate_1e5_over_rate_1e3"] = by_n[100000]["indexed_per_s"] / by_n[1000]["indexed_per_s"]
+        out["cpu_rate_1e5_over_rate_1e3"] = (by_n[100000]["indexed_per_cpu_s"]
+                                             / by_n[1000]["indexed_per_cpu_s"])
     out["bytes_per_landmark"] = {str(r["N"]): r["mem_bytes_per_landmark"] for r in rows}
     return out
 
@@ -218,13 +224,14 @@ def main(argv=None) -> int:
     print(table(rows))
     tg = result["targets"]
     if "speedup_vs_loop_at_1000" in tg:
-        s = tg["speedup_vs_loop_at_1000"]
-        print(f"speedup over the plain loop at N = 1000: {s:.0f}x (target >= 100x): "
-              f"{'met' if s >= 100 else 'NOT met'}")
+        s, sc = tg["speedup_vs_loop_at_1000"], tg["cpu_speedup_vs_loop_at_1000"]
+        print(f"speedup over the plain loop at N = 1000: {s:.0f}x wall-clock, {sc:.0f}x CPU "
+              f"(target >= 100x): {'met' if min(s, sc) >= 100 else 'NOT met'}")
     if "rate_1e5_over_rate_1e3" in tg:
-        q = tg["rate_1e5_over_rate_1e3"]
-        print(f"measurements/s at N = 1e5 over N = 1e3: {q:.2f} (target >= 0.5): "
-              f"{'met' if q >= 0.5 else 'NOT met'}")
+        q, qc = tg["rate_1e5_over_rate_1e3"], tg["cpu_rate_1e5_over_rate_1e3"]
+        ok = all(0.5 <= x <= 2.0 for x in (q, qc))
+        print(f"measurements/s at N = 1e5 over N = 1e3: {q:.2f} wall-clock, {qc:.2f} CPU "
+              f"(target: within a factor 2): {'met' if ok else 'NOT met'}")
     print(f"wrote {args.out} in {result['total_s']:.0f} s "
           f"({result['total_cpu_s']:.0f} s of CPU; load average {load0[0]:.1f} at the start)")
     ok = all((r[m] or {}).get("agrees", True) for r in rows for m in ("loop", "scan"))

@@ -366,7 +366,9 @@ def test_screenshots_at_laptop_and_phone_width(browser, book, probe):
             # A second view further down, at the first flowchart, figure or equation.
             for selector in ("article div.graphviz", "article .cell_output img",
                              "article figure img", "article div.math"):
-                target = page.locator(selector).first
+                # Only a visible one: scrolling to math inside a closed dropdown would
+                # scroll the dropdown's own clipped box instead.
+                target = page.locator(f"{selector} >> visible=true").first
                 if target.count():
                     target.scroll_into_view_if_needed()
                     page.evaluate("window.scrollBy(0, -80)")

@@ -317,6 +317,8 @@ def _nearest(store: _GrowingMap, pose, z, R, method):
         return best, float(d2[best])
     best, best_d2 = -1, np.inf
     for i in range(store.n):
+        if store.means[i, 0] == pose[0] and store.means[i, 1] == pose[1]:
+            continue  # a mean on the sensor cannot be observed: d^2 = inf, as in the scan
         _, _, y, S = _update(store.means[i], store.covs[i], pose, z, R)
         d2 = float(y @ np.linalg.solve(S, y))
         if d2 < best_d2:  # strict: ties keep the lowest index, as argmin does

@@ -108,3 +108,14 @@ def test_bad_measurement_row_is_named(lesson):
     scans[5] = np.array([[-2.0, 0.0]])
     with pytest.raises(ValueError, match=r"measurements\[5\]"):
         map_landmarks(world.poses, scans, world.R)
+
+
+@pytest.mark.parametrize("method", ["indexed", "scan", "loop"])
+def test_landmark_mean_on_a_later_pose_is_skipped_by_every_method(method):
+    # Scan 0 starts a landmark exactly where the robot stands at scan 1; at scan 1 that
+    # landmark cannot be observed (r = 0), so its d^2 is inf and it is never chosen.
+    poses = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    scans = [np.array([[2.0, 0.0]]), np.array([[3.0, 0.0]])]
+    m = map_landmarks(poses, scans, LESSON_R, method=method)
+    assert m.counts.tolist() == [1, 1]
+    assert [a.tolist() for a in m.associations] == [[0], [1]]

@@ -71,6 +71,7 @@ from scipy.spatial import cKDTree
 from ._validation import as_covariance
 from .association import innovations
 from .ekf import _update
+from .spatial_index import _gate_radius
 
 # The lesson's gate and initial standard deviation, restated rather than imported so
 # that lmlib.mapper can import this module at load time (tests check the values agree
@@ -454,8 +455,14 @@ def map_landmarks_robust(poses, measurements, R, options=None):
             reach = max(reach, opt.max_range)
         if len(alive) and reach > 0:
             radius = _search_radius(state, alive, R_, opt.gate, reach)
+            # The proven gate radius of lmlib.spatial_index: a landmark that can pass the
+            # gate with measurement j lies within r_j + rho(r_j) of the pose, so taking the
+            # larger of the two distances keeps the search exact, not just first-order safe.
+            lam = float(np.max(np.trace(state.covs[alive], axis1=1, axis2=2)))  # >= lambda_max
+            proven = max((zr + _gate_radius(zr, lam, opt.gate, R_[0, 0], R_[1, 1])
+                          for zr in scan[:, 0]), default=0.0)
             tree = cKDTree(state.means[alive])
-            near = tree.query_ball_point(pose[:2], reach + radius)
+            near = tree.query_ball_point(pose[:2], max(reach + radius, proven))
             cand = np.sort(alive[np.asarray(near, dtype=np.int64)])
         else:
             cand = np.zeros(0, np.int64)

@@ -40,9 +40,9 @@ parse:
 sphinx:
   # Merge `config` below into the options Jupyter Book derives (html_theme_options above).
   recursive_update: true
-  # _ext/offline_html.py: drops sphinx-thebe's unused scripts (a CDN URL and a console error).
+  # book/_ext/offline_html.py: drops sphinx-thebe's unused scripts (a CDN URL and a console error).
   local_extensions:
-    offline_html: _ext/
+    offline_html: book/_ext/
   extra_extensions:
     - sphinx_exercise
     - sphinx_proof

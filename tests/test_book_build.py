@@ -193,7 +193,8 @@ def write_probe_book(folder: Path, failing: bool = False) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     shutil.copy(ROOT / "_config.yml", folder / "_config.yml")
     shutil.copy(ROOT / "references.bib", folder / "references.bib")
-    shutil.copytree(ROOT / "_ext", folder / "_ext", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(ROOT / "book" / "_ext", folder / "book" / "_ext",
+                    ignore=shutil.ignore_patterns("__pycache__"))
     (folder / "intro.md").write_text(PROBE_INTRO)
     if not failing:
         (folder / "_toc.yml").write_text(PROBE_TOC)
@@ -350,7 +351,7 @@ CDN_HOSTS = ("unpkg.com", "jsdelivr.net", "cdnjs", "googleapis.com", "gstatic.co
 @pytest.mark.slow
 def test_no_page_names_a_cdn(book):
     # Stronger than "loads nothing": not even an unused inline script may point at a CDN
-    # (sphinx-thebe's is dropped by _ext/offline_html.py).
+    # (sphinx-thebe's is dropped by book/_ext/offline_html.py).
     found = [f"{p.relative_to(book.html)}: {host}" for p in book.pages()
              for host in CDN_HOSTS if host in p.read_text(encoding="utf-8")]
     assert not found, found

@@ -282,7 +282,7 @@ def test_probe_page_renders_math_flowchart_figure_and_dropdown(context, probe, s
     assert log.problems == []
     page.close()
     # On a fresh page, clicking the "Exercise 1" link in the solution's title jumps to the
-    # exercise without an error from the toggle script (see _ext/offline_html.py).
+    # exercise without an error from the toggle script (see book/_ext/offline_html.py).
     page, log = open_page(context, base + "probe.html")
     page.locator(".solution.dropdown .admonition-title a").click()
     page.wait_for_function("location.hash === '#probe-ex'")

@@ -245,6 +245,21 @@ def _inverse(pose, z):
     return np.array([pose[0] + z[0] * np.cos(heading), pose[1] + z[0] * np.sin(heading)])
 
 
+def _absorb(state, i, pose, z, R, opt, new_status, updated, created) -> int:
+    """EKF-update landmark ``i`` with ``z``, or start a new landmark from ``z`` when ``i < 0``.
+
+    Records the index in ``updated`` or ``created`` and returns it.
+    """
+    if i >= 0:
+        state.means[i], state.covs[i], _, _ = _update(state.means[i], state.covs[i], pose, z, R)
+        state.counts[i] += 1
+        updated.append(i)
+        return i
+    i = state.add(_inverse(pose, z), _initial_covariance(pose, z, R, opt), new_status)
+    created.append(i)
+    return i
+
+
 def _search_radius(state, alive, R, gate, max_r):
     """Radius around a measured point that holds every landmark that can pass the gate.
 
@@ -485,17 +500,11 @@ def map_landmarks_robust(poses, measurements, R, options=None):
                             d2 = np.where(conf, d2, np.inf)
                     b = int(np.argmin(d2))
                     best, best_d2 = int(cand[b]), float(d2[b])
-                if best >= 0 and best_d2 <= opt.gate:
-                    mu, Sigma, _, _ = _update(state.means[best], state.covs[best], pose, z, R_)
-                    state.means[best], state.covs[best] = mu, Sigma
-                    state.counts[best] += 1
-                    updated.append(best)
-                else:
-                    best = state.add(_inverse(pose, z), _initial_covariance(pose, z, R_, opt),
-                                     new_status)
-                    created.append(best)
-                    cand = np.append(cand, best)
-                chosen[j] = best
+                passed = best >= 0 and best_d2 <= opt.gate
+                chosen[j] = _absorb(state, best if passed else -1, pose, z, R_, opt, new_status,
+                                    updated, created)
+                if not passed:
+                    cand = np.append(cand, chosen[j])
         else:
             if len(cand) and len(scan):
                 d2 = np.stack([innovations(pose, z, state.means[cand], state.covs[cand], R_)[2]
@@ -509,17 +518,8 @@ def map_landmarks_robust(poses, measurements, R, options=None):
             else:
                 pick = np.full(len(scan), -1, np.int64)
             for j, z in enumerate(scan):
-                if pick[j] >= 0:
-                    i = int(cand[pick[j]])
-                    mu, Sigma, _, _ = _update(state.means[i], state.covs[i], pose, z, R_)
-                    state.means[i], state.covs[i] = mu, Sigma
-                    state.counts[i] += 1
-                    updated.append(i)
-                else:
-                    i = state.add(_inverse(pose, z), _initial_covariance(pose, z, R_, opt),
-                                  new_status)
-                    created.append(i)
-                chosen[j] = i
+                target = int(cand[pick[j]]) if pick[j] >= 0 else -1
+                chosen[j] = _absorb(state, target, pose, z, R_, opt, new_status, updated, created)
         raw.append(chosen)
 
         # Landmarks that each took a different measurement of this scan are different

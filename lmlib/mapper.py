@@ -114,11 +114,11 @@ def check_scans(poses, measurements):
                          f"{len(measurements)} scans")
     scans = []
     for k, scan in enumerate(measurements):
-        arr = np.asarray(scan, dtype=float) if not isinstance(scan, (str, bytes)) else scan
-        if isinstance(arr, np.ndarray) and arr.size == 0:
+        arr = as_float_array(scan, f"measurements[{k}]")
+        if arr.size == 0:  # a scan that saw nothing, whatever its shape: (0,), (0, 2), []
             scans.append(np.zeros((0, 2)))
             continue
-        arr = as_float_array(scan, f"measurements[{k}]", (None, 2))
+        arr = as_float_array(arr, f"measurements[{k}]", (None, 2))
         if np.any(arr[:, 0] <= 0.0):
             raise ValueError(f"measurements[{k}] has a range <= 0 in column 0; ranges must be "
                              f"> 0 metres, got {arr[:, 0].tolist()!r}")

@@ -119,3 +119,10 @@ def test_landmark_mean_on_a_later_pose_is_skipped_by_every_method(method):
     m = map_landmarks(poses, scans, LESSON_R, method=method)
     assert m.counts.tolist() == [1, 1]
     assert [a.tolist() for a in m.associations] == [[0], [1]]
+
+
+@pytest.mark.parametrize("scan", [[[1.0, 0.0], [2.0]], "far", [[1.0, 0.0, 0.0]], {"r": 1.0}])
+def test_malformed_scan_is_named(scan):
+    poses = np.zeros((2, 3))
+    with pytest.raises(ValueError, match=r"measurements\[1\]"):
+        map_landmarks(poses, [np.zeros((0, 2)), scan], LESSON_R)

@@ -11,6 +11,72 @@ from scipy import stats
 
 from ._validation import as_covariance, as_point, as_probability
 
+#: Width of the book's content column in inches at matplotlib's 72 pt per inch. The
+#: sphinx-book-theme column is about 610 CSS px at a 1280 px window; a figure this wide
+#: is shown at 1:1, so a font of ``n`` pt is displayed at ``n`` pt. A wider figure is
+#: scaled down and its fonts shrink with it (a 12 in figure halves them).
+COLUMN_WIDTH = 6.3
+
+#: The book-wide matplotlib settings (see :func:`use_book_style`).
+BOOK_STYLE = {
+    "figure.figsize": (COLUMN_WIDTH, 3.9),
+    "figure.dpi": 96,              # 6.3 in * 96 = 605 px: the column's width
+    "savefig.dpi": 192,            # inline PNGs at twice that, sharp on high-density screens
+    "figure.constrained_layout.use": True,
+    "font.size": 10.5,
+    "axes.titlesize": 11,
+    "axes.labelsize": 10.5,
+    "xtick.labelsize": 10,
+    "ytick.labelsize": 10,
+    "legend.fontsize": 10,
+    "legend.framealpha": 0.85,
+    "lines.linewidth": 1.6,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "axes.spines.top": False,
+    "axes.spines.right": False,
+}
+
+
+def use_book_style() -> None:
+    """Apply the book's figure style: column-wide figures, fonts of at least 10 pt as shown.
+
+    Every chapter calls this once, in its first (hidden) cell, so all figures share one
+    size, font and colour cycle. Use :func:`figsize` for figures with several panels.
+    """
+    import matplotlib
+
+    matplotlib.rcParams.update(BOOK_STYLE)
+    try:  # the inline backend otherwise crops to the drawn area, changing the shown scale
+        from IPython import get_ipython
+
+        ip = get_ipython()
+        if ip is not None:
+            ip.run_line_magic("config", "InlineBackend.print_figure_kwargs = {'bbox_inches': None}")
+    except ImportError:
+        pass
+
+
+def figsize(ncols: int = 1, aspect: float = 0.62, nrows: int = 1) -> tuple:
+    """A figure size that fits the content column with ``ncols`` panels across.
+
+    At most two panels sit side by side in the book (three would put each at 200 px);
+    stack more in rows. ``aspect`` is each panel's height over its width.
+
+    Returns
+    -------
+    tuple of float
+        ``(width, height)`` in inches for ``plt.subplots(figsize=...)``.
+    """
+    if not isinstance(ncols, int) or isinstance(ncols, bool) or ncols not in (1, 2):
+        raise ValueError(f"ncols must be 1 or 2 (panels across the column), got {ncols!r}")
+    if not isinstance(nrows, int) or isinstance(nrows, bool) or nrows < 1:
+        raise ValueError(f"nrows must be a positive int, got {nrows!r}")
+    if not (isinstance(aspect, (int, float)) and 0.1 <= aspect <= 3):
+        raise ValueError(f"aspect must be a number in [0.1, 3], got {aspect!r}")
+    panel_w = COLUMN_WIDTH / ncols
+    return (COLUMN_WIDTH, round(nrows * panel_w * aspect + 0.3 * (nrows - 1), 2))
+
 
 def covariance_ellipse(mean, cov, confidence: float = 0.95, n_points: int = 100) -> np.ndarray:
     r"""Boundary of the region that holds ``confidence`` of a 2-D Gaussian.

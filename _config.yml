@@ -4,7 +4,7 @@ author: "The lmlib course authors"
 copyright: "2026"
 logo: ""
 only_build_toc_files: true
-exclude_patterns: [_build, .venv, venv, "**/.ipynb_checkpoints", .git, .ci, "**/node_modules"]
+exclude_patterns: [_build, .venv, venv, "**/.ipynb_checkpoints", .git, .ci, "**/node_modules", .pytest_cache, "**/.pytest_cache", artifacts, "**/__pycache__", .ruff_cache, .hypothesis, "*.egg-info", .github, benchmarks, grades, submissions]
 
 execute:
   # Every chapter is executed at build time, so the book can never go stale;
@@ -43,6 +43,7 @@ sphinx:
   # book/_ext/offline_html.py: drops sphinx-thebe's unused scripts (a CDN URL and a console error).
   local_extensions:
     offline_html: book/_ext/
+    bibstyle: book/_ext/
   extra_extensions:
     - sphinx_exercise
     - sphinx_proof

@@ -24,10 +24,25 @@ the last bit of round-off asymmetry.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from ._validation import as_covariance, as_measurement, as_point, as_pose
 from .angles import wrap_angle
+
+
+class EKFUpdate(NamedTuple):
+    """The result of one EKF update; unpacks as ``mu_new, Sigma_new, y, S``."""
+
+    mu: np.ndarray
+    """Posterior mean, shape (2,), metres."""
+    Sigma: np.ndarray
+    """Posterior covariance, shape (2, 2), m^2."""
+    y: np.ndarray
+    """Innovation ``z - h(pose, mu)``, shape (2,), bearing wrapped into [-pi, pi)."""
+    S: np.ndarray
+    """Innovation covariance ``H Sigma H^T + R``, shape (2, 2)."""
 
 
 def _update(mu, Sigma, pose, z, R):
@@ -48,7 +63,7 @@ def _update(mu, Sigma, pose, z, R):
     I_KH = np.eye(2) - K @ H
     Sigma_new = I_KH @ Sigma @ I_KH.T + K @ R @ K.T
     Sigma_new = 0.5 * (Sigma_new + Sigma_new.T)
-    return mu + K @ y, Sigma_new, y, S
+    return EKFUpdate(mu + K @ y, Sigma_new, y, S)
 
 
 def ekf_update(mu, Sigma, pose, z, R):
@@ -69,6 +84,9 @@ def ekf_update(mu, Sigma, pose, z, R):
 
     Returns
     -------
+    EKFUpdate
+        A named tuple ``(mu, Sigma, y, S)``:
+
     mu_new : ndarray, shape (2,)
         Posterior mean.
     Sigma_new : ndarray, shape (2, 2)

@@ -47,108 +47,23 @@ Three ways to find the nearest landmark, one result
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-from ._validation import as_covariance, as_float_array, as_positive
+from ._validation import as_covariance, as_positive
 from .ekf import _update
+from .maptypes import LESSON_GATE, LESSON_SIGMA0, GrowingMap, LandmarkMap, check_scans
 from .sensor import inverse_range_bearing
 from .spatial_index import GridIndex, _gate_radius, max_eigenvalue
 
-#: The lesson's gate: chi-square with 2 degrees of freedom at 0.99, rounded to 9.21
-#: (the exact quantile is ``chi2_gate(0.99)`` = 9.2103...).  Kept as the default so
-#: that ``map_landmarks`` reproduces the lesson's lab exactly.
-LESSON_GATE = 9.21
-
-#: The lesson's constant initial standard deviation of a new landmark, metres.
-LESSON_SIGMA0 = 1.5
+__all__ = ["LESSON_GATE", "LESSON_SIGMA0", "METHODS", "LandmarkMap", "check_scans",
+           "map_landmarks"]
 
 METHODS = ("indexed", "scan", "loop")
 
-
-@dataclass(frozen=True)
-class LandmarkMap:
-    """The result of a mapping run: one Gaussian per landmark.
-
-    Attributes
-    ----------
-    means : ndarray, shape (N, 2)
-        Landmark means, metres.
-    covs : ndarray, shape (N, 2, 2)
-        Landmark covariances, m^2.
-    counts : ndarray of int, shape (N,)
-        Number of measurements each landmark absorbed (1 = seen once).
-    associations : list of ndarray of int
-        One array per scan, shape (M_k,): the landmark index each measurement
-        went to (a new landmark's own index when it started one).
-    """
-
-    means: np.ndarray
-    covs: np.ndarray
-    counts: np.ndarray
-    associations: list
-
-    @property
-    def n_landmarks(self) -> int:
-        """Number of landmarks in the map."""
-        return len(self.means)
-
-
-def check_scans(poses, measurements):
-    """Validate a run's inputs: poses (K, 3) and K measurement arrays of shape (M_k, 2).
-
-    Returns
-    -------
-    poses : ndarray, shape (K, 3)
-    measurements : list of ndarray, each shape (M_k, 2)
-    """
-    P = as_float_array(poses, "poses", (None, 3))
-    if isinstance(measurements, np.ndarray) and measurements.ndim == 3:
-        measurements = list(measurements)
-    if not isinstance(measurements, (list, tuple)):
-        raise ValueError("measurements must be a list with one (M_k, 2) array per pose, "
-                         f"got {type(measurements).__name__}")
-    if len(measurements) != len(P):
-        raise ValueError(f"measurements must hold one scan per pose: {len(P)} poses, "
-                         f"{len(measurements)} scans")
-    scans = []
-    for k, scan in enumerate(measurements):
-        arr = as_float_array(scan, f"measurements[{k}]")
-        if arr.size == 0:  # a scan that saw nothing, whatever its shape: (0,), (0, 2), []
-            scans.append(np.zeros((0, 2)))
-            continue
-        arr = as_float_array(arr, f"measurements[{k}]", (None, 2))
-        if np.any(arr[:, 0] <= 0.0):
-            raise ValueError(f"measurements[{k}] has a range <= 0 in column 0; ranges must be "
-                             f"> 0 metres, got {arr[:, 0].tolist()!r}")
-        scans.append(arr)
-    return P, scans
-
-
-class _GrowingMap:
-    """Landmark storage that grows by doubling, so appends are amortised O(1)."""
-
-    def __init__(self, capacity: int = 64):
-        self.means = np.empty((capacity, 2))
-        self.covs = np.empty((capacity, 2, 2))
-        self.counts = np.zeros(capacity, dtype=np.int64)
-        self.n = 0
-
-    def add(self, mu, Sigma) -> int:
-        if self.n == len(self.means):
-            self.means = np.concatenate([self.means, np.empty_like(self.means)])
-            self.covs = np.concatenate([self.covs, np.empty_like(self.covs)])
-            self.counts = np.concatenate([self.counts, np.zeros_like(self.counts)])
-        i = self.n
-        self.means[i], self.covs[i], self.counts[i] = mu, Sigma, 1
-        self.n += 1
-        return i
-
-    def result(self, associations) -> LandmarkMap:
-        n = self.n
-        return LandmarkMap(self.means[:n].copy(), self.covs[:n].copy(),
-                           self.counts[:n].copy(), associations)
+# The lesson's storage helper under its old private name (the grader's student view
+# of exercise 7 removes it by this name).
+_GrowingMap = GrowingMap
 
 
 def map_landmarks(poses, measurements, R, gate=LESSON_GATE, sigma0=LESSON_SIGMA0, *,

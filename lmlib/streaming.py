@@ -36,7 +36,7 @@ from .mapper import LESSON_SIGMA0
 from .sensor import inverse_range_bearing
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compare by identity
 class FilterStep:
     """What the filter reports after one (pose, measurement) pair.
 

@@ -32,7 +32,7 @@ LESSON_LANDMARKS = np.array([[5.0, 4.0], [12.0, 1.0], [10.0, 8.0], [2.0, 9.0], [
 PATHS = ("arc", "lawnmower", "random_walk")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compare by identity
 class World:
     """A simulated mapping run.
 

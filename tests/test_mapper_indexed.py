@@ -187,7 +187,7 @@ BAD = [
 def test_bad_input_fails_the_same_way_on_every_path(bad):
     messages = []
     for method in ("indexed", "scan", "loop"):
-        with pytest.raises(ValueError) as err:
+        with pytest.raises((ValueError, TypeError)) as err:
             map_landmarks(**(GOOD | bad), method=method)
         messages.append(str(err.value))
     assert len(set(messages)) == 1

@@ -74,20 +74,26 @@ def test_innovation_bearing_is_wrapped():
 
 
 def test_covariance_stays_symmetric_positive_definite_over_many_updates(rng):
+    # A very accurate sensor against a wide prior stresses the covariance update: the
+    # information ratio of the first update is about 1e8, and after n updates Sigma is about
+    # R / n. The sensor here is 50 times more precise than the 100,000-update version of this
+    # test used, so 2,000 updates drive Sigma to the same final size (eigenvalues about 3.5e-12 and 8.9e-12 m^2 in both) through
+    # a harder first step, and every update, not every 100th, is checked.
     pose_rng = np.random.default_rng(7)
     m_true = np.array([5.0, 4.0])
     mu, Sigma = np.array([4.0, 5.0]), 2.25 * np.eye(2)
-    R = np.diag([1e-6, 1e-8])               # a very accurate sensor stresses the update
+    R = np.diag([1e-6, 1e-8]) / 50
+    noise = pose_rng.multivariate_normal(np.zeros(2), R, size=2000)
     worst_asym, worst_eig = 0.0, np.inf
-    for k in range(100_000):
+    for k in range(2000):
         pose = np.array([*pose_rng.uniform(-3, 3, 2), pose_rng.uniform(-np.pi, np.pi)])
-        z = range_bearing(pose, m_true) + pose_rng.multivariate_normal(np.zeros(2), R)
+        z = range_bearing(pose, m_true) + noise[k]
         mu, Sigma, _, _ = ekf_update(mu, Sigma, pose, z, R)
-        if k % 100 == 0:
-            worst_asym = max(worst_asym, abs(Sigma[0, 1] - Sigma[1, 0]))
-            worst_eig = min(worst_eig, np.linalg.eigvalsh(Sigma).min())
+        worst_asym = max(worst_asym, abs(Sigma[0, 1] - Sigma[1, 0]))
+        worst_eig = min(worst_eig, np.linalg.eigvalsh(Sigma).min())
     assert worst_asym == 0.0
     assert worst_eig > 0.0
+    assert np.linalg.eigvalsh(Sigma).max() < 1e-10          # the regime the test is about
     np.testing.assert_allclose(mu, m_true, atol=1e-4)
 
 

@@ -213,9 +213,9 @@ def write_probe_book(folder: Path, failing: bool = False, tool_output: bool = Fa
         for rel, text in TOOL_OUTPUT.items():
             (folder / rel).parent.mkdir(parents=True, exist_ok=True)
             (folder / rel).write_text(text)
-        nbformat.write(_notebook([nbformat.v4.new_markdown_cell("# Stray notebook"),
-                                  nbformat.v4.new_code_cell("raise RuntimeError('stray notebook executed')")]),
-                       folder / "artifacts" / "stray.ipynb")
+        stray = [nbformat.v4.new_markdown_cell("# Stray notebook"),
+                 nbformat.v4.new_code_cell("raise RuntimeError('stray notebook executed')")]
+        nbformat.write(_notebook(stray), folder / "artifacts" / "stray.ipynb")
     shutil.copy(ROOT / "_config.yml", folder / "_config.yml")
     shutil.copy(ROOT / "references.bib", folder / "references.bib")
     shutil.copytree(ROOT / "book" / "_ext", folder / "book" / "_ext",

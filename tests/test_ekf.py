@@ -77,8 +77,9 @@ def test_covariance_stays_symmetric_positive_definite_over_many_updates(rng):
     # A very accurate sensor against a wide prior stresses the covariance update: the
     # information ratio of the first update is about 1e8, and after n updates Sigma is about
     # R / n. The sensor here is 50 times more precise than the 100,000-update version of this
-    # test used, so 2,000 updates drive Sigma to the same final size (eigenvalues about 3.5e-12 and 8.9e-12 m^2 in both) through
-    # a harder first step, and every update, not every 100th, is checked.
+    # test used, so 2,000 updates drive Sigma to the same final size (eigenvalues about
+    # 3.5e-12 and 8.9e-12 m^2 in both) through a harder first step, and every update, not
+    # every 100th, is checked.
     pose_rng = np.random.default_rng(7)
     m_true = np.array([5.0, 4.0])
     mu, Sigma = np.array([4.0, 5.0]), 2.25 * np.eye(2)

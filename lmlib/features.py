@@ -1,0 +1,581 @@
+r"""Point features from a 2-D laser scan: poles (tree trunks) as range-bearing measurements.
+
+The mapper of the lesson starts from range-bearing measurements of point landmarks. A real
+robot gets a laser scan: one range per beam, hitting poles, walls and nothing. This module
+closes that gap in four small steps, each a pure function:
+
+1. :func:`simulate_scan`: cast the scanner's beams into a world of circles (poles) and
+   line segments (walls); add range noise and dropouts.
+2. :func:`segment_scan`: split the scan where consecutive points are more than a
+   jump distance apart (breakpoint detection) or where a beam returned nothing.
+3. :func:`fit_circle`: fit a circle to one segment, first algebraically (the linear
+   least-squares fit of Kåsa) and then by Gauss-Newton on the geometric residuals
+   :math:`e_i = \lVert \mathbf{p}_i - \mathbf{c} \rVert - \rho`, with the covariance of
+   :math:`(c_x, c_y, \rho)`.
+4. :func:`fit_measurement`: the centre seen from the sensor as a range-bearing
+   measurement :math:`\mathbf{z} = \mathbf{h}(\mathbf{0}, \mathbf{c})` with
+   :math:`\mathbf{R} = \mathbf{H}\,\boldsymbol{\Sigma}_c\,\mathbf{H}^\top`, where
+   :math:`\mathbf{H}` is :func:`lmlib.jacobians.landmark_jacobian` (its one home).
+
+The covariances are first order. On the short arcs of small or far poles (a handful of
+points) the fit is nonlinear enough that its errors have heavier tails than the Gaussian
+the covariance describes, and it is biased by a few tenths of a standard deviation toward
+smaller radii (of order :math:`\sigma_r^2/\rho`); ``tests/test_features.py`` measures both.
+
+:func:`extract_features` chains 2-4 and rejects segments that are not poles (too few points,
+radius outside the expected range, residuals larger than the noise explains, or an arc that
+bulges away from the sensor).
+
+All coordinates of a scan are in the **sensor frame** (x forward, y to the left, metres);
+bearings are in radians, counter-clockwise, 0 straight ahead.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ._validation import as_float_array, as_pose, as_positive, as_positive_int
+from .jacobians import landmark_jacobian
+from .sensor import range_bearing
+
+
+class PoleWorld(NamedTuple):
+    """Poles (circles) and walls (segments) in the world frame.
+
+    Attributes
+    ----------
+    centres : ndarray, shape (P, 2)
+        Pole centres [m]: the landmarks a map should hold.
+    radii : ndarray, shape (P,)
+        Pole radii [m].
+    walls : ndarray, shape (W, 2, 2)
+        Wall segments, each as its two end points [m].
+    """
+
+    centres: np.ndarray
+    radii: np.ndarray
+    walls: np.ndarray
+
+
+class LaserScanner(NamedTuple):
+    """A planar laser scanner.
+
+    Attributes
+    ----------
+    n_beams : int
+        Number of beams, evenly spread over the field of view (both ends included).
+    fov : float
+        Field of view [rad], centred on the heading.
+    max_range : float
+        Largest range that returns [m]; farther hits give no return.
+    sigma_r : float
+        Standard deviation of the range noise [m].
+    dropout : float
+        Probability that a beam returns nothing although it hit something.
+    """
+
+    n_beams: int = 361
+    fov: float = np.pi
+    max_range: float = 8.0
+    sigma_r: float = 0.01
+    dropout: float = 0.02
+
+    def bearings(self) -> np.ndarray:
+        """Beam bearings in the sensor frame [rad], shape (n_beams,)."""
+        return np.linspace(-self.fov / 2, self.fov / 2, self.n_beams)
+
+
+class Scan(NamedTuple):
+    """One laser scan in the sensor frame.
+
+    Attributes
+    ----------
+    bearings : ndarray, shape (n,)
+        Beam bearings [rad].
+    ranges : ndarray, shape (n,)
+        Measured ranges [m]; NaN where the beam returned nothing.
+    """
+
+    bearings: np.ndarray
+    ranges: np.ndarray
+
+    def points(self) -> np.ndarray:
+        """Cartesian end points in the sensor frame, shape (n, 2); NaN rows for no return."""
+        return np.column_stack([self.ranges * np.cos(self.bearings), self.ranges * np.sin(self.bearings)])
+
+
+class CircleFit(NamedTuple):
+    """A circle fitted to the points of one scan segment (sensor frame).
+
+    Attributes
+    ----------
+    centre : ndarray, shape (2,)
+        Centre :math:`\\mathbf{c}` [m].
+    radius : float
+        Radius :math:`\\rho` [m].
+    cov : ndarray, shape (3, 3)
+        Covariance of :math:`(c_x, c_y, \\rho)` [m²].
+    rms : float
+        Root mean square of the geometric residuals [m].
+    n_points : int
+        Number of points fitted.
+    """
+
+    centre: np.ndarray
+    radius: float
+    cov: np.ndarray
+    rms: float
+    n_points: int
+
+
+class Features(NamedTuple):
+    """Pole features extracted from one scan.
+
+    Attributes
+    ----------
+    z : ndarray, shape (K, 2)
+        Range-bearing measurement of each pole centre, ``(r [m], phi [rad])``.
+    R : ndarray, shape (K, 2, 2)
+        The measurement covariance of each, propagated from its circle fit.
+    fits : list of CircleFit
+        The fits they came from, in scan order.
+    """
+
+    z: np.ndarray
+    R: np.ndarray
+    fits: list
+
+
+# ----------------------------------------------------------------------------- validation
+
+
+def _as_world(world) -> PoleWorld:
+    if not isinstance(world, PoleWorld):
+        raise TypeError(f"world must be a lmlib.features.PoleWorld, got {type(world).__name__}")
+    centres = as_float_array(world.centres, "world.centres", (None, 2))
+    radii = as_float_array(world.radii, "world.radii", (centres.shape[0],))
+    if np.any(radii <= 0):
+        raise ValueError("world.radii must all be positive")
+    walls = as_float_array(world.walls, "world.walls", (None, 2, 2))
+    return PoleWorld(centres, radii, walls)
+
+
+def _as_scanner(scanner) -> LaserScanner:
+    if not isinstance(scanner, LaserScanner):
+        raise TypeError(f"scanner must be a lmlib.features.LaserScanner, got {type(scanner).__name__}")
+    n = as_positive_int(scanner.n_beams, "scanner.n_beams")
+    if n < 2:
+        raise ValueError(f"scanner.n_beams must be at least 2, got {n}")
+    fov = as_positive(scanner.fov, "scanner.fov")
+    if fov > 2 * np.pi:
+        raise ValueError(f"scanner.fov must be at most 2*pi rad, got {fov}")
+    dropout = float(scanner.dropout)
+    if isinstance(scanner.dropout, bool) or not 0.0 <= dropout < 1.0:
+        raise ValueError(f"scanner.dropout must be a probability in [0, 1), got {scanner.dropout!r}")
+    sigma_r = float(scanner.sigma_r)
+    if isinstance(scanner.sigma_r, bool) or not (np.isfinite(sigma_r) and sigma_r >= 0):
+        raise ValueError(f"scanner.sigma_r must be a finite number >= 0, got {scanner.sigma_r!r}")
+    return LaserScanner(n, fov, as_positive(scanner.max_range, "scanner.max_range"), sigma_r, dropout)
+
+
+def _as_scan(scan) -> Scan:
+    if not isinstance(scan, Scan):
+        raise TypeError(f"scan must be a lmlib.features.Scan, got {type(scan).__name__}")
+    bearings = as_float_array(scan.bearings, "scan.bearings", (None,))
+    ranges = np.asarray(scan.ranges, dtype=float)
+    if ranges.shape != bearings.shape:
+        raise ValueError(f"scan.ranges must have the shape of scan.bearings {bearings.shape}, "
+                         f"got {ranges.shape}")
+    if np.any(np.isinf(ranges)) or np.any(ranges[~np.isnan(ranges)] <= 0):
+        raise ValueError("scan.ranges must be positive, or NaN for no return")
+    return Scan(bearings, ranges)
+
+
+# ----------------------------------------------------------------------------- simulation
+
+
+def _ray_circle(origin, directions, centres, radii) -> np.ndarray:
+    """Distance along each ray to each circle (inf where it misses); shape (n, P)."""
+    oc = origin - centres                                  # (P, 2)
+    b = directions @ oc.T                                  # (n, P): d . (o - c)
+    k = np.sum(oc * oc, axis=1) - radii**2                 # (P,)
+    disc = b * b - k
+    with np.errstate(invalid="ignore"):
+        t = -b - np.sqrt(disc)                             # the near intersection
+    hit = (disc >= 0) & (t > 0) & (k > 0)                  # k <= 0: the sensor is inside
+    return np.where(hit, t, np.inf)
+
+
+def _ray_segment(origin, directions, walls) -> np.ndarray:
+    """Distance along each ray to each wall segment (inf where it misses); shape (n, W)."""
+    a = walls[:, 0, :]                                     # (W, 2)
+    e = walls[:, 1, :] - a                                 # (W, 2)
+    ao = a - origin
+    # Solve t d - s e = a - o for (t, s) with Cramer's rule; cross(u, v) = u_x v_y - u_y v_x.
+    det = directions[:, None, 0] * (-e[None, :, 1]) - directions[:, None, 1] * (-e[None, :, 0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (ao[None, :, 0] * (-e[None, :, 1]) - ao[None, :, 1] * (-e[None, :, 0])) / det
+        s = (directions[:, None, 0] * ao[None, :, 1] - directions[:, None, 1] * ao[None, :, 0]) / det
+    hit = (np.abs(det) > 1e-12) & (t > 0) & (s >= 0) & (s <= 1)
+    return np.where(hit, t, np.inf)
+
+
+def true_ranges(pose, world: PoleWorld, bearings) -> np.ndarray:
+    """Noise-free range of each beam to the first pole or wall it meets (inf: nothing).
+
+    Parameters
+    ----------
+    pose : array_like, shape (3,)
+        Sensor pose ``(x, y, theta)`` in the world frame.
+    world : PoleWorld
+    bearings : array_like, shape (n,)
+        Beam bearings in the sensor frame [rad].
+
+    Returns
+    -------
+    ndarray, shape (n,)
+    """
+    x = as_pose(pose)
+    w = _as_world(world)
+    phi = as_float_array(bearings, "bearings", (None,))
+    psi = x[2] + phi
+    d = np.column_stack([np.cos(psi), np.sin(psi)])
+    t = np.full(phi.shape, np.inf)
+    if len(w.radii):
+        t = np.minimum(t, _ray_circle(x[:2], d, w.centres, w.radii).min(axis=1))
+    if len(w.walls):
+        t = np.minimum(t, _ray_segment(x[:2], d, w.walls).min(axis=1))
+    return t
+
+
+def simulate_scan(pose, world: PoleWorld, scanner: LaserScanner, rng: np.random.Generator) -> Scan:
+    """One noisy scan of ``world`` from ``pose``.
+
+    Each beam's range is the distance to the first pole or wall it meets, plus
+    :math:`\\mathcal{N}(0, \\sigma_r^2)`; beams that meet nothing within ``max_range``, and a
+    random ``dropout`` share of the others, return NaN.
+
+    Parameters
+    ----------
+    pose : array_like, shape (3,)
+        Sensor pose in the world frame.
+    world : PoleWorld
+    scanner : LaserScanner
+    rng : numpy.random.Generator
+        The source of noise (seed it for reproducible scans).
+
+    Returns
+    -------
+    Scan
+    """
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    sc = _as_scanner(scanner)
+    phi = sc.bearings()
+    t = true_ranges(pose, world, phi)
+    noisy = t + sc.sigma_r * rng.standard_normal(t.shape)
+    lost = rng.random(t.shape) < sc.dropout
+    valid = np.isfinite(t) & (t <= sc.max_range) & ~lost & (noisy > 0)
+    return Scan(phi, np.where(valid, noisy, np.nan))
+
+
+# ----------------------------------------------------------------------------- segmentation
+
+
+def segment_scan(scan: Scan, jump: float = 0.2, min_points: int = 3, max_gap: int = 2) -> list:
+    """Split a scan into segments of consecutive returns (jump-distance breakpoints).
+
+    A segment ends where two consecutive returns are more than ``jump`` apart (Euclidean
+    distance in the sensor frame), or where more than ``max_gap`` beams in a row returned
+    nothing. Bridging a short run of dropouts keeps one pole one segment: a pole cut in two
+    by a lost beam would otherwise be fitted, and mapped, twice.
+
+    Parameters
+    ----------
+    scan : Scan
+    jump : float
+        Breakpoint distance [m]. It must exceed the spacing of neighbouring points on one
+        object (about ``r * dphi``: 0.035 m at 8 m with 0.5 degree beams) and stay below
+        the gap between objects.
+    min_points : int
+        Segments with fewer points are dropped.
+    max_gap : int
+        Longest run of missing returns bridged inside one segment (0: every missing
+        return ends a segment).
+
+    Returns
+    -------
+    list of ndarray of int
+        Beam indices of the returns of each segment, in scan order.
+    """
+    s = _as_scan(scan)
+    jump = as_positive(jump, "jump")
+    min_points = as_positive_int(min_points, "min_points")
+    if isinstance(max_gap, bool) or not isinstance(max_gap, (int, np.integer)) or max_gap < 0:
+        raise ValueError(f"max_gap must be an integer >= 0, got {max_gap!r}")
+    p = s.points()
+    segments, current = [], []
+    for i in np.flatnonzero(~np.isnan(s.ranges)):
+        if current and (i - current[-1] - 1 > max_gap or np.hypot(*(p[i] - p[current[-1]])) > jump):
+            if len(current) >= min_points:
+                segments.append(np.array(current))
+            current = []
+        current.append(int(i))
+    if len(current) >= min_points:
+        segments.append(np.array(current))
+    return segments
+
+
+# ----------------------------------------------------------------------------- circle fit
+
+
+def fit_circle_algebraic(points) -> tuple:
+    """Kåsa's algebraic circle fit: linear least squares for :math:`x^2+y^2+Dx+Ey+F=0`.
+
+    Fast and closed-form, but biased toward small radii on short arcs; :func:`fit_circle`
+    uses it as the starting point of the geometric fit.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 2), n >= 3
+
+    Returns
+    -------
+    centre : ndarray, shape (2,)
+    radius : float
+    """
+    P = as_float_array(points, "points", (None, 2))
+    if len(P) < 3:
+        raise ValueError(f"points must hold at least 3 points to fit a circle, got {len(P)}")
+    shift = P.mean(axis=0)                      # centring keeps the system well conditioned
+    Q = P - shift
+    A = np.column_stack([Q, np.ones(len(Q))])
+    b = -(Q**2).sum(axis=1)
+    (D, E, F), _, rank, _ = np.linalg.lstsq(A, b, rcond=None)
+    if rank < 3:
+        raise ValueError("points are collinear or degenerate: no circle fits them")
+    c = np.array([-D / 2, -E / 2])
+    rho2 = c @ c - F
+    if not np.isfinite(rho2) or rho2 <= 0:
+        raise ValueError("points are collinear or degenerate: no circle fits them")
+    return c + shift, float(np.sqrt(rho2))
+
+
+def _residuals(P, c, rho):
+    diff = P - c
+    dist = np.hypot(diff[:, 0], diff[:, 1])
+    return dist - rho, diff, dist
+
+
+def fit_circle(points, sigma_r: float | None = None, origin=(0.0, 0.0), max_iter: int = 50) -> CircleFit:
+    r"""Geometric least-squares circle fit with the covariance of centre and radius.
+
+    Minimises :math:`\sum_i e_i^2`, :math:`e_i = \lVert\mathbf{p}_i-\mathbf{c}\rVert-\rho`,
+    by Gauss-Newton from :func:`fit_circle_algebraic`. With the residual Jacobian
+    :math:`\mathbf{J}` (rows :math:`[-\mathbf{u}_i^\top, -1]`, :math:`\mathbf{u}_i` the unit
+    vector from the centre to point :math:`i`), the covariance of
+    :math:`\boldsymbol{\beta} = (c_x, c_y, \rho)` is, to first order,
+
+    .. math::
+        \boldsymbol{\Sigma}_\beta = (\mathbf{J}^\top\mathbf{J})^{-1}
+        \mathbf{J}^\top \mathbf{V} \mathbf{J} (\mathbf{J}^\top\mathbf{J})^{-1},
+
+    where :math:`\mathbf{V}` is the covariance of the residuals. A laser's noise is along its
+    beam: a range error :math:`\delta r` moves point :math:`i` by :math:`\delta r\,\mathbf{b}_i`
+    (:math:`\mathbf{b}_i` the beam direction from ``origin``), which changes :math:`e_i` by
+    :math:`\delta r\,\mathbf{b}_i^\top\mathbf{u}_i`; so with ``sigma_r`` given,
+    :math:`\mathbf{V} = \sigma_r^2\,\mathrm{diag}((\mathbf{b}_i^\top\mathbf{u}_i)^2)`. Without
+    it, the residuals are taken as independent with a common variance
+    :math:`s^2 = \sum_i e_i^2/(n-3)` and
+    :math:`\boldsymbol{\Sigma}_\beta = s^2(\mathbf{J}^\top\mathbf{J})^{-1}`.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 2), n >= 3
+        The segment's end points [m].
+    sigma_r : float, optional
+        Range noise of the scanner [m]; omit to estimate the noise from the residuals
+        (needs n >= 4).
+    origin : array_like, shape (2,)
+        Where the beams come from (the sensor), in the frame of ``points``.
+    max_iter : int
+        Gauss-Newton iterations at most (it usually converges in 3-6).
+
+    Returns
+    -------
+    CircleFit
+    """
+    P = as_float_array(points, "points", (None, 2))
+    o = as_float_array(origin, "origin", (2,))
+    if sigma_r is not None:
+        if isinstance(sigma_r, bool) or not isinstance(sigma_r, (int, float, np.floating, np.integer)):
+            raise TypeError(f"sigma_r must be a number or None, got {type(sigma_r).__name__}")
+        if not (np.isfinite(sigma_r) and sigma_r >= 0):
+            raise ValueError(f"sigma_r must be a finite number >= 0, got {sigma_r!r}")
+    elif len(P) < 4:
+        raise ValueError("estimating the noise needs at least 4 points; pass sigma_r for 3")
+    max_iter = as_positive_int(max_iter, "max_iter")
+    c, rho = fit_circle_algebraic(P)
+    for _ in range(max_iter):
+        e, diff, dist = _residuals(P, c, rho)
+        if np.any(dist == 0):
+            raise ValueError("a point lies on the circle's centre: the fit is degenerate")
+        J = np.column_stack([-diff / dist[:, None], -np.ones(len(P))])
+        step, _, rank, _ = np.linalg.lstsq(J, -e, rcond=None)
+        if rank < 3:
+            raise ValueError("points are (nearly) collinear: centre and radius are not determined")
+        c, rho = c + step[:2], rho + step[2]
+        if np.max(np.abs(step)) < 1e-12 * max(1.0, abs(rho)):
+            break
+    e, diff, dist = _residuals(P, c, rho)
+    U = diff / dist[:, None]
+    J = np.column_stack([-U, -np.ones(len(P))])
+    JtJ = J.T @ J
+    if not np.isfinite(rho) or np.linalg.cond(JtJ) > 1e12:
+        # A nearly straight segment: centre and radius run off together along the normal.
+        raise ValueError("points are (nearly) collinear: centre and radius are not determined")
+    JtJ_inv = np.linalg.inv(JtJ)
+    if sigma_r is not None:
+        beams = P - o
+        beams /= np.hypot(beams[:, 0], beams[:, 1])[:, None]
+        v = float(sigma_r) ** 2 * np.sum(beams * U, axis=1) ** 2
+        cov = JtJ_inv @ (J.T * v) @ J @ JtJ_inv
+    else:
+        cov = float(e @ e) / (len(P) - 3) * JtJ_inv
+    cov = 0.5 * (cov + cov.T)
+    return CircleFit(c, float(abs(rho)), cov, float(np.sqrt(np.mean(e**2))), len(P))
+
+
+# ----------------------------------------------------------------------------- measurements
+
+
+def fit_measurement(fit: CircleFit) -> tuple:
+    r"""The fitted centre as a range-bearing measurement and its covariance.
+
+    :math:`\mathbf{z} = \mathbf{h}(\mathbf{0}, \mathbf{c})` (the sensor at the origin of its
+    own frame) and, to first order,
+    :math:`\mathbf{R} = \mathbf{H}\,\boldsymbol{\Sigma}_c\,\mathbf{H}^\top` with
+    :math:`\mathbf{H} = \partial\mathbf{h}/\partial\mathbf{m}` at :math:`\mathbf{c}` and
+    :math:`\boldsymbol{\Sigma}_c` the centre block of the fit's covariance.
+
+    Returns
+    -------
+    z : ndarray, shape (2,)
+    R : ndarray, shape (2, 2)
+    """
+    if not isinstance(fit, CircleFit):
+        raise TypeError(f"fit must be a lmlib.features.CircleFit, got {type(fit).__name__}")
+    sensor = np.zeros(3)
+    z = range_bearing(sensor, fit.centre)
+    H = landmark_jacobian(sensor, fit.centre)
+    R = H @ fit.cov[:2, :2] @ H.T
+    return z, 0.5 * (R + R.T)
+
+
+def is_pole(fit: CircleFit, points, radius_range=(0.05, 0.5), max_rms: float = 0.05,
+            max_sd: float = 0.15) -> bool:
+    """Whether a fitted segment looks like a pole seen from outside, well enough to map.
+
+    A pole's arc faces the sensor: its centre lies beyond the points (farther than their
+    mean range). Walls give huge radii or arcs that bulge away; corners and clutter give
+    residuals the noise cannot explain. A far pole hit by a handful of beams is a pole, but
+    its centre is poorly determined (standard deviations of decimetres): ``max_sd`` drops
+    such fits rather than hand the mapper a measurement it would gate badly.
+
+    Parameters
+    ----------
+    fit : CircleFit
+    points : array_like, shape (n, 2)
+        The segment's points, sensor frame.
+    radius_range : (float, float)
+        Accepted radii [m].
+    max_rms : float
+        Largest accepted RMS residual [m] (a few times the range noise).
+    max_sd : float
+        Largest accepted standard deviation of the centre along any direction [m]
+        (the square root of the largest eigenvalue of its covariance).
+    """
+    P = as_float_array(points, "points", (None, 2))
+    lo, hi = (as_positive(v, "radius_range") for v in radius_range)
+    if not lo < hi:
+        raise ValueError(f"radius_range must be (low, high) with low < high, got {radius_range!r}")
+    if not (lo <= fit.radius <= hi) or fit.rms > as_positive(max_rms, "max_rms"):
+        return False
+    if np.sqrt(np.linalg.eigvalsh(fit.cov[:2, :2])[-1]) > as_positive(max_sd, "max_sd"):
+        return False
+    return bool(np.hypot(*fit.centre) > np.mean(np.hypot(P[:, 0], P[:, 1])))
+
+
+def extract_features(scan: Scan, *, jump: float = 0.2, min_points: int = 4, sigma_r: float | None = None,
+                     radius_range=(0.05, 0.5), max_rms: float = 0.05, max_sd: float = 0.15) -> Features:
+    """Pole features of one scan: segment, fit, reject what is not a pole, convert.
+
+    Parameters
+    ----------
+    scan : Scan
+    jump, min_points
+        See :func:`segment_scan`.
+    sigma_r : float, optional
+        The scanner's range noise [m], for the fits' covariances (see :func:`fit_circle`).
+    radius_range, max_rms, max_sd
+        See :func:`is_pole`.
+
+    Returns
+    -------
+    Features
+    """
+    s = _as_scan(scan)
+    pts = s.points()
+    fits, zs, Rs = [], [], []
+    for idx in segment_scan(s, jump=jump, min_points=min_points):
+        try:
+            fit = fit_circle(pts[idx], sigma_r=sigma_r)
+        except ValueError:                         # collinear points: a wall, not a pole
+            continue
+        if not is_pole(fit, pts[idx], radius_range=radius_range, max_rms=max_rms, max_sd=max_sd):
+            continue
+        z, R = fit_measurement(fit)
+        fits.append(fit)
+        zs.append(z)
+        Rs.append(R)
+    return Features(np.array(zs).reshape(-1, 2), np.array(Rs).reshape(-1, 2, 2), fits)
+
+
+# ----------------------------------------------------------------------------- worlds
+
+
+def make_pole_world(n_poles: int = 20, size: float = 20.0, radius_range=(0.08, 0.25),
+                    min_gap: float = 1.0, seed: int = 0) -> PoleWorld:
+    """A square yard of ``size`` metres with walls on its four sides and random poles.
+
+    Poles are drawn uniformly inside (1 m from the walls), with radii uniform in
+    ``radius_range`` and at least ``min_gap`` metres between any two surfaces.
+
+    Returns
+    -------
+    PoleWorld
+    """
+    n_poles = as_positive_int(n_poles, "n_poles")
+    size = as_positive(size, "size")
+    lo, hi = (as_positive(v, "radius_range") for v in radius_range)
+    if not lo <= hi:
+        raise ValueError(f"radius_range must be (low, high) with low <= high, got {radius_range!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise TypeError(f"seed must be an int, got {type(seed).__name__}")
+    rng = np.random.default_rng(seed)
+    centres, radii = [], []
+    for _ in range(200 * n_poles):
+        if len(centres) == n_poles:
+            break
+        c = rng.uniform(1.0, size - 1.0, 2)
+        rad = rng.uniform(lo, hi)
+        if all(np.hypot(*(c - q)) > rq + rad + min_gap for q, rq in zip(centres, radii)):
+            centres.append(c)
+            radii.append(rad)
+    if len(centres) < n_poles:
+        raise ValueError(f"cannot place {n_poles} poles {min_gap} m apart in a {size} m yard")
+    corners = np.array([[0, 0], [size, 0], [size, size], [0, size]], dtype=float)
+    walls = np.stack([corners, np.roll(corners, -1, axis=0)], axis=1)
+    return PoleWorld(np.array(centres), np.array(radii), walls)

@@ -1,0 +1,288 @@
+"""lmlib.features: scan simulation, segmentation, circle fit and its covariance.
+
+Independent routes: closed-form geometry for the ray casting, noise-free arcs of a known
+circle for the fits, and Monte Carlo for the covariances.
+"""
+
+import numpy as np
+import pytest
+
+from lmlib import features as F
+from lmlib.features import CircleFit, LaserScanner, PoleWorld, Scan
+
+NO_WALLS = np.zeros((0, 2, 2))
+
+
+def arc(centre, radius, a0, a1, n):
+    t = np.linspace(a0, a1, n)
+    return np.asarray(centre) + radius * np.column_stack([np.cos(t), np.sin(t)])
+
+
+# ----------------------------------------------------------------------------- ray casting
+
+
+def test_beam_through_a_pole_centre_stops_at_its_surface():
+    world = PoleWorld(np.array([[5.0, 0.0]]), np.array([0.3]), NO_WALLS)
+    t = F.true_ranges([0.0, 0.0, 0.0], world, [0.0])
+    assert t[0] == pytest.approx(4.7, abs=1e-12)
+
+
+def test_oblique_beam_meets_the_circle_at_the_law_of_cosines_distance():
+    # Pole at distance d, beam at angle a off the centre line: t = d cos a - sqrt(rho^2 - d^2 sin^2 a).
+    d, rho, a = 6.0, 0.5, 0.05
+    world = PoleWorld(np.array([[d, 0.0]]), np.array([rho]), NO_WALLS)
+    t = F.true_ranges([0.0, 0.0, 0.0], world, [a])
+    assert t[0] == pytest.approx(d * np.cos(a) - np.sqrt(rho**2 - (d * np.sin(a)) ** 2), abs=1e-12)
+
+
+def test_pose_heading_rotates_the_beams():
+    world = PoleWorld(np.array([[0.0, 4.0]]), np.array([0.2]), NO_WALLS)
+    t = F.true_ranges([0.0, 0.0, np.pi / 2], world, [0.0, 0.5])
+    assert t[0] == pytest.approx(3.8, abs=1e-12)
+    assert np.isinf(t[1])
+
+
+def test_wall_range_is_the_distance_along_the_beam():
+    walls = np.array([[[3.0, -10.0], [3.0, 10.0]]])
+    world = PoleWorld(np.zeros((0, 2)), np.zeros(0), walls)
+    phi = np.array([0.0, 0.3, -0.6])
+    t = F.true_ranges([0.0, 0.0, 0.0], world, phi)
+    np.testing.assert_allclose(t, 3.0 / np.cos(phi), rtol=1e-12)
+
+
+def test_nearest_object_wins_and_a_pole_shadows_the_wall():
+    walls = np.array([[[8.0, -10.0], [8.0, 10.0]]])
+    world = PoleWorld(np.array([[4.0, 0.0]]), np.array([0.25]), walls)
+    t = F.true_ranges([0.0, 0.0, 0.0], world, [0.0, 0.5])
+    assert t[0] == pytest.approx(3.75, abs=1e-12)
+    assert t[1] == pytest.approx(8.0 / np.cos(0.5), rel=1e-12)
+
+
+def test_simulated_scan_noise_and_dropouts_have_the_stated_statistics():
+    world = PoleWorld(np.zeros((0, 2)), np.zeros(0), np.array([[[4.0, -50.0], [4.0, 50.0]]]))
+    sc = LaserScanner(n_beams=1001, fov=np.pi / 2, max_range=20.0, sigma_r=0.05, dropout=0.1)
+    rng = np.random.default_rng(3)
+    scans = [F.simulate_scan([0.0, 0.0, 0.0], world, sc, rng) for _ in range(20)]
+    err = np.concatenate([s.ranges - 4.0 / np.cos(s.bearings) for s in scans])
+    lost = np.isnan(err)
+    assert lost.mean() == pytest.approx(0.1, abs=0.01)          # 20020 beams: sd 0.002
+    assert np.std(err[~lost]) == pytest.approx(0.05, rel=0.03)
+    assert abs(np.mean(err[~lost])) < 0.002
+
+
+def test_beyond_max_range_returns_nothing():
+    world = PoleWorld(np.array([[9.0, 0.0]]), np.array([0.3]), NO_WALLS)
+    sc = LaserScanner(n_beams=3, fov=0.01, max_range=8.0, sigma_r=0.0, dropout=0.0)
+    s = F.simulate_scan([0.0, 0.0, 0.0], world, sc, np.random.default_rng(0))
+    assert np.all(np.isnan(s.ranges))
+
+
+def test_the_same_seed_gives_the_same_scan():
+    world = F.make_pole_world(seed=4)
+    sc = LaserScanner()
+    a = F.simulate_scan([10.0, 10.0, 0.3], world, sc, np.random.default_rng(9))
+    b = F.simulate_scan([10.0, 10.0, 0.3], world, sc, np.random.default_rng(9))
+    np.testing.assert_array_equal(a.ranges, b.ranges)
+
+
+# ----------------------------------------------------------------------------- segmentation
+
+
+def test_segments_split_at_jumps_and_at_missing_returns():
+    phi = np.linspace(-0.5, 0.5, 11)
+    r = np.array([5, 5, 5, 5, 2, 2, 2, np.nan, 2, 2, 2], dtype=float)
+    segs = F.segment_scan(Scan(phi, r), jump=0.5, min_points=3, max_gap=0)
+    assert [s.tolist() for s in segs] == [[0, 1, 2, 3], [4, 5, 6], [8, 9, 10]]
+    # One lost beam inside an object is bridged by default (the points are 0.4 m apart).
+    segs = F.segment_scan(Scan(phi, r), jump=0.5, min_points=3)
+    assert [s.tolist() for s in segs] == [[0, 1, 2, 3], [4, 5, 6, 8, 9, 10]]
+    # ... but not when the points on either side are farther apart than the jump
+    # (0.3 m also splits the 5 m returns, 0.5 m apart, into single points, dropped).
+    segs = F.segment_scan(Scan(phi, r), jump=0.3, min_points=3)
+    assert [s.tolist() for s in segs] == [[4, 5, 6], [8, 9, 10]]
+
+
+def test_short_segments_are_dropped():
+    phi = np.linspace(-0.5, 0.5, 6)
+    r = np.array([5, 5, 2, 2, 2, 2], dtype=float)
+    assert [s.tolist() for s in F.segment_scan(Scan(phi, r), jump=0.5, min_points=3)] == [[2, 3, 4, 5]]
+
+
+def test_segmentation_rejects_bad_input():
+    with pytest.raises(TypeError, match="scan"):
+        F.segment_scan((np.zeros(3), np.ones(3)))
+    with pytest.raises(ValueError, match="scan.ranges"):
+        F.segment_scan(Scan(np.zeros(3), np.ones(4)))
+    with pytest.raises(ValueError, match="jump"):
+        F.segment_scan(Scan(np.zeros(3), np.ones(3)), jump=0)
+
+
+# ----------------------------------------------------------------------------- circle fit
+
+
+@pytest.mark.parametrize("centre, radius, span", [((4.0, 1.0), 0.2, 2.0), ((-3.0, 7.0), 1.5, 0.6),
+                                                    ((0.5, -6.0), 0.08, 3.0)])
+def test_noise_free_arcs_give_back_their_circle(centre, radius, span):
+    P = arc(centre, radius, 1.0, 1.0 + span, 12)
+    c, rho = F.fit_circle_algebraic(P)
+    np.testing.assert_allclose(c, centre, atol=1e-9)
+    assert rho == pytest.approx(radius, abs=1e-9)
+    fit = F.fit_circle(P, sigma_r=0.01)
+    np.testing.assert_allclose(fit.centre, centre, atol=1e-10)
+    assert fit.radius == pytest.approx(radius, abs=1e-10)
+    assert fit.rms < 1e-10
+
+
+def test_geometric_fit_beats_the_algebraic_fit_on_a_short_noisy_arc():
+    # Kasa's fit shrinks the radius of short arcs; the geometric fit does not (on average).
+    rng = np.random.default_rng(1)
+    true_c, true_r = np.array([5.0, 0.0]), 0.25
+    alg, geo = [], []
+    for _ in range(300):
+        P = arc(true_c, true_r, np.pi - 0.8, np.pi + 0.8, 15) + 0.01 * rng.standard_normal((15, 2))
+        alg.append(F.fit_circle_algebraic(P)[1])
+        geo.append(F.fit_circle(P).radius)
+    assert abs(np.mean(geo) - true_r) < 0.5 * abs(np.mean(alg) - true_r)
+
+
+def test_fit_covariance_matches_monte_carlo_of_range_noise():
+    # A pole seen by a scanner at the origin: noise along each beam only.
+    world = PoleWorld(np.array([[4.0, 0.7]]), np.array([0.2]), NO_WALLS)
+    sc = LaserScanner(n_beams=721, fov=np.pi, max_range=8.0, sigma_r=0.02, dropout=0.0)
+    phi = sc.bearings()
+    t = F.true_ranges([0.0, 0.0, 0.0], world, phi)
+    hit = np.isfinite(t)
+    rng = np.random.default_rng(7)
+    betas, preds = [], []
+    for _ in range(3000):
+        r = t[hit] + sc.sigma_r * rng.standard_normal(hit.sum())
+        P = np.column_stack([r * np.cos(phi[hit]), r * np.sin(phi[hit])])
+        fit = F.fit_circle(P, sigma_r=sc.sigma_r)
+        betas.append([*fit.centre, fit.radius])
+        preds.append(fit.cov)
+    empirical = np.cov(np.array(betas).T)
+    predicted = np.mean(preds, axis=0)
+    # 3000 draws: a variance is estimated to about 2.6 %; 12 % leaves room for the
+    # first-order (linearisation) error of the prediction on a 24-point arc.
+    np.testing.assert_allclose(np.diag(predicted), np.diag(empirical), rtol=0.12)
+    corr = empirical[0, 2] / np.sqrt(empirical[0, 0] * empirical[2, 2])
+    corr_pred = predicted[0, 2] / np.sqrt(predicted[0, 0] * predicted[2, 2])
+    assert corr_pred == pytest.approx(corr, abs=0.05)
+    # The centre lies behind the arc: along the line of sight the range and the radius
+    # trade off, so c_x (mostly the range) and rho are strongly positively correlated.
+    assert corr > 0.5
+
+
+def test_estimated_noise_fit_covariance_matches_monte_carlo_of_isotropic_noise():
+    rng = np.random.default_rng(11)
+    betas, preds = [], []
+    for _ in range(3000):
+        P = arc((1.0, 2.0), 0.5, 0.0, 2.5, 20) + 0.01 * rng.standard_normal((20, 2))
+        fit = F.fit_circle(P)
+        betas.append([*fit.centre, fit.radius])
+        preds.append(fit.cov)
+    np.testing.assert_allclose(np.diag(np.mean(preds, axis=0)), np.diag(np.cov(np.array(betas).T)), rtol=0.1)
+
+
+def test_measurement_covariance_matches_monte_carlo_of_the_centre():
+    rng = np.random.default_rng(5)
+    zs, Rs = [], []
+    for _ in range(3000):
+        P = arc((3.0, 3.0), 0.3, np.pi + np.pi / 4 - 1.0, np.pi + np.pi / 4 + 1.0, 18)
+        P = P + 0.01 * rng.standard_normal(P.shape)
+        z, R = F.fit_measurement(F.fit_circle(P))
+        zs.append(z)
+        Rs.append(R)
+    np.testing.assert_allclose(np.mean(Rs, axis=0), np.cov(np.array(zs).T), rtol=0.12, atol=1e-7)
+    assert np.mean(zs, axis=0)[0] == pytest.approx(np.hypot(3, 3), abs=0.005)
+
+
+def test_fit_rejects_degenerate_and_bad_input():
+    with pytest.raises(ValueError, match="collinear"):
+        F.fit_circle_algebraic(np.column_stack([np.arange(5.0), 2 * np.arange(5.0)]))
+    with pytest.raises(ValueError, match="at least 3"):
+        F.fit_circle_algebraic(np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="at least 4"):
+        F.fit_circle(arc((0, 0), 1, 0, 1, 3))
+    with pytest.raises(ValueError, match="points"):
+        F.fit_circle(np.zeros((5, 3)))
+    with pytest.raises(TypeError, match="sigma_r"):
+        F.fit_circle(arc((0, 0), 1, 0, 1, 5), sigma_r="0.1")
+    with pytest.raises(TypeError, match="fit"):
+        F.fit_measurement((np.zeros(2), 1.0))
+
+
+# ----------------------------------------------------------------------------- extraction
+
+
+def test_is_pole_rejects_walls_and_concave_arcs():
+    straight = np.column_stack([np.full(20, 3.0), np.linspace(-1, 1, 20)])
+    with pytest.raises(ValueError, match="collinear"):
+        F.fit_circle(straight)
+    wall = straight + [[0.02 * np.random.default_rng(k).standard_normal(), 0.0] for k in range(20)]
+    fit = F.fit_circle(wall)                          # a rough wall: a circle of metres
+    assert fit.radius > 1.0 and not F.is_pole(fit, wall)
+    inside = arc((0.0, 0.0), 0.3, -0.5, 0.5, 10) + [3.0, 0.0]   # bulges away from the sensor
+    assert not F.is_pole(F.fit_circle(inside, sigma_r=0.01), inside)
+    outside = arc((3.3, 0.0), 0.3, np.pi - 0.5, np.pi + 0.5, 10)
+    assert F.is_pole(F.fit_circle(outside, sigma_r=0.01), outside)
+
+
+def test_extraction_finds_each_visible_pole_once_and_no_wall():
+    world = F.make_pole_world(n_poles=25, seed=2)
+    sc = LaserScanner()
+    rng = np.random.default_rng(8)
+    pose = np.array([10.0, 10.0, 0.4])
+    found, errs = 0, []
+    for _ in range(10):
+        feats = F.extract_features(F.simulate_scan(pose, world, sc, rng), sigma_r=sc.sigma_r)
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        world_pts = pose[:2] + feats.z[:, :1] * np.column_stack([np.cos(pose[2] + feats.z[:, 1]),
+                                                                  np.sin(pose[2] + feats.z[:, 1])])
+        d = np.linalg.norm(world_pts[:, None, :] - world.centres[None], axis=2)
+        nearest = d.argmin(axis=1)
+        assert np.all(d.min(axis=1) < 0.5)           # every feature is near a real pole
+        assert len(set(nearest.tolist())) == len(nearest)   # none found twice
+        for k, fit in zip(nearest, feats.fits):
+            truth = np.array([[c, s], [-s, c]]) @ (world.centres[k] - pose[:2])
+            w = np.linalg.solve(np.linalg.cholesky(fit.cov[:2, :2]), fit.centre - truth)
+            assert w @ w < 23.0                      # chi2_2 at 1 - 1e-5: no wall, no ghost
+            errs.append(w)
+        found += len(feats.fits)
+    assert found >= 30
+    # The whitened centre errors w = L^-1 (c - truth) have a chi-square(2) d^2 = w.w if the
+    # first-order covariance is honest. Its bulk is (median 1.386); short arcs of far or
+    # small poles give heavier tails than the Gaussian (the module docstring says so), so
+    # the share beyond the 95 % point is allowed up to 10 %, not 5 %.
+    d2 = np.array([w @ w for w in errs])
+    assert np.median(d2) == pytest.approx(1.386, rel=0.2)
+    assert np.mean(d2 > 5.991) < 0.10
+
+
+def test_empty_scan_gives_no_features():
+    feats = F.extract_features(Scan(np.linspace(-1, 1, 5), np.full(5, np.nan)))
+    assert feats.z.shape == (0, 2) and feats.R.shape == (0, 2, 2) and feats.fits == []
+
+
+def test_make_pole_world_is_seeded_and_respects_the_gap():
+    a, b = F.make_pole_world(seed=3), F.make_pole_world(seed=3)
+    np.testing.assert_array_equal(a.centres, b.centres)
+    d = np.linalg.norm(a.centres[:, None] - a.centres[None], axis=2) + np.eye(len(a.radii)) * 99
+    assert np.all(d > a.radii[:, None] + a.radii[None] + 1.0)
+    with pytest.raises(ValueError, match="cannot place"):
+        F.make_pole_world(n_poles=500, size=5.0)
+    with pytest.raises(TypeError, match="seed"):
+        F.make_pole_world(seed=1.5)
+
+
+def test_scanner_and_world_validation():
+    world = F.make_pole_world(seed=1)
+    with pytest.raises(TypeError, match="scanner"):
+        F.simulate_scan([0, 0, 0], world, {"n_beams": 3}, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="dropout"):
+        F.simulate_scan([0, 0, 0], world, LaserScanner(dropout=1.0), np.random.default_rng(0))
+    with pytest.raises(TypeError, match="rng"):
+        F.simulate_scan([0, 0, 0], world, LaserScanner(), 0)
+    with pytest.raises(ValueError, match="world.radii"):
+        F.true_ranges([0, 0, 0], PoleWorld(np.zeros((1, 2)), np.array([-1.0]), NO_WALLS), [0.0])
+    assert isinstance(F.fit_circle(arc((0, 0), 1, 0, 2, 6)), CircleFit)

@@ -1,0 +1,154 @@
+"""Benchmark the book build: CPU and wall time per chapter, and of a full build.
+
+    python tools/benchmark_book_build.py                 # every chapter, then a full build
+    python tools/benchmark_book_build.py --no-full-build # chapters only
+    python tools/benchmark_book_build.py book/05_ekf_update.ipynb   # some chapters only
+
+Each chapter listed in ``_toc.yml`` that is a notebook is executed top to bottom in a fresh
+``python3`` kernel, in a child process, exactly as ``jupyter-book build`` executes it (its own
+folder as working directory); nothing is written back to the notebook. Its **CPU time** is
+the user + system time of that child and everything it reaped (the kernel and anything the
+kernel started), its **wall time** the elapsed time. The full build is
+``jupyter-book build -W -n --keep-going`` into a fresh temporary folder (no jupyter-cache),
+measured the same way.
+
+CPU time is the number to compare with the budget (the whole book under 90 s of CPU on an
+idle 2-core machine): wall time on a shared machine mostly measures the other users. CPU
+time is not load-proof either (caches, frequency scaling and hyper-threads make the same
+work cost more CPU seconds on a busy machine), so the results record the load average
+before and after, and a result taken under load is an upper bound.
+
+The results go to ``benchmarks/book_build.json`` (``--out`` to change); the file is
+committed so that a change in a chapter's cost shows up in review. Nothing here is a test:
+no time is asserted anywhere.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import re
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+BUDGET_CPU_SECONDS = 90.0      # the whole book, idle 2-core machine
+KERNEL = "python3"
+
+
+def toc_notebooks() -> list[Path]:
+    """The chapters of ``_toc.yml`` that are notebooks, in book order."""
+    toc = (ROOT / "_toc.yml").read_text()
+    files = re.findall(r"(?:root|file):\s*(\S+)", toc)
+    return [ROOT / f"{f}.ipynb" for f in files if (ROOT / f"{f}.ipynb").is_file()]
+
+
+def _execute_one(path: str, timeout: int) -> None:
+    """Run in the child: execute one notebook in memory (the stored outputs are untouched)."""
+    import nbformat
+    from nbclient import NotebookClient
+
+    nb = nbformat.read(path, as_version=4)
+    NotebookClient(nb, timeout=timeout, kernel_name=KERNEL,
+                   resources={"metadata": {"path": str(Path(path).parent)}}).execute()
+
+
+def _measured(cmd: list[str], cwd: Path, env: dict | None = None) -> dict:
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return {"cpu_seconds": round(cpu, 2), "wall_seconds": round(wall, 2),
+            "returncode": proc.returncode, "output": proc.stdout + proc.stderr}
+
+
+def benchmark_chapter(path: Path, timeout: int) -> dict:
+    env = dict(os.environ, PYTHONHASHSEED="0", MPLBACKEND="Agg")
+    run = _measured([sys.executable, __file__, "--_execute-one", str(path), "--timeout", str(timeout)],
+                    cwd=path.parent, env=env)
+    result = {"chapter": path.relative_to(ROOT).as_posix(), "cpu_seconds": run["cpu_seconds"],
+              "wall_seconds": run["wall_seconds"], "ok": run["returncode"] == 0}
+    if run["returncode"] != 0:
+        result["error"] = run["output"].strip().splitlines()[-1:] or [""]
+    return result
+
+
+def benchmark_full_build() -> dict:
+    jb = Path(sys.executable).with_name("jupyter-book")
+    out = Path(tempfile.mkdtemp(prefix="lmlib-benchmark-build-"))
+    try:
+        env = dict(os.environ, PYTHONHASHSEED="0", NO_COLOR="1")
+        run = _measured([str(jb), "build", "-W", "-n", "--keep-going", str(ROOT), "--path-output", str(out)],
+                        cwd=ROOT, env=env)
+        executed = {m.group(1): float(m.group(2)) for m in re.finditer(
+            r"Executing: (\S+?) in: .*?\n.*?Executed notebook in ([\d.]+) seconds", run["output"], re.S)}
+        return {"cpu_seconds": run["cpu_seconds"], "wall_seconds": run["wall_seconds"],
+                "ok": run["returncode"] == 0,
+                "notebook_execution_wall_seconds": executed,
+                "command": "jupyter-book build -W -n --keep-going . (fresh output folder, no cache)"}
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("chapters", nargs="*", help="notebooks to time (default: every notebook in _toc.yml)")
+    parser.add_argument("--no-full-build", action="store_true", help="skip the full jupyter-book build")
+    parser.add_argument("--out", default=str(ROOT / "benchmarks" / "book_build.json"))
+    parser.add_argument("--timeout", type=int, default=600, help="seconds per cell")
+    parser.add_argument("--_execute-one", dest="execute_one", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.execute_one:
+        _execute_one(args.execute_one, args.timeout)
+        return 0
+
+    chapters = [Path(c).resolve() for c in args.chapters] or toc_notebooks()
+    load_before = os.getloadavg()
+    results = []
+    for path in chapters:
+        r = benchmark_chapter(path, args.timeout)
+        results.append(r)
+        print(f"{r['chapter']:40s} {r['cpu_seconds']:7.1f} s CPU {r['wall_seconds']:7.1f} s wall"
+              f"{'' if r['ok'] else '  FAILED ' + str(r.get('error'))}", flush=True)
+    total_cpu = round(sum(r["cpu_seconds"] for r in results), 1)
+    report = {
+        "what": "CPU (user + system, kernel included) and wall time to execute each chapter "
+                "in a fresh kernel, and of a full jupyter-book build from scratch",
+        "date_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
+                    "platform": platform.platform()},
+        "load_average_before": [round(x, 2) for x in load_before],
+        "budget_cpu_seconds_whole_book_idle_2_cores": BUDGET_CPU_SECONDS,
+        "chapters": results,
+        "chapters_total_cpu_seconds": total_cpu,
+        "heaviest_chapters": [r["chapter"] for r in sorted(results, key=lambda r: -r["cpu_seconds"])[:3]],
+    }
+    print(f"{'chapters, total':40s} {total_cpu:7.1f} s CPU")
+    if not args.no_full_build and not args.chapters:
+        full = benchmark_full_build()
+        report["full_build"] = full
+        print(f"{'full build (jupyter-book build)':40s} {full['cpu_seconds']:7.1f} s CPU "
+              f"{full['wall_seconds']:7.1f} s wall{'' if full['ok'] else '  FAILED'}")
+    report["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
+    report["note"] = ("Measured under load (1-minute load average above the core count) : an upper "
+                      "bound for an idle machine." if max(load_before[0], report["load_average_after"][0])
+                      > (os.cpu_count() or 1) else "Measured on a lightly loaded machine.")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(report, indent=2) + "\n")
+    print(f"wrote {out}")
+    return 0 if all(r["ok"] for r in results) and report.get("full_build", {}).get("ok", True) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -18,6 +18,7 @@ score full marks, so that the tests do not reward one way of writing the answer.
 
 from __future__ import annotations
 
+import ast
 import copy
 import shutil
 from pathlib import Path
@@ -33,6 +34,15 @@ MUTANTS = sorted(p for p in (ROOT / "tests" / "mutants").glob("ex[0-9][0-9]_*.py
 # Correct implementations written differently from the solutions: they must score full marks.
 CORRECT = sorted(p for p in (ROOT / "tests" / "mutants" / "correct").glob("ex[0-9][0-9]_*.py"))
 OWN = ("ex02", "ex03", "ex04", "ex05", "ex06", "ex07", "ex08")   # exercises of this file
+
+
+def target_of(mutant: Path):
+    """The test a mutant is written to fail (its ``TARGET = "name"`` line), or None."""
+    for node in ast.parse(mutant.read_text()).body:
+        if (isinstance(node, ast.Assign) and len(node.targets) == 1
+                and getattr(node.targets[0], "id", None) == "TARGET"):
+            return ast.literal_eval(node.value)
+    return None
 
 
 def _exercise(exercise_id: str):
@@ -88,6 +98,10 @@ def test_mutant_fails_some_test_in_process(mutant):
     source = graded_source(_solution(exercise_id)) + "\n\n" + mutant.read_text()
     score, results = run_exercise(exercise, LocalStudent.from_source(source))
     assert score < exercise.max_score, f"{mutant.name} passes every test of {exercise_id}"
+    target = target_of(mutant)
+    if target is not None:
+        assert target in results, f"{mutant.name}: no test {target} in {exercise_id}"
+        assert results[target] is not None, f"{mutant.name} passes its target test {target}"
 
 
 @pytest.fixture(scope="module")
@@ -155,3 +169,6 @@ def test_mutant_loses_points_in_the_grader(graded, mutant):
     assert len(result.tests) == len(_exercise(exercise_id).tests)
     assert result.score < _exercise(exercise_id).max_score, (
         f"{mutant.name} scored {result.score}/{_exercise(exercise_id).max_score}")
+    target = target_of(mutant)
+    if target is not None:
+        assert [t.passed for t in result.tests if t.name == target] == [False], target

@@ -8,12 +8,15 @@ the notebook as the instructor's grader produces.
 from __future__ import annotations
 
 import inspect
+import warnings
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from . import codec
 from .spec import Failure, SandboxError, StudentError
 
-MAX_MESSAGE = 3000
+MAX_MESSAGE = 6000
 MAX_OUTPUT_LINES = 20
 MAX_OUTPUT_CHARS = 2000
 
@@ -123,7 +126,8 @@ def run_tests(exercise, student, *, tests=None, timeout=None, begin=None, end=No
     test with this message without running it (the graded cells did not run).
     """
     results = []
-    for test in (exercise.tests if tests is None else tests):
+    chosen = list(exercise.tests if tests is None else tests)
+    for test in chosen:
         seconds = float(timeout if timeout is not None else test.timeout)
         if skip_reason is not None:
             results.append(TestResult(test.name, test.points, 0.0, False, skip_reason,
@@ -133,7 +137,11 @@ def run_tests(exercise, student, *, tests=None, timeout=None, begin=None, end=No
         try:
             if begin is not None:
                 begin(seconds)
-            test.func(student)
+            # A student's inf or huge value may overflow the test's own arithmetic: that
+            # is a failed comparison (the value checks see it), not a warning or an error.
+            with warnings.catch_warnings(), np.errstate(all="ignore"):
+                warnings.simplefilter("ignore", RuntimeWarning)
+                test.func(student)
             passed = True
         except Failure as exc:
             passed, message = False, str(exc)
@@ -160,7 +168,25 @@ def run_tests(exercise, student, *, tests=None, timeout=None, begin=None, end=No
         results.append(TestResult(test.name, test.points, test.points if passed else 0.0,
                                   passed, _clip(message), test.hidden, output, grader_error,
                                   test.doc))
+    apply_requirements(chosen, results)
     return results
+
+
+def apply_requirements(tests, results) -> None:
+    """Take the points of a passed test whose ``requires`` did not all pass (in place).
+
+    A test that only checks that bad input raises ``ValueError`` is passed by a
+    function that raises for every input: it pays only together with the value
+    tests it names.  A required test that was not run counts as not passed.
+    """
+    passed = {r.name for r in results if r.passed}
+    for test, r in zip(tests, results):
+        needs = [name for name in getattr(test, "requires", ()) if name not in passed]
+        if r.passed and needs:
+            r.passed, r.score = False, 0.0
+            r.message = ("the check itself passed, but its points are earned only together with "
+                         f"{', '.join(needs)}, which did not pass: rejecting bad input counts "
+                         "once the function computes the right values")
 
 
 def _output_lines(output: str) -> list:
@@ -186,18 +212,30 @@ def test_feedback(t: TestResult, *, reveal_hidden: bool = True) -> list:
 
 
 def format_table(result: ExerciseResult, *, reveal_hidden: bool = True) -> str:
-    """The check table: a line per test (status, points, name), its feedback, the score."""
+    """The check table: a line per test (status, points, name), its feedback, the score.
+
+    A failure whose message is the same as an earlier test's (an import error, a
+    ``NameError`` or "not implemented yet" in every test) is printed once, at its
+    first test; later tests refer to it.
+    """
     lines = [f"{result.exercise}: {result.title}"]
     for text in result.errors + result.notes:
         first, *rest = text.splitlines() or [""]
         lines.append(f"  ! {first}")
         lines += [f"    {line}" for line in rest]
     width = max([len(t.name) for t in result.tests] + [10])
+    seen: dict = {}
     for t in result.tests:
         status = "PASS" if t.passed else "FAIL"
         pts = f"{fmt_points(t.score)}/{fmt_points(t.points)}"
         label = t.name + (" [hidden]" if t.hidden else "")
         lines.append(f"  {status}  {label:<{width + 9}} {pts:>7}")
-        lines += ["        " + line for line in test_feedback(t, reveal_hidden=reveal_hidden)]
+        feedback = test_feedback(t, reveal_hidden=reveal_hidden)
+        key = "\n".join(feedback)
+        if feedback and key in seen:
+            feedback = [f"the same failure as {seen[key]} (above)"]
+        elif feedback:
+            seen[key] = t.name
+        lines += ["        " + line for line in feedback]
     lines.append(f"Score: {fmt_points(result.score)} / {fmt_points(result.max_score)}")
     return "\n".join(lines)

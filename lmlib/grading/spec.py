@@ -49,6 +49,7 @@ class GradedTest:
     hidden: bool = False
     timeout: float = 10.0
     doc: str = ""
+    requires: tuple = ()
 
 
 @dataclass
@@ -77,12 +78,31 @@ class Exercise:
     forbidden: tuple = ()
     tests: list = field(default_factory=list)
 
-    def test(self, points: float, *, hidden: bool = False, timeout: float = 10.0):
-        """Decorator: register ``func(student)`` as a test worth ``points``."""
+    def test(self, points: float, *, requires=(), hidden: bool = False, timeout: float = 10.0):
+        """Decorator: register ``func(student)`` as a test worth ``points``.
+
+        Parameters
+        ----------
+        points : float
+        requires : tuple of str
+            Names of other tests of this exercise that must pass for this one to pay.
+            A test that only checks that bad input raises ``ValueError`` requires the
+            value tests of the same function: a function that raises for every input
+            passes it alone, and must not earn its points (the runner applies this).
+        hidden : bool
+            Only for the instructor's ``--hidden`` test files (:func:`load_hidden`
+            marks every test they add hidden anyway).  Built-in tests are never hidden:
+            they are public, and students see all of them in the notebook's check.
+        timeout : float
+            Default wall-clock seconds for the test.
+        """
+        if isinstance(requires, str):
+            requires = (requires,)
 
         def register(func):
             self.tests.append(GradedTest(self.id, func.__name__, float(points), func, hidden,
-                                         float(timeout), (func.__doc__ or "").strip()))
+                                         float(timeout), (func.__doc__ or "").strip(),
+                                         tuple(requires)))
             return func
 
         return register
@@ -98,33 +118,113 @@ def seeded(label: str) -> np.random.Generator:
     return np.random.default_rng(seed)
 
 
-def _fmt(value) -> str:
-    arr = np.asarray(value, dtype=object)
-    if arr.dtype == object:
-        try:
-            arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            return repr(value)
-    return np.array2string(np.asarray(arr), precision=6, suppress_small=True, separator=", ")
+#: Significant digits of the numbers in feedback: enough to re-run a case (the tests'
+#: knife edges sit at relative margins of 1e-6 and more), short enough to read.
+INPUT_DIGITS = 10
+VALUE_DIGITS = 8
+_MAX_ITEMS = 2000
+
+
+def _number(x, digits: int) -> str:
+    x = float(x)
+    if x != x:
+        return "nan"
+    if x in (float("inf"), float("-inf")):
+        return "inf" if x > 0 else "-inf"
+    return repr(float(f"{x:.{digits}g}"))
+
+
+def _literal(value, digits: int, depth: int = 0) -> str:
+    if depth > 12:
+        return "..."
+    if value is None or isinstance(value, (bool, np.bool_)):
+        return repr(None if value is None else bool(value))
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        return _number(value, digits)
+    if isinstance(value, (complex, np.complexfloating)):
+        return repr(complex(value))
+    if isinstance(value, str):
+        return repr(value if len(value) <= 200 else value[:200] + "...")
+    if isinstance(value, np.ndarray):
+        if value.size > _MAX_ITEMS:
+            return f"<array of shape {value.shape}, {value.dtype}>"
+        if value.ndim == 0:
+            return _literal(value[()], digits, depth + 1)
+        return _literal(list(value), digits, depth + 1)
+    if isinstance(value, (list, tuple)):
+        items = list(value)
+        shown = [_literal(v, digits, depth + 1) for v in items[:_MAX_ITEMS]]
+        if len(items) > _MAX_ITEMS:
+            shown.append(f"... ({len(items)} items)")
+        if isinstance(value, tuple):
+            return "(" + ", ".join(shown) + ("," if len(shown) == 1 else "") + ")"
+        return "[" + ", ".join(shown) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{_literal(k, digits, depth + 1)}: {_literal(v, digits, depth + 1)}"
+                               for k, v in list(value.items())[:_MAX_ITEMS]) + "}"
+    text = repr(value)
+    return text if len(text) <= 200 else text[:200] + "..."
+
+
+def show(value, digits: int = VALUE_DIGITS) -> str:
+    """``value`` as a Python literal for feedback: ints as ints, floats to ``digits``
+    significant digits, arrays as nested lists (no ``array(...)``); never raises."""
+    try:
+        return _literal(value, digits)
+    except Exception:  # noqa: BLE001 - feedback must never turn into a grader error
+        return f"<a value of type {type(value).__name__}>"
+
+
+_fmt = show
 
 
 def _describe_inputs(inputs) -> str:
+    """The ``inputs:`` line(s) of a failure: every argument needed to re-run the case."""
     if not inputs:
         return ""
-    return "\n  inputs: " + ", ".join(f"{k}={_fmt(v)}" for k, v in inputs.items())
+    parts = [f"{k}={show(v, INPUT_DIGITS)}" for k, v in inputs.items()]
+    if sum(len(p) + 2 for p in parts) <= 110:
+        return "\n  inputs: " + ", ".join(parts)
+    return "\n  inputs:" + "".join(f"\n    {p}" for p in parts)
 
 
-def as_result_array(got, what: str, shape=None, inputs=None) -> np.ndarray:
-    """The student's value as a float array of ``shape``, or a :class:`Failure` saying why not."""
-    try:
-        arr = np.asarray(got, dtype=float)
-    except (TypeError, ValueError):
-        raise Failure(f"{what}: expected numbers, got {got!r}{_describe_inputs(inputs)}") from None
+def _not_numbers(got, depth: int = 0) -> bool:
+    """True when ``got`` holds something other than numbers (None, text, a dict...)."""
+    if depth > 32:
+        return True
+    if isinstance(got, np.ndarray):
+        return got.dtype.kind not in "biuf"
+    if isinstance(got, (list, tuple)):
+        return any(_not_numbers(v, depth + 1) for v in got)
+    return not isinstance(got, (int, float, np.integer, np.floating, np.bool_))
+
+
+def as_result_array(got, what: str, shape=None, inputs=None, allow_inf: bool = False) -> np.ndarray:
+    """The student's value as a float array of ``shape``, or a :class:`Failure` saying why not.
+
+    Numbers, lists of numbers and numeric arrays only: ``None``, text and dicts are
+    refused by name (``numpy.asarray`` would turn ``None`` into NaN and ``"1.5"``
+    into 1.5); NaN always, and infinity unless ``allow_inf``, fail.
+    """
+    arr = None
+    if not _not_numbers(got):
+        try:
+            arr = np.asarray(got, dtype=float)
+        except (TypeError, ValueError, OverflowError):
+            arr = None
+    if arr is None:
+        kind = type(got).__name__
+        raise Failure(f"{what}: expected numbers, got {show(got)} (a {kind})"
+                      f"{_describe_inputs(inputs)}") from None
     if shape is not None and arr.shape != tuple(shape):
         raise Failure(f"{what}: expected shape {tuple(shape)}, got shape {arr.shape}"
                       f"{_describe_inputs(inputs)}")
-    if not np.all(np.isfinite(arr)):
-        raise Failure(f"{what}: contains NaN or infinity: {_fmt(arr)}{_describe_inputs(inputs)}")
+    bad = np.isnan(arr) if allow_inf else ~np.isfinite(arr)
+    if np.any(bad):
+        what_bad = "NaN" if allow_inf else "NaN or infinity"
+        raise Failure(f"{what}: contains {what_bad}: {show(arr)}{_describe_inputs(inputs)}")
     return arr
 
 
@@ -134,8 +234,9 @@ def expect_close(got, expected, *, what: str, inputs=None, atol: float = 1e-8,
     want = np.asarray(expected, dtype=float)
     arr = as_result_array(got, what, want.shape, inputs)
     if not np.allclose(arr, want, atol=atol, rtol=rtol):
-        msg = (f"{what}: expected {_fmt(want)}, got {_fmt(arr)}"
-               f" (largest difference {np.max(np.abs(arr - want)):.3g})" + _describe_inputs(inputs))
+        diff = np.max(np.abs(arr - want)) if arr.size else 0.0
+        msg = (f"{what}: expected {show(want)}, got {show(arr)}"
+               f" (largest difference {diff:.3g})" + _describe_inputs(inputs))
         if hint:
             msg += f"\n  hint: {hint}"
         raise Failure(msg)
@@ -175,7 +276,7 @@ def expect_raises(call: Callable, kind: str, *, what: str, inputs=None,
                           + _describe_inputs(inputs) + (f"\n  hint: {hint}" if hint else "")
                           ) from None
         return err
-    raise Failure(f"{what}: expected {kind}, but the call returned {_fmt(got)}"
+    raise Failure(f"{what}: expected {kind}, but the call returned {show(got)}"
                   + _describe_inputs(inputs) + (f"\n  hint: {hint}" if hint else ""))
 
 

@@ -52,6 +52,8 @@ def _plain(value):
 class LocalStudent:
     """Student functions from a namespace, called in-process with the proxy's interface."""
 
+    crashed = False          # the runner asks; an in-process student never crashes a worker
+
     def __init__(self, namespace: dict):
         self._ns = namespace
 
@@ -64,6 +66,9 @@ class LocalStudent:
     @classmethod
     def from_notebook(cls, notebook: Path, extra_source: str = "") -> LocalStudent:
         return cls.from_source(graded_source(notebook) + "\n\n" + extra_source)
+
+    def has(self, name) -> bool:
+        return callable(self._ns.get(name))
 
     def _function(self, name):
         fn = self._ns.get(name)
@@ -107,16 +112,16 @@ class LocalStudent:
 
 
 def run_exercise(exercise, student) -> tuple[float, dict]:
-    """Run every test of ``exercise`` against ``student``; returns (score, {test: message or None})."""
-    score, results = 0.0, {}
-    for test in exercise.tests:
-        try:
-            test.func(student)
-        except Failure as fail:
-            results[test.name] = str(fail)
-        except StudentError as err:
-            results[test.name] = f"student error: {err}"
-        else:
-            results[test.name] = None
-            score += test.points
-    return score, results
+    """Run every test of ``exercise`` against ``student`` with the grader's runner.
+
+    Returns ``(score, {test: message or None})``: the same verdicts as the grader,
+    ``requires`` included (a test whose required tests failed earns nothing).  A
+    grader error (a test that broke on the student's answer) raises AssertionError.
+    """
+    from lmlib.grading.runner import run_tests
+
+    results = run_tests(exercise, student)
+    broken = {r.name: r.message for r in results if r.grader_error}
+    assert not broken, f"grader errors: {broken}"
+    return (float(sum(r.score for r in results)),
+            {r.name: (None if r.passed else r.message) for r in results})

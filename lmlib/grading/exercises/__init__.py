@@ -49,6 +49,13 @@ def _discover() -> None:
                 raise ValueError(f"{info.name} declares id {exercise.id!r}, expected {ex_id!r}")
             if not exercise.tests:
                 raise ValueError(f"{info.name} registers no tests")
+            names = [t.name for t in exercise.tests]
+            if len(set(names)) != len(names):
+                raise ValueError(f"{info.name} registers two tests of the same name")
+            for t in exercise.tests:
+                unknown = [r for r in t.requires if r not in names]
+                if unknown:
+                    raise ValueError(f"{info.name}: test {t.name} requires unknown {unknown}")
             if ex_id in found:
                 raise ValueError(f"two modules for {ex_id}: {found[ex_id]} and {info.name}")
             found[ex_id] = info.name

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..spec import Failure, _describe_inputs, as_result_array
+from ..spec import Failure, _describe_inputs, as_result_array, show
 
 
 def wrap(a):
@@ -82,16 +82,27 @@ def unpack(got, n: int, what: str, inputs=None):
 
 
 def _sci(a) -> str:
-    """An array printed with 4 significant digits, tiny entries included."""
-    return np.array2string(np.asarray(a, dtype=float), precision=4, separator=", ")
+    """Numbers printed with 4 significant digits, tiny entries included."""
+    return show(a, 4)
 
 
-def expect_spd(matrix, what: str, inputs=None, rtol: float = 1e-9) -> np.ndarray:
-    """Fail unless ``matrix`` is a symmetric positive-definite 2-D array."""
-    A = as_result_array(matrix, what, inputs=inputs)
-    if A.ndim != 2 or A.shape[0] != A.shape[1]:
+def expect_spd(matrix, what: str, inputs=None, rtol: float = 1e-9, shape=None) -> np.ndarray:
+    """Fail unless ``matrix`` is a symmetric positive-definite 2-D array (of ``shape``).
+
+    A negative variance on the diagonal is named as such: it is the commonest way a
+    covariance goes wrong (a subtracted term, a sign error), and a comparison with
+    a loose tolerance could otherwise let an elongated one through.
+    """
+    A = as_result_array(matrix, what, shape=shape, inputs=inputs)
+    if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] == 0:
         raise Failure(f"{what}: expected a square matrix, got shape {A.shape}"
                       + _describe_inputs(inputs))
+    diag = np.diag(A)
+    if np.any(diag <= 0.0):
+        raise Failure(f"{what}: a covariance has positive variances on its diagonal, got "
+                      f"{_sci(diag)} in {_sci(A)}" + _describe_inputs(inputs)
+                      + "\n  hint: every term of a propagated covariance, J C J^T, adds "
+                        "variance; nothing is subtracted")
     asym = np.max(np.abs(A - A.T))
     if asym > rtol * max(np.max(np.abs(A)), 1e-300):
         raise Failure(f"{what}: not symmetric (largest |A - A^T| = {asym:.3g}): {_sci(A)}"
@@ -99,28 +110,32 @@ def expect_spd(matrix, what: str, inputs=None, rtol: float = 1e-9) -> np.ndarray
                       + "\n  hint: symmetrise the result, 0.5 * (A + A.T), or use the Joseph form")
     eig = np.linalg.eigvalsh(0.5 * (A + A.T))
     if eig.min() <= 0.0:
-        raise Failure(f"{what}: not positive-definite (eigenvalues {_sci(eig)})"
+        raise Failure(f"{what}: not positive-definite: a direction with variance "
+                      f"{_sci(eig.min())} <= 0 (eigenvalues {_sci(eig)}) in {_sci(A)}"
                       + _describe_inputs(inputs))
     return A
 
 
+def _one_number(got, what, kind, inputs):
+    arr = as_result_array(got, what, inputs=inputs, allow_inf=True)
+    if arr.size != 1:
+        raise Failure(f"{what}: expected {kind}, got shape {arr.shape}: {show(got)}"
+                      + _describe_inputs(inputs))
+    return float(arr.reshape(()))
+
+
 def as_int(got, what: str, inputs=None) -> int:
     """The student's value as a Python int (an integral float is accepted)."""
-    try:
-        value = float(np.asarray(got, dtype=float).reshape(()))
-    except (TypeError, ValueError):
-        raise Failure(f"{what}: expected an integer, got {got!r}" + _describe_inputs(inputs)) from None
+    value = _one_number(got, what, "an integer", inputs)
     if not np.isfinite(value) or value != int(value):
-        raise Failure(f"{what}: expected an integer, got {got!r}" + _describe_inputs(inputs))
+        raise Failure(f"{what}: expected an integer, got {show(got)}" + _describe_inputs(inputs))
     return int(value)
 
 
 def as_scalar(got, what: str, inputs=None, allow_inf: bool = False) -> float:
     """The student's value as one float (NaN never; infinity only if ``allow_inf``)."""
-    try:
-        value = float(np.asarray(got, dtype=float).reshape(()))
-    except (TypeError, ValueError):
-        raise Failure(f"{what}: expected one number, got {got!r}" + _describe_inputs(inputs)) from None
-    if np.isnan(value) or (np.isinf(value) and not allow_inf):
-        raise Failure(f"{what}: expected a finite number, got {value!r}" + _describe_inputs(inputs))
+    value = _one_number(got, what, "one number", inputs)
+    if np.isinf(value) and not allow_inf:
+        raise Failure(f"{what}: expected a finite number, got {show(value)}"
+                      + _describe_inputs(inputs))
     return value

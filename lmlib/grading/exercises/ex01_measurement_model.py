@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..spec import Exercise, as_result_array, expect_close, expect_raises, expect_true, seeded
+from ..spec import Exercise, as_result_array, expect_close, expect_raises, expect_true, seeded, show
 
 EXERCISE = Exercise(
     id="ex01",
@@ -61,10 +61,9 @@ def _random_case(rng):
 def _expect_bearings(got, want, what, inputs, hint):
     """``got``'s bearings equal ``want``'s on the circle and lie in [-pi, pi]."""
     expect_true(np.all(circle_distance(got, want) < 1e-8),
-                f"{what}: expected {np.round(want, 6).tolist()}, got {np.round(got, 6).tolist()}",
-                inputs=inputs, hint=hint)
+                f"{what}: expected {show(want)}, got {show(got)}", inputs=inputs, hint=hint)
     expect_true(np.all(np.abs(got) <= np.pi + 1e-12),
-                f"{what}: every bearing must lie in [-pi, pi], got {np.round(got, 6).tolist()}",
+                f"{what}: every bearing must lie in [-pi, pi], got {show(got)}",
                 inputs=inputs, hint=hint)
 
 
@@ -105,11 +104,27 @@ def wrap_angle_near_pi(student):
 
 
 @EXERCISE.test(points=1)
+def wrap_angle_half_open_at_pi(student):
+    """The interval is [-pi, pi): wrap_angle(pi) and wrap_angle(-pi) are both -pi."""
+    # np.pi and -np.pi are the same direction; the course's convention (and lmlib's)
+    # keeps the lower end, so that every direction has exactly one wrapped value.
+    # atan2(sin a, cos a) returns +pi for a = pi and loses this point.
+    a = np.array([np.pi, -np.pi])
+    got = as_result_array(student.wrap_angle(a), "wrap_angle(a)", a.shape, dict(a=a))
+    expect_true(np.all(np.abs(got + np.pi) < 1e-12),
+                f"wrap_angle(a): expected [-pi, -pi] = {show([-np.pi, -np.pi])}, got {show(got)}",
+                inputs=dict(a=a),
+                hint="the result lies in [-pi, pi): pi itself maps to -pi. atan2(sin a, cos a) "
+                     "gives (-pi, pi]; use a - 2 pi floor((a + pi) / (2 pi)) instead")
+
+
+@EXERCISE.test(points=1)
 def wrap_angle_keeps_shape(student):
     """A scalar gives a scalar, a (2, 3) array gives a (2, 3) array."""
     got = as_result_array(student.wrap_angle(4.0), "wrap_angle(4.0)", (), dict(a=4.0))
     expect_true(circle_distance(got, 4.0) < 1e-12 and abs(got) <= np.pi,
-                f"wrap_angle(4.0): expected {4.0 - 2 * np.pi:.6f}, got {float(got):.6f}")
+                f"wrap_angle(4.0): expected {show(4.0 - 2 * np.pi)}, got {show(got)}",
+                inputs=dict(a=4.0), hint=WRAP_HINT)
     a = np.arange(6.0).reshape(2, 3) * 2.5 - 6.0
     got = as_result_array(student.wrap_angle(a), "wrap_angle(a)", (2, 3), dict(a=a))
     _expect_bearings(got, a, "wrap_angle(a)", dict(a=a), WRAP_HINT)
@@ -149,7 +164,7 @@ def range_bearing_vectorised(student):
     _check_measurement(student.range_bearing(pose, one), pose, one, (1, 2))
 
 
-@EXERCISE.test(points=1)
+@EXERCISE.test(points=1, requires=("range_bearing_single",))
 def range_bearing_rejects_landmark_at_sensor(student):
     """A landmark exactly at the sensor has no bearing: ValueError."""
     pose = np.array([2.0, -1.0, 0.4])
@@ -196,7 +211,7 @@ def round_trip(student):
                          dict(pose=pose, z=z2), BEARING_HINT)
 
 
-@EXERCISE.test(points=1)
+@EXERCISE.test(points=1, requires=("inverse_range_bearing_values",))
 def inverse_rejects_bad_range(student):
     """A measurement with range r <= 0 is not a measurement: ValueError."""
     pose = np.array([0.0, 0.0, 0.0])

@@ -67,7 +67,7 @@ def H_behind_the_robot(student):
                      inputs=dict(pose=pose, landmark=m), hint=H_HINT)
 
 
-@EXERCISE.test(points=1)
+@EXERCISE.test(points=1, requires=("H_matches_finite_differences",))
 def H_rejects_landmark_at_sensor(student):
     """landmark_jacobian raises ValueError when the landmark sits on the sensor (r = 0)."""
     pose = np.array([1.5, -2.0, 0.3])
@@ -101,7 +101,7 @@ def inverse_jacobians_match_lmlib(student):
         expect_close(got[1], want_z, what="G_z", inputs=dict(pose=pose, z=z), hint=G_HINT)
 
 
-@EXERCISE.test(points=1, hidden=True)
+@EXERCISE.test(points=1, requires=("inverse_jacobians_match_finite_differences",))
 def inverse_jacobians_reject_bad_range(student):
     """inverse_jacobians raises ValueError for a range <= 0."""
     pose = np.array([0.0, 1.0, 0.5])
@@ -148,7 +148,7 @@ def symbolic_jacobian_values(student):
                           "(Matrix.jacobian([m_x, m_y]))")
 
 
-@EXERCISE.test(points=1, hidden=True)
+@EXERCISE.test(points=1)
 def symbolic_jacobian_behind_the_robot(student):
     """The sympy Jacobian is right behind the robot too (atan2, not atan of a ratio)."""
     pose = np.array([2.0, -1.0, 0.25])

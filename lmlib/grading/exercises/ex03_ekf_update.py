@@ -12,7 +12,7 @@ import numpy as np
 
 import lmlib
 
-from ..spec import Exercise, expect_close, expect_raises, expect_true, seeded
+from ..spec import Exercise, as_result_array, expect_close, expect_raises, expect_true, seeded, show
 from ._checks import expect_spd, h_model, point_at, random_pose, random_R, random_spd, unpack, wrap
 
 EXERCISE = Exercise(
@@ -23,6 +23,7 @@ EXERCISE = Exercise(
     forbidden=(
         "lmlib.ekf_update", "lmlib.ekf.ekf_update", "lmlib.ekf._update", "lmlib.mapper._update",
         "lmlib.innovations", "lmlib.association.innovations", "lmlib.mapper.innovations",
+        "lmlib.mapper", "lmlib.robust", "lmlib.streaming", "lmlib._compiled",
     ),
 )
 
@@ -59,24 +60,44 @@ def _information_posterior(mu, Sigma, pose, z, R):
     return mu + P @ H.T @ Rinv @ y, P, y, H @ Sigma @ H.T + R
 
 
+SHAPES = (("mu_new", (2,)), ("Sigma_new", (2, 2)), ("y", (2,)), ("S", (2, 2)))
+
+
 def _call(student, mu, Sigma, pose, z, R):
+    """The student's four outputs as float arrays of the right shapes, or a Failure."""
     inputs = dict(mu=mu, Sigma=Sigma, pose=pose, z=z, R=R)
     got = unpack(student.ekf_update(mu, Sigma, pose, z, R), 4, "ekf_update", inputs=inputs)
-    return got, inputs
+    arrays = [as_result_array(g, name, shape, inputs) for g, (name, shape) in zip(got, SHAPES)]
+    return arrays, inputs
+
+
+def _cause(got, mu, Sigma, pose, z, R):
+    """A hint naming the first wrong intermediate (y, then S), for a wrong mu_new or Sigma_new."""
+    _, _, y, S = _information_posterior(mu, Sigma, pose, z, R)
+    if not np.allclose(got[2], y, atol=1e-8, rtol=1e-6):
+        return (f"your y is already wrong ({show(got[2])}, expected {show(y)}): fix "
+                "y = z - h(pose, mu), bearing wrapped, first")
+    if not np.allclose(got[3], S, atol=1e-8, rtol=1e-6):
+        return (f"your S is already wrong ({show(got[3])}, expected {show(S)}): fix "
+                "S = H Sigma H^T + R first")
+    return None
 
 
 @EXERCISE.test(points=1)
-def returns_four_arrays(student):
-    """ekf_update returns (mu_new, Sigma_new, y, S) with shapes (2,), (2, 2), (2,), (2, 2)."""
+def one_update_all_four_outputs(student):
+    """On one random case, ekf_update returns (mu_new, Sigma_new, y, S) of shapes (2,), (2, 2),
+    (2,), (2, 2) and the right values (checked in order of cause: y, S, mu_new, Sigma_new)."""
     mu, Sigma, pose, z, R = _case(seeded("ex03.shapes"))
     got, inputs = _call(student, mu, Sigma, pose, z, R)
     want = _information_posterior(mu, Sigma, pose, z, R)
-    for k, (name, shape) in enumerate(zip(("mu_new", "Sigma_new", "y", "S"),
-                                          ((2,), (2, 2), (2,), (2, 2)))):
-        arr = np.asarray(got[k], dtype=float)
-        expect_true(arr.shape == shape, f"{name}: expected shape {shape}, got {arr.shape}",
-                    inputs=inputs)
-        expect_close(arr, want[k], what=name, atol=1e-6, rtol=1e-6, inputs=inputs)
+    expect_close(got[2], want[2], what="y", atol=1e-6, rtol=1e-6, inputs=inputs,
+                 hint="y = z - h(pose, mu): measured minus predicted, bearing wrapped")
+    expect_close(got[3], want[3], what="S", atol=1e-6, rtol=1e-6, inputs=inputs,
+                 hint="S = H Sigma H^T + R, with H evaluated at the prior mean mu")
+    expect_close(got[0], want[0], what="mu_new", atol=1e-6, rtol=1e-6, inputs=inputs,
+                 hint="mu_new = mu + K y with K = Sigma H^T S^-1")
+    expect_close(got[1], want[1], what="Sigma_new", atol=1e-6, rtol=1e-6, inputs=inputs,
+                 hint="Sigma_new = (I - K H) Sigma (I - K H)^T + K R K^T")
 
 
 @EXERCISE.test(points=2)
@@ -101,10 +122,11 @@ def exact_posterior_of_linearised_model(student):
         mu, Sigma, pose, z, R = _case(rng, prior_scale=scale)
         got, inputs = _call(student, mu, Sigma, pose, z, R)
         mu_w, P_w, _, _ = _information_posterior(mu, Sigma, pose, z, R)
+        cause = _cause(got, mu, Sigma, pose, z, R)
         expect_close(got[0], mu_w, what="mu_new", atol=1e-8, rtol=1e-7, inputs=inputs,
-                     hint="mu_new = mu + K y with K = Sigma H^T S^-1")
+                     hint=cause or "mu_new = mu + K y with K = Sigma H^T S^-1")
         expect_close(got[1], P_w, what="Sigma_new", atol=1e-10, rtol=1e-6, inputs=inputs,
-                     hint="Sigma_new = (I - K H) Sigma (I - K H)^T + K R K^T")
+                     hint=cause or "Sigma_new = (I - K H) Sigma (I - K H)^T + K R K^T")
 
 
 @EXERCISE.test(points=2)
@@ -121,7 +143,8 @@ def bearing_innovation_wraps_across_pi(student):
         expect_close(got[2], y, what="y", inputs=inputs,
                      hint="wrap the bearing of the innovation into [-pi, pi): the two bearings "
                           "are a few hundredths of a radian apart, not almost 2 pi")
-        expect_close(got[0], mu_w, what="mu_new", atol=1e-8, rtol=1e-7, inputs=inputs)
+        expect_close(got[0], mu_w, what="mu_new", atol=1e-8, rtol=1e-7, inputs=inputs,
+                     hint=_cause(got, mu, Sigma, pose, z, R))
 
 
 @EXERCISE.test(points=1)
@@ -132,11 +155,11 @@ def covariance_stays_symmetric_positive_definite(student):
         mu, Sigma, pose, z, R = _case(rng, prior_scale=2.0)
         R = R * r_scale
         got, inputs = _call(student, mu, Sigma, pose, z, R)
-        P = expect_spd(got[1], "Sigma_new", inputs=inputs)
+        P = expect_spd(got[1], "Sigma_new", inputs=inputs, shape=(2, 2))
         shrink = np.linalg.eigvalsh(Sigma - 0.5 * (P + P.T))
         expect_true(shrink.min() >= -1e-9 * np.abs(Sigma).max(),
                     f"Sigma - Sigma_new must be positive semi-definite (a measurement never adds "
-                    f"uncertainty), its eigenvalues are {shrink}", inputs=inputs)
+                    f"uncertainty), its eigenvalues are {show(shrink)}", inputs=inputs)
 
 
 @EXERCISE.test(points=2)
@@ -147,11 +170,11 @@ def agrees_with_lmlib(student):
         mu, Sigma, pose, z, R = _case(rng, bearing=rng.uniform(-np.pi, np.pi))
         got, inputs = _call(student, mu, Sigma, pose, z, R)
         want = lmlib.ekf_update(mu, Sigma, pose, z, R)
-        for k, name in enumerate(("mu_new", "Sigma_new", "y", "S")):
-            expect_close(got[k], want[k], what=name, atol=1e-9, rtol=1e-6, inputs=inputs)
+        for k in (2, 3, 0, 1):                  # causes first: y, S, then mu_new, Sigma_new
+            expect_close(got[k], want[k], what=SHAPES[k][0], atol=1e-9, rtol=1e-6, inputs=inputs)
 
 
-@EXERCISE.test(points=1, hidden=True)
+@EXERCISE.test(points=1)
 def repeated_updates(student):
     """Twenty updates in a row of one landmark follow lmlib's, and shrink the covariance."""
     rng = seeded("ex03.sequence")
@@ -164,17 +187,18 @@ def repeated_updates(student):
         z = h_model(pose, truth) + np.linalg.cholesky(R) @ rng.standard_normal(2)
         got, inputs = _call(student, mu, Sigma, pose, z, R)
         mu_ref, Sigma_ref, _, _ = lmlib.ekf_update(mu_ref, Sigma_ref, pose, z, R)
-        mu, Sigma = np.asarray(got[0], dtype=float), np.asarray(got[1], dtype=float)
+        mu, Sigma = got[0], got[1]
         expect_close(mu, mu_ref, what=f"mu after update {k + 1}", atol=1e-7, inputs=inputs)
         expect_close(Sigma, Sigma_ref, what=f"Sigma after update {k + 1}", atol=1e-9,
                      rtol=1e-5, inputs=inputs)
 
 
-@EXERCISE.test(points=1, hidden=True)
+@EXERCISE.test(points=1, requires=("exact_posterior_of_linearised_model",))
 def rejects_prior_at_the_sensor(student):
     """ekf_update raises ValueError when the prior mean sits on the sensor (r = 0)."""
     pose = np.array([2.0, 1.0, 0.0])
-    expect_raises(lambda: student.ekf_update(pose[:2].copy(), np.eye(2), pose,
-                                             np.array([1.0, 0.0]), np.eye(2) * 0.01),
+    mu, Sigma, z, R = pose[:2].copy(), np.eye(2), np.array([1.0, 0.0]), np.eye(2) * 0.01
+    expect_raises(lambda: student.ekf_update(mu, Sigma, pose, z, R),
                   "ValueError", what="ekf_update with mu at the sensor position",
+                  inputs=dict(mu=mu, Sigma=Sigma, pose=pose, z=z, R=R),
                   hint="H divides by r: check r == 0 before linearising")

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats
 
-from ..spec import Exercise, expect_close, expect_raises, expect_true, seeded
+from ..spec import Exercise, expect_close, expect_raises, expect_true, seeded, show
 from ._checks import as_scalar, random_spd
 
 EXERCISE = Exercise(
@@ -29,6 +29,8 @@ D2_HINT = "d^2 = y^T S^-1 y: solve S u = y and take y . u (S itself, not S^-1, i
 
 # z-score of a two-sided 99.99% interval: a correct estimate fails one check in ten thousand.
 Z_9999 = 3.8906
+# False-alarm probability of each check of the spread test (two checks: at most 2e-4 in all).
+ALPHA = 1e-4
 
 
 def _d2(y, S):
@@ -71,7 +73,7 @@ def d2_stack_of_innovations(student):
                  rtol=1e-6, inputs=dict(y=y), hint="row n of y goes with S[n]")
 
 
-@EXERCISE.test(points=1, hidden=True)
+@EXERCISE.test(points=1, requires=("d2_random_correlated",))
 def d2_rejects_indefinite_S(student):
     """mahalanobis2 raises ValueError for an S that is not positive-definite."""
     y = np.array([1.0, 0.5])
@@ -99,11 +101,13 @@ def gate_values(student):
 @EXERCISE.test(points=1)
 def gate_default_dof_and_bad_confidence(student):
     """chi2_gate(0.99) uses 2 dof by default; confidences outside (0, 1) raise ValueError."""
-    got = as_scalar(student.chi2_gate(0.99), "chi2_gate(0.99)")
-    expect_close(got, -2.0 * np.log(0.01), what="chi2_gate(0.99)", rtol=1e-7)
+    got = as_scalar(student.chi2_gate(0.99), "chi2_gate(0.99)", inputs=dict(confidence=0.99))
+    expect_close(got, -2.0 * np.log(0.01), what="chi2_gate(0.99)", rtol=1e-7,
+                 inputs=dict(confidence=0.99), hint="dof=2 is the default (range and bearing)")
     for p in (0.0, 1.0, 1.5, -0.1):
         expect_raises(lambda p=p: student.chi2_gate(p, 2), "ValueError",
-                      what=f"chi2_gate({p})", hint="check 0 < confidence < 1 first")
+                      what=f"chi2_gate({p}, 2)", inputs=dict(confidence=p, dof=2),
+                      hint="check 0 < confidence < 1 first")
 
 
 def _rate(student, S, p, n, seed):
@@ -138,7 +142,7 @@ def acceptance_rate_is_a_fraction_of_n(student):
         got, inputs = _rate(student, S, 0.9, n, seed=3)
         count = got * n
         expect_true(0.0 <= got <= 1.0 and abs(count - round(count)) < 1e-9,
-                    f"gate_acceptance_rate: {got!r} is not k/{n} for an integer k in [0, {n}]",
+                    f"gate_acceptance_rate: {show(got)} is not k/{n} for an integer k in [0, {n}]",
                     inputs=inputs, hint="draw exactly n_samples innovations")
 
 
@@ -155,21 +159,70 @@ def acceptance_rate_follows_the_seed(student):
                 inputs=inputs, hint="seed the generator with the seed argument")
 
 
-@EXERCISE.test(points=1, hidden=True)
+@EXERCISE.test(points=2)
+def acceptance_rate_spread_is_binomial(student):
+    """Over 50 seeds the counts k = n * rate scatter like Binomial(n, p) draws, not less.
+
+    With a correct Monte Carlo each seed's count is an independent Binomial(n, p)
+    draw (whatever S: d^2 of y ~ N(0, S) is chi-square).  Two checks, each with a
+    false-alarm probability of 1e-4 for a correct implementation (at most 2e-4 in
+    all): the total count of the 50 runs lies in the central 1 - 1e-4 interval of
+    Binomial(50 n, p) (exact quantiles); and the sample variance s^2 of the counts
+    lies in the central 1 - 1e-4 interval of sigma^2 chi2(49) / 49, sigma^2 = n p (1 - p)
+    (the normal approximation: the binomial's excess kurtosis, 1e-3 here, changes
+    the variance of s^2 by under 3%).  A closed form such as round(p n) + seed % 2
+    has the right mean but almost no spread and fails the second check.  A fake
+    that draws the count itself from a binomial cannot be told apart this way.
+    """
+    S = np.array([[0.8, -0.3], [-0.3, 0.25]])
+    p, n, seeds = 0.8, 200, range(1000, 1050)
+    counts = []
+    for seed in seeds:
+        got, inputs = _rate(student, S, p, n, seed)
+        count = got * n
+        expect_true(abs(count - round(count)) < 1e-6,
+                    f"gate_acceptance_rate: {show(got)} is not k/{n} for an integer k",
+                    inputs=inputs, hint="draw exactly n_samples innovations")
+        counts.append(round(count))
+    counts = np.array(counts, dtype=float)
+    k = len(counts)
+    inputs = dict(S=S, confidence=p, n_samples=n, seeds=f"{seeds.start}, ..., {seeds.stop - 1}")
+    lo, hi = stats.binom.ppf(ALPHA / 2, k * n, p), stats.binom.isf(ALPHA / 2, k * n, p)
+    total = int(counts.sum())
+    expect_true(lo <= total <= hi,
+                f"gate_acceptance_rate: the {k} runs accepted {total} of {k * n} draws in all, "
+                f"outside [{lo:g}, {hi:g}], the 99.99% range of Binomial({k * n}, {p})",
+                inputs=inputs, hint="count d^2 <= chi2_gate(confidence, dof) over draws y ~ N(0, S)")
+    sigma2 = n * p * (1.0 - p)
+    s2 = float(np.var(counts, ddof=1))
+    v_lo = sigma2 * stats.chi2.ppf(ALPHA / 2, k - 1) / (k - 1)
+    v_hi = sigma2 * stats.chi2.isf(ALPHA / 2, k - 1) / (k - 1)
+    expect_true(v_lo <= s2 <= v_hi,
+                f"gate_acceptance_rate: over {k} seeds the counts n * rate have variance "
+                f"{s2:.4g}; Binomial({n}, {p}) draws have variance {sigma2:g}, and a sample of "
+                f"{k} lies in [{v_lo:.4g}, {v_hi:.4g}] but once in 10,000 (counts: "
+                f"{show(counts.astype(int))})",
+                inputs=inputs,
+                hint="the rate must come from n_samples random draws y ~ N(0, S), seeded with "
+                     "numpy.random.default_rng(seed), not from a formula in the confidence")
+
+
+@EXERCISE.test(points=1, requires=("acceptance_rate_within_binomial_interval",))
 def acceptance_rate_rejects_bad_arguments(student):
     """gate_acceptance_rate raises ValueError for n_samples < 1 or a confidence outside (0, 1)."""
     S = np.eye(2)
     for args in ((S, 0.9, 0, 1), (S, 1.2, 100, 1)):
         expect_raises(lambda args=args: student.gate_acceptance_rate(*args), "ValueError",
                       what="gate_acceptance_rate with a bad argument",
-                      inputs=dict(confidence=args[1], n_samples=args[2]))
+                      inputs=dict(S=S, confidence=args[1], n_samples=args[2], seed=args[3]))
 
 
-@EXERCISE.test(points=1, hidden=True)
+@EXERCISE.test(points=1)
 def acceptance_rate_tracks_the_confidence(student):
     """Lowering the confidence lowers the rate: a gate that ignores its confidence fails here."""
     S = np.diag([2.0, 0.5])
     rates = [_rate(student, S, p, 5000, seed=21)[0] for p in (0.3, 0.6, 0.9)]
     expect_true(rates[0] < rates[1] < rates[2],
-                f"gate_acceptance_rate at confidences 0.3, 0.6, 0.9 gave {rates}",
+                f"gate_acceptance_rate at confidences 0.3, 0.6, 0.9 gave {show(rates)}",
+                inputs=dict(S=S, n_samples=5000, seed=21),
                 hint="the threshold is chi2_gate(confidence, dof), recomputed for each call")

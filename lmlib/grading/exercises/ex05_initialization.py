@@ -11,7 +11,7 @@ import numpy as np
 
 import lmlib
 
-from ..spec import Exercise, expect_close, expect_raises, expect_true, seeded
+from ..spec import Exercise, as_result_array, expect_close, expect_raises, expect_true, seeded, show
 from ._checks import expect_spd, fd_jacobian, g_model, random_pose, random_R, random_spd, unpack
 
 EXERCISE = Exercise(
@@ -19,7 +19,7 @@ EXERCISE = Exercise(
     notebook="ex05_initialization.ipynb",
     title="Landmark initialisation",
     functions=("init_landmark",),
-    forbidden=("lmlib.init_landmark", "lmlib.initialization.init_landmark"),
+    forbidden=("lmlib.init_landmark", "lmlib.initialization.init_landmark", "lmlib.robust"),
 )
 
 HINT = "Sigma = G_z R G_z^T (+ G_x Q_x G_x^T with a pose covariance), mean = g(pose, z)"
@@ -49,9 +49,18 @@ def _first_order(pose, z, R, Q=None):
 
 
 def _call(student, pose, z, R, Q=None):
+    """``(mu, Sigma)`` from the student, or a Failure.
+
+    Sigma must be a covariance before it is compared with anything: positive
+    variances, symmetric, positive-definite.  A loose comparison (the Monte Carlo
+    test's 3%) must never let a covariance with a negative variance through.
+    """
     inputs = dict(pose=pose, z=z, R=R) if Q is None else dict(pose=pose, z=z, R=R, pose_cov=Q)
     args = (pose, z, R) if Q is None else (pose, z, R, Q)
-    return unpack(student.init_landmark(*args), 2, "init_landmark", inputs=inputs), inputs
+    mu, Sigma = unpack(student.init_landmark(*args), 2, "init_landmark", inputs=inputs)
+    mu = as_result_array(mu, "mu", (2,), inputs)
+    Sigma = expect_spd(Sigma, "Sigma", inputs=inputs, shape=(2, 2))
+    return (mu, Sigma), inputs
 
 
 @EXERCISE.test(points=1)
@@ -105,12 +114,10 @@ def matches_monte_carlo_of_the_inverse_model(student):
         a = P[..., 2] + Z[:, 1]
         pts = np.column_stack([P[..., 0] + Z[:, 0] * np.cos(a), P[..., 1] + Z[:, 0] * np.sin(a)])
         C = np.cov(pts.T)
-        got = np.asarray(Sigma, dtype=float)
-        err = np.linalg.norm(got - C) / np.linalg.norm(C) if got.shape == (2, 2) else np.inf
+        err = np.linalg.norm(Sigma - C) / np.linalg.norm(C)
         expect_true(err < 0.03,
                     f"Sigma is {err:.1%} away (Frobenius) from the sample covariance of "
-                    f"{n} noisy inverse projections, {np.round(C, 8).tolist()}; got "
-                    f"{np.round(got, 8).tolist() if got.shape == (2, 2) else got.shape}",
+                    f"{n} noisy inverse projections, {show(C)}; got {show(Sigma)}",
                     inputs=inputs, hint=HINT)
 
 
@@ -129,19 +136,27 @@ def agrees_with_lmlib(student):
         expect_close(Sigma, Sigma_w, what="Sigma", atol=1e-12, rtol=1e-7, inputs=inputs)
 
 
-@EXERCISE.test(points=1, hidden=True)
-def covariance_is_symmetric_positive_definite(student):
-    """Sigma is symmetric positive-definite, and pose_cov=None equals leaving it out."""
+@EXERCISE.test(points=1, requires=("covariance_from_measurement_noise",))
+def covariance_is_a_covariance(student):
+    """Sigma has positive variances and is symmetric positive-definite, for an elongated R and a
+    large pose covariance too; pose_cov=None equals leaving it out."""
     rng = seeded("ex05.spd")
     pose, z, R = _case(rng)
     (_, Sigma), inputs = _call(student, pose, z, R)
-    expect_spd(Sigma, "Sigma", inputs=inputs)
-    got = unpack(student.init_landmark(pose, z, R, None), 2, "init_landmark(pose, z, R, None)")
-    expect_close(got[1], Sigma, what="Sigma with pose_cov=None", inputs=inputs,
+    got = unpack(student.init_landmark(pose, z, R, None), 2, "init_landmark(pose, z, R, None)",
+                 inputs=dict(inputs, pose_cov=None))
+    expect_close(got[1], Sigma, what="Sigma with pose_cov=None", inputs=dict(inputs, pose_cov=None),
                  hint="None means the pose is exact: no pose term")
+    # Range noise 100 times the bearing's spread at this range, and a pose term larger than
+    # the sensor's: a subtracted or mis-signed term shows as a negative variance here.
+    pose, z = np.array([1.0, -2.0, 0.7]), np.array([6.0, -2.5])
+    R = np.diag([0.3**2, np.deg2rad(0.05) ** 2])
+    Q = np.diag([0.5**2, 0.4**2, np.deg2rad(3.0) ** 2])
+    _call(student, pose, z, R)
+    _call(student, pose, z, R, Q)
 
 
-@EXERCISE.test(points=1, hidden=True)
+@EXERCISE.test(points=1, requires=("covariance_from_measurement_noise",))
 def rejects_bad_range(student):
     """init_landmark raises ValueError for a range <= 0."""
     pose, R = np.zeros(3), np.diag([0.01, 0.001])

@@ -11,7 +11,7 @@ import numpy as np
 
 import lmlib
 
-from ..spec import Exercise, expect_close, expect_raises, expect_true, seeded
+from ..spec import Exercise, expect_close, expect_raises, expect_true, seeded, show
 from ._checks import as_int, as_scalar, h_model, point_at, random_pose, random_spd, unpack, wrap
 
 EXERCISE = Exercise(
@@ -23,6 +23,7 @@ EXERCISE = Exercise(
         "lmlib.associate", "lmlib.association.associate",
         "lmlib.innovations", "lmlib.association.innovations", "lmlib.mapper.innovations",
         "lmlib.mapper._nearest", "lmlib.map_landmarks", "lmlib.mapper.map_landmarks",
+        "lmlib.mapper", "lmlib.robust", "lmlib._compiled",
     ),
 )
 
@@ -45,7 +46,7 @@ def _d2_all(pose, z, means, covs, R):
 
 
 def _call(student, pose, z, means, covs, R, gate):
-    inputs = dict(pose=pose, z=z, means=means, gate=gate)
+    inputs = dict(pose=pose, z=z, means=means, covs=covs, R=R, gate=gate)
     got = unpack(student.associate(pose, z, means, covs, R, gate), 2, "associate", inputs=inputs)
     return (as_int(got[0], "index", inputs), as_scalar(got[1], "d2", inputs, allow_inf=True),
             inputs)
@@ -85,7 +86,8 @@ def smallest_d2_over_the_map(student):
         expect_close(d2, d2_all[best], what="d2", rtol=1e-6, inputs=inputs,
                      hint="d2_i = y_i^T S_i^-1 y_i with S_i = H_i Sigma_i H_i^T + R; return the minimum")
         expect_true(index == best, f"index: expected {best} (d^2 of each landmark: "
-                    f"{np.round(d2_all, 3).tolist()}), got {index}", inputs=inputs)
+                    f"{show(d2_all, 6)}), got {index}", inputs=inputs,
+                    hint="the index of the smallest d^2, counting from 0")
 
 
 @EXERCISE.test(points=2)
@@ -100,7 +102,7 @@ def nearest_in_mahalanobis_not_euclidean(student):
             np.linalg.norm(means[1] - [5, 0])):
         raise RuntimeError("test construction: Euclidean and Mahalanobis must disagree")
     index, d2, inputs = _call(student, pose, z, means, covs, R_LESSON, 9.21)
-    expect_true(index == 1, f"index: expected 1 (d^2 = {np.round(d2_all, 3).tolist()}), got "
+    expect_true(index == 1, f"index: expected 1 (d^2 = {show(d2_all, 6)}), got "
                 f"{index}", inputs=inputs,
                 hint="choose by d^2, which weighs the distance by each landmark's own S")
     expect_close(d2, d2_all[1], what="d2", rtol=1e-6, inputs=inputs)
@@ -117,11 +119,36 @@ def gate_boundary(student):
     best, d2_min = int(np.argmin(d2_all)), float(d2_all.min())
     for gate, want in ((d2_min * (1 + 1e-6), best), (d2_min * (1 - 1e-6), -1)):
         index, d2, inputs = _call(student, pose, z, means, covs, R_LESSON, gate)
-        expect_true(index == want, f"index with gate {gate:.8g} and smallest d^2 {d2_min:.8g}: "
+        # d2 first: with a wrong d^2 (a wrong S, say) the gate decision cannot be right,
+        # and the hint must point at d^2, not at the comparison.
+        expect_close(d2, d2_min, what="d2", rtol=1e-7, inputs=inputs,
+                     hint="d2 is the smallest y^T S^-1 y over the map (S = H Sigma H^T + R), "
+                          "returned whether or not it passed the gate")
+        expect_true(index == want, f"index with gate {gate:.10g} and smallest d^2 {d2_min:.10g}: "
                     f"expected {want}, got {index}", inputs=inputs,
                     hint="accept when d2 <= gate, otherwise return -1 (and still the smallest d2)")
-        expect_close(d2, d2_min, what="d2", rtol=1e-6, inputs=inputs,
-                     hint="return the smallest d^2 whether or not it passed the gate")
+
+
+@EXERCISE.test(points=1)
+def gate_is_inclusive(student):
+    """A measurement whose d^2 equals the gate exactly is accepted (d2 <= gate, not d2 < gate)."""
+    # Dyadic numbers throughout, so that every route computes d^2 = 0.25 exactly:
+    # y = (0.5, 0), S = diag(1, 0.25).  Two poses, the second turned by 90 degrees.
+    R = np.diag([0.25, 0.125])
+    cases = ((np.array([0.0, 0.0, 0.0]), np.array([2.0, 0.0]), np.diag([0.75, 0.5])),
+             (np.array([1.0, 1.0, np.pi / 2]), np.array([1.0, 3.0]), np.diag([0.5, 0.75])))
+    for pose, m, Sigma in cases:
+        means = np.array([m, [-3.0, 5.0]])
+        covs = np.stack([Sigma, 0.125 * np.eye(2)])
+        z = np.array([2.5, 0.0])
+        d2_all = _d2_all(pose, z, means, covs, R)
+        if d2_all[0] != 0.25:
+            raise RuntimeError("test construction: d^2 must be exactly 0.25")
+        index, d2, inputs = _call(student, pose, z, means, covs, R, 0.25)
+        expect_close(d2, 0.25, what="d2", rtol=1e-12, inputs=inputs,
+                     hint="d2 = y^T S^-1 y with y = (0.5, 0) and S = diag(1, 0.25) here")
+        expect_true(index == 0, f"index with d^2 = gate = 0.25: expected 0, got {index}",
+                    inputs=inputs, hint="the gate is inclusive: accept when d2 <= gate")
 
 
 @EXERCISE.test(points=1)
@@ -148,7 +175,7 @@ def bearing_wraps_across_pi(student):
     z = np.array([3.0, -np.pi + 0.01])
     d2_all = _d2_all(pose, z, means, covs, R_LESSON)
     index, d2, inputs = _call(student, pose, z, means, covs, R_LESSON, 9.21)
-    expect_true(index == 0, f"index: expected 0 (d^2 = {np.round(d2_all, 3).tolist()}), got "
+    expect_true(index == 0, f"index: expected 0 (d^2 = {show(d2_all, 6)}), got "
                 f"{index}", inputs=inputs, hint="wrap the bearing of each innovation")
     expect_close(d2, d2_all[0], what="d2", rtol=1e-6, inputs=inputs)
 
@@ -165,16 +192,19 @@ def agrees_with_lmlib(student):
             z = h_model(pose, means[rng.integers(n)]) + 0.05 * rng.standard_normal(2)
         want = lmlib.associate(pose, z, means, covs, R_LESSON, 9.2103)
         index, d2, inputs = _call(student, pose, z, means, covs, R_LESSON, 9.2103)
-        expect_true(index == want[0], f"index: expected {want[0]}, got {index}", inputs=inputs)
-        expect_close(d2, want[1], what="d2", rtol=1e-6, inputs=inputs)
+        expect_close(d2, want[1], what="d2", rtol=1e-6, inputs=inputs,
+                     hint="the smallest d^2 over the map, S = H Sigma H^T + R for each landmark")
+        expect_true(index == want[0], f"index: expected {want[0]}, got {index}", inputs=inputs,
+                    hint="the index of the smallest d^2 if it is <= gate, else -1")
 
 
-@EXERCISE.test(points=1, hidden=True)
+@EXERCISE.test(points=1, requires=("smallest_d2_over_the_map",))
 def rejects_mismatched_map(student):
     """associate raises ValueError when means and covs disagree in length."""
     pose, z = np.zeros(3), np.array([2.0, 0.0])
     means, covs = np.array([[2.0, 0.0], [3.0, 1.0]]), np.stack([np.eye(2)] * 3)
     expect_raises(lambda: student.associate(pose, z, means, covs, R_LESSON, 9.21), "ValueError",
                   what="associate with 2 means and 3 covariances",
+                  inputs=dict(pose=pose, z=z, means=means, covs=covs, R=R_LESSON, gate=9.21),
                   hint="check len(covs) == len(means)")
 

@@ -13,7 +13,15 @@ import numpy as np
 
 import lmlib
 
-from ..spec import Exercise, Failure, as_result_array, expect_close, expect_true
+from ..spec import (
+    Exercise,
+    Failure,
+    _describe_inputs,
+    as_result_array,
+    expect_close,
+    expect_true,
+    show,
+)
 
 EXERCISE = Exercise(
     id="ex07",
@@ -24,7 +32,7 @@ EXERCISE = Exercise(
     # lmlib.ekf_update and lmlib.associate run, which this exercise lets the student use.
     forbidden=(
         "lmlib.map_landmarks", "lmlib.mapper.map_landmarks", "lmlib.mapper._nearest",
-        "lmlib.mapper._GrowingMap",
+        "lmlib.mapper._GrowingMap", "lmlib.mapper", "lmlib.robust", "lmlib._compiled",
     ),
 )
 
@@ -41,44 +49,82 @@ WORLDS = (
 )
 
 
-def _run(student, poses, measurements, R, gate=None, sigma0=None):
+class _Code:
+    """Python source shown as is among a failure's inputs (how to rebuild a world)."""
+
+    def __init__(self, text: str):
+        self.text = text
+
+    def __repr__(self) -> str:
+        return self.text
+
+
+def _world_inputs(world: str, gate=None, sigma0=None, call="w.poses, w.measurements, w.R"):
+    """The inputs of a failure on a world: the code that rebuilds it and the call to re-run."""
+    args = call + ("" if gate is None else f", gate={gate!r}, sigma0={sigma0!r}")
+    return dict(world=_Code(f"w = {world}"), call=_Code(f"map_landmarks({args})"))
+
+
+def _make_world(kw):
+    label = f"lmlib.make_world({', '.join(f'{k}={v!r}' for k, v in kw.items())})"
+    return lmlib.make_world(**kw), label
+
+
+def _run(student, poses, measurements, R, gate=None, sigma0=None, inputs=None):
+    """The student's map as float arrays (means, covs, counts, associations), or a Failure."""
     args = [poses, [np.asarray(m) for m in measurements], R]
     if gate is not None:
         args += [gate, sigma0]
     got = student.call("map_landmarks", *args, attrs=ATTRS)
-    n = len(np.asarray(got["counts"]).reshape(-1))
-    means = as_result_array(got["means"], "means")
-    covs = as_result_array(got["covs"], "covs")
-    counts = as_result_array(got["counts"], "counts", shape=(n,))
+    if not isinstance(got, dict) or any(a not in got for a in ATTRS):
+        raise Failure(f"map_landmarks must return an object with attributes {', '.join(ATTRS)}"
+                      f", got {show(got)}" + _describe_inputs(inputs))
+    counts = as_result_array(got["counts"], "counts", inputs=inputs).reshape(-1)
+    n = len(counts)
+    means = as_result_array(got["means"], "means", inputs=inputs)
+    covs = as_result_array(got["covs"], "covs", inputs=inputs)
     if means.size == 0 and n == 0:
         means, covs = means.reshape(0, 2), covs.reshape(0, 2, 2)
     if means.shape != (n, 2) or covs.shape != (n, 2, 2):
         raise Failure(f"the map's means have shape {means.shape} and covs {covs.shape}; with "
-                      f"{n} counts they must be ({n}, 2) and ({n}, 2, 2)")
+                      f"{n} counts they must be ({n}, 2) and ({n}, 2, 2)" + _describe_inputs(inputs))
     assoc = got["associations"]
     if not isinstance(assoc, (list, tuple)) or len(assoc) != len(poses):
         raise Failure(f"associations must be a list with one array per scan ({len(poses)}), got "
                       f"{type(assoc).__name__}"
-                      + (f" of length {len(assoc)}" if isinstance(assoc, (list, tuple)) else ""))
-    assoc = [as_result_array(a, f"associations[{k}]", shape=(len(measurements[k]),))
+                      + (f" of length {len(assoc)}" if isinstance(assoc, (list, tuple)) else "")
+                      + _describe_inputs(inputs))
+    assoc = [as_result_array(a, f"associations[{k}]", shape=(len(measurements[k]),), inputs=inputs)
              for k, a in enumerate(assoc)]
     return means, covs, counts, assoc
 
 
-def _compare(got, want, label):
+def _ints(a) -> list:
+    return [int(v) if float(v).is_integer() else float(v) for v in np.reshape(a, -1)]
+
+
+def _compare(got, want, label, inputs=None):
     means, covs, counts, assoc = got
     expect_true(len(counts) == want.n_landmarks,
                 f"{label}: expected {want.n_landmarks} landmarks, got {len(counts)} "
-                f"(counts {counts.astype(int).tolist()} against {want.counts.tolist()})",
+                f"(counts {_ints(counts)} against {want.counts.tolist()})", inputs=inputs,
                 hint="a measurement updates the nearest landmark when d^2 <= gate, else it "
                      "starts a new landmark with covariance sigma0^2 I")
-    expect_close(counts, want.counts, what=f"{label}: counts", atol=0, rtol=0)
     for k, (a, b) in enumerate(zip(assoc, want.associations)):
         if not np.array_equal(a, b):
-            raise Failure(f"{label}: associations of scan {k}: expected {b.tolist()}, got "
-                          f"{a.astype(int).tolist()}")
-    expect_close(means, want.means, what=f"{label}: means", atol=1e-6, rtol=1e-6)
-    expect_close(covs, want.covs, what=f"{label}: covs", atol=1e-9, rtol=1e-5)
+            raise Failure(f"{label}: associations of scan {k} (the first scan that differs): "
+                          f"expected {b.tolist()}, got {_ints(a)}" + _describe_inputs(inputs)
+                          + "\n  hint: measurements in order; each one is associated against the "
+                            "map as updated by the measurements before it")
+    expect_close(counts, want.counts, what=f"{label}: counts", atol=0, rtol=0, inputs=inputs,
+                 hint="count the measurement that starts a landmark too: a new landmark has count 1")
+    expect_close(means, want.means, what=f"{label}: means", atol=1e-6, rtol=1e-6, inputs=inputs,
+                 hint="an associated measurement updates the landmark with the EKF (ekf_update)")
+    expect_close(covs, want.covs, what=f"{label}: covs", atol=1e-9, rtol=1e-5, inputs=inputs,
+                 hint="a new landmark starts with sigma0^2 I, then each update shrinks it")
+
+
+LESSON = "lmlib.simulate_lesson_world()"
 
 
 def _lesson():
@@ -89,10 +135,11 @@ def _lesson():
 def lesson_world_counts(student):
     """On the lesson's world the map has the lab's 7 landmarks, seen 43, 16, 36, 1, 6, 3, 1 times."""
     w = _lesson()
-    _, _, counts, _ = _run(student, w.poses, w.measurements, w.R)
-    expect_true(counts.astype(int).tolist() == LESSON_COUNTS,
+    inputs = _world_inputs(LESSON)
+    _, _, counts, _ = _run(student, w.poses, w.measurements, w.R, inputs=inputs)
+    expect_true(_ints(counts) == LESSON_COUNTS,
                 f"counts on the lesson's world: expected {LESSON_COUNTS} (what the lesson's lab "
-                f"prints), got {counts.astype(int).tolist()}",
+                f"prints), got {_ints(counts)}", inputs=inputs,
                 hint="scans in order, measurements in order; gate 9.21 and sigma0 1.5 by default; "
                      "a new landmark starts with count 1")
 
@@ -101,30 +148,36 @@ def lesson_world_counts(student):
 def lesson_world_means_and_covariances(student):
     """On the lesson's world, means, covariances and associations agree with lmlib's map."""
     w = _lesson()
-    got = _run(student, w.poses, w.measurements, w.R)
+    inputs = _world_inputs(LESSON)
+    got = _run(student, w.poses, w.measurements, w.R, inputs=inputs)
     _compare(got, lmlib.map_landmarks(w.poses, w.measurements, w.R, method="loop"),
-             "lesson's world")
+             "lesson's world", inputs)
 
 
 @EXERCISE.test(points=1)
 def bookkeeping_is_consistent(student):
     """counts are the histogram of the associations, and landmarks are numbered as first seen."""
-    w = lmlib.make_world(**WORLDS[1])
-    means, covs, counts, assoc = _run(student, w.poses, w.measurements, w.R)
-    flat = np.concatenate([a for a in assoc if len(a)] or [np.zeros(0)]).astype(int)
+    w, label = _make_world(WORLDS[1])
+    inputs = _world_inputs(label)
+    means, covs, counts, assoc = _run(student, w.poses, w.measurements, w.R, inputs=inputs)
+    flat = np.concatenate([a for a in assoc if len(a)] or [np.zeros(0)])
     n = len(counts)
+    expect_true(np.all(flat == np.round(flat)) and np.all(counts == np.round(counts)),
+                "associations and counts must be whole numbers", inputs=inputs)
+    flat = flat.astype(int)
     expect_true(len(flat) == w.n_measurements and (flat.min(initial=0) >= 0)
                 and flat.max(initial=-1) < n,
                 f"every measurement must go to a landmark index in [0, {n}); got indices "
-                f"from {flat.min(initial=0)} to {flat.max(initial=-1)}")
+                f"from {flat.min(initial=0)} to {flat.max(initial=-1)}", inputs=inputs)
     hist = np.bincount(flat, minlength=n)
     expect_true(np.array_equal(hist, counts.astype(int)),
-                f"counts {counts.astype(int).tolist()} differ from the number of measurements "
-                f"associated with each landmark {hist.tolist()}",
+                f"counts {_ints(counts)} differ from the number of measurements "
+                f"associated with each landmark {hist.tolist()}", inputs=inputs,
                 hint="count the measurement that starts a landmark too: a new landmark has count 1")
     _, first = np.unique(flat, return_index=True)
     expect_true(np.all(np.diff(first) > 0),
-                "landmark i+1 must be started after landmark i (append new landmarks at the end)")
+                "landmark i+1 must be started after landmark i (append new landmarks at the end)",
+                inputs=inputs)
 
 
 @EXERCISE.test(points=3)
@@ -132,31 +185,59 @@ def random_worlds(student):
     """On three seeded random worlds (arc, lawnmower with clutter, random walk with misses) the
     map agrees with lmlib's."""
     for kw in WORLDS:
-        w = lmlib.make_world(**kw)
-        got = _run(student, w.poses, w.measurements, w.R)
-        label = f"make_world({', '.join(f'{k}={v!r}' for k, v in kw.items())})"
-        _compare(got, lmlib.map_landmarks(w.poses, w.measurements, w.R, method="loop"), label)
+        w, label = _make_world(kw)
+        inputs = _world_inputs(label)
+        got = _run(student, w.poses, w.measurements, w.R, inputs=inputs)
+        _compare(got, lmlib.map_landmarks(w.poses, w.measurements, w.R, method="loop"), label,
+                 inputs)
 
 
 @EXERCISE.test(points=1)
 def gate_and_sigma0_are_used(student):
     """The gate and sigma0 arguments change the map as they should (two settings, lesson's world)."""
     w = _lesson()
-    for gate, sigma0 in ((lmlib.chi2_gate(0.9), 0.5), (20.0, 3.0)):
-        got = _run(student, w.poses, w.measurements, w.R, gate, sigma0)
+    for gate, sigma0 in ((float(lmlib.chi2_gate(0.9)), 0.5), (20.0, 3.0)):
+        inputs = _world_inputs(LESSON, gate, sigma0)
+        got = _run(student, w.poses, w.measurements, w.R, gate, sigma0, inputs=inputs)
         want = lmlib.map_landmarks(w.poses, w.measurements, w.R, gate, sigma0, method="loop")
-        _compare(got, want, f"lesson's world with gate={gate:.4f}, sigma0={sigma0}")
+        _compare(got, want, f"lesson's world with gate={gate:.6g}, sigma0={sigma0}", inputs)
 
 
-@EXERCISE.test(points=1, hidden=True)
+@EXERCISE.test(points=1)
+def gate_is_inclusive(student):
+    """A re-sighting whose d^2 equals the gate exactly updates the landmark (d2 <= gate)."""
+    # Dyadic numbers throughout, so that every route computes d^2 = 0.25 exactly: the first
+    # scan starts a landmark at (2, 0) with covariance 0.5^2 I; the second, 0.5 m farther,
+    # has y = (0.5, 0) and S = diag(0.25 + 0.75, 0.25 / 4 + 0.0625) = diag(1, 0.125).
+    poses = np.zeros((2, 3))
+    scans = [np.array([[2.0, 0.0]]), np.array([[2.5, 0.0]])]
+    R = np.diag([0.75, 0.0625])
+    inputs = dict(poses=poses, measurements=scans, R=R, gate=0.25, sigma0=0.5)
+    want = lmlib.map_landmarks(poses, scans, R, 0.25, 0.5, method="loop")
+    if want.counts.tolist() != [2]:
+        raise RuntimeError("test construction: lmlib must merge the two sightings")
+    got = _run(student, poses, scans, R, 0.25, 0.5, inputs=inputs)
+    expect_true(_ints(got[2]) == [2],
+                f"counts: expected [2] (the second sighting has d^2 = gate = 0.25 exactly), got "
+                f"{_ints(got[2])}", inputs=inputs,
+                hint="the gate is inclusive: update when d2 <= gate, start a landmark otherwise")
+    _compare(got, want, "two sightings on the gate", inputs)
+
+
+@EXERCISE.test(points=1)
 def empty_scans(student):
     """Scans without measurements are skipped; a run with none at all gives an empty map."""
-    w = lmlib.make_world(**WORLDS[2])
+    w, label = _make_world(WORLDS[2])
     scans = [np.zeros((0, 2)) if k < 5 or k % 3 == 0 else m for k, m in enumerate(w.measurements)]
-    got = _run(student, w.poses, scans, w.R)
-    _compare(got, lmlib.map_landmarks(w.poses, scans, w.R, method="loop"), "scans with gaps")
+    inputs = _world_inputs(label, call="w.poses, scans, w.R") | dict(
+        scans=_Code("[np.zeros((0, 2)) if k < 5 or k % 3 == 0 else m "
+                    "for k, m in enumerate(w.measurements)]"))
+    got = _run(student, w.poses, scans, w.R, inputs=inputs)
+    _compare(got, lmlib.map_landmarks(w.poses, scans, w.R, method="loop"), "scans with gaps",
+             inputs)
     poses = w.poses[:4]
-    means, covs, counts, assoc = _run(student, poses, [np.zeros((0, 2))] * 4, w.R)
+    inputs = dict(poses=poses, measurements=_Code("[np.zeros((0, 2))] * 4"), R=w.R)
+    means, covs, counts, assoc = _run(student, poses, [np.zeros((0, 2))] * 4, w.R, inputs=inputs)
     expect_true(len(counts) == 0 and means.shape == (0, 2) and covs.shape == (0, 2, 2),
                 f"a run without measurements must give an empty map (means (0, 2), covs "
-                f"(0, 2, 2)); got {len(counts)} landmarks")
+                f"(0, 2, 2)); got {len(counts)} landmarks", inputs=inputs)

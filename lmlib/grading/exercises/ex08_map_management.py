@@ -12,7 +12,17 @@ import numpy as np
 
 import lmlib
 
-from ..spec import Exercise, Failure, expect_close, expect_raises, expect_true, seeded
+from ..spec import (
+    Exercise,
+    Failure,
+    _describe_inputs,
+    as_result_array,
+    expect_close,
+    expect_raises,
+    expect_true,
+    seeded,
+    show,
+)
 from ._checks import as_scalar, random_spd, unpack
 
 EXERCISE = Exercise(
@@ -22,7 +32,7 @@ EXERCISE = Exercise(
     functions=("fuse_gaussians", "difference_d2", "merge_duplicates", "linear_map_estimate",
                "memory_bytes", "break_even_resolution"),
     forbidden=("lmlib.fuse_gaussians", "lmlib.fusion.fuse_gaussians",
-               "lmlib.difference_d2", "lmlib.fusion.difference_d2"),
+               "lmlib.difference_d2", "lmlib.fusion.difference_d2", "lmlib.robust"),
 )
 
 FUSE_HINT = ("information form: Sigma = (Sa^-1 + Sb^-1)^-1, mu = Sigma (Sa^-1 mu_a + Sb^-1 mu_b); "
@@ -111,25 +121,43 @@ def _clustered_map(rng, n_true=4, max_copies=3, spacing=6.0):
 
 
 def _merge(student, means, covs, counts, confidence):
-    inputs = dict(means=means, counts=counts, confidence=confidence)
+    """The student's merged map as float arrays (means, covs, counts, labels), or a Failure."""
+    inputs = dict(means=means, covs=covs, counts=counts, confidence=confidence)
     got = unpack(student.merge_duplicates(means, covs, counts, confidence), 4,
                  "merge_duplicates", inputs=inputs)
-    return got, inputs
+    names = ("means", "covs", "counts", "labels")
+    out = [as_result_array(g, name, inputs=inputs) for g, name in zip(got, names)]
+    m = len(out[2].reshape(-1))
+    if out[0].size == 0 and out[1].size == 0 and m == 0:
+        out[0], out[1] = out[0].reshape(0, 2), out[1].reshape(0, 2, 2)
+    if out[0].shape != (m, 2) or out[1].shape != (m, 2, 2) or out[2].shape != (m,):
+        raise Failure(f"merge_duplicates: means {out[0].shape}, covs {out[1].shape} and counts "
+                      f"{out[2].shape} must have shapes (M, 2), (M, 2, 2) and (M,) for one M"
+                      + _describe_inputs(inputs))
+    if out[3].shape != (len(means),):
+        raise Failure(f"merge_duplicates: labels must have one entry per input landmark, shape "
+                      f"({len(means)},), got shape {out[3].shape}" + _describe_inputs(inputs))
+    return out, inputs
+
+
+def _ints(a) -> list:
+    return [int(v) if float(v).is_integer() else float(v) for v in np.reshape(a, -1)]
 
 
 def _compare_merge(got, want, inputs, label):
     w_means, w_covs, w_counts, w_labels = want
-    g_labels = np.asarray(got[3], dtype=float)
-    if g_labels.shape != w_labels.shape or not np.array_equal(g_labels, w_labels):
-        raise Failure(f"{label}: labels: expected {w_labels.tolist()}, got {got[3]!r}"
-                      f"\n  inputs: counts={inputs['counts'].tolist()}, confidence="
-                      f"{inputs['confidence']}\n  hint: merge the pair with the smallest "
-                      "d^2 first, recompute, and stop when no pair is within the gate; "
-                      "keep the lower index, drop the higher one")
-    expect_close(got[2], w_counts, what=f"{label}: counts", atol=0, rtol=0,
+    if got[3].shape != w_labels.shape or not np.array_equal(got[3], w_labels):
+        raise Failure(f"{label}: labels: expected {w_labels.tolist()}, got {_ints(got[3])}"
+                      + _describe_inputs(inputs)
+                      + "\n  hint: merge the pair with the smallest d^2 first, recompute, and "
+                        "stop when no pair is within the gate; keep the lower index, drop the "
+                        "higher one")
+    expect_close(got[2], w_counts, what=f"{label}: counts", atol=0, rtol=0, inputs=inputs,
                  hint="a merged landmark's count is the sum of its members' counts")
-    expect_close(got[0], w_means, what=f"{label}: means", atol=1e-8, rtol=1e-7, hint=FUSE_HINT)
-    expect_close(got[1], w_covs, what=f"{label}: covs", atol=1e-10, rtol=1e-6, hint=FUSE_HINT)
+    expect_close(got[0], w_means, what=f"{label}: means", atol=1e-8, rtol=1e-7, inputs=inputs,
+                 hint=FUSE_HINT)
+    expect_close(got[1], w_covs, what=f"{label}: covs", atol=1e-10, rtol=1e-6, inputs=inputs,
+                 hint=FUSE_HINT)
 
 
 # ----------------------------------------------------------------------------- fusion
@@ -155,16 +183,20 @@ def fuse_properties(student):
     inputs = dict(mu_a=mu_a, Sigma_a=Sa, mu_b=mu_b, Sigma_b=Sb)
     ab = unpack(student.fuse_gaussians(mu_a, Sa, mu_b, Sb), 2, "fuse_gaussians", inputs)
     ba = unpack(student.fuse_gaussians(mu_b, Sb, mu_a, Sa), 2, "fuse_gaussians", inputs)
-    expect_close(ba[0], ab[0], what="mu of fuse(b, a) against fuse(a, b)", atol=1e-9, inputs=inputs)
-    P = np.asarray(ab[1], dtype=float)
+    mu_ab = as_result_array(ab[0], "mu", (2,), inputs)
+    expect_close(ba[0], mu_ab, what="mu of fuse(b, a) against fuse(a, b)", atol=1e-9,
+                 inputs=inputs, hint="the fused estimate must not depend on the order of a and b")
+    P = as_result_array(ab[1], "Sigma", (2, 2), inputs)
     for name, S in (("Sigma_a", Sa), ("Sigma_b", Sb)):
-        eig = np.linalg.eigvalsh(S - P)
+        eig = np.linalg.eigvalsh(S - 0.5 * (P + P.T))
         expect_true(eig.min() >= -1e-12, f"{name} - Sigma must be positive semi-definite "
-                    f"(eigenvalues {eig})", inputs=inputs)
+                    f"(eigenvalues {show(eig)})", inputs=inputs,
+                    hint="fusing never adds uncertainty: Sigma = (Sa^-1 + Sb^-1)^-1")
     vague = 1e6 * np.eye(2)
-    got = unpack(student.fuse_gaussians(mu_a, Sa, mu_b, vague), 2, "fuse_gaussians")
+    inputs = dict(mu_a=mu_a, Sigma_a=Sa, mu_b=mu_b, Sigma_b=vague)
+    got = unpack(student.fuse_gaussians(mu_a, Sa, mu_b, vague), 2, "fuse_gaussians", inputs)
     expect_close(got[0], mu_a, what="mu when b is vague (Sigma_b = 1e6 I)", atol=1e-4,
-                 inputs=dict(mu_a=mu_a, Sigma_a=Sa, mu_b=mu_b))
+                 inputs=inputs)
 
 
 @EXERCISE.test(points=2)
@@ -230,24 +262,34 @@ def merge_uses_its_confidence(student):
         raise RuntimeError("test construction: the two confidences must give different maps")
 
 
-@EXERCISE.test(points=1, hidden=True)
-def merge_chain_order(student):
-    """A chain a - b - c where only neighbours are compatible: the closest pair merges first."""
+@EXERCISE.test(points=2)
+def merge_closest_pair_first(student):
+    """Three landmarks in a row where two pairs are compatible: the closer pair merges first
+    (not the first compatible pair found), and the merged landmark is then too far to join."""
     S = 0.1 * np.eye(2)
-    means = np.array([[0.0, 0.0], [0.9, 0.0], [2.2, 0.0]])
-    covs = np.stack([S, S, S])
-    counts = np.array([1, 2, 3])
-    want = _expected_merge(means, covs, counts, 0.99)
-    got, inputs = _merge(student, means, covs, counts, 0.99)
-    _compare_merge(got, want, inputs, "chain")
+    # d^2 = |mu_a - mu_b|^2 / 0.2 between single landmarks: 1.3 m gives 8.45, 0.9 m 4.05,
+    # both within the 0.99 gate (9.21); after one merge the third is 16 or more away.
+    rows = (([0.0, 0.9, 2.2], [0, 0, 1]),      # the closest pair is also the first one
+            ([0.0, 1.3, 2.2], [0, 1, 1]),      # the first compatible pair (0, 1) is not closest
+            ([0.0, 1.3, -0.9], [0, 1, 0]))     # the closest pair (0, 2) is not adjacent
+    for xs, labels in rows:
+        means = np.column_stack([xs, np.zeros(3)])
+        covs = np.stack([S, S, S])
+        counts = np.array([1, 2, 3])
+        want = _expected_merge(means, covs, counts, 0.99)
+        if want[3].tolist() != labels:
+            raise RuntimeError("test construction: unexpected merge")
+        got, inputs = _merge(student, means, covs, counts, 0.99)
+        _compare_merge(got, want, inputs, "three in a row")
 
 
-@EXERCISE.test(points=1, hidden=True)
+@EXERCISE.test(points=1)
 def merge_small_maps(student):
     """An empty map and a one-landmark map come back unchanged."""
-    got, _ = _merge(student, np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0, dtype=int), 0.99)
-    expect_true(np.asarray(got[0]).size == 0 and np.asarray(got[3]).size == 0,
-                f"an empty map must merge into an empty map, got {got!r}")
+    got, inputs = _merge(student, np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0, dtype=int),
+                         0.99)
+    expect_true(got[0].size == 0 and got[3].size == 0,
+                f"an empty map must merge into an empty map, got {show(got)}", inputs=inputs)
     m, c, n = np.array([[1.0, 2.0]]), np.eye(2)[None] * 0.1, np.array([5])
     got, inputs = _merge(student, m, c, n, 0.99)
     _compare_merge(got, (m, c, n, np.array([0])), inputs, "one landmark")
@@ -279,9 +321,9 @@ def map_estimate_equals_kalman_update(student):
                      hint="solve (Sigma^-1 + H^T R^-1 H) m = Sigma^-1 mu + H^T R^-1 z")
         expect_close(got[1], P_w, what="P", atol=1e-10, rtol=1e-6, inputs=inputs,
                      hint="the posterior covariance is the inverse of the Hessian of J")
-        m = np.asarray(got[0], dtype=float)
+        m = as_result_array(got[0], "m_hat", (n,), inputs)
         grad = np.linalg.solve(Sigma, m - mu) - H.T @ np.linalg.solve(R, z - H @ m)
-        expect_true(np.max(np.abs(grad)) < 1e-6, f"the gradient of J at m_hat is {grad}, not 0",
+        expect_true(np.max(np.abs(grad)) < 1e-6, f"the gradient of J at m_hat is {show(grad)}, not 0",
                     inputs=inputs)
 
 
@@ -300,9 +342,10 @@ def memory_formulas(student):
                      hint="a grid of cell side Delta over area A has A / Delta^2 cells")
         expect_close(got[1], lb * rho * A, what="landmark bytes", rtol=1e-9, inputs=inputs,
                      hint="about rho A landmarks")
-    got = unpack(student.memory_bytes(1e4, 0.1, 0.01), 2, "memory_bytes(1e4, 0.1, 0.01)")
-    expect_close(got, [4 * 1e4 / 0.01, 56 * 0.01 * 1e4], what="memory_bytes with default sizes",
-                 rtol=1e-9, hint="defaults: 4 bytes per cell, 56 bytes per landmark")
+    inputs = dict(area=1e4, resolution=0.1, density=0.01)
+    got = unpack(student.memory_bytes(1e4, 0.1, 0.01), 2, "memory_bytes(1e4, 0.1, 0.01)", inputs)
+    expect_close(list(got), [4 * 1e4 / 0.01, 56 * 0.01 * 1e4], what="memory_bytes with default sizes",
+                 rtol=1e-9, inputs=inputs, hint="defaults: 4 bytes per cell, 56 bytes per landmark")
 
 
 @EXERCISE.test(points=1)
@@ -315,11 +358,11 @@ def break_even(student):
                      inputs=inputs, hint="solve b_cell A / Delta^2 = b_lm rho A for Delta")
 
 
-@EXERCISE.test(points=1, hidden=True)
+@EXERCISE.test(points=1, requires=("memory_formulas", "break_even"))
 def problem5_rejects_bad_input(student):
     """memory_bytes and break_even_resolution raise ValueError for non-positive sizes."""
     expect_raises(lambda: student.memory_bytes(100.0, 0.0, 0.01), "ValueError",
-                  what="memory_bytes with resolution 0")
+                  what="memory_bytes with resolution 0",
+                  inputs=dict(area=100.0, resolution=0.0, density=0.01))
     expect_raises(lambda: student.break_even_resolution(-0.01), "ValueError",
-                  what="break_even_resolution with a negative density")
-
+                  what="break_even_resolution with a negative density", inputs=dict(density=-0.01))

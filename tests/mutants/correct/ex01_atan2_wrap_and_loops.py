@@ -1,5 +1,6 @@
-"""A correct ex01 written another way: wrap by atan2(sin, cos) (which gives +pi, not -pi,
-at the boundary), a Python loop over landmarks, and a rotation matrix for the inverse."""
+"""A correct ex01 written another way: wrap by atan2(sin, cos), moved from +pi to -pi at the
+boundary (atan2 alone gives (-pi, pi]), a Python loop over landmarks, and a rotation matrix
+for the inverse."""
 import math
 
 import numpy as np
@@ -8,6 +9,7 @@ import numpy as np
 def wrap_angle(a):
     arr = np.asarray(a, dtype=float)
     out = np.arctan2(np.sin(arr), np.cos(arr))
+    out = np.where(out >= np.pi, out - 2.0 * np.pi, out)     # [-pi, pi): +pi is -pi
     return float(out) if out.ndim == 0 else out
 
 

@@ -15,8 +15,7 @@ import grading_submissions as gs
 import numpy as np
 import pytest
 
-from lmlib.grading.grade import private_uid
-from lmlib.grading.sandbox import Limits, SandboxStudent, Session
+from lmlib.grading.sandbox import Limits, Sandbox, SandboxStudent, Session, resolve_mode
 from lmlib.grading.spec import Exercise, SandboxError, StudentError
 
 ROOT = gs.ROOT
@@ -59,15 +58,21 @@ DEMO = Exercise(id="ex90", notebook="ex90_demo.ipynb", title="demo",
                 functions=("derive", "make_map"), forbidden=("lmlib.wrap_angle",))
 
 
+MODE = resolve_mode("auto")
+
+
 @pytest.fixture(scope="module")
 def student():
-    uid = private_uid() if os.geteuid() == 0 else None
-    session = Session(DEMO, CELLS, limits=Limits(), uid=uid, gid=uid)
+    # A sandbox of its own: a sandbox runs one worker at a time, and the other tests'
+    # sessions (on the shared sandbox) reset theirs while this one stays open.
+    box = Sandbox("auto")
+    session = Session(DEMO, CELLS, limits=Limits(), sandbox=box)
     session.start()
     assert session.setup_error is None, session.setup_error
     session.begin_test(20)
     yield SandboxStudent(session)
     session.close()
+    box.close(keep_host=False)
 
 
 def test_symbolic_results_are_substituted_by_symbol_name(student):
@@ -75,6 +80,39 @@ def test_symbolic_results_are_substituted_by_symbol_name(student):
     np.testing.assert_allclose(got, [[2.5, 1.0]])
     with pytest.raises(StudentError, match="not among the expected names"):
         student.evaluate_symbolic("derive_unknown", {"x": 1.0})
+
+
+def test_symbolic_results_cross_as_plain_trees_and_are_substituted_in_the_grader():
+    # The values never reach the worker, and a student who replaces the worker's
+    # substitution helpers changes nothing: the expression crosses as data and the
+    # grader rebuilds and substitutes it.
+    cells = [("<c>", textwrap.dedent("""
+        import sympy as sp
+        import lmgrade_rt._calls as calls
+        calls._substitute = lambda expr, subs: 42
+        calls.substitute_tree = lambda tree, subs: 42
+        def derive():
+            x = sp.Symbol("x")
+            return sp.Matrix([[sp.sin(x) + 1]])
+        """))]
+    session = Session(DEMO, cells, limits=Limits())
+    try:
+        session.start()
+        session.begin_test(20)
+        got = SandboxStudent(session).evaluate_symbolic("derive", {"x": 0.5})
+    finally:
+        session.close()
+    np.testing.assert_allclose(got, [[np.sin(0.5) + 1]])
+
+
+def test_expression_trees_admit_only_whitelisted_nodes():
+    from lmlib.grading import _calls
+    from lmlib.grading.codec import CodecError
+
+    with pytest.raises(CodecError, match="not allowed"):
+        _calls.substitute_tree(["Function", ["Symbol", "x"]], {"x": 1.0})
+    with pytest.raises(CodecError, match="malformed"):
+        _calls.substitute_tree(["Matrix", 2, 2, [["Integer", "1"]]], {})
 
 
 def test_attributes_of_returned_objects_come_back_as_plain_data(student):
@@ -103,14 +141,15 @@ def test_missing_function_is_a_clear_student_error(student):
     assert "`nonexistent` is not defined" in err.value.message
 
 
-@pytest.mark.skipif(os.geteuid() != 0, reason="privileges are dropped only when root")
+@pytest.mark.skipif(MODE == "none", reason="no sandbox here: nothing is dropped")
 def test_worker_runs_unprivileged_in_a_scratch_folder(student):
-    assert student.where_am_i() == private_uid()
+    assert student.where_am_i() != 0
 
 
 def test_forbidden_lmlib_function_is_gone_in_the_worker():
     cells = [("<c>", "import lmlib\ndef f():\n    return lmlib.wrap_angle(7.0)\n"
-                     "def g():\n    return float(lmlib.ekf_update is not None)\n")]
+                     "def g():\n    return float(lmlib.chi2_gate(0.95))\n"
+                     "def h():\n    return lmlib.ekf_update\n")]
     session = Session(DEMO, cells, limits=Limits())
     try:
         session.start()
@@ -119,7 +158,9 @@ def test_forbidden_lmlib_function_is_gone_in_the_worker():
         with pytest.raises(StudentError, match="lmlib.wrap_angle is not available in exercise "
                                                "ex90"):
             s.f()
-        assert s.g() == 1.0                     # the rest of lmlib is there
+        assert abs(s.g() - 5.991464547107979) < 1e-9    # the rest of lmlib is there
+        with pytest.raises(StudentError, match="lmlib.ekf_update is not available"):
+            s.h()                               # ... but not what calls wrap_angle
     finally:
         session.close()
 
@@ -131,7 +172,7 @@ def test_timeout_kills_the_worker_and_the_next_test_gets_a_new_one():
         session.begin_test(1.0)
         s = SandboxStudent(session)
         with pytest.raises(SandboxError, match="timed out"):
-            s.slow(30)
+            s.slow(60)
         assert s.crashed
         session.begin_test(20)
         assert s.slow(0) == 1 and not s.crashed
@@ -219,7 +260,8 @@ def test_a_broken_exercise_module_costs_only_its_own_column(tmp_path):
                           env=dict(os.environ, PYTHONPATH=str(copy)), capture_output=True,
                           text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    row = next(csv.DictReader((tmp_path / "out" / "grades.csv").open()))
+    maxima, row = list(csv.DictReader((tmp_path / "out" / "grades.csv").open()))
+    assert maxima["submission"] == "Points Possible" and maxima["ex97"] == "0"
     from lmlib.grading.exercises import EXERCISES
 
     assert float(row["ex01"]) == EXERCISES["ex01"].max_score
@@ -231,38 +273,41 @@ def test_a_broken_exercise_module_costs_only_its_own_column(tmp_path):
 
 def test_cpu_time_limit_kills_a_busy_worker():
     cells = [("<c>", "def spin():\n    while True:\n        pass\n")]
-    session = Session(DEMO, cells, limits=Limits(cpu=1))
+    session = Session(DEMO, cells, limits=Limits())
     try:
         session.start()
-        session.begin_test(30)
-        with pytest.raises(SandboxError, match="SIGXCPU.*CPU time limit of 1 s"):
+        session.begin_test(1)
+        with pytest.raises(SandboxError, match="used more than 1 s of CPU time"):
             SandboxStudent(session).spin()
     finally:
         session.close()
 
 
-@pytest.mark.skipif(os.geteuid() != 0, reason="the uid sweep needs root")
-def test_processes_left_behind_are_killed(tmp_path):
+def test_processes_left_behind_are_killed():
     cells = [("<c>", textwrap.dedent("""
         import subprocess
         def escape():
             # A grandchild in a session of its own: killing the worker's group misses it.
             p = subprocess.Popen(["sleep", "300"], start_new_session=True)
             return p.pid
+        def alive(pid):
+            import os
+            try:
+                os.kill(pid, 0)
+                return True
+            except OSError:
+                return False
         """))]
-    uid = private_uid()
-    session = Session(DEMO, cells, limits=Limits(), uid=uid, gid=uid)
+    session = Session(DEMO, cells, limits=Limits())
     try:
         session.start()
         session.begin_test(20)
-        pid = SandboxStudent(session).escape()
-        assert Path(f"/proc/{pid}").exists()
+        s = SandboxStudent(session)
+        pid = s.escape()
+        assert s.alive(pid)
+        session.close_worker()             # what happens between tests and exercises
+        session.begin_test(20)
+        session.start()
+        assert not s.alive(pid)
     finally:
         session.close()
-    status = Path(f"/proc/{pid}/status")
-    try:
-        text = status.read_text()
-    except OSError:
-        text = ""                                   # gone
-    # Killed: gone, or a zombie waiting for init to reap it (or the pid reused).
-    assert f"Uid:\t{uid}" not in text or "State:\tZ" in text

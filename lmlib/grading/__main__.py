@@ -1,11 +1,16 @@
 """Command line: ``python -m lmlib.grading check NOTEBOOK`` or ``... grade SUBMISSION... --out DIR``.
 
-``check`` runs one notebook's public tests in the sandbox and prints the same table
-as the notebook's check cell; the exit status is 0 only when every test passes.
+``check`` runs one notebook's tests in the sandbox and prints the same table as the
+notebook's check cell; the exit status is 0 only when every test passes.  Without
+bubblewrap (a laptop, macOS) it runs the same worker without namespaces, with the
+same student view of lmlib and the same limits, and says so in one line.
 
 ``grade`` grades a batch: each SUBMISSION is a student's folder of notebooks or a
 single notebook.  It writes DIR/grades.csv and, per submission, DIR/<name>/results.json
-(Gradescope's format) and DIR/<name>/feedback.txt.
+(Gradescope's format) and DIR/<name>/feedback.txt, and DIR/instructor/<name>/feedback.txt.
+It refuses to run submissions without a sandbox unless given ``--no-sandbox``.
+
+Each subcommand is a ``_name(args)`` function registered in :func:`build_parser`.
 """
 
 from __future__ import annotations
@@ -15,10 +20,19 @@ import sys
 from pathlib import Path
 
 
+def _add_sandbox_options(p) -> None:
+    p.add_argument("--sandbox", choices=("auto", "bwrap", "uid", "none"), default="auto",
+                   help="protection mode (default auto: bubblewrap when it runs here, else a "
+                        "private uid when root)")
+    p.add_argument("--no-sandbox", dest="sandbox", action="store_const", const="none",
+                   help="run the submissions' code without any isolation (trusted code only)")
+
+
 def _check(args) -> int:
     from .grade import grade_notebook, registry
     from .notebook import exercise_id_of
     from .runner import format_table
+    from .sandbox import MODE_NOTES, SandboxUnavailable
 
     exercises, registry_errors, problems = registry(args.hidden)
     for p in problems:
@@ -34,7 +48,14 @@ def _check(args) -> int:
         return 2
     exercise = exercises[ex_id]
     tests = exercise.tests if args.hidden else [t for t in exercise.tests if not t.hidden]
-    result = grade_notebook(exercise, path, timeout=args.timeout, tests=tests)
+    try:
+        result = grade_notebook(exercise, path, timeout=args.timeout, tests=tests,
+                                sandbox=args.sandbox)
+    except SandboxUnavailable as exc:
+        print(f"cannot check {path.name}: {exc}")
+        return 2
+    if result.sandbox == "none":
+        print(f"note: {MODE_NOTES['none']}")
     print(format_table(result))
     return 0 if result.passed_all else 1
 
@@ -42,36 +63,49 @@ def _check(args) -> int:
 def _grade(args) -> int:
     from .grade import grade_batch
     from .runner import fmt_points
+    from .sandbox import SandboxUnavailable
 
-    subs = grade_batch(args.submissions, args.out, jobs=args.jobs, timeout=args.timeout,
-                       hidden=args.hidden)
+    try:
+        subs = grade_batch(args.submissions, args.out, jobs=args.jobs, timeout=args.timeout,
+                           hidden=args.hidden, sandbox=args.sandbox)
+    except SandboxUnavailable as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     from .exercises import EXERCISES
 
     for sub in subs:
         print(f"{sub.name}: {fmt_points(sub.score)} / {fmt_points(sub.max_score(EXERCISES))}")
-    print(f"wrote {Path(args.out) / 'grades.csv'} ({len(subs)} submissions)")
+    mode = subs[0].sandbox if subs else args.sandbox
+    count = f"{len(subs)} submission" + ("" if len(subs) == 1 else "s")
+    print(f"wrote {Path(args.out) / 'grades.csv'} ({count}; sandbox: {mode})")
     return 0
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m lmlib.grading",
                                      description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("check", help="run one notebook's tests in the sandbox")
     p.add_argument("notebook")
     p.add_argument("--timeout", type=float, default=None,
-                   help="wall-clock seconds per test (default: each test's own)")
+                   help="CPU seconds per test (default: each test's own)")
     p.add_argument("--hidden", default=None, help="folder of extra (hidden) test files")
+    _add_sandbox_options(p)
     p.set_defaults(run=_check)
     p = sub.add_parser("grade", help="grade a batch of submissions")
     p.add_argument("submissions", nargs="+", help="folders of notebooks, or notebooks")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True, help="output folder (created private, 0700)")
     p.add_argument("--jobs", type=int, default=1, help="submissions graded in parallel")
     p.add_argument("--timeout", type=float, default=None,
-                   help="wall-clock seconds per test (default: each test's own)")
+                   help="CPU seconds per test (default: each test's own)")
     p.add_argument("--hidden", default=None, help="folder of instructor-only test files")
+    _add_sandbox_options(p)
     p.set_defaults(run=_grade)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
     return args.run(args)
 
 

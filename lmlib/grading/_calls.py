@@ -66,24 +66,118 @@ def defined_functions(namespace: dict, names) -> dict:
     return out
 
 
-def _substitute(expr, subs: dict):
-    """A sympy expression or Matrix with its symbols replaced BY NAME, as floats."""
-    import numpy as np
+# The node types a symbolic answer may use: sympy's class names (and the SymPy
+# singletons) that :func:`from_tree` rebuilds.  Anything else is refused.
+_FUNCTIONS = ("sin", "cos", "tan", "cot", "sec", "csc", "asin", "acos", "atan", "atan2",
+              "sinh", "cosh", "tanh", "exp", "log", "Abs", "sign", "sqrt")
+_OPERATORS = ("Add", "Mul", "Pow")
+_CONSTANTS = ("Pi", "Exp1", "ImaginaryUnit", "Zero", "One", "NegativeOne", "Half")
+MAX_TREE_NODES = 20000
+
+
+def to_tree(expr, _count=None) -> list:
+    """A sympy expression or Matrix as plain data: nested ``[kind, ...]`` lists.
+
+    ``["Matrix", rows, cols, [entries]]``, ``["Symbol", name]``, ``["Integer", n]``,
+    ``["Rational", p, q]``, ``["Float", repr]``, ``["Add"|"Mul"|"Pow"|func, args...]``,
+    ``["Pi"]`` and the other singletons.  Runs on the student's side; the grader
+    rebuilds the tree with :func:`from_tree` (no eval) and substitutes there.
+    """
     import sympy
 
-    if not isinstance(expr, (sympy.Basic, sympy.MatrixBase)):
+    count = _count if _count is not None else [0]
+    count[0] += 1
+    if count[0] > MAX_TREE_NODES:
+        raise codec.CodecError(f"the expression has more than {MAX_TREE_NODES} nodes")
+    if isinstance(expr, sympy.MatrixBase):
+        rows, cols = expr.shape
+        return ["Matrix", int(rows), int(cols), [to_tree(e, count) for e in expr]]
+    if not isinstance(expr, sympy.Basic):
         raise codec.CodecError(f"expected a sympy Matrix or expression, got "
                                f"{type(expr).__name__}")
-    by_name = {}
-    for sym in expr.free_symbols:
-        by_name.setdefault(sym.name, []).append(sym)
-    unknown = sorted(set(by_name) - set(subs))
+    if isinstance(expr, sympy.Symbol):
+        return ["Symbol", str(expr.name)]
+    if isinstance(expr, sympy.Integer):
+        return ["Integer", str(int(expr))]
+    if isinstance(expr, sympy.Rational):
+        return ["Rational", str(int(expr.p)), str(int(expr.q))]
+    if isinstance(expr, sympy.Float):
+        return ["Float", repr(float(expr))]
+    kind = type(expr).__name__
+    if kind in _CONSTANTS:
+        return [kind]
+    if kind in _OPERATORS or kind in _FUNCTIONS:
+        return [kind] + [to_tree(a, count) for a in expr.args]
+    raise codec.CodecError(f"the expression uses {kind}, which the grader does not read "
+                           f"(allowed: + * ** and {', '.join(_FUNCTIONS)})")
+
+
+def from_tree(tree, symbols: dict, _count=None):
+    """Rebuild :func:`to_tree`'s output with sympy; symbols are made by name, as real.
+
+    Only whitelisted node kinds are built, each from its parts, so nothing the
+    student sends is evaluated as code.  Raises :class:`codec.CodecError`.
+    """
+    import sympy
+
+    count = _count if _count is not None else [0]
+    count[0] += 1
+    if count[0] > MAX_TREE_NODES:
+        raise codec.CodecError(f"the expression has more than {MAX_TREE_NODES} nodes")
+    if not isinstance(tree, list) or not tree or not isinstance(tree[0], str):
+        raise codec.CodecError("malformed expression tree")
+    kind, args = tree[0], tree[1:]
+    try:
+        if kind == "Matrix":
+            rows, cols, entries = args
+            if rows * cols != len(entries) or rows > 100 or cols > 100:
+                raise codec.CodecError("malformed matrix")
+            return sympy.Matrix(int(rows), int(cols),
+                                [from_tree(e, symbols, count) for e in entries])
+        if kind == "Symbol":
+            name = str(args[0])
+            if name not in symbols:
+                symbols[name] = sympy.Symbol(name)
+            return symbols[name]
+        if kind == "Integer":
+            return sympy.Integer(int(str(args[0])[:400]))
+        if kind == "Rational":
+            return sympy.Rational(int(str(args[0])[:400]), int(str(args[1])[:400]))
+        if kind == "Float":
+            return sympy.Float(float(args[0]))
+        if kind in _CONSTANTS:
+            return getattr(sympy.S, kind)
+        parts = [from_tree(a, symbols, count) for a in args]
+        if kind == "Add":
+            return sympy.Add(*parts)
+        if kind == "Mul":
+            return sympy.Mul(*parts)
+        if kind == "Pow":
+            return sympy.Pow(*parts)
+        if kind in _FUNCTIONS:
+            return getattr(sympy, kind)(*parts)
+    except codec.CodecError:
+        raise
+    except (TypeError, ValueError, IndexError, OverflowError) as exc:
+        raise codec.CodecError(f"malformed expression tree ({kind}): {exc}") from None
+    raise codec.CodecError(f"expression node {kind!r} is not allowed")
+
+
+def substitute_tree(tree, subs: dict):
+    """The tree's expression with its symbols replaced BY NAME by ``subs``, as floats."""
+    import numpy as np
+
+    symbols: dict = {}
+    expr = from_tree(tree, symbols)
+    unknown = sorted(set(symbols) - set(subs))
     if unknown:
         raise codec.CodecError(
             "the expression uses symbol(s) " + ", ".join(unknown) + " which are not among "
             "the expected names " + ", ".join(sorted(subs)))
-    mapping = {sym: float(subs[name]) for name, syms in by_name.items() for sym in syms}
+    mapping = {sym: float(subs[name]) for name, sym in symbols.items()}
     value = expr.subs(mapping)
+    import sympy
+
     try:
         if isinstance(value, sympy.MatrixBase):
             return np.array(value.evalf().tolist(), dtype=float)
@@ -92,15 +186,24 @@ def _substitute(expr, subs: dict):
         raise codec.CodecError(f"the substituted expression is not a real number: {exc}") from None
 
 
+def _substitute(expr, subs: dict):
+    """The in-process route (the notebook's check): the same tree, the same substitution."""
+    return substitute_tree(codec.from_plain(codec.to_plain(to_tree(expr))), subs)
+
+
 class MissingName(Exception):
     pass
 
 
-def perform(namespace: dict, name: str, args, kwargs, attrs=None, subs=None, check_obj=None):
+def perform(namespace: dict, name: str, args, kwargs, attrs=None, subs=None, check_obj=None,
+            symbolic=False):
     """Call ``namespace[name](*args, **kwargs)``; returns ``("ok", plain)`` or ``("error", dict)``.
 
     ``attrs``: take these attributes of the returned object, as a dict.
-    ``subs``: the result is a sympy expression; substitute these values by symbol name.
+    ``symbolic``: the result is a sympy expression: return it as a plain tree
+    (:func:`to_tree`; the sandbox, where the grader substitutes).
+    ``subs``: the result is a sympy expression; substitute these values by symbol name
+    here (the in-process check), through the same tree.
     ``check_obj``: optional callable(obj) -> message or None, run on the function first
     (the in-process check uses it to spot lmlib's own function).
     """
@@ -119,8 +222,13 @@ def perform(namespace: dict, name: str, args, kwargs, attrs=None, subs=None, che
         result = fn(*args, **kwargs)
         if attrs is not None:
             result = {a: getattr(result, a) for a in attrs}
-        if subs is not None:
+        if symbolic:
+            result = to_tree(result)
+        elif subs is not None:
             result = _substitute(result, subs)
+    except codec.CodecError as exc:
+        return "error", error_dict("BadReturnValue", f"`{name}` returned a value the grader "
+                                   f"cannot read: {exc}")
     except BaseException as exc:  # noqa: BLE001 - SystemExit and the like are the student's too
         return "error", describe_exception(exc, _student_file_predicate())
     try:
@@ -189,52 +297,3 @@ def resolve(dotted: str):
 
 def _is_lmlib_module(name: str) -> bool:
     return (name == "lmlib" or name.startswith("lmlib.")) and not name.startswith("lmlib.grading")
-
-
-def remove_forbidden(dotted_names, exercise_id: str) -> list:
-    """Delete lmlib's versions of the graded functions from every lmlib module.
-
-    Every binding of a forbidden object in any ``lmlib.*`` module is removed (the
-    same function is often re-exported: ``lmlib.wrap_angle`` is
-    ``lmlib.angles.wrap_angle`` and ``lmlib.sensor.wrap_angle``), and each touched
-    module gets a ``__getattr__`` so that ``from lmlib import wrap_angle`` fails with
-    an ImportError that says why.  Returns the removed ``module.name`` strings.
-    """
-    import importlib
-
-    targets = [obj for obj in (resolve(d) for d in dotted_names)
-               if obj is not None and not isinstance(obj, types.ModuleType)]
-    removed = []
-    for modname, module in sorted(sys.modules.items()):
-        if module is None or not _is_lmlib_module(modname):
-            continue
-        blocked = [k for k, v in vars(module).items()
-                   if not k.startswith("__") and any(v is t for t in targets)]
-        if not blocked:
-            continue
-        for k in blocked:
-            delattr(module, k)
-            removed.append(f"{modname}.{k}")
-        previous = vars(module).get("__getattr__")
-
-        def __getattr__(name, _mod=modname, _blocked=frozenset(blocked), _prev=previous):
-            if name in _blocked:
-                raise ImportError(
-                    f"{_mod}.{name} is not available in exercise {exercise_id}: this exercise "
-                    f"grades your own {name}, so write it yourself (lmlib's other functions "
-                    f"may be used)")
-            if _prev is not None:
-                return _prev(name)
-            raise AttributeError(f"module {_mod!r} has no attribute {name!r}")
-
-        module.__getattr__ = __getattr__
-    # importlib.reload would re-run the module and bring the functions back.
-    real_reload = importlib.reload
-
-    def reload(module):
-        if _is_lmlib_module(getattr(module, "__name__", "")):
-            raise ImportError(f"reloading {module.__name__} is not allowed while grading")
-        return real_reload(module)
-
-    importlib.reload = reload
-    return removed

@@ -1,41 +1,46 @@
 """The sandbox worker: a fork server ("zygote") and the student process it forks.
 
-Started by the grader as ``python -I _worker.py CONTROL_FD``.  The zygote imports
-numpy, scipy, sympy and lmlib once (about a second), then forks one child per
-exercise to be graded, so each child starts in milliseconds.  The zygote never
-imports the exercises or the tests: neither it nor its children hold an expected
-value.
+The grader copies this module, :mod:`._calls` and :mod:`.codec` into a runtime
+folder as the package ``lmgrade_rt`` and starts ``python -I -S`` on it inside the
+sandbox (:mod:`lmlib.grading.sandbox`), so nothing of the repository is imported.
+The zygote imports numpy, scipy and sympy once (about 1.6 s of CPU), but never
+lmlib: each child it forks puts the exercise's *student view* of lmlib
+(:mod:`lmlib.grading.view`) first on ``sys.path`` and imports lmlib from there.
+Neither the zygote nor its children ever hold a test or an expected value.
 
 A child, before it runs any student code:
 
-1. starts its own session (so the grader can kill it and everything it spawns);
-2. sends stdout/stderr to a capture file opened by the grader, stdin from /dev/null;
-3. moves to its scratch folder, and when started as root drops to an unprivileged
-   uid/gid (it then cannot write the repository, the tests or the grader's output);
-4. sets resource limits: CPU seconds, address space, file size, open files,
-   processes, no core dumps;
-5. removes lmlib's versions of the graded functions.
+1. starts its own session, sends stdout/stderr to a capture file opened by the
+   grader, stdin from /dev/null, and moves to the scratch folder;
+2. in ``uid`` mode (the zygote is root, without namespaces) drops to the private
+   unprivileged uid/gid;
+3. sets resource limits: CPU seconds (per call, below a lifetime cap), address
+   space, file size, open files, processes, no core dumps.
 
-It then runs the graded cells and answers calls.  Requests and replies travel on
-two dedicated pipes as length-prefixed JSON (:mod:`lmlib.grading.codec`); the
-student's prints go to the capture file, so they cannot be mistaken for replies.
+``reset`` (asked by the grader between workers and between exercises) kills every
+process the children started and wipes the scratch folder: inside a PID namespace
+that is every process but the namespace's init and the zygote; in ``uid`` mode every
+process of the private uid, whatever its state (a zombie thread-group leader whose
+other threads still run is killed too).  The zygote makes itself non-dumpable, so a
+child (same uid inside the sandbox) cannot ptrace it or read its memory; a child
+can only kill it, which ends the whole sandbox and is reported as that
+submission's crash.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import resource
+import shutil
 import signal
 import socket
 import sys
+import time
 
 HEADER = 8
 MAX_REQUEST = 256 * 1024 * 1024
-
-
-def _root() -> str:
-    return os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def write_frame(fd: int, payload: bytes) -> None:
@@ -110,26 +115,44 @@ def _vm_size() -> int:
     return 0
 
 
-def _set_limits(limits: dict, dropped: bool) -> None:
-    def lim(which, soft, hard=None):
-        try:
-            resource.setrlimit(which, (int(soft), int(hard if hard is not None else soft)))
-        except (ValueError, OSError):
-            pass
+def _lim(which, soft, hard=None) -> None:
+    try:
+        resource.setrlimit(which, (int(soft), int(hard if hard is not None else soft)))
+    except (ValueError, OSError):
+        pass
 
-    lim(resource.RLIMIT_CORE, 0)
-    lim(resource.RLIMIT_CPU, limits["cpu"], limits["cpu"] + 2)
-    lim(resource.RLIMIT_FSIZE, limits["fsize"])
-    lim(resource.RLIMIT_NOFILE, 256)
+
+def _set_limits(limits: dict) -> None:
+    _lim(resource.RLIMIT_CORE, 0)
+    # The hard CPU limit is the worker's lifetime cap; each call lowers the soft one
+    # to the test's own allowance (see _cpu_allowance).
+    _lim(resource.RLIMIT_CPU, limits["cpu"], limits["cpu"] + 2)
+    _lim(resource.RLIMIT_FSIZE, limits["fsize"])
+    _lim(resource.RLIMIT_NOFILE, 256)
     # The address space already holds numpy, scipy and sympy: allow that much more.
-    lim(resource.RLIMIT_AS, _vm_size() + limits["memory"])
-    if dropped:
-        # Counted per uid, and each grading slot has its own uid.
-        lim(resource.RLIMIT_NPROC, 64)
+    _lim(resource.RLIMIT_AS, _vm_size() + limits["memory"])
+    if limits.get("nproc"):
+        _lim(resource.RLIMIT_NPROC, limits["nproc"])
 
 
-def _child(req: dict, fds: list, sock: socket.socket) -> None:
-    from lmlib.grading import _calls, codec
+def _cpu_allowance(seconds) -> None:
+    """Let the coming call use ``seconds`` more CPU seconds (SIGXCPU past that)."""
+    if not seconds:
+        return
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    used = usage.ru_utime + usage.ru_stime
+    _soft, hard = resource.getrlimit(resource.RLIMIT_CPU)
+    soft = int(math.ceil(used + float(seconds)))
+    if hard != resource.RLIM_INFINITY:
+        soft = min(soft, hard)
+    try:
+        resource.setrlimit(resource.RLIMIT_CPU, (soft, hard))
+    except (ValueError, OSError):
+        pass
+
+
+def _child(cfg: dict, req: dict, fds: list, sock: socket.socket) -> None:
+    from . import _calls, codec
 
     os.setsid()
     sock.close()
@@ -146,16 +169,22 @@ def _child(req: dict, fds: list, sock: socket.socket) -> None:
     # print, instead of killing the process without a word.
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
 
-    scratch = req["scratch"]
+    scratch = cfg["scratch"]
     os.chdir(scratch)
-    os.environ.update(HOME=scratch, TMPDIR=scratch, MPLCONFIGDIR=scratch, MPLBACKEND="Agg")
-    dropped = False
+    os.environ.update(HOME=scratch, TMPDIR=scratch, MPLCONFIGDIR=scratch, MPLBACKEND="Agg",
+                      NUMBA_CACHE_DIR=scratch)
     if req.get("uid") is not None and os.getuid() == 0:
         os.setgroups([])
         os.setgid(req["gid"])
         os.setuid(req["uid"])
-        dropped = True
-    _set_limits(req["limits"], dropped)
+    _set_limits(req["limits"])
+
+    # The exercise's student view of lmlib, first on the path: this is the only lmlib
+    # the student's code can import.
+    import importlib
+
+    sys.path.insert(0, cfg["view"])
+    importlib.invalidate_caches()
 
     try:
         setup = codec.loads(read_frame(req_r))
@@ -164,7 +193,6 @@ def _child(req: dict, fds: list, sock: socket.socket) -> None:
     cells = [(name, src) for name, src in setup["cells"]]
     names = {name for name, _ in cells}
     _calls.set_student_file_predicate(lambda filename: filename in names)
-    _calls.remove_forbidden(setup["forbidden"], setup["exercise"])
     namespace = _calls.new_namespace()
     sys.argv = ["student"]
 
@@ -176,6 +204,7 @@ def _child(req: dict, fds: list, sock: socket.socket) -> None:
                 pass
         write_frame(resp_w, json.dumps(message, allow_nan=False).encode())
 
+    _cpu_allowance(setup.get("cpu"))
     error = _calls.exec_cells(namespace, cells)
     if error is not None:
         reply({"seq": 0, "status": "error", "error": error})
@@ -187,16 +216,15 @@ def _child(req: dict, fds: list, sock: socket.socket) -> None:
             message = codec.loads(read_frame(req_r))
         except (EOFError, OSError, codec.CodecError):
             break
+        _cpu_allowance(message.get("cpu"))
         status, value = _calls.perform(namespace, message["name"], message["args"],
                                        message["kwargs"], message.get("attrs"),
-                                       message.get("subs"))
+                                       symbolic=bool(message.get("symbolic")))
         key = "value" if status == "ok" else "error"
         reply({"seq": message["seq"], "status": status, key: value})
 
 
 def _status(pid: int, wait: float) -> dict:
-    import time
-
     deadline = time.monotonic() + wait
     while True:
         try:
@@ -212,16 +240,149 @@ def _status(pid: int, wait: float) -> dict:
         time.sleep(0.005)
 
 
-def zygote(control_fd: int) -> None:
-    sys.path.insert(0, _root())
+def _proc_status(pid: str) -> dict:
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            return dict(line.split(":", 1) for line in fh if ":" in line)
+    except OSError:
+        return {}
+
+
+def _targets(cfg: dict) -> list:
+    """Live processes the children left: what ``reset`` must kill."""
+    me = os.getpid()
+    out = []
+    try:
+        entries = os.listdir("/proc")
+    except OSError:
+        return out
+    for entry in entries:
+        if not entry.isdigit() or int(entry) in (1, me):
+            continue
+        fields = _proc_status(entry)
+        if not fields:
+            continue
+        if cfg.get("pidns"):
+            pass                              # every process here is the children's
+        elif cfg.get("sweep_uid") is not None:
+            try:
+                if int(fields.get("Uid", "-1").split()[0]) != cfg["sweep_uid"]:
+                    continue
+            except (ValueError, IndexError):
+                continue
+        else:
+            continue
+        # A zombie whose thread group is empty is only waiting to be reaped; one whose
+        # other threads still run (the main thread exited) is alive and is killed.
+        zombie = fields.get("State", "").strip().startswith("Z")
+        threads = int((fields.get("Threads", "1").strip() or "1"))
+        if zombie and threads <= 1:
+            continue
+        out.append(int(entry))
+    return out
+
+
+def _wipe(folder: str) -> None:
+    def onerror(func, path, _exc):
+        try:
+            os.chmod(os.path.dirname(path), 0o700)
+            os.chmod(path, 0o700)
+            func(path)
+        except OSError:
+            pass
+
+    try:
+        entries = os.listdir(folder)
+    except OSError:
+        return
+    for name in entries:
+        path = os.path.join(folder, name)
+        try:
+            if os.path.isdir(path) and not os.path.islink(path):
+                shutil.rmtree(path, onerror=onerror)
+            else:
+                os.unlink(path)
+        except OSError:
+            onerror(os.unlink, path, None)
+
+
+def _reap() -> None:
+    while True:
+        try:
+            pid, _ = os.waitpid(-1, os.WNOHANG)
+        except ChildProcessError:
+            return
+        if pid == 0:
+            return
+
+
+def _reset(cfg: dict, children: set) -> dict:
+    for pid in list(children):
+        try:
+            os.killpg(pid, signal.SIGKILL)
+        except OSError:
+            pass
+    deadline = time.monotonic() + 5.0
+    clean = False
+    while time.monotonic() < deadline:
+        _reap()
+        left = _targets(cfg)
+        if not left:
+            clean = True
+            break
+        for pid in left:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except OSError:
+                pass
+        time.sleep(0.005)
+    _reap()
+    children.clear()
+    _wipe(cfg["scratch"])
+    return {"reset": clean}
+
+
+def _preload() -> None:
     import numpy  # noqa: F401 - preloaded so that every child starts with them
+    import scipy.linalg  # noqa: F401
+    import scipy.optimize  # noqa: F401
+    import scipy.spatial  # noqa: F401
+    import scipy.stats  # noqa: F401
     import sympy  # noqa: F401
 
-    import lmlib  # noqa: F401
-    from lmlib.grading import _calls, codec  # noqa: F401
+    try:
+        import numba  # noqa: F401 - lmlib may use it; compiling stays per child
+    except Exception:  # noqa: BLE001 - optional
+        pass
+    try:
+        import site
 
+        site.setquit()          # exit() and quit(), which -S leaves out
+    except Exception:  # noqa: BLE001
+        pass
+    from . import _calls, codec  # noqa: F401
+
+
+def _non_dumpable() -> None:
+    """PR_SET_DUMPABLE = 0: a same-uid child cannot ptrace this process or read its memory."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(4, 0, 0, 0, 0)
+    except Exception:  # noqa: BLE001 - not Linux
+        pass
+
+
+def main(control_fd: int, cfg: dict) -> None:
+    if cfg.get("pidns") and os.getpid() > 3:
+        cfg["pidns"] = False            # not the first process of a PID namespace: never sweep
+    _preload()
     sock = socket.socket(fileno=control_fd)
-    send_message(sock, {"ready": True})
+    _non_dumpable()
+    os.makedirs(cfg["scratch"], exist_ok=True)
+    children: set = set()
+    send_message(sock, {"ready": True, "pid": os.getpid()})
     while True:
         try:
             req, fds = recv_message(sock, 3)
@@ -229,19 +390,59 @@ def zygote(control_fd: int) -> None:
             break
         if req is None:
             break
-        if req["op"] == "spawn":
+        op = req.get("op")
+        if op == "spawn":
             pid = os.fork()
             if pid == 0:
                 try:
-                    _child(req, fds, sock)
+                    _child(cfg, req, fds, sock)
                 finally:
                     os._exit(0)
             for fd in fds:
                 os.close(fd)
+            children.add(pid)
             send_message(sock, {"pid": pid})
-        elif req["op"] == "status":
-            send_message(sock, _status(req["pid"], req.get("wait", 0.0)))
+        elif op == "status":
+            status = _status(req["pid"], req.get("wait", 0.0))
+            if "running" not in status:
+                children.discard(req["pid"])
+            send_message(sock, status)
+        elif op == "reset":
+            send_message(sock, _reset(cfg, children))
+        elif op == "probe":
+            send_message(sock, _probe(req.get("modules", [])))
+        else:
+            send_message(sock, {"error": f"unknown op {op!r}"})
+
+
+def _probe(modules) -> dict:
+    """Import each module in a forked child (so nothing stays loaded); the ones that fail."""
+    missing = {}
+    for name in modules:
+        r, w = os.pipe()
+        pid = os.fork()
+        if pid == 0:
+            os.close(r)
+            try:
+                __import__(name)
+                msg = b""
+            except BaseException as exc:  # noqa: BLE001
+                msg = f"{type(exc).__name__}: {exc}".encode()[:500]
+            os.write(w, msg)
+            os._exit(0)
+        os.close(w)
+        data = b""
+        while True:
+            chunk = os.read(r, 4096)
+            if not chunk:
+                break
+            data += chunk
+        os.close(r)
+        os.waitpid(pid, 0)
+        if data:
+            missing[name] = data.decode("utf-8", "replace")
+    return {"missing": missing}
 
 
 if __name__ == "__main__":
-    zygote(int(sys.argv[1]))
+    main(int(sys.argv[1]), json.loads(sys.argv[2]))

@@ -1,10 +1,49 @@
-"""The grader's side of the sandbox: start workers, call student functions, enforce limits.
+"""The grader's side of the sandbox: start it, run student functions in it, bound everything.
 
-One :class:`Zygote` per grading process forks one worker per exercise (see
-:mod:`lmlib.grading._worker`).  :class:`Session` owns a worker: it sends the graded
-cells, then each call, and waits for the reply with the test's wall-clock deadline;
-on a timeout, a crash or a garbled reply it kills the worker's whole session and
-raises :class:`SandboxError`, and the next test gets a fresh worker.
+Protection modes (:func:`resolve_mode`; the mode in force is reported with every result):
+
+``bwrap``
+    The worker runs inside bubblewrap: new user, PID, network, IPC, UTS, cgroup and
+    mount namespaces, ``--die-with-parent``, ``--new-session``, no network, a private
+    ``/tmp`` (tmpfs), a minimal ``/dev`` and its own ``/proc``.  It sees read-only
+    only ``/usr`` (system libraries and tools), the Python installation
+    (``sys.base_prefix``), the site-packages of the grading interpreter, the runtime
+    package (:mod:`._worker`, :mod:`._calls`, :mod:`.codec`) and the exercise's
+    student view of lmlib (:mod:`.view`): no repository, no tests, no solutions, no
+    hidden-test folder, no other submission, no output folder.  The student's uid
+    inside is an unprivileged one (65534) with no capabilities; run as root, that uid
+    maps to root outside, which is what lets it read a Python installed under a
+    root-only folder; nothing writable by that uid is mounted but the private tmpfs.
+``uid``
+    For containers that refuse bwrap (needs root): the workers run as a private
+    unprivileged uid that cannot read the repository's tests (when they are not
+    world-readable) nor write the repository, the tests or the output; everything
+    that uid runs is killed between workers.  No namespaces, so the network and the
+    file system stay visible.
+``none``
+    No isolation (a student's own laptop, macOS): the same runtime, the same student
+    view of lmlib and the same limits, in a plain child process.
+
+Why one zygote per sandbox, and why it is safe.  Starting Python with numpy, scipy
+and sympy costs about 1.6 s of CPU; a fresh bwrap per exercise (8 per submission)
+would cost 13 s of CPU per submission, far over the 10 s target.  So each sandbox
+holds one fork server (:mod:`._worker`) that preloads the third-party libraries
+only; lmlib is imported by each forked child from the view written for its
+exercise.  Because exercise k's view contains exercise k+1's functions, before each
+new worker :meth:`Sandbox.reset` kills every process in the sandbox but the zygote
+(inside a PID namespace, that is everything else) and wipes ``/tmp``, the only
+writable place; the view is then rewritten.  The zygote is non-dumpable (a child
+cannot ptrace it or read its memory); a child that kills it ends the whole sandbox,
+which fails that submission's current test and starts a new sandbox.  By default a
+batch also starts a fresh sandbox for every submission (``fresh`` in
+:func:`lmlib.grading.grade.grade_batch`), so students never share one.
+
+Limits: memory and process count of the whole tree through a cgroup (v1 memory and
+pids controllers, or v2) when the grader may create one (root), else an address-space
+limit per process and RLIMIT_NPROC; CPU time per test (RLIMIT_CPU, lowered before
+each call) with a generous wall-clock backstop, so a loaded machine does not cost
+honest points; output bytes.  Replies are capped in bytes, element count and nesting
+before they are decoded, and decoding counts against the test's deadline.
 """
 
 from __future__ import annotations
@@ -19,6 +58,7 @@ import signal
 import socket
 import subprocess
 import sys
+import sysconfig
 import tempfile
 import time
 from dataclasses import dataclass
@@ -28,110 +68,445 @@ from . import codec
 from ._worker import HEADER, recv_message, send_message
 from .spec import SandboxError, StudentError
 
-WORKER = Path(__file__).with_name("_worker.py")
-MAX_REPLY = 64 * 1024 * 1024
+GRADING_DIR = Path(__file__).resolve().parent
+RUNTIME_FILES = ("_worker.py", "_calls.py", "codec.py")
+MODES = ("auto", "bwrap", "uid", "none")
+SANDBOX_UID = 65534           # the student's uid inside bwrap
+BASE_UID = 200000             # + pid: the private uid of "uid" mode
+
+MAX_REPLY = 32 * 1024 * 1024          # bytes of one reply
+MAX_ELEMENTS = 4_000_000              # values in one reply (commas, roughly)
+MAX_CONTAINERS = 200_000              # lists and objects in one reply
 SIGNAL_NAMES = {signal.SIGKILL: "SIGKILL", signal.SIGXCPU: "SIGXCPU", signal.SIGSEGV: "SIGSEGV",
                 signal.SIGABRT: "SIGABRT", signal.SIGTERM: "SIGTERM", signal.SIGBUS: "SIGBUS",
                 signal.SIGXFSZ: "SIGXFSZ"}
 
+# What a student may import in graded cells; checked in the sandbox before grading.
+PROBE_MODULES = ("math", "cmath", "statistics", "random", "itertools", "functools",
+                 "collections", "dataclasses", "typing", "fractions", "decimal", "heapq",
+                 "bisect", "copy", "json", "re", "time", "warnings", "numbers", "operator",
+                 "enum", "string", "textwrap", "numpy", "numpy.linalg", "scipy",
+                 "scipy.linalg", "scipy.stats", "scipy.optimize", "scipy.spatial", "sympy")
+
+
+class SandboxUnavailable(RuntimeError):
+    """The requested protection mode cannot run here; the message says why and what to do."""
+
 
 @dataclass
 class Limits:
-    """Resource limits of one worker (per exercise)."""
+    """Resource limits of one worker (per exercise) and of its sandbox.
 
-    memory: int = 512 * 1024 * 1024      # bytes of address space beyond the preloaded libraries
-    cpu: int = 120                       # CPU seconds over the worker's life
-    output: int = 1024 * 1024            # bytes: largest file the worker may write (stdout too)
-    setup_timeout: float = 20.0          # wall seconds to run the graded cells
-    budget: float = 120.0                # wall seconds for all of one exercise's tests
+    ``memory`` bounds each process's address space beyond the preloaded libraries
+    and, with a cgroup, the whole sandbox tree (plus ``tree_base`` for the
+    libraries themselves); ``cpu`` is a worker's lifetime CPU cap, while each test
+    gets its own timeout in CPU seconds; ``wall_factor`` and ``wall_extra`` make the
+    wall-clock backstop ``factor * timeout + extra``.
+    """
+
+    memory: int = 512 * 1024 * 1024
+    cpu: int = 120
+    output: int = 1024 * 1024
+    setup_timeout: float = 20.0
+    budget: float = 120.0
+    processes: int = 64
+    tree_base: int = 768 * 1024 * 1024
+    wall_factor: float = 3.0
+    wall_extra: float = 10.0
+    tmp_size: int = 256 * 1024 * 1024
+
+    def wall(self, seconds: float) -> float:
+        return self.wall_factor * float(seconds) + self.wall_extra
 
 
 def _worker_env() -> dict:
     return {"PATH": "/usr/bin:/bin", "LANG": "C.UTF-8", "LC_ALL": "C.UTF-8",
             "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-            "MPLBACKEND": "Agg", "PYTHONHASHSEED": "0"}
+            "MPLBACKEND": "Agg", "PYTHONHASHSEED": "0", "PYTHONDONTWRITEBYTECODE": "1"}
 
 
-class Zygote:
-    """A long-lived fork server with numpy, scipy, sympy and lmlib already imported."""
+# --- what the sandbox must see ---------------------------------------------------------
 
-    def __init__(self):
+def python_paths() -> dict:
+    """The interpreter, its standard library and the site-packages the worker needs."""
+    base = os.path.realpath(sys.base_prefix)
+    exe = os.path.realpath(sys.executable)
+    stdlib = [os.path.realpath(p) for p in (sysconfig.get_paths()["stdlib"],
+                                            sysconfig.get_paths()["platstdlib"])]
+    import site
+
+    sites = []
+    for p in list(site.getsitepackages()) + [sysconfig.get_paths()["purelib"]]:
+        p = os.path.realpath(p)
+        if os.path.isdir(p) and p not in sites:
+            sites.append(p)
+    return {"base": base, "exe": exe, "stdlib": stdlib, "site": sites}
+
+
+def _which_bwrap():
+    return shutil.which("bwrap")
+
+
+_BWRAP_OK: dict = {}
+
+
+def bwrap_problem() -> str | None:
+    """None when bubblewrap runs here, else why not (cached)."""
+    if "problem" in _BWRAP_OK:
+        return _BWRAP_OK["problem"]
+    exe = _which_bwrap()
+    problem = None
+    if exe is None:
+        problem = "bubblewrap (bwrap) is not installed (Debian/Ubuntu: apt-get install bubblewrap)"
+    else:
+        args = [exe, "--unshare-all", "--unshare-user", "--uid", str(SANDBOX_UID), "--gid",
+                str(SANDBOX_UID), "--die-with-parent", "--ro-bind", "/", "/", "--proc", "/proc",
+                "--dev", "/dev", "true"]
+        try:
+            proc = subprocess.run(args, capture_output=True, text=True, timeout=30)
+            if proc.returncode != 0:
+                problem = f"bubblewrap cannot create its namespaces here: {proc.stderr.strip()}"
+        except (OSError, subprocess.SubprocessError) as exc:
+            problem = f"bubblewrap failed to run: {exc}"
+    _BWRAP_OK["problem"] = problem
+    return problem
+
+
+def resolve_mode(mode: str = "auto") -> str:
+    """The protection mode to use: ``"bwrap"``, ``"uid"`` or ``"none"``.
+
+    ``"auto"`` picks bwrap when it runs here, else ``uid`` when root, else ``none``.
+    An explicit mode that cannot run raises :class:`SandboxUnavailable`.
+    """
+    if mode not in MODES:
+        raise ValueError(f"sandbox must be one of {', '.join(MODES)}, got {mode!r}")
+    if mode == "auto":
+        if bwrap_problem() is None:
+            return "bwrap"
+        return "uid" if os.geteuid() == 0 else "none"
+    if mode == "bwrap" and bwrap_problem() is not None:
+        raise SandboxUnavailable(bwrap_problem())
+    if mode == "uid" and os.geteuid() != 0:
+        raise SandboxUnavailable("sandbox='uid' needs root (it runs the workers under a "
+                                 "private unprivileged uid)")
+    return mode
+
+
+MODE_NOTES = {
+    "bwrap": "sandbox: bubblewrap (namespaces, no network, private /tmp, limits on the tree)",
+    "uid": "sandbox: a private unprivileged uid (no namespaces: bubblewrap is not available)",
+    "none": ("sandbox: none (bubblewrap is not available here): your code ran in a plain "
+             "child process with the grader's student view of lmlib and the same limits"),
+}
+
+
+# --- cgroups --------------------------------------------------------------------------
+
+class _Cgroup:
+    """A memory+pids cgroup for one sandbox tree, under this process's own cgroups."""
+
+    def __init__(self, name: str, memory: int, pids: int):
+        self.dirs = []
+        if os.geteuid() != 0:
+            return
+        try:
+            own = dict(line.strip().split(":", 2)[1:] for line in open("/proc/self/cgroup"))
+        except (OSError, ValueError):
+            return
+        root = Path("/sys/fs/cgroup")
+        if (root / "cgroup.controllers").exists():              # v2, unified
+            self._make(root / own.get("", "/").lstrip("/") / name,
+                       {"memory.max": memory, "pids.max": pids, "memory.swap.max": 0})
+            return
+        for ctrl, files in (("memory", {"memory.limit_in_bytes": memory,
+                                        "memory.memsw.limit_in_bytes": memory}),
+                            ("pids", {"pids.max": pids})):
+            key = next((k for k in own if ctrl in k.split(",")), None)
+            if key is None or not (root / ctrl).is_dir():
+                continue
+            self._make(root / ctrl / own[key].lstrip("/") / name, files)
+
+    def _make(self, path: Path, files: dict) -> None:
+        try:
+            path.mkdir()
+        except OSError:
+            return
+        ok = False
+        for fname, value in files.items():
+            try:
+                (path / fname).write_text(str(value))
+                ok = True
+            except OSError:
+                pass
+        if ok:
+            self.dirs.append(path)
+        else:
+            self._remove(path)
+
+    @property
+    def active(self) -> bool:
+        return bool(self.dirs)
+
+    def join(self) -> None:
+        """Move the calling process into the cgroups (run in the child before exec)."""
+        for d in self.dirs:
+            try:
+                with open(d / "cgroup.procs", "w") as fh:
+                    fh.write(str(os.getpid()))
+            except OSError:
+                pass
+
+    def kill_all(self) -> None:
+        for d in self.dirs:
+            try:
+                pids = [int(p) for p in (d / "cgroup.procs").read_text().split()]
+            except OSError:
+                continue
+            for pid in pids:
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except OSError:
+                    pass
+
+    @staticmethod
+    def _remove(path: Path) -> None:
+        for _ in range(100):
+            try:
+                path.rmdir()
+                return
+            except FileNotFoundError:
+                return
+            except OSError:
+                time.sleep(0.02)
+
+    def close(self) -> None:
+        self.kill_all()
+        for d in self.dirs:
+            self._remove(d)
+        self.dirs = []
+
+
+# --- the sandbox -----------------------------------------------------------------------
+
+class Sandbox:
+    """One sandbox (bwrap, uid or none) with its zygote; workers are forked from it.
+
+    Parameters
+    ----------
+    mode : {"auto", "bwrap", "uid", "none"}
+        See the module docstring; ``mode`` (after :func:`resolve_mode`) is the mode
+        in force.
+    limits : Limits
+    """
+
+    def __init__(self, mode: str = "auto", limits: Limits | None = None):
+        self.mode = resolve_mode(mode)
+        self.limits = limits or Limits()
+        self.owner = os.getpid()
         self.proc = None
         self.sock = None
-        self.owner = os.getpid()
+        self.cgroup = None
+        self.uid = BASE_UID + os.getpid() if self.mode == "uid" else None
+        self.host = Path(tempfile.mkdtemp(prefix="lmgrade-"))
+        os.chmod(self.host, 0o711)
+        self._runtime()
+        (self.host / "view").mkdir(mode=0o755)
+        os.chmod(self.host / "view", 0o755)
+        self.view_id = None
+        self.serial = 0
+        self.probed = False
+
+    # Paths as the zygote sees them.
+    @property
+    def inside(self) -> dict:
+        if self.mode == "bwrap":
+            return {"rt": "/sandbox/rt", "view": "/sandbox/view", "scratch": "/tmp"}
+        return {"rt": str(self.host / "rt"), "view": str(self.host / "view"),
+                "scratch": str(self.host / "tmp")}
+
+    def _runtime(self) -> None:
+        pkg = self.host / "rt" / "lmgrade_rt"
+        pkg.mkdir(parents=True)
+        (pkg / "__init__.py").write_text('"""The grader\'s worker runtime (a copy)."""\n')
+        for name in RUNTIME_FILES:
+            shutil.copy(GRADING_DIR / name, pkg / name)
+        for p in [self.host / "rt", pkg, *pkg.iterdir()]:
+            p.chmod(0o755 if p.is_dir() else 0o644)
+
+    def _bwrap_args(self, paths: dict) -> list:
+        args = [_which_bwrap(), "--unshare-all", "--unshare-user", "--uid", str(SANDBOX_UID),
+                "--gid", str(SANDBOX_UID), "--disable-userns", "--die-with-parent",
+                "--new-session", "--ro-bind", "/usr", "/usr"]
+        for top in ("/lib", "/lib64", "/lib32", "/bin", "/sbin"):
+            if os.path.islink(top):
+                args += ["--symlink", os.readlink(top), top]
+            elif os.path.isdir(top):
+                args += ["--ro-bind", top, top]
+        for f in ("/etc/ld.so.cache", "/etc/localtime", "/etc/nsswitch.conf"):
+            if os.path.exists(f):
+                args += ["--ro-bind", f, f]
+        binds = [paths["base"]] + [p for p in paths["site"]]
+        for p in binds:
+            if not p.startswith("/usr/"):
+                args += ["--ro-bind", p, p]
+        args += ["--ro-bind", str(self.host / "rt"), "/sandbox/rt",
+                 "--ro-bind", str(self.host / "view"), "/sandbox/view",
+                 "--proc", "/proc", "--dev", "/dev",
+                 "--size", str(self.limits.tmp_size), "--tmpfs", "/tmp",
+                 "--chdir", "/tmp", "--setenv", "HOME", "/tmp"]
+        return args
 
     def _start(self) -> None:
+        paths = python_paths()
+        inside = self.inside
+        cfg = {"view": inside["view"], "scratch": inside["scratch"],
+               "pidns": self.mode == "bwrap", "sweep_uid": self.uid}
+        if self.mode != "bwrap":
+            scratch = self.host / "tmp"
+            scratch.mkdir(exist_ok=True)
+            if self.uid is not None:
+                os.chown(scratch, self.uid, self.uid)
+            os.chmod(scratch, 0o700)
         parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+        site_dirs = paths["site"]
+        boot = ("import sys, json; sys.path.extend(json.loads(sys.argv[1])); "
+                "sys.path.insert(0, sys.argv[2]); from lmgrade_rt._worker import main; "
+                "main(int(sys.argv[3]), json.loads(sys.argv[4]))")
+        command = [paths["exe"], "-I", "-S", "-c", boot, json.dumps(site_dirs), inside["rt"],
+                   str(child.fileno()), json.dumps(cfg)]
+        self.serial += 1
+        self.cgroup = _Cgroup(f"lmgrade-{os.getpid()}-{id(self):x}-{self.serial}",
+                              self.limits.memory + self.limits.tree_base,
+                              self.limits.processes)
+        if self.mode == "bwrap":
+            command = self._bwrap_args(paths) + command
+        cgroup = self.cgroup
         self.proc = subprocess.Popen(
-            [sys.executable, "-I", str(WORKER), str(child.fileno())], pass_fds=[child.fileno()],
-            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, env=_worker_env(),
-            cwd="/", start_new_session=True)
+            command, pass_fds=[child.fileno()], stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=_worker_env(),
+            cwd="/", start_new_session=True, preexec_fn=cgroup.join if cgroup.active else None)
         child.close()
         self.sock = parent
         self.sock.settimeout(120)
-        ready, _ = recv_message(self.sock)
+        try:
+            ready, _ = recv_message(self.sock)
+        except (OSError, ValueError):
+            ready = None
         if not ready or ready.get("ready") is not True:
-            raise RuntimeError("the sandbox worker failed to start")
-        self.sock.settimeout(30)
-
-    def _request(self, message: dict, fds=()) -> dict:
-        for attempt in (0, 1):
-            if self.proc is None or self.proc.poll() is not None:
-                self._start()
+            err = b""
             try:
-                send_message(self.sock, message, fds)
-                reply, _ = recv_message(self.sock)
-                if reply is not None:
-                    return reply
+                self.proc.kill()
+                err = self.proc.stderr.read()[-2000:]
             except (OSError, ValueError):
                 pass
-            # The zygote died (a student could kill it when the grader is not root): restart.
             self.close()
-            if attempt:
-                raise RuntimeError("the sandbox fork server is not responding")
-        raise AssertionError("unreachable")
+            raise SandboxUnavailable(f"the {self.mode} sandbox failed to start: "
+                                     f"{err.decode('utf-8', 'replace').strip()}")
+        self.sock.settimeout(15)
+        self.view_id = None
+        if not self.probed:
+            self.probed = True
+            missing = self._request({"op": "probe", "modules": list(PROBE_MODULES)})["missing"]
+            if missing:
+                self.close()
+                listed = "; ".join(f"{k} ({v})" for k, v in sorted(missing.items()))
+                raise SandboxUnavailable(
+                    f"the {self.mode} sandbox cannot import what students may use: {listed}. "
+                    "Install the missing packages, or (uid mode) make the Python "
+                    "installation readable by other users.")
 
-    def spawn(self, fds, **request) -> int:
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def _request(self, message: dict, fds=()) -> dict:
+        if not self.alive():
+            self.close()
+            self._start()
+        try:
+            send_message(self.sock, message, fds)
+            reply, _ = recv_message(self.sock)
+            if reply is not None:
+                return reply
+        except (OSError, ValueError):
+            pass
+        # The zygote died or hangs (a student can kill or stop it): end this sandbox.
+        self.close()
+        raise SandboxError("the sandbox stopped answering (the submission's code killed or "
+                           "stopped the grader's worker process)")
+
+    def spawn(self, fds, request: dict) -> int:
         return self._request(dict(op="spawn", **request), fds)["pid"]
 
     def status(self, pid: int, wait: float = 0.0) -> dict:
         try:
             return self._request({"op": "status", "pid": pid, "wait": wait})
-        except RuntimeError:
+        except SandboxError:
             return {"gone": True}
 
-    def close(self) -> None:
+    def reset(self) -> None:
+        """Kill everything the workers started and wipe the scratch folder."""
+        if not self.alive():
+            return
+        try:
+            clean = self._request({"op": "reset"}).get("reset")
+        except SandboxError:
+            return
+        if not clean:
+            self.close()                 # something survived: never reuse this sandbox
+
+    def use_view(self, exercise) -> None:
+        """Show ``exercise``'s student view of lmlib (after a reset)."""
+        from .view import view_for, write_view
+
+        if self.view_id == exercise.id and self.alive():
+            return
+        self.reset()
+        write_view(view_for(exercise), self.host / "view")
+        self.view_id = exercise.id
+
+    def ensure(self) -> None:
+        if not self.alive():
+            self.close()
+            self._start()
+
+    def recycle(self) -> None:
+        """A fresh sandbox (new namespaces, new zygote) for what follows."""
+        self.close(keep_host=True)
+
+    def close(self, keep_host: bool = True) -> None:
         if os.getpid() != self.owner:
-            return          # a forked copy (a pool process): the fork server is not ours
+            return          # a forked copy (a pool process): the sandbox is not ours
         if self.sock is not None:
-            self.sock.close()
+            try:
+                self.sock.close()
+            except OSError:
+                pass
             self.sock = None
         if self.proc is not None:
             try:
                 os.killpg(self.proc.pid, signal.SIGKILL)
             except OSError:
                 pass
-            self.proc.wait()
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                pass
+            if self.proc.stderr is not None:
+                self.proc.stderr.close()
             self.proc = None
-
-
-_ZYGOTE: Zygote | None = None
-
-
-def zygote() -> Zygote:
-    global _ZYGOTE
-    if _ZYGOTE is None:
-        _ZYGOTE = Zygote()
-        # Stop (and reap) the fork server when this process ends, in a multiprocessing
-        # child too (where atexit handlers do not run).
-        atexit.register(_ZYGOTE.close)
-        multiprocessing.util.Finalize(_ZYGOTE, _ZYGOTE.close, exitpriority=10)
-    return _ZYGOTE
+        if self.cgroup is not None:
+            self.cgroup.close()
+            self.cgroup = None
+        if self.uid is not None:
+            _kill_uid(self.uid)
+        self.view_id = None
+        if not keep_host:
+            shutil.rmtree(self.host, ignore_errors=True)
 
 
 def _kill_uid(uid: int) -> None:
-    """SIGKILL every live process owned by ``uid`` (a grading process's private uid)."""
-    for _ in range(20):
+    """SIGKILL every live process owned by ``uid`` (zombie leaders with live threads too)."""
+    for _ in range(50):
         found = False
         for entry in os.listdir("/proc"):
             if not entry.isdigit():
@@ -139,13 +514,12 @@ def _kill_uid(uid: int) -> None:
             try:
                 with open(f"/proc/{entry}/status") as fh:
                     fields = dict(line.split(":", 1) for line in fh if ":" in line)
-            except OSError:
-                continue
-            try:
                 owner = int(fields.get("Uid", "-1").split()[0])
-            except (ValueError, IndexError):
+                threads = int(fields.get("Threads", "1").strip() or 1)
+            except (OSError, ValueError, IndexError):
                 continue
-            if owner == uid and not fields.get("State", "").strip().startswith("Z"):
+            zombie = fields.get("State", "").strip().startswith("Z")
+            if owner == uid and not (zombie and threads <= 1):
                 found = True
                 try:
                     os.kill(int(entry), signal.SIGKILL)
@@ -156,59 +530,103 @@ def _kill_uid(uid: int) -> None:
         time.sleep(0.01)
 
 
-class Session:
-    """One worker running one notebook's graded cells."""
+_SANDBOXES: dict = {}
 
-    def __init__(self, exercise, cells, *, limits: Limits, uid=None, gid=None):
+
+def shared_sandbox(mode: str = "auto", limits: Limits | None = None) -> Sandbox:
+    """This process's sandbox for ``mode`` (created on first use, closed at exit)."""
+    resolved = resolve_mode(mode)
+    box = _SANDBOXES.get(resolved)
+    if box is None or box.owner != os.getpid():
+        box = Sandbox(resolved, limits)
+        _SANDBOXES[resolved] = box
+        atexit.register(box.close, False)
+        multiprocessing.util.Finalize(box, box.close, args=(False,), exitpriority=10)
+    if limits is not None:
+        box.limits = limits
+    return box
+
+
+def forget_sandboxes() -> None:
+    """In a forked pool process: never use (or close) the parent's sandboxes."""
+    _SANDBOXES.clear()
+
+
+# --- replies ---------------------------------------------------------------------------
+
+def check_reply_size(raw: bytes) -> str | None:
+    """Why ``raw`` is too big to decode (element count, containers), or None."""
+    containers = raw.count(b"[") + raw.count(b"{")
+    if containers > MAX_CONTAINERS:
+        return f"the reply holds more than {MAX_CONTAINERS} lists or objects"
+    if raw.count(b",") > MAX_ELEMENTS:
+        return f"the reply holds more than {MAX_ELEMENTS} values"
+    return None
+
+
+class Session:
+    """One worker running one notebook's graded cells, in ``sandbox``."""
+
+    def __init__(self, exercise, cells, *, limits: Limits, sandbox: Sandbox | None = None):
         self.exercise, self.cells, self.limits = exercise, cells, limits
-        self.uid, self.gid = uid, gid
+        self.sandbox = sandbox or shared_sandbox("auto", limits)
         self.pid = None
         self._reaped = False
         self.seq = 0
         self.deadline = None
         self.timeout = None
+        self.cpu = None
         self.defined = {}
         self.setup_error = None
         self.crashed = False
-        self._tmp = Path(tempfile.mkdtemp(prefix="lmgrade-"))
-        # Traversable but not listable: the worker reaches its scratch folder by path,
-        # and cannot open the capture file (root-owned, 0600) or anything else here.
-        os.chmod(self._tmp, 0o711)
+        self._tmp = Path(tempfile.mkdtemp(prefix="lmout-"))
+        os.chmod(self._tmp, 0o700)
         self._out_path = self._tmp / "output.txt"
         self._out_read = 0
-        self.scratch = None
+
+    @property
+    def mode(self) -> str:
+        return self.sandbox.mode
 
     # --- lifecycle ------------------------------------------------------------------
     def start(self) -> None:
         """Fork a worker and run the graded cells; sets ``defined`` or ``setup_error``."""
         self.close_worker()
-        self.scratch = self._tmp / f"scratch{self.seq}"
-        self.scratch.mkdir()
-        if self.uid is not None:
-            os.chown(self.scratch, self.uid, self.gid)
-        os.chmod(self.scratch, 0o700)
-        out_fd = os.open(self._out_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600)
-        req_r, self.req_w = os.pipe()
-        self.resp_r, resp_w = os.pipe()
-        try:
-            self.pid = zygote().spawn(
-                [req_r, resp_w, out_fd], scratch=str(self.scratch), uid=self.uid, gid=self.gid,
-                limits={"memory": self.limits.memory, "cpu": self.limits.cpu,
-                        "fsize": self.limits.output})
-        finally:
-            for fd in (req_r, resp_w, out_fd):
-                os.close(fd)
         self.crashed = False
         self._reaped = False
         self.setup_error = None
-        self.deadline = time.monotonic() + self.limits.setup_timeout
-        self.timeout = self.limits.setup_timeout
+        try:
+            self.sandbox.ensure()
+            self.sandbox.use_view(self.exercise)
+        except SandboxError as exc:
+            self.crashed = True
+            self.setup_error = {"kind": "WorkerCrash", "message": exc.reason, "traceback": ""}
+            return
+        out_fd = os.open(self._out_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600)
+        req_r, self.req_w = os.pipe()
+        self.resp_r, resp_w = os.pipe()
+        uid = self.sandbox.uid
+        nproc = None if self.sandbox.cgroup and self.sandbox.cgroup.active else \
+            self.limits.processes + (0 if uid is not None else _processes_of(os.getuid()))
+        try:
+            self.pid = self.sandbox.spawn(
+                [req_r, resp_w, out_fd],
+                {"uid": uid, "gid": uid,
+                 "limits": {"memory": self.limits.memory, "cpu": self.limits.cpu,
+                            "fsize": self.limits.output, "nproc": nproc}})
+        except SandboxError as exc:
+            self.pid = None
+            self.crashed = True
+            self.setup_error = {"kind": "WorkerCrash", "message": exc.reason, "traceback": ""}
+            return
+        finally:
+            for fd in (req_r, resp_w, out_fd):
+                os.close(fd)
+        self._set_deadline(self.limits.setup_timeout)
         try:
             try:
-                self._send({"cells": [list(c) for c in self.cells],
-                            "forbidden": list(self.exercise.forbidden),
-                            "exercise": self.exercise.id,
-                            "functions": list(self.exercise.functions)})
+                self._send({"cells": [list(c) for c in self.cells], "exercise": self.exercise.id,
+                            "functions": list(self.exercise.functions), "cpu": self.cpu})
             except OSError:
                 self._died()
             reply = self._receive(0)
@@ -222,18 +640,15 @@ class Session:
             self.setup_error = {k: self._clean(err.get(k, "")) for k in
                                 ("kind", "message", "traceback")}
 
+    def _set_deadline(self, seconds: float) -> None:
+        self.cpu = float(seconds)
+        self.timeout = self.limits.wall(seconds)
+        self.deadline = time.monotonic() + self.timeout
+
     def close_worker(self) -> None:
         if self.pid is None:
             return
-        if not self._reaped:
-            # Once reaped, the pid may belong to someone else: never signal it then.
-            try:
-                os.killpg(self.pid, signal.SIGKILL)
-            except OSError:
-                pass
-            zygote().status(self.pid, wait=2.0)
-        if self.uid is not None:
-            _kill_uid(self.uid)
+        self.sandbox.reset()
         for fd in (self.req_w, self.resp_r):
             try:
                 os.close(fd)
@@ -250,17 +665,16 @@ class Session:
         if self.pid is None or self.crashed:
             self.seq += 1
             self.start()
-        self.deadline = time.monotonic() + timeout
-        self.timeout = timeout
+        self._set_deadline(timeout)
 
-    def call(self, name, args, kwargs, attrs=None, subs=None):
+    def call(self, name, args, kwargs, attrs=None, symbolic=False):
         if self.setup_error is not None:
             raise StudentError(self.setup_error["kind"], self.setup_error["message"],
                                self.setup_error.get("traceback", ""))
         self.seq += 1
         message = {"seq": self.seq, "name": name, "args": list(args), "kwargs": dict(kwargs),
                    "attrs": None if attrs is None else [str(a) for a in attrs],
-                   "subs": None if subs is None else {str(k): float(v) for k, v in subs.items()}}
+                   "symbolic": bool(symbolic), "cpu": self.cpu}
         try:
             self._send(message)
         except OSError:
@@ -268,16 +682,23 @@ class Session:
         reply = self._receive(self.seq)
         if reply["status"] == "ok":
             try:
-                return codec.from_plain(reply["value"])
-            except codec.CodecError as exc:
+                value = codec.from_plain(reply["value"])
+            except (codec.CodecError, RecursionError) as exc:
                 self._fail(f"the worker's reply was corrupted: {exc}")
+            if time.monotonic() > self.deadline:
+                self._timeout()
+            return value
         err = reply.get("error") or {}
         raise StudentError(str(err.get("kind", "Error")), self._clean(err.get("message", "")),
                            self._clean(err.get("traceback", "")))
 
     def _clean(self, text) -> str:
         """``text`` without this run's temporary paths, so feedback is the same every run."""
-        return str(text).replace(str(self._tmp), "<scratch>")
+        text = str(text).replace(str(self._tmp), "<scratch>")
+        for p in (str(self.sandbox.host / "tmp"), str(self.sandbox.host / "view"),
+                  str(self.sandbox.host)):
+            text = text.replace(p, "<sandbox>")
+        return text
 
     def _send(self, message) -> None:
         payload = codec.dumps(message)
@@ -311,15 +732,20 @@ class Session:
             self._fail(f"the reply is larger than {MAX_REPLY // (1024 * 1024)} MB "
                        "(or the worker's pipe was written to by the student's code)")
         raw = self._read(size)
+        problem = check_reply_size(raw)
+        if problem:
+            self._fail(problem + ": return less")
         try:
             reply = json.loads(raw)
             ok = isinstance(reply, dict) and reply.get("seq") == seq and \
                 reply.get("status") in ("ok", "error")
-        except (ValueError, UnicodeDecodeError):
+        except (ValueError, UnicodeDecodeError, RecursionError):
             ok = False
         if not ok:
             self._fail("the worker's reply was corrupted (did the code write to the "
                        "grader's pipe?)")
+        if time.monotonic() > self.deadline:
+            self._timeout()
         return reply
 
     def _fail(self, reason: str):
@@ -332,8 +758,7 @@ class Session:
                    "(an infinite loop, or far too slow)")
 
     def _died(self):
-        pid = self.pid
-        status = zygote().status(pid, wait=1.0)
+        status = self.sandbox.status(self.pid, wait=1.0)
         self._reaped = "running" not in status
         if "exit" in status:
             reason = (f"the worker process exited with status {status['exit']} while running "
@@ -341,10 +766,12 @@ class Session:
         elif "signal" in status:
             sig = status["signal"]
             name = SIGNAL_NAMES.get(sig, f"signal {sig}")
-            reason = f"the worker process was killed by {name} while running your code"
             if sig == signal.SIGXCPU:
-                reason += f" (CPU time limit of {self.limits.cpu} s exceeded)"
-            elif sig == signal.SIGKILL:
+                reason = (f"timed out: used more than {self.cpu:g} s of CPU time (killed by "
+                          "SIGXCPU; an infinite loop, or far too slow)")
+            else:
+                reason = f"the worker process was killed by {name} while running your code"
+            if sig == signal.SIGKILL:
                 reason += " (it killed itself, or ran out of memory or time)"
         else:
             reason = "the worker process stopped answering (its reply pipe was closed)"
@@ -363,6 +790,18 @@ class Session:
         return self._clean(data.decode("utf-8", errors="replace"))
 
 
+def _processes_of(uid: int) -> int:
+    n = 0
+    for entry in os.listdir("/proc") if os.path.isdir("/proc") else ():
+        if entry.isdigit():
+            try:
+                if os.stat(f"/proc/{entry}").st_uid == uid:
+                    n += 1
+            except OSError:
+                pass
+    return n
+
+
 class SandboxStudent:
     """The ``student`` a test receives: calls run in the sandboxed worker."""
 
@@ -378,7 +817,16 @@ class SandboxStudent:
         return self._session.call(name, args, kwargs, attrs=attrs)
 
     def evaluate_symbolic(self, name, subs: dict, *args, **kwargs):
-        return self._session.call(name, args, kwargs, subs=subs)
+        """``name(*args)`` returns a sympy expression; it crosses as a plain tree and is
+        rebuilt and substituted here, in the grader (:func:`._calls.substitute_tree`)."""
+        from . import _calls
+
+        tree = self._session.call(name, args, kwargs, symbolic=True)
+        try:
+            return _calls.substitute_tree(tree, {str(k): float(v) for k, v in subs.items()})
+        except (codec.CodecError, RecursionError) as exc:
+            raise StudentError("BadReturnValue", f"`{name}` returned a value the grader "
+                               f"cannot read: {exc}") from None
 
     def has(self, name) -> bool:
         return bool(self._session.defined.get(name))

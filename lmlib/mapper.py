@@ -11,8 +11,8 @@ For every scan, in order, and every measurement of the scan, in order:
 This is deliberately the lesson's greedy algorithm, kept as the teaching
 baseline; chapter 9 shows where it makes duplicate landmarks.
 
-Three ways to find the nearest landmark, one result
----------------------------------------------------
+Four ways to find the nearest landmark, one result
+--------------------------------------------------
 ``method="loop"``
     Visits the landmarks one by one, as the lesson's lab does, computing d^2
     and the update with :func:`lmlib.ekf._update` and a linear solve: the
@@ -26,7 +26,16 @@ Three ways to find the nearest landmark, one result
     update of the chosen landmark is :func:`_ekf_step`, the same Joseph-form
     equations as :mod:`lmlib.ekf` on Python floats (a numpy call on a 2x2 array
     costs about a microsecond, and the update is the one step no index skips).
-``method="indexed"`` (the default)
+``method="compiled"`` (the default)
+    The whole run in one numba-compiled loop (:mod:`lmlib._compiled`): the
+    pruning of ``"indexed"`` with two grids (landmarks whose covariance has
+    shrunk below ``LAM_SMALL_FRACTION`` sigma0^2 are queried with a much smaller
+    radius), the d^2 of ``"scan"`` and the update of :func:`_ekf_step`, operation
+    for operation.  About two d^2 per measurement instead of thirty, and no
+    Python step per measurement.  The first call in a process compiles the
+    kernels (seconds; cached on disk by numba, so later processes load them);
+    importing lmlib compiles nothing.
+``method="indexed"``
     Asks a :class:`lmlib.spatial_index.GridIndex` of the landmark means for the
     landmarks within :func:`lmlib.spatial_index.gate_radius` of
     :math:`\mathbf{g}(\mathbf{x}, \mathbf{z})`, and evaluates the same
@@ -41,16 +50,29 @@ Three ways to find the nearest landmark, one result
     measurement that depends on the local density of landmarks, not on :math:`N`.
     The index is moved whenever an update moves a mean, and the radius uses the
     largest covariance eigenvalue the map has ever held, so it stays valid as
-    the map changes.
+    the map changes.  The readable version of the idea, taught in chapter 10a.
+
+The guarantee
+-------------
+``"compiled"``, ``"indexed"`` and ``"scan"`` give identical maps (means,
+covariances, counts, associations) except where two d^2 differ by an ulp at a
+tie or at the gate's edge: the compiled d^2 calls the C library's ``atan2``, and
+``np.arctan2`` differs from it in the last bit on some inputs (about 7 % of
+random ones on this machine), so a d^2 can differ in its last bit; a decision
+changes only if that bit decides a tie or the comparison with the gate.
+``"loop"`` goes through :func:`lmlib.ekf.ekf_update` and a linear solve: equal
+associations and counts, means equal to round-off.  ``tests/test_mapper_compiled.py``
+and ``tests/test_mapper_indexed.py`` check both on many seeded worlds.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
-from ._validation import as_covariance, as_positive
+from ._validation import as_covariance, as_covariances, as_points, as_positive
 from .ekf import _update
 from .maptypes import LESSON_GATE, LESSON_SIGMA0, GrowingMap, LandmarkMap, check_scans
 from .sensor import inverse_range_bearing
@@ -59,15 +81,18 @@ from .spatial_index import GridIndex, _gate_radius, max_eigenvalue
 __all__ = ["LESSON_GATE", "LESSON_SIGMA0", "METHODS", "LandmarkMap", "check_scans",
            "map_landmarks"]
 
-METHODS = ("indexed", "scan", "loop")
+METHODS = ("compiled", "indexed", "scan", "loop")
+
+#: The method ``map_landmarks`` uses when none is given.
+DEFAULT_METHOD = "compiled"
 
 # The lesson's storage helper under its old private name (the grader's student view
 # of exercise 7 removes it by this name).
 _GrowingMap = GrowingMap
 
 
-def map_landmarks(poses, measurements, R, gate=LESSON_GATE, sigma0=LESSON_SIGMA0, *,
-                  method="indexed", options=None):
+def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
+                  method=None, options=None, initial=None):
     r"""Build a landmark map from known poses and range-bearing scans (the lesson's algorithm).
 
     Parameters
@@ -78,49 +103,210 @@ def map_landmarks(poses, measurements, R, gate=LESSON_GATE, sigma0=LESSON_SIGMA0
         ``K`` arrays of shape (M_k, 2), the measurements ``(r, bearing)`` of each scan.
     R : array_like, shape (2, 2)
         Measurement noise covariance.
-    gate : float > 0
+    gate : float > 0, optional
         Threshold on d^2 (default: the lesson's 9.21, i.e. chi-square(2) at 0.99).
-    sigma0 : float > 0
-        Standard deviation of a new landmark's constant covariance, metres.
-    method : {"indexed", "scan", "loop"}
-        How the nearest neighbour is found; all three give the same map and the
-        same associations (see the module docstring).
-        ``"indexed"`` (default) evaluates :math:`d^2` only on the landmarks a
-        spatial index returns within a radius that provably holds every landmark
-        able to pass the gate: the cost per measurement does not grow with the map.
-        ``"scan"`` computes d^2 against the whole map in one vectorised pass;
-        ``"loop"`` visits landmarks one by one as the lesson's lab does (slow,
-        kept for teaching and as a test oracle).
+    sigma0 : float > 0, optional
+        Standard deviation of a new landmark's constant covariance, metres
+        (default the lesson's 1.5).
+    method : {"compiled", "indexed", "scan", "loop"}, optional
+        How the nearest neighbour is found; all four give the same map and the
+        same associations (see the module docstring for the one exception).
+        ``"compiled"`` (default) runs the whole mapper in one numba-compiled
+        loop with a two-tier grid index; ``"indexed"`` is the same exact pruning
+        in numpy, the readable version chapter 10a teaches; ``"scan"`` computes
+        d^2 against the whole map in one vectorised pass; ``"loop"`` visits
+        landmarks one by one as the lesson's lab does (slow, kept for teaching
+        and as a test oracle).
     options : lmlib.robust.MapperOptions, optional
         When given, the run is delegated to
         :func:`lmlib.robust.map_landmarks_robust` ``(poses, measurements, R, options)``,
-        the mapper with map management (exclusive association, Jacobian
-        initialisation, tentative landmarks, merging); its ``gate`` and
-        ``sigma0`` then come from ``options``, so ``gate``, ``sigma0`` and
-        ``method`` must be left at their defaults.
+        the mapper with map management; its gate and sigma0 then come from
+        ``options``, so ``gate``, ``sigma0``, ``method`` and ``initial`` must not be given.
+    initial : LandmarkMap, optional
+        A map to continue from (for instance the result of an earlier run over
+        the first scans): its landmarks keep their indices, new ones are numbered
+        after them, and the result's ``associations`` are ``initial.associations``
+        followed by those of these scans.  Its covariances are symmetrised exactly.
 
     Returns
     -------
     LandmarkMap
+
+    Raises
+    ------
+    TypeError
+        When ``method`` is not a string, ``initial`` not a LandmarkMap, or
+        ``measurements`` not a list of scans.
+    ValueError
+        On any malformed array, a non-positive gate or sigma0, an unknown method,
+        or ``options`` together with ``gate``, ``sigma0``, ``method`` or ``initial``.
     """
     if options is not None:
-        if method != "indexed" or gate != LESSON_GATE or sigma0 != LESSON_SIGMA0:
+        given = {k: v for k, v in dict(gate=gate, sigma0=sigma0, method=method,
+                                       initial=initial).items() if v is not None}
+        if given:
             raise ValueError("with options, the gate and sigma0 are options.gate and "
                              "options.sigma0 and the association is options.association: "
-                             "leave gate, sigma0 and method at their defaults, got "
-                             f"gate={gate!r}, sigma0={sigma0!r}, method={method!r}")
-        from .robust import map_landmarks_robust  # lazy: robust builds on this module
+                             "do not pass gate, sigma0, method or initial as well, got "
+                             + ", ".join(f"{k}={v!r}" for k, v in given.items()))
+        from .robust import map_landmarks_robust  # lazy: robust is the larger module
 
         return map_landmarks_robust(poses, measurements, R, options)
     P, scans = check_scans(poses, measurements)
     R_ = as_covariance(R, "R", 2)
-    g = as_positive(gate, "gate")
-    s0 = as_positive(sigma0, "sigma0")
-    if not isinstance(method, str) or method not in METHODS:
+    g = LESSON_GATE if gate is None else as_positive(gate, "gate")
+    s0 = LESSON_SIGMA0 if sigma0 is None else as_positive(sigma0, "sigma0")
+    if method is None:
+        method = DEFAULT_METHOD
+    if not isinstance(method, str):
+        raise TypeError(f"method must be a string, one of {METHODS}, got {method!r}")
+    if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    start = _check_initial(initial)
+    if method == "compiled" and not _numba_available():
+        method = "indexed"  # the same map (see the module docstring), in numpy
+    if method == "compiled":
+        return _map_compiled(P, scans, R_, g, s0 * s0, start)
     run = _MapperRun(R_, g, s0 * s0 * np.eye(2), method)
+    if start is not None:
+        run.load(start)
     run.process(P, scans)
     return run.result()
+
+
+def _numba_available() -> bool:
+    """Is numba importable?  Without it the default runs ``"indexed"`` (warned once)."""
+    global _NUMBA
+    if _NUMBA is None:
+        try:
+            import numba  # noqa: F401
+            _NUMBA = True
+        except ImportError:
+            _NUMBA = False
+            warnings.warn("numba is not installed: map_landmarks(method='compiled') runs the "
+                          "numpy 'indexed' mapper instead (same map, about 50x slower); "
+                          "pip install 'numba>=0.60,<1'", RuntimeWarning, stacklevel=3)
+    return _NUMBA
+
+
+_NUMBA = None
+
+
+def _check_initial(initial):
+    """``initial`` checked, with exactly symmetric covariances; None stays None."""
+    if initial is None:
+        return None
+    if not isinstance(initial, LandmarkMap):
+        raise TypeError(f"initial must be a LandmarkMap, got {type(initial).__name__}")
+    means = as_points(initial.means, "initial.means")
+    covs = as_covariances(initial.covs, "initial.covs", 2, len(means))
+    counts = np.asarray(initial.counts)
+    if counts.shape != (len(means),) or not np.issubdtype(counts.dtype, np.integer):
+        raise ValueError(f"initial.counts must be {len(means)} integers, got {initial.counts!r}")
+    covs = 0.5 * (covs + np.swapaxes(covs, 1, 2))
+    assoc = [np.asarray(a, dtype=np.int64).copy() for a in initial.associations]
+    return LandmarkMap(means.copy(), covs, counts.astype(np.int64), assoc)
+
+
+def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stats=None):
+    """``map_landmarks(method="compiled")`` on checked inputs (see :mod:`lmlib._compiled`)."""
+    from . import _compiled as C  # lazy: importing lmlib must not import numba
+
+    lens = np.array([len(s) for s in scans], dtype=np.int64)
+    M = int(lens.sum())
+    Z = np.concatenate(scans) if M else np.zeros((0, 2))
+    pose_of = np.repeat(np.arange(len(P), dtype=np.int64), lens)
+    n0 = 0 if start is None else len(start.means)
+    lam0 = sigma0_sq
+    if n0:
+        lam0 = max(lam0, float(np.max(_max_eigenvalues(start.covs))))
+    if lam_small is None:
+        lam_small = LAM_SMALL_FRACTION * sigma0_sq
+    R00, R01, R11 = float(R[0, 0]), 0.5 * float(R[0, 1] + R[1, 0]), float(R[1, 1])
+    # The grids cover where the measurements put landmarks (and the initial means);
+    # any extent keeps the queries exact (points outside are clamped to the border).
+    heading = P[pose_of, 2] + Z[:, 1]
+    xs = np.concatenate([P[pose_of, 0] + Z[:, 0] * np.cos(heading),
+                         [] if start is None else start.means[:, 0], [0.0]])
+    ys = np.concatenate([P[pose_of, 1] + Z[:, 0] * np.sin(heading),
+                         [] if start is None else start.means[:, 1], [0.0]])
+    x0, y0 = float(xs.min()) - 1.0, float(ys.min()) - 1.0
+    w, h = float(xs.max()) - x0 + 1.0, float(ys.max()) - y0 + 1.0
+    r_typ = float(np.median(Z[:, 0])) if M else 1.0
+    max_cells = 4 * (M + n0) + 4096
+    grid, offsets = [x0, y0], 0
+    for lam in (lam0, lam_small):
+        c = C.gate_radius(r_typ, lam, gate, R00, R11)
+        c = max(c, math.sqrt(w * h / max_cells))
+        nx, ny = int(w // c) + 1, int(h // c) + 1
+        grid += [c, nx, ny]
+        offsets += nx * ny
+    grid = np.array(grid, dtype=float)
+    head = np.full(offsets, -1, dtype=np.int32)
+    cap = max(64, 2 * n0)
+    st = _CompiledStore(cap)
+    if n0:
+        st.mx[:n0], st.my[:n0] = start.means[:, 0], start.means[:, 1]
+        st.s00[:n0], st.s01[:n0], st.s11[:n0] = (start.covs[:, 0, 0], start.covs[:, 0, 1],
+                                                 start.covs[:, 1, 1])
+        st.counts[:n0] = start.counts
+        st.lam[:n0] = _max_eigenvalues(start.covs)
+        C.file_all(n0, grid, head, lam_small, st.mx, st.my, st.lam, st.nxt, st.prv, st.cell_of)
+    assoc = np.empty(M, dtype=np.int64)
+    counters = np.zeros(2, dtype=np.int64)
+    k, n, lam_wide = 0, n0, lam0
+    while True:
+        k, n, lam_wide = C.map_run(k, P, Z, pose_of, R00, R01, R11, gate, sigma0_sq, lam_small,
+                                   grid, head, n, lam_wide, *st.arrays(), assoc, counters)
+        if k == M:
+            break
+        st.grow()
+    if stats is not None:
+        stats.update(d2_evaluations=int(counters[0]), visited=int(counters[1]),
+                     storage_bytes=st.nbytes() + head.nbytes + grid.nbytes, landmarks=n)
+    covs = np.empty((n, 2, 2))
+    covs[:, 0, 0], covs[:, 0, 1], covs[:, 1, 0], covs[:, 1, 1] = (st.s00[:n], st.s01[:n],
+                                                                  st.s01[:n], st.s11[:n])
+    associations = [] if start is None else list(start.associations)
+    associations += np.split(assoc, np.cumsum(lens)[:-1]) if len(lens) else []
+    return LandmarkMap(np.column_stack([st.mx[:n], st.my[:n]]), covs, st.counts[:n].copy(),
+                       associations)
+
+
+#: The narrow grid of the compiled mapper holds landmarks whose covariance's largest
+#: eigenvalue is at most this fraction of sigma0^2 (a landmark seen twice is far below).
+LAM_SMALL_FRACTION = 1.0 / 16.0
+
+
+def _max_eigenvalues(covs):
+    """Largest eigenvalue of each symmetric 2x2 in ``covs`` (n, 2, 2), in closed form."""
+    a, b, c = covs[:, 0, 0], covs[:, 0, 1], covs[:, 1, 1]
+    return 0.5 * (a + c) + np.hypot(0.5 * (a - c), b)
+
+
+class _CompiledStore:
+    """The compiled mapper's per-landmark arrays, grown by doubling between kernel calls."""
+
+    _FIELDS = (("mx", float), ("my", float), ("s00", float), ("s01", float), ("s11", float),
+               ("counts", np.int64), ("lam", float), ("nxt", np.int32), ("prv", np.int32),
+               ("cell_of", np.int64))
+
+    def __init__(self, cap):
+        for name, dtype in self._FIELDS:
+            setattr(self, name, np.zeros(cap, dtype=dtype))
+
+    def arrays(self):
+        return tuple(getattr(self, name) for name, _ in self._FIELDS)
+
+    def grow(self):
+        for name, dtype in self._FIELDS:
+            old = getattr(self, name)
+            new = np.zeros(2 * len(old), dtype=dtype)
+            new[: len(old)] = old
+            setattr(self, name, new)
+
+    def nbytes(self):
+        return sum(a.nbytes for a in self.arrays())
 
 
 class _MapperRun:
@@ -142,6 +328,17 @@ class _MapperRun:
         # Cells as wide as twice the range half-width of the gate for a fresh (the
         # widest) landmark: a query then visits a handful of cells.
         self.index = GridIndex(2.0 * math.sqrt(gate * (self.lam + float(R[0, 0]))))
+
+    def load(self, start: LandmarkMap) -> None:
+        """Continue from the checked map ``start`` instead of an empty one."""
+        n = len(start.means)
+        st = self.store = _GrowingMap(max(2 * n, 64))
+        st.means[:n], st.covs[:n], st.counts[:n], st.n = start.means, start.covs, start.counts, n
+        self.associations = [a.copy() for a in start.associations]
+        if n:
+            self.lam = max(self.lam, float(np.max(_max_eigenvalues(start.covs))))
+        for x, y in start.means:
+            self.index._insert(float(x), float(y))
 
     def copy(self, method=None) -> _MapperRun:
         """An independent copy, optionally continuing with another ``method``."""

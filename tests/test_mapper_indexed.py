@@ -1,4 +1,4 @@
-"""The indexed mapper (the default) gives the same map and associations as the full scan and the loop.
+"""The indexed mapper (numpy, readable) gives the map and associations of the scan and the loop.
 
 * On many seeded random worlds (dense and sparse, three path shapes, clutter,
   missed detections, a full-circle sensor whose bearings wrap, a correlated R):
@@ -52,7 +52,7 @@ WORLDS = [  # (n_landmarks, density, path, extra make_world arguments)
 @pytest.mark.parametrize("n, density, path, extra", WORLDS)
 def test_indexed_equals_scan_bit_for_bit(n, density, path, extra, seed):
     w = make_world(n, density, path, seed=100 + seed, **extra)
-    a = map_landmarks(w.poses, w.measurements, w.R)  # the default is "indexed"
+    a = map_landmarks(w.poses, w.measurements, w.R, method="indexed")
     b = map_landmarks(w.poses, w.measurements, w.R, method="scan")
     assert a.n_landmarks > 10 and w.n_measurements > 100
     assert_bitwise_equal(a, b)
@@ -61,7 +61,7 @@ def test_indexed_equals_scan_bit_for_bit(n, density, path, extra, seed):
 @pytest.mark.parametrize("gate, sigma0", [(9.21, 1.5), (2.0, 0.3), (40.0, 3.0)])
 def test_indexed_equals_scan_for_other_gates_and_initial_spreads(gate, sigma0):
     w = make_world(150, 0.05, "random_walk", seed=3, clutter_rate=0.5)
-    a = map_landmarks(w.poses, w.measurements, w.R, gate, sigma0)
+    a = map_landmarks(w.poses, w.measurements, w.R, gate, sigma0, method="indexed")
     b = map_landmarks(w.poses, w.measurements, w.R, gate, sigma0, method="scan")
     assert_bitwise_equal(a, b)
 
@@ -77,7 +77,7 @@ LOOP_WORLDS = [  # small: the loop costs O(map size) Python steps per measuremen
 @pytest.mark.parametrize("n, density, path, extra", LOOP_WORLDS)
 def test_indexed_equals_the_lessons_loop(n, density, path, extra):
     w = make_world(n, density, path, seed=5, **extra)
-    a = map_landmarks(w.poses, w.measurements, w.R)
+    a = map_landmarks(w.poses, w.measurements, w.R, method="indexed")
     b = map_landmarks(w.poses, w.measurements, w.R, method="loop")
     assert a.n_landmarks > 5
     assert_same_up_to_roundoff(a, b)
@@ -120,12 +120,13 @@ def test_measurements_just_inside_and_just_outside_the_gate(case, direction):
     pose1, z1, pose2, sigma0 = POSES[case]
     for factor, associated in [(1 - 1e-9, True), (1 + 1e-9, False)]:
         runs = [near_gate_run(pose1, z1, pose2, direction, 9.21 * factor, sigma0, method=m)[0]
-                for m in ("indexed", "scan", "loop")]
+                for m in ("indexed", "scan", "loop", "compiled")]
         for m in runs:
             assert m.n_landmarks == (1 if associated else 2)
             assert m.associations[1].tolist() == ([0] if associated else [1])
         assert_bitwise_equal(runs[0], runs[1])
         assert_same_up_to_roundoff(runs[0], runs[2])
+        assert_bitwise_equal(runs[3], runs[1])
 
 
 def test_the_wrap_case_really_straddles_plus_minus_pi():
@@ -158,7 +159,7 @@ def test_an_exact_tie_goes_to_the_lowest_index_on_every_path(first):
     assert start.n_landmarks == 2 and start.means[0, 1] == -start.means[1, 1]
     _, _, d2 = innovations(np.zeros(3), np.array([R_TIE, 0.0]), start.means, start.covs, LESSON_R)
     assert d2[0] == d2[1] and d2[0] <= 9.21
-    for method in ("indexed", "scan", "loop"):
+    for method in ("compiled", "indexed", "scan", "loop"):
         m = tie_run(first, method)
         assert m.associations[2].tolist() == [0]
         assert m.counts.tolist() == [2, 1]
@@ -186,7 +187,7 @@ BAD = [
 @pytest.mark.parametrize("bad", BAD)
 def test_bad_input_fails_the_same_way_on_every_path(bad):
     messages = []
-    for method in ("indexed", "scan", "loop"):
+    for method in ("compiled", "indexed", "scan", "loop"):
         with pytest.raises((ValueError, TypeError)) as err:
             map_landmarks(**(GOOD | bad), method=method)
         messages.append(str(err.value))
@@ -194,9 +195,10 @@ def test_bad_input_fails_the_same_way_on_every_path(bad):
     assert any(name in messages[0] for name in ("poses", "measurements", "R", "gate", "sigma0"))
 
 
-@pytest.mark.parametrize("method", ["kdtree", None, 3])
-def test_unknown_method_is_rejected(method):
-    with pytest.raises(ValueError, match="method must be one of"):
+@pytest.mark.parametrize("method, error", [("kdtree", ValueError), ("", ValueError),
+                                           (3, TypeError), (b"scan", TypeError)])
+def test_unknown_method_is_rejected(method, error):
+    with pytest.raises(error, match="method must be"):
         map_landmarks(**GOOD, method=method)
 
 
@@ -211,7 +213,8 @@ def test_options_delegate_to_the_robust_mapper():
     assert_same_up_to_roundoff(c, map_landmarks(w.poses, w.measurements, w.R))
 
 
-@pytest.mark.parametrize("extra", [dict(gate=5.0), dict(sigma0=1.0), dict(method="scan")])
+@pytest.mark.parametrize("extra", [dict(gate=5.0), dict(sigma0=1.0), dict(method="scan"),
+                                   dict(gate=9.21), dict(method="compiled")])
 def test_options_with_conflicting_arguments_are_rejected(extra):
     with pytest.raises(ValueError, match="with options"):
         map_landmarks(**GOOD, options=MapperOptions(), **extra)

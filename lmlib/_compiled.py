@@ -1,0 +1,299 @@
+r"""The compiled kernels of the exact mapper (``map_landmarks(method="compiled")``).
+
+The whole run of the lesson's mapper, every scan and every measurement, in one
+numba-compiled loop: the same decisions as ``method="scan"`` and the same
+update arithmetic, operation for operation, so the map is the same bit for bit
+(see :mod:`lmlib.mapper` for the one documented exception).
+
+Numba cannot call the numpy homes of the formulas (:func:`lmlib.angles.wrap_angle`,
+:func:`lmlib.sensor.inverse_range_bearing`, :func:`lmlib.jacobians.landmark_jacobian`,
+:func:`lmlib.ekf.ekf_update`, :func:`lmlib.gating.mahalanobis2`,
+:func:`lmlib.spatial_index.gate_radius`), so each scalar copy below is named
+after its home and ``tests/test_compiled.py`` checks every copy against its
+home on many inputs, in one table-driven test.
+
+Importing this module compiles nothing: the functions are compiled on their
+first call, and with ``cache=True`` the machine code is written to numba's
+cache (``__pycache__`` next to this file, or numba's user-wide cache directory
+when that is read-only, or ``NUMBA_CACHE_DIR``), so later processes load it in
+a fraction of a second.  Where no cache location is writable at all (a
+read-only sandbox), the kernels are compiled in memory instead.
+
+The index
+---------
+Two uniform grids over the region where measurements put landmarks (points
+outside it are clamped to the border cells, which keeps every query exact):
+landmarks whose covariance has largest eigenvalue above ``lam_small`` live in
+the *wide* grid, queried with the gate radius for the largest eigenvalue ever
+stored (:math:`\sigma_0^2` in the lesson's mapper); the others, most of the map
+once landmarks have been seen twice, live in the *narrow* grid, queried with
+the much smaller radius for ``lam_small``.  Every landmark thus lies in a grid
+whose radius bounds its own covariance, so the proof of
+:mod:`lmlib.spatial_index` holds for each of them, and a candidate must also lie
+inside the disc before its :math:`d^2` is computed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+
+def _jit(fn):
+    """``numba.njit(cache=True)``, or an uncached ``njit`` where no cache directory is writable."""
+    try:
+        return numba.njit(cache=True)(fn)
+    except RuntimeError:  # numba: "cannot cache function ...: no locator available"
+        return numba.njit(cache=False)(fn)
+
+
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
+#: The relative inflation of lmlib.spatial_index.SAFETY (restated: numba reads globals
+#: as compile-time constants, and tests/test_compiled.py checks the two agree).
+_SAFETY = 1e-6
+
+
+@_jit
+def wrap(a):
+    """Copy of :func:`lmlib.angles.wrap_angle` for one float."""
+    w = (a + _PI) % _TWO_PI - _PI
+    if w >= _PI:
+        w -= _TWO_PI
+    return w
+
+
+@_jit
+def inverse_model(px, py, th, r, phi):
+    """Copy of :func:`lmlib.sensor.inverse_range_bearing`: ``g(x, z)``."""
+    heading = th + phi
+    return px + r * math.cos(heading), py + r * math.sin(heading)
+
+
+@_jit
+def landmark_jacobian(dx, dy):
+    """Copy of :func:`lmlib.jacobians.landmark_jacobian` from the offsets ``mu - (x, y)``."""
+    q = dx * dx + dy * dy
+    r = math.sqrt(q)
+    return dx / r, dy / r, -dy / q, dx / q
+
+
+@_jit
+def max_eigenvalue(a, b, c):
+    """Copy of :func:`lmlib.spatial_index.max_eigenvalue` for ``[[a, b], [b, c]]``."""
+    return 0.5 * (a + c) + math.hypot(0.5 * (a - c), b)
+
+
+@_jit
+def gate_radius(r, lam, gate, R_rr, R_bb):
+    """Copy of :func:`lmlib.spatial_index.gate_radius` (same inflation by SAFETY)."""
+    g = gate * (1.0 + _SAFETY)
+    lam = lam * (1.0 + _SAFETY)
+    a = math.sqrt(g * (lam + R_rr))
+    t0, t1 = max(r - a, 0.0), r + a
+    gb = g * R_bb
+    if gb >= 4.0:
+        phi = 4.0 * t1
+    else:
+        t_star = math.sqrt(g * lam / (4.0 - gb))
+        if t1 <= t_star:
+            phi = 4.0 * t1
+        elif t0 >= t_star:
+            phi = max(g * (lam / t0 + R_bb * t0), g * (lam / t1 + R_bb * t1))
+        else:
+            phi = max(4.0 * t_star, g * (lam / t1 + R_bb * t1))
+    return math.sqrt(a * a + r * phi) * (1.0 + _SAFETY)
+
+
+@_jit
+def d2(px, py, th, z0, z1, mx, my, s00, s01, s11, R00, R01, R11):
+    r"""Copy of the d^2 of :func:`lmlib.association.innovations` for one landmark.
+
+    The operations of :func:`lmlib.mapper._d2_kernel` in the same order (so the
+    value is the same bit for bit, except where ``atan2`` and ``np.arctan2``
+    differ in the last bit); ``inf`` for a mean exactly on the sensor.
+    """
+    dx = mx - px
+    dy = my - py
+    q = dx * dx + dy * dy
+    if q == 0.0:
+        return np.inf
+    r = math.sqrt(q)
+    y_r = z0 - r
+    y_b = wrap(z1 - math.atan2(dy, dx) + th)
+    u0, u1 = dx * s00 + dy * s01, dx * s01 + dy * s11
+    w0, w1 = dx * s01 - dy * s00, dx * s11 - dy * s01
+    S_rr = (dx * u0 + dy * u1) / q + R00
+    S_rb = (dx * u1 - dy * u0) / q / r + R01
+    S_bb = (dx * w1 - dy * w0) / q / q + R11
+    det = S_rr * S_bb - S_rb * S_rb
+    return (S_bb * y_r * y_r - 2.0 * S_rb * y_r * y_b + S_rr * y_b * y_b) / det
+
+
+@_jit
+def ekf_step(mx, my, s00, s01, s11, px, py, th, z0, z1, r00, r01, r11):
+    """Copy of :func:`lmlib.ekf.ekf_update` (Joseph form): the arithmetic of ``mapper._ekf_step``.
+
+    Returns ``(mu_x, mu_y, Sigma_00, Sigma_01, Sigma_11)``.
+    """
+    dx, dy = mx - px, my - py
+    q = dx * dx + dy * dy
+    r = math.sqrt(q)
+    y0 = z0 - r
+    y1 = wrap(z1 - math.atan2(dy, dx) + th)
+    h00, h01, h10, h11 = dx / r, dy / r, -dy / q, dx / q
+    p00, p01 = s00 * h00 + s01 * h01, s00 * h10 + s01 * h11
+    p10, p11 = s01 * h00 + s11 * h01, s01 * h10 + s11 * h11
+    S00 = h00 * p00 + h01 * p10 + r00
+    S11 = h10 * p01 + h11 * p11 + r11
+    S01 = 0.5 * ((h00 * p01 + h01 * p11) + (h10 * p00 + h11 * p10)) + r01
+    det = S00 * S11 - S01 * S01
+    i00, i01, i11 = S11 / det, -S01 / det, S00 / det
+    k00, k01 = p00 * i00 + p01 * i01, p00 * i01 + p01 * i11
+    k10, k11 = p10 * i00 + p11 * i01, p10 * i01 + p11 * i11
+    a00, a01 = 1.0 - (k00 * h00 + k01 * h10), -(k00 * h01 + k01 * h11)
+    a10, a11 = -(k10 * h00 + k11 * h10), 1.0 - (k10 * h01 + k11 * h11)
+    b00, b01 = a00 * s00 + a01 * s01, a00 * s01 + a01 * s11
+    b10, b11 = a10 * s00 + a11 * s01, a10 * s01 + a11 * s11
+    c00, c01 = k00 * r00 + k01 * r01, k00 * r01 + k01 * r11
+    c10, c11 = k10 * r00 + k11 * r01, k10 * r01 + k11 * r11
+    n00 = b00 * a00 + b01 * a01 + c00 * k00 + c01 * k01
+    n11 = b10 * a10 + b11 * a11 + c10 * k10 + c11 * k11
+    n01 = 0.5 * ((b00 * a10 + b01 * a11 + c00 * k10 + c01 * k11)
+                 + (b10 * a00 + b11 * a01 + c10 * k00 + c11 * k01))
+    return mx + k00 * y0 + k01 * y1, my + k10 * y0 + k11 * y1, n00, n01, n11
+
+
+@_jit
+def _cell(x, y, x0, y0, c, nx, ny, offset):
+    """The cell holding (x, y) in a grid of ``nx`` x ``ny`` cells of side ``c`` (clamped)."""
+    ix = math.floor((x - x0) / c)
+    iy = math.floor((y - y0) / c)
+    ix = min(max(ix, 0), nx - 1)
+    iy = min(max(iy, 0), ny - 1)
+    return offset + int(ix) * ny + int(iy)
+
+
+@_jit
+def _link(i, cell, head, nxt, prv, cell_of):
+    j = head[cell]
+    nxt[i] = j
+    prv[i] = -1
+    if j >= 0:
+        prv[j] = i
+    head[cell] = i
+    cell_of[i] = cell
+
+
+@_jit
+def _unlink(i, head, nxt, prv, cell_of):
+    a, b = prv[i], nxt[i]
+    if a >= 0:
+        nxt[a] = b
+    else:
+        head[cell_of[i]] = b
+    if b >= 0:
+        prv[b] = a
+
+
+@_jit
+def map_run(start, P, Z, pose_of, R00, R01, R11, gate, sigma0_sq, lam_small,
+            grid, head, n, lam_wide,
+            mx, my, s00, s01, s11, counts, lam, nxt, prv, cell_of, assoc, stats):
+    """Run the mapper from measurement ``start`` until the end or until the storage is full.
+
+    ``grid`` = (x0, y0, c_wide, nx_wide, ny_wide, c_narrow, nx_narrow, ny_narrow) as
+    floats; ``head`` holds the first landmark of every cell of both grids (wide first).
+    Returns ``(next measurement, number of landmarks, running largest eigenvalue)``;
+    the caller grows the per-landmark arrays and calls again while measurements remain.
+    ``stats[0]`` counts the d^2 evaluations, ``stats[1]`` the landmarks visited.
+    """
+    x0, y0 = grid[0], grid[1]
+    cw, nxw, nyw = grid[2], int(grid[3]), int(grid[4])
+    cn, nxn, nyn = grid[5], int(grid[6]), int(grid[7])
+    off_n = nxw * nyw
+    cap = len(mx)
+    m_total = len(Z)
+    k = start
+    while k < m_total:
+        if n == cap:
+            return k, n, lam_wide
+        p = pose_of[k]
+        px, py, th = P[p, 0], P[p, 1], P[p, 2]
+        z0, z1 = Z[k, 0], Z[k, 1]
+        cx, cy = inverse_model(px, py, th, z0, z1)
+        best = -1
+        best_d2 = np.inf
+        for tier in range(2):
+            if tier == 0:
+                rho = gate_radius(z0, lam_wide, gate, R00, R11)
+                c, nx, ny, off = cw, nxw, nyw, 0
+            else:
+                rho = gate_radius(z0, lam_small, gate, R00, R11)
+                c, nx, ny, off = cn, nxn, nyn, off_n
+            rho2 = rho * rho
+            ix0 = int(min(max(math.floor((cx - rho - x0) / c), 0), nx - 1))
+            ix1 = int(min(max(math.floor((cx + rho - x0) / c), 0), nx - 1))
+            iy0 = int(min(max(math.floor((cy - rho - y0) / c), 0), ny - 1))
+            iy1 = int(min(max(math.floor((cy + rho - y0) / c), 0), ny - 1))
+            for ix in range(ix0, ix1 + 1):
+                for iy in range(iy0, iy1 + 1):
+                    i = head[off + ix * ny + iy]
+                    while i >= 0:
+                        stats[1] += 1
+                        ex, ey = mx[i] - cx, my[i] - cy
+                        if ex * ex + ey * ey <= rho2:
+                            stats[0] += 1
+                            d = d2(px, py, th, z0, z1, mx[i], my[i], s00[i], s01[i], s11[i],
+                                   R00, R01, R11)
+                            # the lowest index among equal d^2, as argmin over the map
+                            if d < best_d2 or (d == best_d2 and i < best):
+                                best, best_d2 = i, d
+                        i = nxt[i]
+        if best >= 0 and best_d2 <= gate:
+            i = best
+            a, b, c_, d_, e_ = ekf_step(mx[i], my[i], s00[i], s01[i], s11[i],
+                                        px, py, th, z0, z1, R00, R01, R11)
+            mx[i], my[i], s00[i], s01[i], s11[i] = a, b, c_, d_, e_
+            counts[i] += 1
+            lam_i = max_eigenvalue(c_, d_, e_)
+            lam[i] = lam_i
+            if lam_i > lam_wide:
+                lam_wide = lam_i
+        else:
+            i = n
+            n += 1
+            mx[i], my[i] = cx, cy
+            s00[i], s01[i], s11[i] = sigma0_sq, 0.0, sigma0_sq
+            counts[i] = 1
+            lam[i] = sigma0_sq
+            cell_of[i] = -1
+        # (re)file landmark i in the grid its eigenvalue belongs to
+        if lam[i] <= lam_small:
+            cell = _cell(mx[i], my[i], x0, y0, cn, nxn, nyn, off_n)
+        else:
+            cell = _cell(mx[i], my[i], x0, y0, cw, nxw, nyw, 0)
+        if cell != cell_of[i]:
+            if cell_of[i] >= 0:
+                _unlink(i, head, nxt, prv, cell_of)
+            _link(i, cell, head, nxt, prv, cell_of)
+        assoc[k] = i
+        k += 1
+    return k, n, lam_wide
+
+
+@_jit
+def file_all(n, grid, head, lam_small, mx, my, lam, nxt, prv, cell_of):
+    """File landmarks 0..n-1 of an initial map in the grid their eigenvalue belongs to."""
+    x0, y0 = grid[0], grid[1]
+    cw, nxw, nyw = grid[2], int(grid[3]), int(grid[4])
+    cn, nxn, nyn = grid[5], int(grid[6]), int(grid[7])
+    off_n = nxw * nyw
+    for i in range(n):
+        if lam[i] <= lam_small:
+            cell = _cell(mx[i], my[i], x0, y0, cn, nxn, nyn, off_n)
+        else:
+            cell = _cell(mx[i], my[i], x0, y0, cw, nxw, nyw, 0)
+        _link(i, cell, head, nxt, prv, cell_of)

@@ -1,0 +1,169 @@
+"""The compiled mapper (the default) gives the map of ``scan`` bit for bit, and of ``loop`` to round-off.
+
+* On many seeded random worlds (dense and sparse, three path shapes, clutter,
+  missed detections, a full-circle sensor whose bearings wrap, a correlated R,
+  other gates and initial spreads): means, covariances, counts and associations
+  bit-for-bit equal to ``method="scan"``, and equal associations and counts,
+  means to round-off, against the lesson's loop.
+* Continuing from a map (``initial=``) gives the map of one uninterrupted run.
+* Importing lmlib imports neither numba nor the compiled module; a read-only
+  package directory still runs the compiled mapper.
+"""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_mapper_indexed import LOOP_WORLDS, WORLDS, assert_bitwise_equal, assert_same_up_to_roundoff
+
+from lmlib import LESSON_R, LandmarkMap, make_world, map_landmarks
+from lmlib.mapper import _map_compiled, check_scans
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("n, density, path, extra", WORLDS)
+def test_compiled_equals_scan_bit_for_bit(n, density, path, extra, seed):
+    w = make_world(n, density, path, seed=200 + seed, **extra)
+    a = map_landmarks(w.poses, w.measurements, w.R)  # the default is "compiled"
+    b = map_landmarks(w.poses, w.measurements, w.R, method="scan")
+    assert a.n_landmarks > 10 and w.n_measurements > 100
+    assert_bitwise_equal(a, b)
+
+
+@pytest.mark.parametrize("gate, sigma0", [(9.21, 1.5), (2.0, 0.3), (40.0, 3.0), (9.21, 0.05)])
+def test_compiled_equals_scan_for_other_gates_and_initial_spreads(gate, sigma0):
+    for seed in range(3):
+        w = make_world(150, 0.05, "random_walk", seed=seed, clutter_rate=0.5)
+        a = map_landmarks(w.poses, w.measurements, w.R, gate, sigma0, method="compiled")
+        b = map_landmarks(w.poses, w.measurements, w.R, gate, sigma0, method="scan")
+        assert_bitwise_equal(a, b)
+
+
+@pytest.mark.parametrize("lam_small", [1e-6, 0.01, 0.14, 2.25, 100.0])
+def test_any_split_between_the_two_grids_gives_the_same_map(lam_small):
+    # the narrow grid's threshold changes only how many d^2 are evaluated
+    w = make_world(300, 0.1, "lawnmower", seed=7, clutter_rate=1.0)
+    P, scans = check_scans(w.poses, w.measurements)
+    stats = {}
+    a = _map_compiled(P, scans, w.R, 9.21, 2.25, lam_small=lam_small, stats=stats)
+    assert_bitwise_equal(a, map_landmarks(w.poses, w.measurements, w.R, method="scan"))
+    assert 0 < stats["d2_evaluations"] <= stats["visited"]
+
+
+def test_the_index_prunes():
+    # evidence that the grids do their job: a few d^2 per measurement, not the map size
+    w = make_world(2000, 0.05, "lawnmower", seed=1)
+    P, scans = check_scans(w.poses, w.measurements)
+    stats = {}
+    m = _map_compiled(P, scans, w.R, 9.21, 2.25, stats=stats)
+    assert m.n_landmarks > 2000
+    assert stats["d2_evaluations"] < 10 * w.n_measurements
+
+
+@pytest.mark.parametrize("n, density, path, extra", LOOP_WORLDS)
+def test_compiled_equals_the_lessons_loop(n, density, path, extra):
+    w = make_world(n, density, path, seed=6, **extra)
+    a = map_landmarks(w.poses, w.measurements, w.R, method="compiled")
+    b = map_landmarks(w.poses, w.measurements, w.R, method="loop")
+    assert a.n_landmarks > 5
+    assert_same_up_to_roundoff(a, b)
+
+
+@pytest.mark.parametrize("method", ["compiled", "indexed", "scan", "loop"])
+def test_continuing_from_a_map_equals_one_run(method):
+    w = make_world(120, 0.05, "arc", seed=3, clutter_rate=0.5)
+    k = len(w.poses) // 2
+    first = map_landmarks(w.poses[:k], w.measurements[:k], w.R, method=method)
+    both = map_landmarks(w.poses[k:], w.measurements[k:], w.R, method=method, initial=first)
+    whole = map_landmarks(w.poses, w.measurements, w.R, method=method)
+    assert_bitwise_equal(both, whole)
+
+
+def test_initial_is_checked():
+    w = make_world(50, 0.05, "arc", seed=3)
+    with pytest.raises(TypeError, match="initial"):
+        map_landmarks(w.poses, w.measurements, w.R, initial=(np.zeros((1, 2)),))
+    bad = LandmarkMap(np.zeros((2, 2)), np.stack([np.eye(2)] * 3), np.ones(2, int), [])
+    with pytest.raises(ValueError, match="initial.covs"):
+        map_landmarks(w.poses, w.measurements, w.R, initial=bad)
+
+
+def test_empty_and_tiny_runs():
+    m = map_landmarks(np.zeros((3, 3)), [np.zeros((0, 2))] * 3, LESSON_R)
+    assert m.n_landmarks == 0 and len(m.associations) == 3
+    m = map_landmarks(np.zeros((0, 3)), [], LESSON_R)
+    assert m.n_landmarks == 0 and m.associations == []
+    # more landmarks than the first storage block (64): the storage grows between calls
+    z = np.column_stack([np.full(200, 5.0), np.linspace(-1, 1, 200)])
+    poses = np.column_stack([np.arange(200.0) * 100, np.zeros(200), np.zeros(200)])
+    m = map_landmarks(poses, list(z[:, None, :]), LESSON_R)
+    assert m.n_landmarks == 200
+    assert_bitwise_equal(m, map_landmarks(poses, list(z[:, None, :]), LESSON_R, method="scan"))
+
+
+def _run(code, **env):
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=os.environ | env, cwd=ROOT, timeout=600)
+
+
+def test_importing_lmlib_compiles_nothing():
+    out = _run("import sys, lmlib, lmlib.mapper, lmlib.grading; "
+               "print('numba' in sys.modules, 'lmlib._compiled' in sys.modules)")
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["False", "False"]
+
+
+NO_CACHE = {  # how a subprocess loses every numba cache location
+    # as root every directory is writable, so take numba's list of locations away
+    True: "import numba.core.caching as c; c.CacheImpl._locator_classes = []; ",
+    # otherwise: a read-only copy, and HOME and NUMBA_CACHE_DIR under a plain file
+    False: "",
+}
+
+
+def test_a_read_only_copy_without_any_cache_location_still_maps():
+    # numba.njit(cache=True) raises "no locator available" at decoration time when no
+    # cache location is writable: lmlib then compiles the kernels in memory instead.
+    import shutil
+    import tempfile
+
+    top = Path(tempfile.mkdtemp(prefix="lmlib-ro-"))
+    try:
+        shutil.copytree(ROOT / "lmlib", top / "lmlib",
+                        ignore=shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc"))
+        (top / "file").write_text("")
+        for d, _, files in os.walk(top / "lmlib"):
+            os.chmod(d, 0o555)
+            for f in files:
+                os.chmod(os.path.join(d, f), 0o444)
+        code = (NO_CACHE[os.geteuid() == 0]
+                + f"import sys; sys.path.insert(0, {str(top)!r}); import lmlib, numpy as np; "
+                f"assert lmlib.__file__.startswith({str(top)!r}), lmlib.__file__; "
+                "w = lmlib.make_world(60, 0.05, 'arc', seed=1); "
+                "a = lmlib.map_landmarks(w.poses, w.measurements, w.R); "
+                "b = lmlib.map_landmarks(w.poses, w.measurements, w.R, method='scan'); "
+                "import lmlib._compiled as k; "
+                "print(np.array_equal(a.means, b.means), type(k.map_run._cache).__name__)")
+        env = {"NUMBA_CACHE_DIR": str(top / "file" / "cache"), "HOME": str(top / "file")}
+        out = _run(code, **env)
+        assert out.returncode == 0, out.stderr
+        assert out.stdout.split() == ["True", "NullCache"]
+        assert not list(top.rglob("*.nbi"))  # nothing was written
+    finally:
+        for d, _, _ in os.walk(top):
+            os.chmod(d, 0o755)
+        shutil.rmtree(top)
+
+
+def test_a_read_only_copy_uses_numba_cache_dir(tmp_path):
+    # the documented way to keep the cache for a read-only install: NUMBA_CACHE_DIR
+    code = ("import lmlib, numpy as np; w = lmlib.make_world(40, 0.05, 'arc', seed=1); "
+            "lmlib.map_landmarks(w.poses, w.measurements, w.R)")
+    out = _run(code, NUMBA_CACHE_DIR=str(tmp_path))
+    assert out.returncode == 0, out.stderr
+    assert list(tmp_path.rglob("*map_run*.nbi"))

@@ -12,12 +12,13 @@ Two generators:
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ._validation import as_covariance, as_positive, as_positive_int
+from ._validation import as_covariance
 from .angles import wrap_angle
 
 #: The lesson's sensor noise: 0.15 m in range, 2 degrees in bearing.
@@ -157,11 +158,43 @@ def _random_walk(side: float, step: float, n_poses: int, rng) -> np.ndarray:
     return poses
 
 
+#: From this many landmarks on, ``make_world`` draws its scans with the vectorised
+#: generator by default (smaller worlds keep the per-pose generator, and so stay
+#: bit-identical to the worlds the book and the tests were written with).
+VECTORISED_FROM = 20_000
+
+
+def _real(value, name, *, low=None, high=None, low_open=False):
+    """A real number in range: TypeError for a non-number (or a bool), ValueError outside it."""
+    if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.floating, np.integer)):
+        raise TypeError(f"{name} must be a number, got {type(value).__name__} {value!r}")
+    v = float(value)
+    ok = bool(np.isfinite(v))
+    if low is not None:
+        ok = ok and (v > low if low_open else v >= low)
+    if high is not None:
+        ok = ok and v <= high
+    if not ok:
+        want = (f"in {'(' if low_open else '['}{low:g}, {high:g}]" if high is not None
+                else f"{'>' if low_open else '>='} {low:g}")
+        raise ValueError(f"{name} must be a finite number {want}, got {value!r}")
+    return v
+
+
+def _integer(value, name, *, minimum=1):
+    """An integer >= minimum: TypeError for a non-integer (or a bool), ValueError below."""
+    if isinstance(value, bool) or not isinstance(value, (numbers.Integral, np.integer)):
+        raise TypeError(f"{name} must be an integer, got {type(value).__name__} {value!r}")
+    if value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
 def make_world(n_landmarks: int = 200, density: float = 0.01, path: str = "lawnmower", *,
                seed: int = 0, R=None, max_range: float = LESSON_MAX_RANGE,
                fov: float = LESSON_FOV, detection_prob: float = 1.0,
                clutter_rate: float = 0.0, step: float = 1.0, lane_spacing: float | None = None,
-               n_poses: int | None = None) -> World:
+               n_poses: int | None = None, vectorised: bool | None = None) -> World:
     """A random world: landmarks uniform in a square, a path through it, noisy scans.
 
     Parameters
@@ -189,34 +222,61 @@ def make_world(n_landmarks: int = 200, density: float = 0.01, path: str = "lawnm
         Distance between lawnmower lanes; default ``max_range``.
     n_poses : int, optional
         Length of a random walk; default enough to travel twice the square's perimeter.
+    vectorised : bool, optional
+        Draw all scans at once (seconds for 10^5 landmarks) instead of pose by pose
+        (about 40 s).  The two draw their random numbers in a different order, so
+        the same seed gives two different worlds of the same law.  Default: from
+        :data:`VECTORISED_FROM` landmarks on, so that smaller worlds are the ones
+        the book was written with.
+
+    Raises
+    ------
+    TypeError
+        When a number is given as something else (a string, a bool) or ``path`` is not a string.
+    ValueError
+        When a number is out of its range or ``path`` is unknown.
     """
-    n = as_positive_int(n_landmarks, "n_landmarks")
-    rho = as_positive(density, "density")
+    n = _integer(n_landmarks, "n_landmarks")
+    rho = _real(density, "density", low=0.0, low_open=True)
+    if not isinstance(path, str):
+        raise TypeError(f"path must be a string, one of {PATHS}, got {path!r}")
     if path not in PATHS:
         raise ValueError(f"path must be one of {PATHS}, got {path!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (numbers.Integral, np.integer)):
+        raise TypeError(f"seed must be an integer, got {type(seed).__name__} {seed!r}")
     R_ = LESSON_R.copy() if R is None else as_covariance(R, "R", 2)
-    max_range = as_positive(max_range, "max_range")
-    fov = as_positive(fov, "fov")
-    if not (0.0 < detection_prob <= 1.0):
-        raise ValueError(f"detection_prob must lie in (0, 1], got {detection_prob!r}")
-    if not (np.isfinite(clutter_rate) and clutter_rate >= 0.0):
-        raise ValueError(f"clutter_rate must be a finite number >= 0, got {clutter_rate!r}")
-    step = as_positive(step, "step")
+    max_range = _real(max_range, "max_range", low=0.0, low_open=True)
+    fov = _real(fov, "fov", low=0.0, low_open=True, high=2 * np.pi)
+    detection_prob = _real(detection_prob, "detection_prob", low=0.0, low_open=True, high=1.0)
+    clutter_rate = _real(clutter_rate, "clutter_rate", low=0.0)
+    step = _real(step, "step", low=0.0, low_open=True)
+    if lane_spacing is not None:
+        lane_spacing = _real(lane_spacing, "lane_spacing", low=0.0, low_open=True)
+    if n_poses is not None:
+        n_poses = _integer(n_poses, "n_poses")
+    if vectorised is None:
+        vectorised = n >= VECTORISED_FROM
+    elif not isinstance(vectorised, (bool, np.bool_)):
+        raise TypeError(f"vectorised must be True, False or None, got {vectorised!r}")
 
     rng = np.random.default_rng(seed)
     side = float(np.sqrt(n / rho))
     landmarks = rng.uniform(0.0, side, size=(n, 2))
     if path == "lawnmower":
-        spacing = max_range if lane_spacing is None else as_positive(lane_spacing, "lane_spacing")
+        spacing = max_range if lane_spacing is None else lane_spacing
         poses = _lawnmower(side, spacing, step)
     elif path == "arc":
         poses = _arc(side, step)
     else:
-        k = int(8 * side / step) if n_poses is None else as_positive_int(n_poses, "n_poses")
+        k = int(8 * side / step) if n_poses is None else n_poses
         poses = _random_walk(side, step, k, rng)
 
     tree = cKDTree(landmarks)
     chol = np.linalg.cholesky(R_)
+    if vectorised:
+        measurements, ids = _scans_vectorised(poses, landmarks, tree, chol, rng, max_range, fov,
+                                              detection_prob, clutter_rate)
+        return World(poses, landmarks, measurements, ids, R_, max_range, fov)
     measurements, ids = [], []
     for pose, near in zip(poses, tree.query_ball_point(poses[:, :2], max_range)):
         near = np.sort(np.asarray(near, dtype=np.int64))
@@ -244,3 +304,42 @@ def make_world(n_landmarks: int = 200, density: float = 0.01, path: str = "lawnm
         measurements.append(z[valid].reshape(-1, 2))
         ids.append(scan_ids[valid].astype(np.int64))
     return World(poses, landmarks, measurements, ids, R_, max_range, fov)
+
+
+def _scans_vectorised(poses, landmarks, tree, chol, rng, max_range, fov, detection_prob,
+                      clutter_rate):
+    """Every scan of :func:`make_world` at once: the same law, other random draws."""
+    K = len(poses)
+    near = tree.query_ball_point(poses[:, :2], max_range, return_sorted=True)
+    lens = np.fromiter((len(x) for x in near), dtype=np.int64, count=K)
+    lm = (np.concatenate([np.asarray(x, dtype=np.int64) for x in near]) if lens.sum()
+          else np.zeros(0, dtype=np.int64))
+    pose_of = np.repeat(np.arange(K), lens)
+    d = landmarks[lm] - poses[pose_of, :2]
+    r = np.hypot(d[:, 0], d[:, 1])
+    bearing = wrap_angle(np.arctan2(d[:, 1], d[:, 0]) - poses[pose_of, 2]) if len(lm) else r
+    keep = (np.abs(bearing) <= fov / 2) & (r > 0)
+    if detection_prob < 1.0:
+        keep &= rng.random(len(lm)) < detection_prob
+    z = np.column_stack([r[keep], bearing[keep]])
+    z = z + rng.standard_normal(z.shape) @ chol.T
+    scan_ids, pose_of = lm[keep], pose_of[keep]
+    if clutter_rate > 0:
+        n_clutter = rng.poisson(clutter_rate, K)
+        total = int(n_clutter.sum())
+        fake = np.column_stack([rng.uniform(0.5, max_range, total),
+                                rng.uniform(-fov / 2, fov / 2, total)])
+        z = np.vstack([z, fake])
+        scan_ids = np.concatenate([scan_ids, np.full(total, -1, dtype=np.int64)])
+        pose_of = np.concatenate([pose_of, np.repeat(np.arange(K), n_clutter)])
+        # within each scan, a random order: false alarms arrive anywhere in the scan
+        order = np.lexsort((rng.random(len(z)), pose_of))
+    else:
+        order = np.argsort(pose_of, kind="stable")
+    z, scan_ids, pose_of = z[order], scan_ids[order], pose_of[order]
+    valid = z[:, 0] > 0  # as in the per-pose generator: no return at or below range 0
+    z, scan_ids, pose_of = z[valid], scan_ids[valid], pose_of[valid]
+    z[:, 1] = wrap_angle(z[:, 1])
+    cuts = np.cumsum(np.bincount(pose_of, minlength=K))[:-1]
+    return ([a.reshape(-1, 2) for a in np.split(z, cuts)],
+            [a.astype(np.int64) for a in np.split(scan_ids, cuts)])

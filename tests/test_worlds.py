@@ -84,3 +84,78 @@ def test_missed_detections_and_clutter_rates():
 def test_bad_input(kwargs, name):
     with pytest.raises(ValueError, match=name):
         make_world(**kwargs)
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    (dict(clutter_rate="1"), "clutter_rate"),
+    (dict(clutter_rate=True), "clutter_rate"),
+    (dict(n_landmarks=True), "n_landmarks"),
+    (dict(n_landmarks=10.0), "n_landmarks"),
+    (dict(density="0.05"), "density"),
+    (dict(detection_prob=None), "detection_prob"),
+    (dict(path=3), "path"),
+    (dict(seed=1.5), "seed"),
+    (dict(seed=True), "seed"),
+    (dict(step=[1.0]), "step"),
+    (dict(vectorised="yes"), "vectorised"),
+])
+def test_wrong_types_raise_type_error(kwargs, name):
+    with pytest.raises(TypeError, match=name):
+        make_world(**kwargs)
+
+
+def _digest(w):
+    import hashlib
+
+    h = hashlib.sha256()
+    for a in [w.poses, w.landmarks, *w.measurements, *w.ids]:
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:16]
+
+
+@pytest.mark.parametrize("kwargs, digest", [
+    # Fingerprints of the worlds as the per-pose generator drew them before the vectorised
+    # one existed (commit c028c75): the book's and the tests' seeded worlds must not move.
+    (dict(n_landmarks=150, density=0.05, path="lawnmower", seed=100), "b6d035fbd48f0ee5"),
+    (dict(n_landmarks=150, density=0.05, path="arc", seed=101, clutter_rate=0.5,
+          detection_prob=0.8), "5be6426c896df2e6"),
+    (dict(n_landmarks=120, density=0.03, path="random_walk", seed=2, clutter_rate=1.0),
+     "c3c5406975ddc9a1"),
+    (dict(n_landmarks=1000, density=0.05, path="lawnmower", seed=0), "0031f1cadeef497e"),
+])
+def test_small_seeded_worlds_are_unchanged(kwargs, digest):
+    assert _digest(make_world(**kwargs)) == digest
+
+
+def test_the_lesson_world_is_unchanged():
+    assert _digest(simulate_lesson_world(4)) == "89beeb8f59467426"
+
+
+@pytest.mark.parametrize("extra", [{}, dict(detection_prob=0.7, clutter_rate=2.0)])
+def test_the_vectorised_generator_draws_the_same_law(extra):
+    # same landmarks and path (drawn first), other noise: the same sensor footprint,
+    # the same noise law, the same detection and clutter rates, ids that match ranges
+    a = make_world(3000, 0.05, "lawnmower", seed=8, **extra)
+    b = make_world(3000, 0.05, "lawnmower", seed=8, vectorised=True, **extra)
+    np.testing.assert_array_equal(a.landmarks, b.landmarks)
+    np.testing.assert_array_equal(a.poses, b.poses)
+    assert len(b.measurements) == len(b.ids) == len(b.poses)
+    for w in (a, b):
+        assert all(z.shape == (len(i), 2) and i.dtype == np.int64 for z, i in zip(w.measurements, w.ids))
+    real = [sum(int(np.sum(i >= 0)) for i in w.ids) for w in (a, b)]
+    fake = [sum(int(np.sum(i < 0)) for i in w.ids) for w in (a, b)]
+    assert real[1] == pytest.approx(real[0], rel=0.03)
+    assert fake[1] == pytest.approx(fake[0], rel=0.1, abs=1)
+    res = np.vstack([z[i >= 0] - range_bearing(p, b.landmarks[i[i >= 0]])
+                     for p, z, i in zip(b.poses, b.measurements, b.ids) if np.any(i >= 0)])
+    res[:, 1] = (res[:, 1] + np.pi) % (2 * np.pi) - np.pi
+    assert res.std(axis=0)[0] == pytest.approx(0.15, rel=0.05)
+    assert res.std(axis=0)[1] == pytest.approx(np.deg2rad(2.0), rel=0.05)
+    assert abs(res.mean(axis=0)[0]) < 0.01
+
+
+def test_large_worlds_default_to_the_vectorised_generator():
+    from lmlib.worlds import VECTORISED_FROM
+
+    w = make_world(VECTORISED_FROM, 0.05, "arc", seed=1)
+    assert _digest(w) == _digest(make_world(VECTORISED_FROM, 0.05, "arc", seed=1, vectorised=True))

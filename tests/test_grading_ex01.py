@@ -29,3 +29,13 @@ def test_circle_distance():
     assert circle_distance(np.pi, -np.pi) < 1e-15
     np.testing.assert_allclose(circle_distance(0.1, 2 * np.pi - 0.1), 0.2, atol=1e-12)
     np.testing.assert_allclose(circle_distance(0.0, np.pi), np.pi)
+
+
+def test_the_course_wraps_into_the_half_open_interval():
+    """lmlib and the tests' reference wrap agree that pi and -pi both wrap to -pi: [-pi, pi)."""
+    from lmlib.grading.exercises._checks import wrap
+
+    a = np.array([np.pi, -np.pi])
+    np.testing.assert_array_equal(lmlib.wrap_angle(a), [-np.pi, -np.pi])
+    np.testing.assert_array_equal(wrap(a), [-np.pi, -np.pi])
+    assert np.arctan2(np.sin(np.pi), np.cos(np.pi)) == np.pi       # what the convention test catches

@@ -23,6 +23,19 @@ it raises (the ``expect_*`` helpers raise it with the inputs, the expected and t
 received values, and a hint).  ``student.<name>(...)`` calls the student's function
 in a separate, resource-limited process; only plain numbers, strings, lists and
 arrays cross, never objects, so nothing the student returns can pretend to be equal.
+
+Rules every test follows (``tests/test_grading_fuzz.py`` and
+``tests/test_grading_conventions.py`` check them):
+
+* any answer (``None``, NaN, text, a wrong shape) ends in a pass or a :class:`Failure`
+  with a message, never in an exception of the test's own code: convert the student's
+  values with :func:`as_result_array` (or ``_checks.as_scalar`` / ``unpack``) first;
+* a failure lists, in ``inputs=``, every argument needed to re-run the call, and checks
+  causes before effects (``y`` before ``mu_new``), so that the hint names the cause;
+* a test that only checks that bad input raises declares ``requires=`` (the value
+  tests of the same function): raising for everything must earn nothing;
+* built-in tests are public (no ``hidden=True``): students see all of them in their
+  check; ``hidden`` is for the instructor's ``--hidden`` folder.
 """
 
 from __future__ import annotations
@@ -164,7 +177,10 @@ def _literal(value, digits: int, depth: int = 0) -> str:
     if isinstance(value, dict):
         return "{" + ", ".join(f"{_literal(k, digits, depth + 1)}: {_literal(v, digits, depth + 1)}"
                                for k, v in list(value.items())[:_MAX_ITEMS]) + "}"
-    text = repr(value)
+    try:
+        text = repr(value)
+    except Exception:  # noqa: BLE001 - a hostile __repr__
+        return f"<a value of type {type(value).__name__}>"
     return text if len(text) <= 200 else text[:200] + "..."
 
 

@@ -33,6 +33,25 @@ Z_9999 = 3.8906
 ALPHA = 1e-4
 
 
+def spread_bounds(k: int, n: int, p: float, alpha: float = ALPHA):
+    """Acceptance bounds of the spread test for ``k`` runs of ``n`` draws at confidence ``p``.
+
+    Returns ``(lo, hi, v_lo, v_hi)``: the total count of the k runs must lie in
+    [lo, hi] (exact Binomial(k n, p) quantiles, false alarm <= alpha) and the sample
+    variance of the k counts in [v_lo, v_hi] (sigma^2 chi2(k - 1) / (k - 1) with
+    sigma^2 = n p (1 - p), false alarm alpha under the normal approximation).
+    """
+    lo, hi = stats.binom.ppf(alpha / 2, k * n, p), stats.binom.isf(alpha / 2, k * n, p)
+    sigma2 = n * p * (1.0 - p)
+    v_lo = sigma2 * stats.chi2.ppf(alpha / 2, k - 1) / (k - 1)
+    v_hi = sigma2 * stats.chi2.isf(alpha / 2, k - 1) / (k - 1)
+    return float(lo), float(hi), float(v_lo), float(v_hi)
+
+
+#: The spread test's setting: 50 seeds of 200 draws at confidence 0.8.
+SPREAD = dict(p=0.8, n=200, seeds=range(1000, 1050))
+
+
 def _d2(y, S):
     return float(y @ np.linalg.inv(S) @ y)
 
@@ -175,7 +194,7 @@ def acceptance_rate_spread_is_binomial(student):
     that draws the count itself from a binomial cannot be told apart this way.
     """
     S = np.array([[0.8, -0.3], [-0.3, 0.25]])
-    p, n, seeds = 0.8, 200, range(1000, 1050)
+    p, n, seeds = SPREAD["p"], SPREAD["n"], SPREAD["seeds"]
     counts = []
     for seed in seeds:
         got, inputs = _rate(student, S, p, n, seed)
@@ -187,7 +206,7 @@ def acceptance_rate_spread_is_binomial(student):
     counts = np.array(counts, dtype=float)
     k = len(counts)
     inputs = dict(S=S, confidence=p, n_samples=n, seeds=f"{seeds.start}, ..., {seeds.stop - 1}")
-    lo, hi = stats.binom.ppf(ALPHA / 2, k * n, p), stats.binom.isf(ALPHA / 2, k * n, p)
+    lo, hi, v_lo, v_hi = spread_bounds(k, n, p)
     total = int(counts.sum())
     expect_true(lo <= total <= hi,
                 f"gate_acceptance_rate: the {k} runs accepted {total} of {k * n} draws in all, "
@@ -195,8 +214,6 @@ def acceptance_rate_spread_is_binomial(student):
                 inputs=inputs, hint="count d^2 <= chi2_gate(confidence, dof) over draws y ~ N(0, S)")
     sigma2 = n * p * (1.0 - p)
     s2 = float(np.var(counts, ddof=1))
-    v_lo = sigma2 * stats.chi2.ppf(ALPHA / 2, k - 1) / (k - 1)
-    v_hi = sigma2 * stats.chi2.isf(ALPHA / 2, k - 1) / (k - 1)
     expect_true(v_lo <= s2 <= v_hi,
                 f"gate_acceptance_rate: over {k} seeds the counts n * rate have variance "
                 f"{s2:.4g}; Binomial({n}, {p}) draws have variance {sigma2:g}, and a sample of "

@@ -145,8 +145,8 @@ def lesson_world_counts(student):
 
 
 @EXERCISE.test(points=2)
-def lesson_world_means_and_covariances(student):
-    """On the lesson's world, means, covariances and associations agree with lmlib's map."""
+def lesson_world_map_agrees_with_lmlib(student):
+    """On the lesson's world, associations, counts, means and covariances agree with lmlib's map."""
     w = _lesson()
     inputs = _world_inputs(LESSON)
     got = _run(student, w.poses, w.measurements, w.R, inputs=inputs)

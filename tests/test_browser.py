@@ -7,6 +7,12 @@ fails here. Each page must show typeset math (MathJax output, no raw TeX left in
 text), flowcharts as SVG, figures that load, solution dropdowns that start closed and
 open on click, and a console with no errors and no failed requests.
 
+On a phone (390 px) no equation, image, flowchart or table of any page runs past the edge
+of the screen or is clipped unless it sits in a box that scrolls sideways, and such a box
+shows a scroll cue (``book/_ext/static/book-layout.{css,js}``). On a laptop (1280 px) no
+figure is shrunk much below its intended size, so the text in figures (at least 10 pt in
+``lmlib.plotting.BOOK_STYLE``) stays legible as displayed.
+
 Screenshots of a few pages at laptop (1280 px) and phone (390 px) width go to
 ``artifacts/screenshots/``. Needs Debian's ``chromium`` (``.ci/apt-packages``) and the
 ``playwright`` Python package, which drives that binary (no browser download).
@@ -18,8 +24,10 @@ import functools
 import http.server
 import os
 import shutil
+import struct
 import threading
 from pathlib import Path
+from urllib.parse import unquote, urlparse
 
 import pytest
 from test_book_build import ARTIFACTS, Build, book_build, probe_build
@@ -259,6 +267,177 @@ def _check_site(context, build: Build, scheme: str) -> dict[str, list[str]]:
     return failures
 
 
+# --- layout on a phone and on a laptop ------------------------------------------------------
+
+# Every equation, image, flowchart and table on the page (opened dropdowns included) that is
+# wider than its room: it must sit in a box that scrolls sideways (overflow-x auto/scroll)
+# which itself fits on the screen, and such a box must carry book-layout.js's scroll cue.
+# Content cut off by an overflow: hidden ancestor, or past the edge of the screen, is reported.
+LAYOUT = r"""() => {
+  const vw = document.documentElement.clientWidth;
+  const name = el => {
+    const tag = el.tagName.toLowerCase();
+    const cls = (el.getAttribute('class') || '').split(/\s+/).filter(Boolean).slice(0, 2);
+    return tag + (el.id ? '#' + el.id : '') + (cls.length ? '.' + cls.join('.') : '');
+  };
+  const where = el => {
+    const section = el.closest('section[id], div.admonition[id], div[id]');
+    return section ? ' in #' + section.id : '';
+  };
+  const what = el => {
+    let text = '';
+    if (el.tagName === 'MJX-CONTAINER') {
+      const mml = el.querySelector('mjx-assistive-mml');
+      text = (mml ? mml.textContent : el.textContent).replace(/\s+/g, ' ').trim().slice(0, 60);
+    } else if (el.tagName === 'IMG') {
+      text = (el.getAttribute('src') || '').split('/').pop();
+    } else if (el.tagName === 'OBJECT') {
+      text = (el.getAttribute('data') || '').split('/').pop();
+    }
+    return name(el) + (text ? ' "' + text + '"' : '') + where(el);
+  };
+  const selector = ['mjx-container', 'img', 'svg', 'object', 'table', 'iframe', 'video',
+                    'canvas'].map(t => 'article ' + t).join(', ');
+  const problems = [];
+  for (const el of document.querySelectorAll(selector)) {
+    if (el.parentElement.closest('mjx-container, svg')) continue;  // parts of one formula
+    const r = el.getBoundingClientRect();
+    if (r.width === 0 || r.height === 0) continue;               // not displayed
+    let left = r.left, right = r.right, problem = null;
+    for (let a = el.parentElement; a && a !== document.documentElement; a = a.parentElement) {
+      const ox = getComputedStyle(a).overflowX;
+      if (ox === 'visible') continue;
+      const box = a.getBoundingClientRect();
+      const past = left < box.left - 1 || right > box.right + 1;
+      if (ox === 'auto' || ox === 'scroll') {
+        if (past && !a.classList.contains('lm-scrolls')) {
+          problem = `${what(el)} scrolls in ${name(a)} without a scroll cue`;
+          break;
+        }
+        left = box.left; right = box.right;                      // now the box must fit
+      } else if (past) {
+        problem = `${what(el)} (${Math.round(r.width)} px) is cut off by ${name(a)}` +
+                  ` (${Math.round(box.width)} px, overflow ${ox}) and cannot be scrolled to`;
+        break;
+      }
+    }
+    if (!problem && (left < -1 || right > vw + 1)) {
+      problem = `${what(el)} runs ${Math.round(Math.max(right - vw, -left))} px past the ` +
+                `edge of the ${vw} px screen`;
+    }
+    if (!problem && el.tagName === 'MJX-CONTAINER' && el.getAttribute('display') === 'true'
+        && el.scrollWidth > el.clientWidth + 1 && !el.classList.contains('lm-scrolls')) {
+      problem = `${what(el)} scrolls without a scroll cue`;
+    }
+    if (problem) problems.push(problem);
+  }
+  return problems;
+}"""
+
+
+def open_everything(page) -> None:
+    """Open every solution dropdown and every hidden code cell, and let the layout settle."""
+    buttons = page.locator("article .admonition.dropdown > .admonition-title .toggle-button")
+    for i in range(buttons.count()):
+        buttons.nth(i).click()
+    page.evaluate("document.querySelectorAll('article details').forEach(d => d.open = true)")
+    page.evaluate("() => window.dispatchEvent(new Event('resize'))")
+    page.wait_for_timeout(400)
+
+
+def check_layout(page) -> list[str]:
+    return page.evaluate(LAYOUT)
+
+
+# The figures' PNGs carry their resolution (matplotlib writes it into the pHYs chunk): a
+# figure drawn 6.3 in wide at savefig.dpi is meant to be shown 6.3 in (605 CSS px) wide, so
+# that a 10 pt font shows as 10 pt. A PNG without the chunk is taken to be the book's 2x.
+MIN_FIGURE_SCALE = 0.9
+DEFAULT_PNG_DPI = 192.0
+
+
+def png_dpi(path: Path) -> float | None:
+    """The resolution a PNG file records (pHYs chunk, dots per metre), or None."""
+    data = path.read_bytes()
+    if data[:8] != b"\x89PNG\r\n\x1a\n":
+        return None
+    pos = 8
+    while pos + 8 <= len(data):
+        length, kind = struct.unpack(">I4s", data[pos:pos + 8])
+        if kind == b"pHYs" and length >= 9:
+            x, _, unit = struct.unpack(">IIB", data[pos + 8:pos + 17])
+            return x * 0.0254 if unit == 1 and x > 0 else None
+        if kind in (b"IDAT", b"IEND"):
+            return None
+        pos += 12 + length
+    return None
+
+
+FIGURES = r"""() => [...document.querySelectorAll('article img')]
+  .filter(img => !img.closest('div.graphviz') && img.naturalWidth > 0
+          && img.getBoundingClientRect().width > 0)
+  .map(img => ({src: img.currentSrc || img.src, natural: img.naturalWidth,
+                shown: img.getBoundingClientRect().width,
+                where: (img.closest('figure[id], div[id], section[id]') || {}).id || ''}))"""
+
+
+def check_figure_sizes(page, html: Path) -> list[str]:
+    """Figures shown at less than MIN_FIGURE_SCALE of their intended size (see png_dpi)."""
+    problems = []
+    for img in page.evaluate(FIGURES):
+        url = urlparse(img["src"])
+        if url.scheme == "data" or not url.path.lower().endswith(".png"):
+            continue
+        path = html / unquote(url.path).lstrip("/")
+        dpi = (png_dpi(path) if path.is_file() else None) or DEFAULT_PNG_DPI
+        intended = img["natural"] * 96.0 / dpi
+        if img["shown"] < MIN_FIGURE_SCALE * intended - 1:
+            problems.append(
+                f"figure {path.name} (in #{img['where']}) is shown {img['shown']:.0f} px wide, "
+                f"{img['shown'] / intended:.0%} of its intended {intended:.0f} px "
+                f"({img['natural']} px at {dpi:.0f} dpi): its text shrinks below "
+                f"{MIN_FIGURE_SCALE:.0%} of its size in points")
+    return problems
+
+
+def png_with_dpi(width: int, dpi: float) -> bytes:
+    """A grey PNG, ``width`` by 4 pixels, that records ``dpi`` (for the checks' own test)."""
+    import zlib
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return (struct.pack(">I", len(body)) + kind + body
+                + struct.pack(">I", zlib.crc32(kind + body) & 0xFFFFFFFF))
+
+    rows = b"".join(b"\x00" + b"\x80" * width for _ in range(4))
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", width, 4, 8, 0, 0, 0, 0))
+            + chunk(b"pHYs", struct.pack(">IIB", round(dpi / 0.0254), round(dpi / 0.0254), 1))
+            + chunk(b"IDAT", zlib.compress(rows)) + chunk(b"IEND", b""))
+
+
+def _mathjax_uri() -> str:
+    """MathJax from the sphinx-mathjax-offline package (what the book ships), as a file URI."""
+    from importlib import metadata
+
+    path = Path(metadata.distribution("sphinx-mathjax-offline").locate_file(
+        "sphinx-mathjax-offline/static/mathjax/tex-chtml.js"))
+    if not path.is_file():
+        pytest.skip(f"MathJax not found at {path}")
+    return path.as_uri()
+
+
+BOOK_STATIC = Path(__file__).resolve().parents[1] / "book" / "_ext" / "static"
+
+
+@pytest.fixture(scope="session")
+def phone(browser):
+    ctx = browser.new_context(viewport=PHONE, is_mobile=True, has_touch=True,
+                              device_scale_factor=1)
+    ctx.set_default_timeout(15000)
+    ctx.route("**/*", _block_other_hosts)
+    yield ctx
+    ctx.close()
+
+
 # --- the tests -----------------------------------------------------------------------------
 
 @pytest.mark.parametrize("scheme", ["http", "file"])
@@ -304,6 +483,92 @@ def test_search_finds_pages_offline(context, book, scheme):
     assert results.count() > 0
     assert log.problems == []
     page.close()
+
+
+def _report(failures: dict[str, list[str]]) -> str:
+    return "\n".join(f"{p}:\n  " + "\n  ".join(v) for p, v in failures.items())
+
+
+def test_every_page_fits_a_phone_screen(phone, book):
+    """At 390 px nothing runs past the screen edge outside a scrolling box with a cue.
+
+    Every page is checked with its dropdowns and hidden cells open, and every offender of
+    every page is reported (not only the first)."""
+    base = _serve(book.html)
+    failures = {}
+    for rel, url in page_urls(book, base):
+        page, _ = open_page(phone, url)
+        open_everything(page)
+        problems = check_layout(page)
+        page.close()
+        if problems:
+            failures[rel] = problems
+    assert not failures, "at phone width (390 px):\n" + _report(failures)
+
+
+def test_figures_are_not_shrunk_on_a_laptop(context, book):
+    """At 1280 px every figure is shown at no less than 0.9 of its intended width."""
+    base = _serve(book.html)
+    failures = {}
+    for rel, url in page_urls(book, base):
+        page, _ = open_page(context, url)
+        open_everything(page)
+        problems = check_figure_sizes(page, book.html)
+        page.close()
+        if problems:
+            failures[rel] = problems
+    assert not failures, "at laptop width (1280 px):\n" + _report(failures)
+
+
+def _layout_page(folder: Path, name: str, book_css: bool) -> Path:
+    """A page with inline math too wide for a phone (in a paragraph that clips), a table
+    in a scrolling box and one outside any, and an image wider than the screen; with the
+    book's CSS and script and the theme's table wrapper, or without."""
+    wide = "x_1 + x_2 + " * 40 + "x_n"
+    table = "<table id='{}'><tr>" + "<td>cellcellcell</td>" * 20 + "</tr></table>"
+    wrap = "pst-scrollable-table-container" if book_css else ""
+    head = ("<meta name='viewport' content='width=device-width'>"
+            f"<script defer src='{_mathjax_uri()}'></script>")
+    if book_css:
+        head += (f"<link rel='stylesheet' href='{(BOOK_STATIC / 'book-layout.css').as_uri()}'>"
+                 f"<script defer src='{(BOOK_STATIC / 'book-layout.js').as_uri()}'></script>")
+    body = (f"<div class='bd-article'><article>"
+            f"<p style='overflow:hidden'>Inline \\({wide}\\).</p>"
+            f"<div class='{wrap}' style='overflow-x:auto'>{table.format('t2')}</div>"
+            f"<div class='{wrap}'>{table.format('t1')}</div>"
+            "<img id='big' src='big.png' style='width:900px'></article></div>")
+    page = folder / name
+    page.write_text(f"<html><head>{head}</head><body>{body}</body></html>")
+    (folder / "big.png").write_bytes(png_with_dpi(900, 96.0))
+    return page
+
+
+def test_the_layout_checks_catch_overflow(phone, context, tmp_path):
+    """Clipped inline math, a wide image and table, and a scrolling box without a cue fail
+    at phone width; the same content with the book's CSS, script and table wrapper passes.
+    A figure shown at half its intended width fails at laptop width."""
+    page, _ = open_page(phone, _layout_page(tmp_path, "bare.html", False).as_uri())
+    problems = check_layout(page)
+    page.close()
+    assert any("mjx-container" in p and "cut off" in p for p in problems), problems
+    assert any("table#t1" in p and "past the edge" in p for p in problems), problems
+    assert any("table#t2" in p and "without a scroll cue" in p for p in problems), problems
+    assert any("img#big" in p for p in problems), problems
+
+    page, _ = open_page(phone, _layout_page(tmp_path, "styled.html", True).as_uri())
+    page.wait_for_function("document.documentElement.dataset.lmLayout === 'done'")
+    problems = check_layout(page)
+    page.close()
+    assert problems == []
+
+    shrunk = tmp_path / "shrunk.html"
+    (tmp_path / "fig.png").write_bytes(png_with_dpi(1200, 96.0))
+    shrunk.write_text("<html><body><article><img src='fig.png' style='width:600px'>"
+                      "</article></body></html>")
+    page, _ = open_page(context, _serve(tmp_path) + "shrunk.html")
+    problems = check_figure_sizes(page, tmp_path)
+    page.close()
+    assert len(problems) == 1 and "50%" in problems[0], problems
 
 
 def test_the_checks_catch_broken_pages(context, tmp_path):

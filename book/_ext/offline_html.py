@@ -16,8 +16,11 @@ defined" when the click lands on anything inside the title other than its text o
 (the "Exercise 1" link in a solution's title, or math): a capturing listener lets such a
 link navigate as a link, and turns any other click there into a click on the chevron.
 
-It also adds ``static/book-layout.css`` (phone-width headings, scrolling wide equations),
-from its own folder rather than the root ``_static/``, whose every file is injected.
+It also adds ``static/book-layout.css`` and ``static/book-layout.js``, from its own folder
+rather than the root ``_static/`` (whose every file is injected): figures and flowcharts
+scale to the column; display math, wide tables and any inline formula wider than its line
+scroll sideways in their own box, with a visible cue (the content fades out on the side
+that has more, and a thin scroll bar); phone-width headings and admonitions.
 """
 
 from __future__ import annotations
@@ -70,6 +73,7 @@ def _add_static_path(app, config):
 def setup(app):
     app.connect("config-inited", _add_static_path)
     app.add_css_file("book-layout.css")
+    app.add_js_file("book-layout.js", defer="defer")
     app.add_js_file(None, body=TOGGLE_TITLE_CLICKS)
     app.connect("html-page-context", _search_without_fetch_from_files, priority=400)
     app.connect("html-page-context", _drop_thebe, priority=900)

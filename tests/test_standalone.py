@@ -1,0 +1,286 @@
+"""Every chapter and exercise notebook runs alone, with lmlib installed from a wheel.
+
+This is what a reader on Colab or Binder, or one who downloaded a single ``.ipynb``,
+gets: no repository around the notebook, no editable install, only the package. The
+module builds a wheel of lmlib (``pip wheel . --no-deps`` on a copy of the package's
+sources), makes a fresh virtual environment in a temporary folder and installs the wheel
+into it. The other dependencies (numpy, Jupyter, ...) are the outer environment's,
+hard-linked into the new site-packages (no download, no copy) without lmlib's
+editable finder, so ``import lmlib`` can only find the wheel's copy (checked).
+
+Each notebook is then copied alone into an empty folder and executed there by a kernel
+of that environment. Chapters must run without an error. Exercise notebooks are the
+students' stubs, whose graded cells raise NotImplementedError, so they run with errors
+allowed and only errors from the environment fail them (ModuleNotFoundError,
+ImportError, FileNotFoundError, anywhere in their outputs).
+
+The fast tests at the end check ``tools/add_setup_cell.py``, which writes the hidden
+first cell that installs the course package where ``lmlib`` is missing.
+
+Runtime: building the wheel and the environment takes about 10-20 s; the notebooks take
+about what executing them in the book build takes (each is run once, plus a kernel start).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import textwrap
+from pathlib import Path
+
+import nbformat
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tools"))
+import add_setup_cell  # noqa: E402
+
+sys.path.pop(0)
+
+CHAPTERS = sorted((ROOT / "book").glob("*.ipynb"))
+EXERCISES = sorted((ROOT / "exercises").glob("ex*.ipynb"))
+ENVIRONMENT_ERRORS = ("ModuleNotFoundError", "ImportError", "FileNotFoundError")
+KERNEL = "lmlib-standalone"
+
+# Runs inside the fresh environment: execute one notebook in its own (empty) folder.
+DRIVER = textwrap.dedent('''
+    import json, pathlib, sys
+    import nbformat
+    from nbclient import NotebookClient
+    path, allow_errors = sys.argv[1], sys.argv[2] == "1"
+    nb = nbformat.read(path, as_version=4)
+    client = NotebookClient(nb, timeout=600, kernel_name="{kernel}", allow_errors=allow_errors,
+                            resources={{"metadata": {{"path": str(pathlib.Path(path).parent)}}}})
+    error = None
+    try:
+        client.execute()
+    except Exception as exc:
+        error = f"{{type(exc).__name__}}: {{exc}}"
+    nbformat.write(nb, path)
+    print(json.dumps({{"error": error}}))
+''').format(kernel=KERNEL)
+
+
+def _run(cmd, **kw):
+    proc = subprocess.run(cmd, capture_output=True, text=True, **kw)
+    if proc.returncode != 0:
+        raise AssertionError(f"{cmd[:4]} failed ({proc.returncode}):\n"
+                             f"{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+    return proc
+
+
+def _is_outer_lmlib(name: str) -> bool:
+    return name.startswith(("lmlib", "__editable__.lmlib", "__editable___lmlib"))
+
+
+def _link_dependencies(outer: Path, site: Path) -> None:
+    """Give the new environment the outer one's packages, lmlib and its editable finder excepted.
+
+    Hard links: real files in the new site-packages, as ``pip install`` would leave them
+    (the grader's sandbox binds only the interpreter's site-packages folders, so a ``.pth``
+    pointing elsewhere would hide numpy from it), at no copying cost. Copies where the two
+    folders are on different file systems.
+    """
+    def link(src, dst):
+        try:
+            os.link(src, dst)
+        except OSError:
+            shutil.copy2(src, dst)
+
+    for entry in outer.iterdir():
+        if _is_outer_lmlib(entry.name) or (site / entry.name).exists():
+            continue
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.copytree(entry, site / entry.name, symlinks=True, copy_function=link,
+                            ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            link(entry, site / entry.name)
+
+
+@pytest.fixture(scope="module")
+def standalone():
+    """A fresh venv with lmlib from a wheel; yields ``(python, env, folder)`` to run things in it.
+
+    The folder is not under /tmp: the grader's bubblewrap sandbox mounts a private /tmp,
+    which would hide an environment that lives there. It is world-readable (0755) like a
+    normal installation, which the grader's unprivileged-uid mode needs.
+    """
+    outside_tmp = "/var/tmp" if Path("/var/tmp").is_dir() else None
+    tmp = Path(tempfile.mkdtemp(prefix="lmlib-standalone-", dir=outside_tmp))
+    tmp.chmod(0o755)
+    try:
+        yield _make_environment(tmp)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _make_environment(tmp: Path):
+    src = tmp / "src"  # a copy, so that building leaves no build/ folder in the repository
+    src.mkdir()
+    for name in ("pyproject.toml", "README.md", "LICENSE"):
+        shutil.copy(ROOT / name, src / name)
+    shutil.copytree(ROOT / "lmlib", src / "lmlib",
+                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info"))
+    wheels = tmp / "wheels"
+    # Build isolation fetches the setuptools pyproject.toml asks for (from the registry or
+    # pip's cache), as any user's `pip wheel .` would.
+    _run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", str(src), "-w", str(wheels)],
+         timeout=600)
+    (wheel,) = wheels.glob("lmlib-*.whl")
+
+    venv = tmp / "venv"
+    _run([sys.executable, "-m", "venv", "--without-pip", str(venv)], timeout=300)
+    python = venv / "bin" / "python"
+    _run([sys.executable, "-m", "pip", "--python", str(python), "install", "--quiet", "--no-deps",
+          "--no-index", str(wheel)], timeout=300)
+    site = _run([str(python), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"]).stdout
+    _link_dependencies(Path(sysconfig.get_path("purelib")), Path(site.strip()))
+
+    kernel_dir = venv / "share" / "jupyter" / "kernels" / KERNEL
+    kernel_dir.mkdir(parents=True)
+    (kernel_dir / "kernel.json").write_text(json.dumps({
+        "argv": [str(python), "-m", "ipykernel_launcher", "-f", "{connection_file}"],
+        "display_name": "lmlib from a wheel", "language": "python"}))
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV")}
+    env.update(JUPYTER_PATH=str(venv / "share" / "jupyter"), MPLBACKEND="Agg", PYTHONHASHSEED="0",
+               PATH=f"{venv / 'bin'}{os.pathsep}{env.get('PATH', '')}")
+    return python, env, tmp
+
+
+def test_the_environment_has_lmlib_from_the_wheel_only(standalone):
+    python, env, tmp = standalone
+    out = _run([str(python), "-c", "import json, lmlib, lmlib.labs, lmlib.data, sys; "
+                "print(lmlib.__file__); print(lmlib.labs.LABS[0].source.is_file()); "
+                "print(json.dumps(sys.path))"],
+               env=env, cwd=tmp).stdout.splitlines()
+    assert out[0].startswith(str(tmp / "venv")), out
+    assert out[1] == "True", "the lab sources are not in the wheel"
+    assert not [p for p in json.loads(out[2]) if p == str(ROOT) or p.startswith(str(ROOT / "lmlib"))
+                or (p and Path(p).resolve() == ROOT)], out[2]
+
+
+def _execute_alone(standalone, notebook: Path, allow_errors: bool):
+    python, env, tmp = standalone
+    folder = tmp / "alone" / notebook.stem
+    folder.mkdir(parents=True)
+    copy = folder / notebook.name
+    shutil.copy(notebook, copy)
+    driver = tmp / "driver.py"
+    driver.write_text(DRIVER)
+    proc = _run([str(python), str(driver), str(copy), "1" if allow_errors else "0"],
+                env=env, cwd=folder, timeout=1800)
+    return json.loads(proc.stdout.strip().splitlines()[-1])["error"], nbformat.read(copy, as_version=4)
+
+
+def _environment_errors(nb) -> list[str]:
+    found = []
+    for k, cell in enumerate(nb.cells):
+        for out in cell.get("outputs", []):
+            text = json.dumps(out)
+            hits = [e for e in ENVIRONMENT_ERRORS if e in text]
+            if hits:
+                found.append(f"cell {k}: {', '.join(hits)}: {text[:400]}")
+    return found
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1800)
+@pytest.mark.parametrize("notebook", CHAPTERS, ids=[p.stem for p in CHAPTERS])
+def test_chapter_runs_alone(standalone, notebook):
+    error, nb = _execute_alone(standalone, notebook, allow_errors=False)
+    assert error is None, f"{notebook.name} alone: {error}"
+    assert not _environment_errors(nb)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1800)
+@pytest.mark.parametrize("notebook", EXERCISES, ids=[p.stem for p in EXERCISES])
+def test_exercise_runs_alone(standalone, notebook):
+    error, nb = _execute_alone(standalone, notebook, allow_errors=True)
+    assert error is None, f"{notebook.name} alone: {error}"
+    assert not _environment_errors(nb), _environment_errors(nb)
+    check = [c for c in nb.cells if c.cell_type == "code" and "lmlib.grading import check" in c.source]
+    assert check and check[-1].outputs, "the check cell ran and printed the score"
+
+
+def test_the_environment_errors_are_detected():
+    """The scan above is not blind: a notebook whose cell failed an import is caught."""
+    nb = nbformat.v4.new_notebook()
+    cell = nbformat.v4.new_code_cell("import no_such_module")
+    cell.outputs = [nbformat.v4.new_output("error", ename="ModuleNotFoundError",
+                                           evalue="No module named 'no_such_module'", traceback=[])]
+    nb.cells.append(cell)
+    assert _environment_errors(nb)
+
+
+# --- tools/add_setup_cell.py ------------------------------------------------------------
+
+def _notebook():
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_markdown_cell("# A chapter"), nbformat.v4.new_code_cell("x = 1")]
+    return nb
+
+
+def test_setup_cell_is_first_hidden_and_idempotent():
+    nb = _notebook()
+    assert add_setup_cell.apply(nb)
+    first = nb.cells[0]
+    assert first.cell_type == "code" and "remove-cell" in first.metadata["tags"]
+    assert add_setup_cell.is_current(nb)
+    before = nbformat.writes(nb)
+    assert not add_setup_cell.apply(nb)
+    assert nbformat.writes(nb) == before and len(nb.cells) == 3
+
+
+def test_setup_cell_is_rewritten_when_the_release_changes():
+    nb = _notebook()
+    add_setup_cell.apply(nb, "lmlib @ git+https://example.invalid/a/b@v0.0.1")
+    assert not add_setup_cell.is_current(nb)
+    assert add_setup_cell.apply(nb)
+    assert add_setup_cell.is_current(nb) and len(nb.cells) == 3
+
+
+def test_setup_cell_installs_from_the_configured_repository_at_the_release():
+    url = add_setup_cell.repository_url()
+    tag = add_setup_cell.release_tag()
+    version = add_setup_cell.package_version()
+    assert tag == f"v{version}"
+    assert add_setup_cell.install_spec() == f"lmlib[symbolic] @ git+{url}@{tag}"
+    assert add_setup_cell.install_spec() in add_setup_cell.setup_source()
+
+
+def test_setup_cell_does_nothing_where_lmlib_imports(capsys, monkeypatch):
+    calls = []
+    monkeypatch.setattr(subprocess, "check_call", lambda *a, **k: calls.append(a))
+    exec(add_setup_cell.setup_source(), {})
+    assert calls == [] and capsys.readouterr() == ("", "")
+
+
+def test_setup_cell_pip_installs_the_release_where_lmlib_is_missing(monkeypatch):
+    calls = []
+    monkeypatch.setattr(subprocess, "check_call", lambda cmd, **k: calls.append(cmd))
+    monkeypatch.setitem(sys.modules, "lmlib", None)  # makes `import lmlib` raise ImportError
+    exec(add_setup_cell.setup_source(), {})
+    assert calls == [[sys.executable, "-m", "pip", "install", "--quiet", add_setup_cell.install_spec()]]
+
+
+def test_the_tool_rejects_a_path_that_is_not_a_notebook(tmp_path):
+    (tmp_path / "a.txt").write_text("x")
+    with pytest.raises(ValueError, match="paths"):
+        add_setup_cell.notebooks([tmp_path / "a.txt"])
+
+
+def test_every_notebook_has_the_current_setup_cell():
+    """Once the cells are applied (at integration), none may be missing or stale."""
+    nbs = CHAPTERS + sorted((ROOT / "solutions").glob("ex*.ipynb")) + EXERCISES
+    have = {p: add_setup_cell.find_setup_cells(nbformat.read(p, as_version=4)) for p in nbs}
+    if not any(have.values()):
+        pytest.skip("no notebook has the set-up cell yet: run "
+                    "`python tools/add_setup_cell.py book solutions` and make_exercises")
+    stale = [p.name for p in nbs if not add_setup_cell.is_current(nbformat.read(p, as_version=4))]
+    assert not stale, f"run `python tools/add_setup_cell.py book solutions`: {stale}"

@@ -1,4 +1,4 @@
-"""The other-language labs (book/labs/) give lmlib's map, to 1e-9, on shared scenario files.
+"""The other-language labs (lmlib/labs/) give lmlib's map, to 1e-9, on shared scenario files.
 
 Each lab is built once per session (g++ with Eigen, javac) and run on the lesson's
 world and on seeded random worlds; its map must have the same landmarks, counts
@@ -8,21 +8,13 @@ within 1e-9.  A lab whose toolchain is missing is skipped, with the reason.
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from lmlib import labs as parity
 from lmlib.scenario import compare_maps, map_from_csv, map_to_csv, run_scenario, write_scenario
-
-ROOT = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("labs_parity", ROOT / "book" / "labs" / "parity.py")
-parity = importlib.util.module_from_spec(_spec)
-sys.modules[_spec.name] = parity  # dataclasses look their module up there
-_spec.loader.exec_module(parity)
 
 LABS = {lab.key: lab for lab in parity.LABS}
 WORLDS = parity.parity_worlds()

@@ -1,8 +1,11 @@
-"""Build the labs, run them on shared scenarios, and compare their maps with lmlib's.
+"""The mapper in C++, Java and MATLAB/Octave: build, run and compare with lmlib.
 
-Run from the repository root::
+The three programs ship inside the package (``lmlib/labs/cpp``, ``java``, ``matlab``), so
+the appendix chapter runs wherever lmlib is installed, a notebook downloaded alone
+included::
 
-    python book/labs/parity.py            # builds in a temporary folder, prints the table
+    python -m lmlib.labs                  # build in a temporary folder, print the table
+    python -m lmlib.labs --sources DIR    # copy the three programs into DIR
 
 Each lab is built (C++, Java) or located (Octave) once; a lab whose toolchain is
 missing is reported with the reason instead of a number.  ``tests/test_labs.py``
@@ -14,22 +17,20 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
-import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
+import lmlib
+import lmlib.streaming
+from lmlib.association import innovations
+from lmlib.scenario import compare_maps, read_map, run_scenario, scenario_from_world, write_scenario
+
+# The sources are package data; a wheel installs them as plain files next to this module
+# (the compilers need real paths, and lmlib is never imported from a zip).
 HERE = Path(__file__).resolve().parent
-ROOT = HERE.parents[1]
-if str(ROOT) not in sys.path:  # running as a script from a checkout
-    sys.path.insert(0, str(ROOT))
-
-import numpy as np  # noqa: E402
-
-import lmlib  # noqa: E402
-import lmlib.streaming  # noqa: E402
-from lmlib.association import innovations  # noqa: E402
-from lmlib.scenario import compare_maps, read_map, run_scenario, scenario_from_world, write_scenario  # noqa: E402
 
 #: Debian's libeigen3-dev puts the headers here; EIGEN3_INCLUDE_DIR overrides it.
 EIGEN_INCLUDE = Path(os.environ.get("EIGEN3_INCLUDE_DIR", "/usr/include/eigen3"))
@@ -201,5 +202,14 @@ def format_table(rows) -> str:
     return "\n".join(out)
 
 
-if __name__ == "__main__":
-    print(format_table(parity_table()))
+def copy_sources(dest) -> list[Path]:
+    """Copy the three programs into the folder ``dest`` (created); return the new files."""
+    dest = Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    out = []
+    for lab in LABS:
+        target = dest / lab.source.parent.name / lab.source.name
+        target.parent.mkdir(exist_ok=True)
+        shutil.copyfile(lab.source, target)
+        out.append(target)
+    return out

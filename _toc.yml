@@ -20,6 +20,7 @@ parts:
       - file: book/10a_scaling
       - file: book/10b_map_management
       - file: book/11_problems
+      - file: book/summary
   - caption: Appendices
     chapters:
       - file: book/appendix_labs

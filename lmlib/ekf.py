@@ -14,12 +14,21 @@ and a measurement :math:`\mathbf{z} = \mathbf{h}(\mathbf{x}, \mathbf{m}) + \math
     \boldsymbol{\Sigma}' = (\mathbf{I} - \mathbf{K}\mathbf{H})\boldsymbol{\Sigma}
         (\mathbf{I} - \mathbf{K}\mathbf{H})^\top + \mathbf{K}\mathbf{R}\mathbf{K}^\top .
 
-The covariance uses the Joseph form.  It equals the plain
-:math:`(\mathbf{I}-\mathbf{K}\mathbf{H})\boldsymbol{\Sigma}` in exact arithmetic,
-but it is a sum of two positive semi-definite terms, one of them definite, so
-round-off cannot push it out of the positive-definite cone; the plain form is a
-difference and can (chapter 5 measures both).  A final symmetrisation removes
-the last bit of round-off asymmetry.
+The covariance uses the Joseph form.  For the optimal gain it equals the plain
+:math:`(\mathbf{I}-\mathbf{K}\mathbf{H})\boldsymbol{\Sigma}` in exact arithmetic.
+What it guarantees: it is symmetric by construction; it is positive
+semi-definite in exact arithmetic for *any* gain (a congruence of
+:math:`\boldsymbol{\Sigma}` plus :math:`\mathbf{K}\mathbf{R}\mathbf{K}^\top`); and
+it is first-order insensitive to errors in the gain (an error
+:math:`\delta\mathbf{K}` changes it by :math:`O(\|\delta\mathbf{K}\|^2)`, the
+plain form, a difference, by :math:`O(\|\delta\mathbf{K}\|)`).  What it does not
+guarantee is definiteness under round-off: its terms are rounded too.  Chapter 5
+measures the limits: in float32 the Joseph form is not exactly symmetric (a
+relative asymmetry of about 1e-3 with an ill-conditioned sensor), and with a
+prior scaled far beyond the measurement (``Sigma = 1e50 * P`` and more) this
+function returns a finite, positive but meaningless covariance, numerically
+singular in some cases, whose determinant overflows (inf or NaN) from about
+1e200.  A final symmetrisation removes the round-off asymmetry.
 """
 
 from __future__ import annotations
@@ -90,7 +99,8 @@ def ekf_update(mu, Sigma, pose, z, R):
     mu_new : ndarray, shape (2,)
         Posterior mean.
     Sigma_new : ndarray, shape (2, 2)
-        Posterior covariance (Joseph form, symmetric positive-definite).
+        Posterior covariance (Joseph form, exactly symmetric; positive-definite
+        unless round-off dominates, see the module docstring).
     y : ndarray, shape (2,)
         Innovation ``z - h(pose, mu)`` with its bearing wrapped into [-pi, pi).
     S : ndarray, shape (2, 2)

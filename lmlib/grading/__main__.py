@@ -81,6 +81,12 @@ def _grade(args) -> int:
     return 0
 
 
+def _release(args) -> int:
+    from .release import main as release
+
+    return release(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m lmlib.grading",
                                      description=__doc__.splitlines()[0])
@@ -101,6 +107,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hidden", default=None, help="folder of instructor-only test files")
     _add_sandbox_options(p)
     p.set_defaults(run=_grade)
+    p = sub.add_parser("release", help="write the course as students get it (no solutions)")
+    p.add_argument("--out", required=True, help="new or empty output folder")
+    p.add_argument("--url", default=None, help="the public repository (default: _config.yml's)")
+    p.set_defaults(run=_release)
     return parser
 
 

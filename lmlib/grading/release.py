@@ -1,0 +1,227 @@
+"""Write the course as students get it: ``python -m lmlib.grading release --out DIR [--url URL]``.
+
+The instructor's repository (this one) stays private: it holds ``solutions/``, the tests,
+the tools and the lecturer's guide. The release is what is published, for instance as a
+public repository of its own with GitHub Pages:
+
+* ``book/`` and the book's configuration, with every pointer to a solution notebook
+  removed from the pages (a sentence that names ``solutions/...``, a link into it), the
+  lecturer's guide left out of the contents, and ``repository.url`` set to ``--url``;
+* ``exercises/`` (the generated student notebooks) and ``lmlib/`` (the library and the
+  grader with the exercises' public tests; hidden tests live outside the repository, in
+  the folder passed to ``--hidden``, and are never copied);
+* ``README.md`` for students, ``requirements.txt``, ``pyproject.toml``, ``LICENSE``, and
+  the book workflow with the tool it needs, so that the release publishes its own book.
+
+Every notebook's set-up cell (``tools/add_setup_cell.py``) is rewritten for the release's
+URL, so a student's install cell installs the public package, not the private one.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+import shutil
+import sys
+from pathlib import Path
+
+import nbformat
+import yaml
+
+ROOT = Path(__file__).resolve().parents[2]
+
+#: Copied as they are (files or folders, relative to the repository root).
+COPY = ("pyproject.toml", "LICENSE", "requirements.txt", "references.bib", "_toc.yml",
+        "lmlib", "exercises", "book", ".github/workflows/book.yml", ".ci/apt-packages",
+        "tools/add_setup_cell.py")
+#: Never in a release, wherever they appear.
+IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", ".ipynb_checkpoints", "*.egg-info",
+                                "_build", ".pytest_cache")
+#: Pages of the instructor's book that students do not get.
+INSTRUCTOR_PAGES = ("book/lecturers_guide",)
+
+# A reference to the solutions folder: `solutions/ex01_x.ipynb`, ../solutions/, a link.
+SOLUTION_REF = re.compile(r"(?<![\w-])(?:\.\./|\./)?solutions/")
+# Sentence boundaries inside a paragraph: a full stop, ! or ? followed by white space.
+_SENTENCE_END = re.compile(r"[.!?](?=\s|$)")
+
+
+def strip_solution_pointers(text: str) -> str:
+    """``text`` (Markdown) without the sentences that point into ``solutions/``.
+
+    A sentence is cut from the end of the previous one (or the paragraph's start) to its
+    own full stop; dots inside a path (``ex01.ipynb``) are not sentence ends because they
+    are not followed by white space. A paragraph left empty disappears with its blank line.
+    """
+    while (m := SOLUTION_REF.search(text)) is not None:
+        para_start = text.rfind("\n\n", 0, m.start())
+        para_start = 0 if para_start < 0 else para_start + 2
+        para_end = text.find("\n\n", m.end())
+        para_end = len(text) if para_end < 0 else para_end
+        ends = [e.end() for e in _SENTENCE_END.finditer(text, para_start, m.start())]
+        start = ends[-1] if ends else para_start
+        end_m = _SENTENCE_END.search(text, m.end(), para_end)
+        end = end_m.end() if end_m else para_end
+        while end < para_end and text[end].isspace():  # the next sentence moves up
+            end += 1
+        if start == para_start and end == para_end:  # the whole paragraph goes
+            end = min(len(text), end + 2)
+            joint = ""
+        else:
+            joint = " " if start > para_start and end < para_end else ""
+        text = text[:start] + joint + text[end:]
+    return text
+
+
+def solution_pointers(text: str) -> list[str]:
+    """Each line of ``text`` that still refers to ``solutions/`` (for the checks)."""
+    return [line for line in text.splitlines() if SOLUTION_REF.search(line)]
+
+
+def _setup_cell_tool():
+    path = ROOT / "tools" / "add_setup_cell.py"
+    spec = importlib.util.spec_from_file_location("lmlib_add_setup_cell", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _release_notebook(path: Path, spec: str, tool) -> None:
+    nb = nbformat.read(path, as_version=4)
+    for cell in nb.cells:
+        if cell.cell_type == "markdown":
+            cell.source = strip_solution_pointers(cell.source)
+        elif cell.cell_type == "code":  # a stored output that names a solution notebook
+            for out in cell.get("outputs", []):
+                if out.get("output_type") == "stream" and SOLUTION_REF.search(out.get("text", "")):
+                    out["text"] = strip_solution_pointers(out["text"])
+    tool.apply(nb, spec)
+    nbformat.write(nb, path)
+
+
+def _release_toc(path: Path) -> None:
+    toc = yaml.safe_load(path.read_text(encoding="utf-8"))
+
+    def keep(entries):
+        out = []
+        for entry in entries:
+            if entry.get("file") in INSTRUCTOR_PAGES:
+                continue
+            for key in ("chapters", "sections", "parts"):
+                if key in entry:
+                    entry[key] = keep(entry[key])
+            out.append(entry)
+        return out
+
+    toc["parts"] = keep(toc.get("parts", []))
+    path.write_text("# Table of contents of the students' release (written by lmlib.grading.release)\n"
+                    + yaml.safe_dump(toc, sort_keys=False), encoding="utf-8")
+
+
+def _release_config(path: Path, url: str) -> None:
+    # A targeted edit, not a YAML round trip: the file's comments explain its settings.
+    text = path.read_text(encoding="utf-8")
+    field = re.compile(r"(?m)^(repository:\s*\n(?:[ \t]+.*\n)*?[ \t]+url:[ \t]*)\S+")
+    new, n = field.subn(lambda m: m.group(1) + url, text, count=1)
+    if n != 1:
+        raise ValueError(f"{path}: no repository.url to set")
+    path.write_text(new, encoding="utf-8")
+
+
+def students_readme(url: str, exercises: list[str]) -> str:
+    """The README of the release."""
+    rows = "\n".join(f"- `exercises/{name}`" for name in exercises)
+    return f"""# Feature-Based Mapping for Mobile Robots: the course
+
+The book, its graded exercises and `lmlib`, the course's reference library and grader.
+Course repository: <{url}>.
+
+## Set-up
+
+Python 3.11 on Linux or macOS:
+
+```bash
+python3 -m venv .venv && . .venv/bin/activate
+pip install -r requirements.txt        # installs lmlib (editable) and Jupyter
+```
+
+Each chapter and exercise notebook also runs on its own (Colab, Binder, a downloaded
+`.ipynb`): its first, hidden cell installs `lmlib` from this repository when it is missing.
+
+## The book
+
+Read it online (the course's GitHub Pages site), or build it: `jupyter-book build .` writes
+`_build/html/` (needs Graphviz's `dot`: `sudo apt-get install graphviz`).
+
+## The exercises
+
+{rows}
+
+Open one (`jupyter lab exercises/ex01_measurement_model.ipynb`), write each function where it
+says `# YOUR CODE HERE`, deleting the `raise NotImplementedError(...)` line, and keep your code
+in the cells tagged `graded`. The notebook's last cell runs the exercise's tests and prints your
+score; from the shell, the same tests run in a sandbox as the grader runs them:
+
+```bash
+python -m lmlib.grading check exercises/ex01_measurement_model.ipynb   # exit 0 = all pass
+```
+
+Submit the notebook as your instructor says (for instance on Gradescope). The instructor's
+grading adds tests you do not see, so make your functions right, not just the visible tests pass.
+"""
+
+
+def write_release(out, url: str | None = None, root: Path = ROOT) -> Path:
+    """Write the students' release of the course at ``root`` into the new folder ``out``.
+
+    Parameters
+    ----------
+    out : str or Path
+        The folder to create; it must not exist or be empty.
+    url : str, optional
+        The public repository the release is published as; default ``repository.url``
+        of ``_config.yml``.
+    """
+    out = Path(out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ValueError(f"out must be a new or empty folder, got {out} (not empty)")
+    tool = _setup_cell_tool()
+    url = tool.repository_url(root / "_config.yml") if url is None else url
+    if not isinstance(url, str) or not re.fullmatch(r"https://\S+", url):
+        raise ValueError(f"url must be an https:// URL, got {url!r}")
+    url = url.rstrip("/").removesuffix(".git")
+    out.mkdir(parents=True, exist_ok=True)
+    for name in COPY:
+        src, dst = root / name, out / name
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        if src.is_dir():
+            shutil.copytree(src, dst, ignore=IGNORE)
+        elif src.is_file():
+            shutil.copy2(src, dst)
+    for page in INSTRUCTOR_PAGES:
+        for suffix in (".md", ".ipynb"):
+            (out / (page + suffix)).unlink(missing_ok=True)
+    shutil.copy2(root / "_config.yml", out / "_config.yml")
+    _release_config(out / "_config.yml", url)
+    _release_toc(out / "_toc.yml")
+
+    spec = tool.install_spec(url, tool.release_tag(tool.package_version(root / "pyproject.toml")))
+    for path in sorted((out / "book").rglob("*.md")):
+        path.write_text(strip_solution_pointers(path.read_text(encoding="utf-8")), encoding="utf-8")
+    for path in sorted((out / "book").glob("*.ipynb")) + sorted((out / "exercises").glob("*.ipynb")):
+        _release_notebook(path, spec, tool)
+    exercises = sorted(p.name for p in (out / "exercises").glob("ex*.ipynb"))
+    (out / "README.md").write_text(students_readme(url, exercises), encoding="utf-8")
+    return out
+
+
+def main(args) -> int:
+    """The ``release`` subcommand (``args.out``, ``args.url``)."""
+    path = write_release(args.out, args.url)
+    left = [str(p.relative_to(path)) for p in path.rglob("*")
+            if p.is_file() and p.suffix in {".md", ".ipynb"} and solution_pointers(p.read_text("utf-8"))]
+    if left:
+        print(f"release: pointers to solutions/ left in {left}", file=sys.stderr)
+        return 1
+    print(f"wrote the students' release to {path} (repository {args.url or 'from _config.yml'})")
+    return 0

@@ -1,0 +1,155 @@
+"""The students' release: no solutions, no pointer to them, a book that builds, exercises that check.
+
+``python -m lmlib.grading release --out DIR`` is run once per module into a temporary
+folder. The released book is built with the suite's options (``-W -n --keep-going``)
+but with notebook execution off, from the outputs stored in the notebooks: executing
+every chapter is already the job of ``test_book_build.py`` (the repository's book) and
+``test_standalone.py`` (each notebook alone), and the release changes only Markdown, the
+configuration, the contents and the hidden set-up cells, which this build renders.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import nbformat
+import pytest
+import yaml
+
+from lmlib.grading import release
+
+ROOT = Path(__file__).resolve().parents[1]
+URL = "https://github.com/example-course/mapping-students"
+
+
+@pytest.fixture(scope="module")
+def rel(tmp_path_factory):
+    out = tmp_path_factory.mktemp("release") / "course"
+    proc = subprocess.run([sys.executable, "-m", "lmlib.grading", "release", "--out", str(out), "--url", URL],
+                          capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return out
+
+
+def _text_files(folder: Path):
+    for path in sorted(folder.rglob("*")):
+        if path.is_file() and path.suffix in {".md", ".ipynb", ".yml", ".txt", ".py", ".cfg", ".toml"}:
+            yield path, path.read_text(encoding="utf-8")
+
+
+def test_the_release_has_the_course_and_no_solutions(rel):
+    for name in ("book", "exercises", "lmlib", "README.md", "_config.yml", "_toc.yml", "pyproject.toml",
+                 "requirements.txt", "LICENSE", ".github/workflows/book.yml"):
+        assert (rel / name).exists(), name
+    assert not (rel / "solutions").exists() and not (rel / "tests").exists()
+    assert not list(rel.rglob("*solution*.ipynb")) and not list(rel.rglob("__pycache__"))
+    assert sorted(p.name for p in (rel / "exercises").glob("ex*.ipynb")) == \
+        sorted(p.name for p in (ROOT / "exercises").glob("ex*.ipynb"))
+    assert not (rel / "book" / "lecturers_guide.md").exists()
+    assert "lecturers_guide" not in (rel / "_toc.yml").read_text(encoding="utf-8")
+
+
+def test_no_hidden_tests_ship(rel):
+    """Built-in tests are public; hidden ones come from a folder outside the repository."""
+    from lmlib.grading.exercises import EXERCISES
+
+    assert not [t for ex in EXERCISES.values() for t in ex.tests if t.hidden]
+    assert not [p for p in rel.rglob("*") if "hidden" in p.name.lower()]
+
+
+def test_no_pointer_to_a_solution_notebook_survives_in_the_book(rel):
+    left = {str(p.relative_to(rel)): release.solution_pointers(text)
+            for p, text in _text_files(rel / "book")}
+    left = {k: v for k, v in left.items() if v}
+    assert not left
+    for _, text in _text_files(rel / "exercises"):
+        assert not release.solution_pointers(text)
+
+
+def test_the_repository_book_does_point_to_solutions():
+    """Not vacuous: the instructor's pages do name solution notebooks (the release drops them)."""
+    found = [p.name for p, text in _text_files(ROOT / "book") if release.solution_pointers(text)]
+    if not found:
+        pytest.skip("no chapter names a solution notebook any more: nothing for the release to strip")
+
+
+@pytest.mark.parametrize("text, expected", [
+    (":class: dropdown\n\nThe worked notebook is `solutions/ex01_a.ipynb`. The points that\ntests catch.\n",
+     ":class: dropdown\n\nThe points that\ntests catch.\n"),
+    ("First. See [the notebook](../solutions/ex02_b.ipynb) for more. Last.\n\nNext.",
+     "First. Last.\n\nNext."),
+    ("Intro.\n\nOnly `./solutions/ex03_c.ipynb` here.\n\nNext.", "Intro.\n\nNext."),
+    ("Nothing here: exercises/ex01_a.ipynb and my_solutions/x stay.", None),
+])
+def test_strip_solution_pointers(text, expected):
+    got = release.strip_solution_pointers(text)
+    assert got == (text if expected is None else expected)
+    assert not release.solution_pointers(got)
+
+
+def test_the_release_points_at_its_own_repository(rel):
+    config = yaml.safe_load((rel / "_config.yml").read_text(encoding="utf-8"))
+    assert config["repository"]["url"] == URL
+    assert URL in (rel / "README.md").read_text(encoding="utf-8")
+    private = yaml.safe_load((ROOT / "_config.yml").read_text(encoding="utf-8"))["repository"]["url"]
+    for path, text in _text_files(rel / "book"):
+        assert private not in text, path
+    nb = nbformat.read(rel / "exercises" / "ex01_measurement_model.ipynb", as_version=4)
+    assert "remove-cell" in nb.cells[0].metadata["tags"] and f"git+{URL}@v" in nb.cells[0].source
+
+
+def test_release_refuses_a_non_empty_folder_and_a_bad_url(tmp_path):
+    (tmp_path / "x").write_text("")
+    with pytest.raises(ValueError, match="out must be"):
+        release.write_release(tmp_path)
+    with pytest.raises(ValueError, match="url must be"):
+        release.write_release(tmp_path / "new", url="ftp://nowhere")
+
+
+def _released_python(rel, code):
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=rel, timeout=60,
+                          env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"})
+    return proc.stdout.strip()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_the_released_exercises_check(rel):
+    """The release's own grader (run from the release folder) checks a stub and a solution."""
+    assert _released_python(rel, "import lmlib; print(lmlib.__file__)").startswith(str(rel))
+    stub = rel / "exercises" / "ex01_measurement_model.ipynb"
+    run = [sys.executable, "-m", "lmlib.grading", "check"]
+    proc = subprocess.run([*run, str(stub)], capture_output=True, text=True, cwd=rel, timeout=600)
+    assert proc.returncode == 1, proc.stdout + proc.stderr  # graded: every test fails, no error
+    assert "NotImplementedError" in proc.stdout
+    done = rel / "submission" / "ex01_measurement_model.ipynb"
+    done.parent.mkdir()
+    shutil.copy(ROOT / "solutions" / "ex01_measurement_model.ipynb", done)
+    proc = subprocess.run([*run, str(done)], capture_output=True, text=True, cwd=rel, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    shutil.rmtree(done.parent)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1200)
+def test_the_released_book_builds(rel, tmp_path):
+    config = yaml.safe_load((rel / "_config.yml").read_text(encoding="utf-8"))
+    config["execute"]["execute_notebooks"] = "off"  # see the module docstring
+    (tmp_path / "config.yml").write_text(json.dumps(config), encoding="utf-8")
+    jb = Path(sys.executable).with_name("jupyter-book")
+    proc = subprocess.run([str(jb), "build", "-W", "-n", "--keep-going", str(rel), "--config",
+                           str(tmp_path / "config.yml"), "--path-output", str(tmp_path / "out")],
+                          capture_output=True, text=True, timeout=1200,
+                          env=dict(os.environ, PYTHONHASHSEED="0", NO_COLOR="1"))
+    assert proc.returncode == 0, proc.stdout[-5000:] + proc.stderr[-3000:]
+    html = tmp_path / "out" / "_build" / "html"
+    pages = {p.name for p in html.glob("*/*.html")}
+    assert "02_range_bearing_sensor.html" in pages and "lecturers_guide.html" not in pages
+    for page in html.rglob("*.html"):
+        text = page.read_text(encoding="utf-8")
+        assert "solutions/ex" not in text, page

@@ -12,12 +12,15 @@ import nbformat
 import pytest
 
 from lmlib.grading.make_exercises import (
+    RULE_MARK,
     SolutionMarkupError,
+    display_equations,
     stale,
     strip_markdown,
     stub_code,
     student_notebook,
 )
+from lmlib.grading.notebook import GRADED_LINE
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -100,3 +103,74 @@ def test_stale_detects_edits_orphans_and_missing(tmp_path):
                            "--solutions", str(sol), "--exercises", str(ex)],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 1
+
+
+SOLUTIONS = sorted((ROOT / "solutions").glob("ex*.ipynb"))
+
+
+@pytest.mark.parametrize("path", SOLUTIONS, ids=lambda p: p.name[:4])
+def test_exercise_keeps_every_display_equation_of_the_solution(path):
+    """The task's equations reach the student: each $$...$$ of the solution's markdown
+    is in the generated exercise, in the same order."""
+    nb = nbformat.read(path, as_version=4)
+    ex = student_notebook(nb, path.name[:4], path.name)
+    wanted = [e for c in nb.cells if c.cell_type == "markdown" for e in display_equations(c.source)]
+    got = [e for c in ex.cells if c.cell_type == "markdown" for e in display_equations(c.source)]
+    assert got == wanted
+
+
+def test_ex02_states_the_jacobians_the_student_should_find():
+    """The two equations issue 12 found missing (the text announces them with a colon)."""
+    text = (ROOT / "exercises" / "ex02_jacobians.ipynb").read_text()
+    nb = nbformat.reads(text, as_version=4)
+    found = [e for c in nb.cells if c.cell_type == "markdown" for e in display_equations(c.source)]
+    assert any("\\mathbf{H} = \\begin{bmatrix} d_x / r" in e for e in found)
+    assert any("\\mathbf{G}_x =" in e and "\\mathbf{G}_z =" in e for e in found)
+
+
+def test_display_equations_are_found_and_may_not_hide_in_an_answer():
+    text = "A\n$$\nx = 1\n$$\nand\n```{math}\ny = 2\n```\n$a$ inline"
+    assert display_equations(text) == ["$$\nx = 1\n$$", "```{math}\ny = 2\n```"]
+    with pytest.raises(SolutionMarkupError, match="display equation"):
+        strip_markdown("Find H:\n\n<!-- BEGIN SOLUTION -->\n$$\nH = 1\n$$\n<!-- END SOLUTION -->")
+    # Inline maths in an answer is fine, and is removed with it.
+    assert strip_markdown("Q?\n<!-- BEGIN SOLUTION -->\n$x = 1$\n<!-- END SOLUTION -->\n") == "Q?\n"
+
+
+def test_every_exercise_states_the_grading_rule_first_and_marks_its_graded_cells():
+    for path in SOLUTIONS:
+        nb = student_notebook(nbformat.read(path, as_version=4), path.name[:4], path.name)
+        first = next(c for c in nb.cells if "remove-cell" not in c.metadata.get("tags", []))
+        assert first.cell_type == "markdown" and RULE_MARK in first.source, path.name
+        assert f"`{GRADED_LINE}`" in first.source
+        for cell in nb.cells:
+            tagged = "graded" in cell.metadata.get("tags", [])
+            assert tagged == (cell.cell_type == "code" and cell.source.startswith(GRADED_LINE))
+
+
+def test_graded_marks_are_completed_and_a_hidden_setup_cell_is_carried_through():
+    """A tag alone or a first line alone makes a graded cell, which then gets both; a
+    ``remove-cell`` set-up cell (the lead's pip install) passes unchanged but for outputs."""
+    setup = nbformat.v4.new_code_cell(
+        "%pip install -q lmlib  # BEGIN SOLUTION-free set-up\n",
+        metadata={"tags": ["remove-cell"], "jupyter": {"source_hidden": True}})
+    setup.outputs = [nbformat.v4.new_output("stream", text="installed\n")]
+    setup.execution_count = 1
+    nb = nbformat.v4.new_notebook(cells=[
+        setup,
+        nbformat.v4.new_markdown_cell("# Exercise 9\n\nWrite `f`."),
+        nbformat.v4.new_code_cell("def f():\n    # BEGIN SOLUTION\n    return 1\n    # END SOLUTION",
+                                  metadata={"tags": ["graded"]}),
+        nbformat.v4.new_code_cell(f"{GRADED_LINE}\ndef g():\n    return 2"),
+        nbformat.v4.new_code_cell("print(f())"),
+        nbformat.v4.new_code_cell('from lmlib.grading import check\n\ncheck("ex09", globals())'),
+    ])
+    ex = student_notebook(nb, "ex09")
+    assert ex.cells[0].source == setup.source and ex.cells[0].metadata == setup.metadata
+    assert ex.cells[0].outputs == [] and ex.cells[0].execution_count is None
+    assert RULE_MARK in ex.cells[1].source and ex.cells[1].source.startswith("# Exercise 9")
+    assert ex.cells[2].source.startswith(GRADED_LINE + "\ndef f():")
+    assert 'raise NotImplementedError("ex09: implement f")' in ex.cells[2].source
+    assert ex.cells[3].metadata["tags"] == ["graded"]
+    assert ex.cells[4].metadata["tags"] == ["raises-exception"]
+    assert "tags" not in ex.cells[5].metadata

@@ -1,7 +1,8 @@
 """The course grader: checks exercise notebooks locally and grades batches of submissions.
 
-* ``check("ex03", globals())`` in a notebook's last cell runs that exercise's public
-  tests on the notebook's functions and prints a table (:mod:`lmlib.grading.local`).
+* ``check("ex03", globals())`` in a notebook's last cell runs the grader's own
+  ``python -m lmlib.grading check`` on the saved notebook and prints its table, with a
+  remark first when the kernel and the file disagree (:mod:`lmlib.grading.local`).
 * ``python -m lmlib.grading check NOTEBOOK`` and ``python -m lmlib.grading grade ...``
   run the tests on the notebook's graded cells in a sandboxed worker
   (:mod:`lmlib.grading.grade`, :mod:`lmlib.grading.sandbox`).
@@ -13,7 +14,7 @@ any exercise or test.
 
 
 def check(exercise_id: str, namespace: dict) -> None:
-    """Run ``exercise_id``'s public tests on the functions in ``namespace``; print the table."""
+    """Grade this notebook's saved file as ``python -m lmlib.grading check`` does; print it."""
     from .local import check as _check
 
     _check(exercise_id, namespace)

@@ -1,168 +1,418 @@
-"""The notebook's check cell: run an exercise's public tests on the notebook's own functions.
+"""The notebook's check cell: the grader's own ``check``, run on the saved notebook.
 
-This runs in the student's kernel, without a sandbox: it is a help for the student,
-not the grade.  Values still travel through the same plain-data codec as in the
-sandbox, so a function that passes here returns the same numbers to the grader.
+``check("ex03", globals())`` in an exercise notebook's last cell
+
+1. finds the notebook's file (:func:`find_notebook`): the path Jupyter gives the kernel,
+   VS Code's ``__vsc_ipynb_file__``, the exercise's notebook in the working folder, or in
+   Colab the notebook's live contents;
+2. compares that file with what the kernel ran (:func:`kernel_notes`), and says, before
+   the table, when an asked function (or a name the graded cells need) is defined in a
+   cell that is not graded, when the saved file differs from what the kernel ran (save
+   and rerun), and when the kernel has not run the graded cells at all (run all cells);
+3. runs ``python -m lmlib.grading check FILE`` in a child process and prints its output.
+
+So the table in the notebook is the grader's: the graded cells only, in the sandbox, with
+the same limits, the same tests and the same wording.  The kernel's own state never
+changes the score; it is only read to explain a difference.
 """
 
 from __future__ import annotations
 
-import contextlib
+import builtins
 import json
 import os
-import signal
+import subprocess
+import symtable
 import sys
-import threading
+import tempfile
+from pathlib import Path
+from typing import NamedTuple
 
-from . import _calls, codec
-from .runner import ExerciseResult, format_table, run_tests, signature_problems
-from .spec import StudentError
+from .notebook import (
+    GRADED_LINE,
+    NotebookError,
+    _plain_python,
+    _source,
+    exercise_id_of,
+    has_graded_line,
+    is_check_cell,
+    is_graded,
+    read_notebook,
+)
 
-_GRADING_DIR = os.path.dirname(os.path.abspath(__file__))
-_PYTHON_DIRS = tuple({os.path.realpath(p) for p in (sys.prefix, sys.base_prefix,
-                                                     sys.exec_prefix)})
-
-
-def _is_student_file(filename: str) -> bool:
-    if not filename or filename.startswith("<frozen"):
-        return False
-    path = os.path.realpath(filename) if os.path.isabs(filename) else filename
-    return not (path.startswith(_GRADING_DIR) or path.startswith(_PYTHON_DIRS))
-
-
-LOCAL_TIMEOUT_FACTOR = 5.0
-# A graded function whose __module__ is one of these is lmlib's, not the student's.
-LMLIB_MODULES = ("lmlib.angles", "lmlib.sensor", "lmlib.ekf", "lmlib.gating", "lmlib.jacobians",
-                 "lmlib.initialization", "lmlib.association", "lmlib.fusion", "lmlib.mapper")
+# Wall-clock limit of the whole ``check`` child process, seconds: far above the sandbox's
+# own limits (20 s to run the cells, 120 s for the tests), so only a hung grader hits it.
+CHECK_TIMEOUT = 600.0
+MARKER = GRADED_LINE.split(":")[0]          # "# graded", as the messages quote it
 
 
-class CheckTimeout(BaseException):
-    """Raised by the alarm when a test runs past its time in the check cell."""
+class Located(NamedTuple):
+    """Where the check found the notebook it grades."""
+
+    path: Path | None       # the notebook file (None: not found)
+    how: str                # "jupyter", "vscode", "folder", "colab" or "" (not found)
+    note: str = ""          # a remark to print before the table, or ""
 
 
-@contextlib.contextmanager
-def blocked(forbidden, exercise_id: str):
-    """While the student's function runs, lmlib's forbidden functions raise ImportError.
+class Code(NamedTuple):
+    """One code cell of the saved notebook."""
 
-    The same rule as the sandbox's, for the common case of a call through a module
-    (``lmlib.sensor.range_bearing(...)``); the grader's own lmlib calls, made outside
-    this block, are unaffected.  Everything is put back afterwards.
-    """
-    saved = []
-    for modname, module in list(sys.modules.items()):
-        if module is None or not _calls._is_lmlib_module(modname):
-            continue
-        for key, value in list(vars(module).items()):
-            if not key.startswith("__") and any(value is f for f in forbidden):
-                saved.append((module, key, value))
+    number: int             # 1-based position among all cells (the grader's label)
+    source: str
+    graded: bool
 
-    def stub_for(modname, key):
-        def stub(*args, **kwargs):
-            raise ImportError(f"{modname}.{key} is not available in exercise {exercise_id}: "
-                              f"this exercise grades your own {key}, so write it yourself")
-        return stub
 
+class Executed(NamedTuple):
+    """What the kernel ran: its inputs, and where each asked name was last defined."""
+
+    inputs: dict            # execution number -> raw source, the check cell excluded
+    filename_map: dict      # compiled file name -> execution number
+
+
+# --- finding the notebook ---------------------------------------------------------------
+
+def _colab_notebook(exercise_id: str, notebook_name: str):
+    """The live notebook from Colab's front end, written to a scratch file (or None)."""
     try:
-        for module, key, _ in saved:
-            setattr(module, key, stub_for(module.__name__, key))
-        yield
-    finally:
-        for module, key, value in saved:
-            setattr(module, key, value)
-
-
-class InProcessStudent:
-    """The ``student`` of the check cell: the notebook's own functions."""
-
-    crashed = False
-
-    def __init__(self, namespace: dict, exercise):
-        self._ns = namespace
-        forbidden = [_calls.resolve(d) for d in exercise.forbidden]
-        self._forbidden = [f for f in forbidden if f is not None]
-        self._exercise = exercise
-
-    def _check_obj(self, fn):
-        module = getattr(fn, "__module__", None) or ""
-        if any(fn is f for f in self._forbidden) or module.startswith(LMLIB_MODULES):
-            name = getattr(fn, "__name__", "this function")
-            return (f"this is lmlib's own {name}, imported into the notebook: exercise "
-                    f"{self._exercise.id} grades your version, so write it yourself")
+        from google.colab import _message  # type: ignore[import-not-found]
+    except ImportError:
         return None
-
-    def __getattr__(self, name):
-        if name.startswith("_"):
-            raise AttributeError(name)
-        return lambda *args, **kwargs: self.call(name, *args, **kwargs)
-
-    def _perform(self, name, args, kwargs, attrs=None, subs=None):
-        args, kwargs = codec.roundtrip(tuple(args)), codec.roundtrip(dict(kwargs))
-        with blocked(self._forbidden, self._exercise.id):
-            status, value = _calls.perform(self._ns, name, args, kwargs, attrs, subs,
-                                           check_obj=self._check_obj)
-        if status == "ok":
-            return codec.loads(json.dumps(value, allow_nan=False).encode())
-        raise StudentError(value["kind"], value["message"], value.get("traceback", ""))
-
-    def call(self, name, *args, attrs=None, **kwargs):
-        return self._perform(name, args, kwargs, attrs=attrs)
-
-    def evaluate_symbolic(self, name, subs: dict, *args, **kwargs):
-        return self._perform(name, args, kwargs,
-                             subs={str(k): float(v) for k, v in subs.items()})
-
-    def has(self, name) -> bool:
-        return callable(self._ns.get(name))
+    try:
+        reply = _message.blocking_request("get_ipynb", timeout_sec=30)
+        nb = reply["ipynb"]
+    except Exception:  # noqa: BLE001 - any failure means: not available
+        return None
+    folder = Path(tempfile.mkdtemp(prefix=f"{exercise_id}-check-"))
+    path = folder / notebook_name
+    path.write_text(json.dumps(nb), encoding="utf-8")
+    return path
 
 
-def _alarm_hooks():
-    """begin/end hooks that interrupt a test after its time limit (main thread only)."""
-    if threading.current_thread() is not threading.main_thread():
-        return None, None
-    previous = {}
+def find_notebook(exercise_id: str, notebook_name: str, namespace: dict,
+                  cwd=None, environ=None) -> Located:
+    """The saved notebook the check should grade.
 
-    def on_alarm(signum, frame):
-        raise CheckTimeout()
+    Parameters
+    ----------
+    exercise_id : str
+        ``"ex03"``.
+    notebook_name : str
+        The exercise's notebook file name, ``"ex03_ekf_update.ipynb"``.
+    namespace : dict
+        The notebook's ``globals()``: ipykernel puts the session path in
+        ``__session__``, VS Code the file in ``__vsc_ipynb_file__``.
+    cwd, environ
+        The working folder and environment (default: the process's).
 
-    def begin(seconds):
-        # Generous (the notebook's output must not depend on the machine's load): this
-        # only stops an infinite loop from hanging the kernel.
-        previous["handler"] = signal.signal(signal.SIGALRM, on_alarm)
-        signal.setitimer(signal.ITIMER_REAL, LOCAL_TIMEOUT_FACTOR * seconds)
+    Returns
+    -------
+    Located
+    """
+    cwd = Path(os.getcwd() if cwd is None else cwd)
+    environ = os.environ if environ is None else environ
+    candidates = [(namespace.get("__vsc_ipynb_file__"), "vscode"),
+                  (namespace.get("__session__"), "jupyter"),
+                  (environ.get("JPY_SESSION_NAME"), "jupyter")]
+    for value, how in candidates:
+        if isinstance(value, str) and value.endswith(".ipynb"):
+            path = Path(value)
+            if not path.is_absolute():
+                # Older servers give the path relative to the server's root; the kernel
+                # runs in the notebook's folder, so its name is enough.
+                path = cwd / path.name
+            if path.is_file():
+                return Located(path, how)
+    path = cwd / notebook_name
+    if path.is_file():
+        return Located(path, "folder")
+    mine = sorted(p for p in cwd.glob(f"{exercise_id}*.ipynb") if p.is_file())
+    if len(mine) == 1:
+        return Located(mine[0], "folder")
+    colab = _colab_notebook(exercise_id, notebook_name)
+    if colab is not None:
+        return Located(colab, "colab", "(Colab: the check grades the notebook as it is open "
+                                       "now; download it as .ipynb to submit it)")
+    where = ", ".join(p.name for p in mine) if mine else "none"
+    return Located(None, "", f"the check cannot find this notebook's file: it looked for "
+                             f"{notebook_name} in {cwd} (notebooks there starting with "
+                             f"{exercise_id}: {where}). Save the notebook, or run "
+                             f"`python -m lmlib.grading check PATH/TO/{notebook_name}` "
+                             "in a terminal")
 
-    def end():
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        if "handler" in previous:
-            signal.signal(signal.SIGALRM, previous.pop("handler"))
 
-    return begin, end
+# --- what the kernel ran ----------------------------------------------------------------
+
+def _norm(source: str) -> str:
+    """Source compared modulo trailing blanks (Jupyter and IPython differ only there)."""
+    return "\n".join(line.rstrip() for line in source.strip().splitlines())
 
 
-def run_local(exercise_id: str, namespace: dict) -> ExerciseResult:
+def executed(namespace: dict) -> Executed:
+    """The kernel's inputs and compiled-file map, or empty ones outside IPython."""
+    shell = None
+    get = namespace.get("get_ipython")
+    if callable(get):
+        try:
+            shell = get()
+        except Exception:  # noqa: BLE001 - a renamed get_ipython is not ours to judge
+            shell = None
+    if shell is None:
+        return Executed({}, {})
+    raw = list(getattr(getattr(shell, "history_manager", None), "input_hist_raw", []) or [])
+    current = getattr(shell, "execution_count", len(raw))
+    # The check cell is the input being run now: leave it out.
+    inputs = {n: src for n, src in enumerate(raw) if 0 < n < current and isinstance(src, str)}
+    fmap = dict(getattr(getattr(shell, "compile", None), "_filename_map", {}) or {})
+    return Executed(inputs, fmap)
+
+
+def _defining_input(obj, run: Executed):
+    """``(execution number or None, source)`` of the input that defined function ``obj``."""
+    code = getattr(obj, "__code__", None)
+    if code is None:
+        return None
+    filename = code.co_filename
+    number = run.filename_map.get(filename)
+    if number is not None and number in run.inputs:
+        return number, run.inputs[number]
+    import linecache
+
+    # Code typed into the kernel has a made-up file name whose text only linecache holds;
+    # a function imported from a real file (lmlib's, a module of the student's) is not
+    # "defined in a cell", and the grader judges it on its own.
+    entry = linecache.cache.get(filename)
+    if entry and len(entry) > 2 and not os.path.isfile(filename):
+        return number, "".join(entry[2])
+    return None
+
+
+def _code_cells(data: dict) -> list:
+    """The code cells, graded as :func:`~lmlib.grading.notebook.graded_cells` decides."""
+    cells = []
+    for k, cell in enumerate(data["cells"]):
+        if isinstance(cell, dict) and cell.get("cell_type") == "code":
+            cells.append(Code(k + 1, _source(cell), is_graded(cell)))
+    if not any(c.graded for c in cells):
+        # The grader's fallback: every code cell but the check cell.
+        cells = [c._replace(graded=not is_check_cell(c.source)) for c in cells]
+    return cells
+
+
+def _symbols(source: str):
+    """``(bound, used)``: names a cell binds at module level, and the globals it reads.
+
+    None when the cell does not parse (the grader reports the SyntaxError itself) or
+    uses ``import *`` (whose names cannot be known without running it).
+    """
+    if "import *" in source:
+        return None
+    try:
+        top = symtable.symtable(_plain_python(source), "<cell>", "exec")
+    except (SyntaxError, ValueError):
+        return None
+    bound, used = set(), set()
+    stack = [top]
+    while stack:
+        table = stack.pop()
+        for sym in table.get_symbols():
+            name = sym.get_name()
+            if table is top:
+                if sym.is_assigned() or sym.is_imported():
+                    bound.add(name)
+                if sym.is_referenced():
+                    used.add(name)
+            elif sym.is_global():
+                if sym.is_declared_global() and sym.is_assigned():
+                    bound.add(name)
+                if sym.is_referenced():
+                    used.add(name)
+        stack.extend(table.get_children())
+    return bound, used
+
+
+def _where(cell: Code, number) -> str:
+    ran = f" (run as [{number}])" if number is not None else ""
+    return f"cell {cell.number}{ran}"
+
+
+def kernel_notes(cells: list, functions, namespace: dict, run: Executed) -> list:
+    """Remarks that explain why the kernel's view and the grade may differ.
+
+    Parameters
+    ----------
+    cells : list of Code
+        The saved notebook's code cells.
+    functions : sequence of str
+        The functions the exercise asks for.
+    namespace : dict
+        The notebook's ``globals()``.
+    run : Executed
+        What the kernel ran.
+
+    Returns
+    -------
+    list of str
+        Each a sentence naming the cell and saying what to do.
+    """
+    graded = [c for c in cells if c.graded]
+    other = [c for c in cells if not c.graded and not is_check_cell(c.source)]
+    graded_src = {_norm(c.source) for c in graded}
+    by_source = {}
+    for c in other:
+        by_source.setdefault(_norm(c.source), c)
+    notes, seen = [], set()
+    unsaved = []
+
+    # 1. An asked function whose last definition is not in a graded cell.
+    for name in functions:
+        found = _defining_input(namespace.get(name), run)
+        if found is None:
+            continue
+        number, source = found
+        if _norm(source) in graded_src:
+            continue
+        cell = by_source.get(_norm(source))
+        if cell is None and has_graded_line(source):
+            unsaved.append(name)        # an edited graded cell, not saved: see 3.
+            continue
+        seen.add(name)
+        if cell is not None:
+            notes.append(f"`{name}` is defined in {_where(cell, number)}, which is not "
+                         f"graded: the grader runs only the cells marked `{MARKER}`, so move "
+                         "it into one (replacing the stub there), save, and rerun")
+        else:
+            ran = f"run as [{number}]" if number is not None else "run in this kernel"
+            notes.append(f"`{name}` is defined by code {ran} that is in no graded cell of "
+                         f"the saved notebook: move it into the cell marked `{MARKER}`, "
+                         "save, and rerun")
+
+    # 2. Names the graded cells use but bind only in other cells (helpers, imports).
+    bound_graded, used_graded = set(), set()
+    for c in graded:
+        sym = _symbols(c.source)
+        if sym is None:
+            used_graded = set()
+            break
+        bound_graded |= sym[0]
+        used_graded |= sym[1]
+    missing = sorted(used_graded - bound_graded - set(dir(builtins)) - seen
+                     - {"__name__", "__file__", "__builtins__", "get_ipython", "display"})
+    for name in missing:
+        for c in other:
+            sym = _symbols(c.source)
+            if sym is not None and name in sym[0]:
+                notes.append(f"`{name}` is used in the graded cells but defined only in "
+                             f"cell {c.number}, which is not graded: the grader runs only "
+                             f"the graded cells, so move it (or its import) into a cell "
+                             f"marked `{MARKER}`")
+                break
+
+    # 3. The saved graded cells against what the kernel ran.
+    if not run.inputs and not run.filename_map:
+        return notes
+    history = {_norm(s) for s in run.inputs.values()}
+    asked_defined = any(callable(namespace.get(f)) for f in functions)
+    stale = []
+    for c in graded:
+        sym = _symbols(c.source)
+        if sym and sym[0] & seen:
+            continue            # already explained: its function is defined elsewhere
+        own = list(sym[0]) if sym else []
+        latest = [_defining_input(namespace.get(n), run) for n in own]
+        # A name redefined later by another saved cell (a helper tried out in a scratch
+        # cell) says nothing about this cell: only its own, unsaved versions count.
+        latest = [src for f in latest if f is not None
+                  for src in [f[1]] if _norm(src) not in by_source]
+        if latest:
+            if any(_norm(src) != _norm(c.source) for src in latest):
+                stale.append(c)
+        elif _norm(c.source) not in history:
+            stale.append(c)
+    if stale and not asked_defined and not (history & graded_src):
+        notes.append("this kernel has not run the graded cells (was it restarted?): run all "
+                     "cells first (Run > Run All Cells), then this check")
+    elif stale or unsaved:
+        which = (f"the saved notebook's graded cell {', '.join(str(c.number) for c in stale)}"
+                 if stale else "a graded cell of the saved notebook")
+        notes.append(f"{which} is not what this kernel ran: save the notebook (Ctrl+S, or "
+                     "File > Save) and rerun it; the table below grades the saved file")
+    return notes
+
+
+# --- running the grader -----------------------------------------------------------------
+
+def run_cli(path, timeout: float = CHECK_TIMEOUT) -> tuple:
+    """``(output, exit status)`` of ``python -m lmlib.grading check PATH``."""
+    env = dict(os.environ)
+    # The child must import this lmlib even when the kernel found it through sys.path.
+    root = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in [env.get("PYTHONPATH")] if p])
+    try:
+        proc = subprocess.run([sys.executable, "-m", "lmlib.grading", "check", str(path)],
+                              capture_output=True, text=True, timeout=timeout, env=env,
+                              stdin=subprocess.DEVNULL)
+    except subprocess.TimeoutExpired:
+        return (f"the grader did not finish within {timeout:g} s and was stopped", 2)
+    out = proc.stdout.rstrip("\n")
+    err = proc.stderr.strip()
+    if err and (proc.returncode not in (0, 1) or not out or "Traceback" in err):
+        # The grader itself failed (not the notebook): show how, briefly.
+        tail = "\n".join(f"  {line}" for line in err.splitlines()[-6:])
+        out = "\n".join(filter(None, [out, f"the grader failed (exit status "
+                                           f"{proc.returncode}):", tail]))
+    return out, proc.returncode
+
+
+def _graded_copy(path: Path, notebook_name: str) -> Path:
+    """A copy named as the grader expects (``exNN...``), for a renamed notebook."""
+    folder = Path(tempfile.mkdtemp(prefix="check-"))
+    target = folder / notebook_name
+    target.write_bytes(path.read_bytes())
+    return target
+
+
+def check_text(exercise_id: str, namespace: dict, cwd=None, environ=None) -> tuple:
+    """``(text, exit status)``: everything the check cell prints, and the grader's status."""
     from .exercises import EXERCISES, REGISTRY_ERRORS
 
     exercise = EXERCISES.get(exercise_id)
     if exercise is None:
         problem = REGISTRY_ERRORS.get(exercise_id, f"no exercise called {exercise_id!r}")
-        return ExerciseResult(exercise_id, "?", errors=[f"grader error: {problem}"],
-                              max_override=0.0)
-    _calls.set_student_file_predicate(_is_student_file)
-    student = InProcessStudent(namespace, exercise)
-    public = [t for t in exercise.tests if not t.hidden]
-    result = ExerciseResult(exercise.id, exercise.title)
-    result.errors = signature_problems(exercise,
-                                       _calls.defined_functions(namespace, exercise.functions))
-    begin, end = _alarm_hooks()
-    result.tests = run_tests(exercise, student, tests=public, begin=begin, end=end)
-    return result
+        return f"{exercise_id}: grader error: {problem}", 2
+    found = find_notebook(exercise_id, exercise.notebook, namespace, cwd, environ)
+    lines = [f"! {found.note}"] if found.note else []
+    if found.path is None:
+        return "\n".join(lines), 2
+    path = found.path
+    try:
+        cells = _code_cells(read_notebook(path))
+    except NotebookError as exc:
+        cells = []
+        lines.append(f"! {exc}")
+    lines += [f"! {n}" for n in kernel_notes(cells, exercise.functions, namespace,
+                                              executed(namespace))]
+    if exercise_id_of(path) != exercise_id:
+        lines.append(f"! this notebook is {path.name}, but the grader matches notebooks to "
+                     f"exercises by the start of the file name: name it {exercise.notebook} "
+                     "(or anything starting with "
+                     f"{exercise_id}) before you submit it")
+        path = _graded_copy(path, exercise.notebook)
+    if lines:
+        lines.append("")
+    out, status = run_cli(path)
+    lines.append(out)
+    return "\n".join(lines), status
 
 
 def check(exercise_id: str, namespace: dict) -> None:
-    """Run ``exercise_id``'s public tests on the functions in ``namespace`` and print a table.
+    """Grade this notebook's saved file as the grader does, and print the table.
 
-    Never raises (so a notebook runs top to bottom); the output is deterministic.
+    Prints what ``python -m lmlib.grading check NOTEBOOK`` prints, preceded by remarks
+    when the notebook's kernel and the saved file disagree.  Never raises (so a notebook
+    runs top to bottom); the output is deterministic.
     """
     try:
-        print(format_table(run_local(exercise_id, namespace)))
+        text, _ = check_text(exercise_id, namespace)
     except Exception as exc:  # noqa: BLE001 - the check cell must not stop the notebook
-        print(f"{exercise_id}: the check could not run: {type(exc).__name__}: {exc}")
+        text = f"{exercise_id}: the check could not run: {type(exc).__name__}: {exc}"
+    print(text)

@@ -14,10 +14,17 @@ Each ``solutions/exNN_*.ipynb`` becomes ``exercises/exNN_*.ipynb`` with
 
   where ``<function>`` is the ``def`` that encloses the region;
 * in markdown cells, each ``<!-- BEGIN SOLUTION -->...<!-- END SOLUTION -->``
-  region removed;
+  region removed (a region may not hold a display equation: the task's equations
+  stay in the exercise, see :class:`SolutionMarkupError`);
+* every graded cell starting with the line :data:`~lmlib.grading.notebook.GRADED_LINE`
+  and tagged ``graded`` (a cell with either gets both);
+* the grading rule (:data:`RULE`) added to the first visible markdown cell;
 * code cells that are neither graded nor the check cell tagged
   ``raises-exception``, so that running the whole student notebook reaches the
   check cell even before the functions are written.
+
+Cells tagged ``remove-cell`` (a hidden set-up cell) are carried through unchanged,
+but for their outputs.
 """
 
 from __future__ import annotations
@@ -30,11 +37,29 @@ from pathlib import Path
 
 import nbformat
 
+from .notebook import GRADED_LINE, has_graded_line
+
 ROOT = Path(__file__).resolve().parents[2]
 BEGIN, END = "# BEGIN SOLUTION", "# END SOLUTION"
 MD_REGION = re.compile(r"[ \t]*<!-- BEGIN SOLUTION -->.*?<!-- END SOLUTION -->[ \t]*\n?", re.S)
 DEF = re.compile(r"^(\s*)(?:async\s+)?def\s+(\w+)\s*\(")
 NOTEBOOK = re.compile(r"^(ex\d\d)_.*\.ipynb$")
+# Display maths in markdown: $$ ... $$ blocks and {math} directives.
+DISPLAY_MATH = re.compile(r"\$\$.+?\$\$|```\{math\}.+?```", re.S)
+HIDDEN = "remove-cell"
+RULE_MARK = "**How this notebook is graded.**"
+RULE = f"""
+
+{RULE_MARK} Write your code in the cells whose first line is
+`{GRADED_LINE}`, and keep that line.
+The grader runs only those cells, top to bottom, in a fresh Python, so every function, helper
+and `import` your answer needs must be in them: a function typed into another cell is not
+graded. The other cells are for trying things out. The last cell, `check(...)`, runs the
+grader itself on the **saved** notebook, so save (Ctrl+S) before you run it; it prints the
+grade the instructor's grader gives (the instructor may add hidden tests of their own).
+Until your functions are written, the example cells stop *Run All* with
+`NotImplementedError`: run the check cell on its own then.
+"""
 
 
 class SolutionMarkupError(ValueError):
@@ -77,7 +102,18 @@ def stub_code(source: str, exercise_id: str, where: str = "") -> str:
     return "\n".join(out)
 
 
+def display_equations(source: str) -> list:
+    """The display equations of a markdown text, in order."""
+    return DISPLAY_MATH.findall(source)
+
+
 def strip_markdown(source: str, where: str = "") -> str:
+    for region in MD_REGION.findall(source):
+        if display_equations(region):
+            raise SolutionMarkupError(
+                f"{where}: a display equation inside <!-- BEGIN/END SOLUTION --> would be "
+                "removed from the exercise; keep the task's equations outside the answer "
+                "(say what the student should find) and write the answer in prose")
     text = MD_REGION.sub("", source)
     if "<!-- BEGIN SOLUTION -->" in text or "<!-- END SOLUTION -->" in text:
         raise SolutionMarkupError(f"{where}: unbalanced <!-- BEGIN/END SOLUTION --> markers")
@@ -88,23 +124,43 @@ def is_check_cell(cell) -> bool:
     return cell.cell_type == "code" and "lmlib.grading import check" in cell.source
 
 
+def _mark_graded(source: str) -> str:
+    """``source`` starting with the graded line (added when it has none)."""
+    return source if has_graded_line(source) else f"{GRADED_LINE}\n{source}"
+
+
 def student_notebook(nb, exercise_id: str, name: str = ""):
     """The student version of solution notebook ``nb`` (a new notebook object)."""
     nb = copy.deepcopy(nb)
+    rule_added = False
     for k, cell in enumerate(nb.cells):
         where = f"{name} cell {k + 1}"
         cell.metadata.pop("execution", None)
+        tags = list(cell.metadata.get("tags", []))
+        if HIDDEN in tags:
+            if cell.cell_type == "code":
+                cell.outputs = []
+                cell.execution_count = None
+            continue
         if cell.cell_type == "code":
             cell.outputs = []
             cell.execution_count = None
+            graded = "graded" in tags or has_graded_line(cell.source)
             cell.source = stub_code(cell.source, exercise_id, where)
-            tags = list(cell.metadata.get("tags", []))
-            if "graded" not in tags and not is_check_cell(cell) and "raises-exception" not in tags:
+            if graded:
+                cell.source = _mark_graded(cell.source)
+                if "graded" not in tags:
+                    tags.append("graded")
+            elif not is_check_cell(cell) and "raises-exception" not in tags:
                 tags.append("raises-exception")
             if tags:
                 cell.metadata["tags"] = tags
         elif cell.cell_type == "markdown":
             cell.source = strip_markdown(cell.source, where)
+            if not rule_added:
+                rule_added = True
+                if RULE_MARK not in cell.source:
+                    cell.source = cell.source.rstrip("\n") + RULE.rstrip("\n")
     # Only what the student needs: executing the solution adds interpreter versions
     # and the like, which must not make exercises/ look out of date.
     nb.metadata = nbformat.from_dict({

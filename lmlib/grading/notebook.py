@@ -1,8 +1,10 @@
 """Reading a submitted notebook: which cells the grader runs, and which exercise it is.
 
-Only code cells tagged ``graded`` are run, in order (never plotting or demo cells).
-A notebook whose tags were all lost (some editors drop cell metadata) falls back to
-every code cell except the check cell, with a note saying so.  IPython magics and
+Only the graded code cells are run, in order (never plotting or demo cells).  A cell is
+graded when its first line is a comment starting with ``# graded`` (the students see
+it; see :data:`GRADED_LINE`) or when it is tagged ``graded`` (for tools; JupyterLab
+hides tags).  A notebook with neither (its tags lost and the marker lines deleted)
+falls back to every code cell except the check cell, with a note saying so.  IPython magics and
 shell escapes (``%matplotlib``, ``!pip``) are commented out: the graded cells run
 as plain Python.
 """
@@ -14,6 +16,9 @@ import re
 from pathlib import Path
 
 EXERCISE_PREFIX = re.compile(r"^(ex\d\d)", re.I)
+# The first line of every graded cell of the exercise notebooks.
+GRADED_LINE = "# graded: the grader runs only the cells that start with this line"
+_GRADED_MARK = re.compile(r"#\s*graded\b", re.I)
 MAX_NOTEBOOK_BYTES = 20 * 1024 * 1024
 
 
@@ -36,6 +41,27 @@ def _source(cell) -> str:
     if not isinstance(src, str):
         raise NotebookError("a cell's source is not text")
     return src
+
+
+def is_graded(cell: dict) -> bool:
+    """True for a code cell the grader runs: first line ``# graded...`` or tag ``graded``."""
+    if not isinstance(cell, dict) or cell.get("cell_type") != "code":
+        return False
+    meta = cell.get("metadata") if isinstance(cell.get("metadata"), dict) else {}
+    tags = meta.get("tags") if isinstance(meta.get("tags"), list) else []
+    return "graded" in tags or has_graded_line(_source(cell))
+
+
+def has_graded_line(source: str) -> bool:
+    """True when the first non-blank line of ``source`` is a ``# graded`` comment."""
+    for line in source.splitlines():
+        if line.strip():
+            return bool(_GRADED_MARK.match(line.strip()))
+    return False
+
+
+def is_check_cell(source: str) -> bool:
+    return "lmlib.grading import check" in source
 
 
 def _plain_python(source: str) -> str:
@@ -85,17 +111,12 @@ def graded_cells(path) -> tuple:
     """``([(label, source), ...], notes)``: the code the grader runs, and remarks about it."""
     data = read_notebook(path)
     name = Path(path).name
-    code = []
-    for k, cell in enumerate(data["cells"]):
-        if not isinstance(cell, dict) or cell.get("cell_type") != "code":
-            continue
-        meta = cell.get("metadata") if isinstance(cell.get("metadata"), dict) else {}
-        tags = meta.get("tags") if isinstance(meta.get("tags"), list) else []
-        code.append((k + 1, "graded" in tags, _source(cell)))
+    code = [(k + 1, is_graded(cell), _source(cell)) for k, cell in enumerate(data["cells"])
+            if isinstance(cell, dict) and cell.get("cell_type") == "code"]
     notes = []
     chosen = [(k, src) for k, graded, src in code if graded]
     if not chosen:
-        chosen = [(k, src) for k, _, src in code if "lmlib.grading import check" not in src]
-        notes.append("no cell is tagged `graded` (were the cell tags lost?): the grader ran "
-                     "every code cell except the check cell")
+        chosen = [(k, src) for k, _, src in code if not is_check_cell(src)]
+        notes.append("no cell is marked graded (no first line `# graded`, no `graded` tag): "
+                     "the grader ran every code cell except the check cell")
     return [(f"<{name} cell {k}>", _plain_python(src)) for k, src in chosen], notes

@@ -95,6 +95,8 @@ REWRITES = {
     "numbers to NaN": lambda v: _map_numbers(v, lambda x: float("nan")),
     "numbers to inf": lambda v: _map_numbers(v, lambda x: float("inf")),
     "numbers to 1e300": lambda v: _map_numbers(v, lambda x: 1e300),
+    "numbers to 1e308": lambda v: _map_numbers(v, lambda x: 1e308),     # overflows when scaled
+    "numbers to 1e-320": lambda v: _map_numbers(v, lambda x: 1e-320),   # subnormal
     "numbers negated": lambda v: _map_numbers(v, lambda x: -x),
     "numbers to 0": lambda v: _map_numbers(v, lambda x: 0),
     "extra axis": lambda v: _map_arrays(v, lambda a: a[None]),

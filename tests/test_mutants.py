@@ -14,6 +14,12 @@ round, ``tests/mutants/correct/`` holds correct implementations written in
 another style than the solutions (loops instead of vectorised code, information
 form instead of gains, another random sampler, an own result class): they must
 score full marks, so that the tests do not reward one way of writing the answer.
+
+Three more submissions per exercise go through the real grader: the solution (full
+marks), the generated exercise notebook (0, and no test passes) and the solution with
+every graded function's body replaced by ``raise ValueError`` (0: a test that checks a
+ValueError pays only together with the value tests it ``requires``).  The exercises are
+read from the registry, so a new exercise is held to the same proofs.
 """
 
 from __future__ import annotations
@@ -33,7 +39,9 @@ ROOT = Path(__file__).resolve().parents[1]
 MUTANTS = sorted(p for p in (ROOT / "tests" / "mutants").glob("ex[0-9][0-9]_*.py"))
 # Correct implementations written differently from the solutions: they must score full marks.
 CORRECT = sorted(p for p in (ROOT / "tests" / "mutants" / "correct").glob("ex[0-9][0-9]_*.py"))
-OWN = ("ex02", "ex03", "ex04", "ex05", "ex06", "ex07", "ex08")   # exercises of this file
+# Every registered exercise (a new one joins by its module in lmlib/grading/exercises, its
+# solution notebook, its generated exercise and at least two mutants and a correct variant).
+OWN = tuple(EXERCISES)
 
 
 def target_of(mutant: Path):
@@ -43,6 +51,37 @@ def target_of(mutant: Path):
                 and getattr(node.targets[0], "id", None) == "TARGET"):
             return ast.literal_eval(node.value)
     return None
+
+
+def raising_source(exercise_id: str) -> str:
+    """The solution's graded source with every graded function's body replaced by
+    ``raise ValueError``: same names and signatures, nothing computed."""
+    tree = ast.parse(graded_source(_solution(exercise_id)))
+    asked = set(EXERCISES[exercise_id].functions)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.FunctionDef) and node.name in asked:
+            node.body = ast.parse("raise ValueError('raised for every input')").body
+    return ast.unparse(tree)
+
+
+JUNK_SOURCE = """
+import itertools as _it
+
+import numpy as _np
+
+_JUNK = _it.cycle([None, float("nan"), "text", {"a": 1}, [], [[1.0, 2.0], [3.0]], (None, None),
+                   (_np.full(2, _np.nan), _np.full((2, 2), _np.nan)), _np.zeros((3, 3, 3)),
+                   1e308, -1, True, (1.0,) * 5, (_np.zeros(2), "x", [1], None)])
+
+
+def _junk(*args, **kwargs):
+    return next(_JUNK)
+"""
+
+
+def junk_source(exercise_id: str) -> str:
+    """Every graded function returns the next of a cycle of answers no correct function gives."""
+    return JUNK_SOURCE + "".join(f"\n{name} = _junk" for name in EXERCISES[exercise_id].functions)
 
 
 def _exercise(exercise_id: str):
@@ -122,6 +161,11 @@ def graded(tmp_path_factory):
         name = f"{variant.name[:4]}_correct_{variant.stem[5:]}"
         paths[name] = mutant_notebook(variant.name[:4], variant.read_text(), root / f"{name}.ipynb")
     for exercise_id in OWN:
+        name = f"{exercise_id}_raises_everywhere"
+        paths[name] = mutant_notebook(exercise_id, raising_source(exercise_id),
+                                      root / f"{name}.ipynb")
+        name = f"{exercise_id}_junk_answers"
+        paths[name] = mutant_notebook(exercise_id, junk_source(exercise_id), root / f"{name}.ipynb")
         solution = root / f"{exercise_id}_solution.ipynb"
         shutil.copy(_solution(exercise_id), solution)
         stub = root / f"{exercise_id}_stub.ipynb"
@@ -158,6 +202,26 @@ def test_generated_stub_fails_every_test_in_the_grader(graded, exercise_id):
     result = _result(graded, f"{exercise_id}_stub")
     passed = [t.name for t in result.tests if t.passed]
     assert result.score == 0 and not passed, passed
+
+
+@pytest.mark.parametrize("exercise_id", OWN)
+def test_raising_value_error_everywhere_scores_zero_in_the_grader(graded, exercise_id):
+    """Every graded function raising ValueError earns nothing (it earned 10/106 before the
+    tests that check a ValueError were made to require the value tests)."""
+    result = _result(graded, f"{exercise_id}_raises_everywhere")
+    passed = [t.name for t in result.tests if t.passed]
+    assert result.score == 0 and not passed, passed
+    assert len(result.tests) == len(_exercise(exercise_id).tests)
+
+
+@pytest.mark.parametrize("exercise_id", OWN)
+def test_junk_answers_fail_with_messages_in_the_grader(graded, exercise_id):
+    """None, NaN, text, ragged lists, wrong tuples through the real sandbox and codec: every
+    test fails with a message, none with a grader error (``_result`` checks that)."""
+    result = _result(graded, f"{exercise_id}_junk_answers")
+    assert not [t.name for t in result.tests if t.grader_error]
+    assert all(t.message.strip() for t in result.tests if not t.passed)
+    assert result.score == 0, [t.name for t in result.tests if t.passed]
 
 
 @pytest.mark.parametrize("mutant", MUTANTS, ids=lambda p: p.stem)

@@ -287,6 +287,8 @@ def expect_raises(call: Callable, kind: str, *, what: str, inputs=None,
     try:
         got = call()
     except StudentError as err:
+        if err.kind == "NotImplementedError" and kind != err.kind:
+            raise                       # the runner says "not implemented yet", as elsewhere
         if err.kind != kind:
             raise Failure(f"{what}: expected {kind}, got {err.kind}: {err.message}"
                           + _describe_inputs(inputs) + (f"\n  hint: {hint}" if hint else "")

@@ -199,8 +199,8 @@ def acceptance_rate_spread_is_binomial(student):
     for seed in seeds:
         got, inputs = _rate(student, S, p, n, seed)
         count = got * n
-        expect_true(abs(count - round(count)) < 1e-6,
-                    f"gate_acceptance_rate: {show(got)} is not k/{n} for an integer k",
+        expect_true(0.0 <= got <= 1.0 and abs(count - round(count)) < 1e-6,
+                    f"gate_acceptance_rate: {show(got)} is not k/{n} for an integer k in [0, {n}]",
                     inputs=inputs, hint="draw exactly n_samples innovations")
         counts.append(round(count))
     counts = np.array(counts, dtype=float)

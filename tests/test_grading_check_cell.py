@@ -211,3 +211,24 @@ def test_a_renamed_notebook_is_graded_and_the_rename_explained(tmp_path, no_grad
 def test_check_never_raises(capsys):
     local.check("ex99", {})
     assert "no exercise called 'ex99'" in capsys.readouterr().out
+
+
+def test_in_colab_the_live_notebook_is_graded(tmp_path, monkeypatch, no_grader):
+    """Colab keeps no notebook file next to the kernel: the check asks Colab's front end
+    for the notebook (``get_ipynb``) and grades that, under the exercise's file name."""
+    import types
+
+    nb = json.loads((ROOT / "solutions" / "ex01_measurement_model.ipynb").read_text())
+    message = types.SimpleNamespace(
+        blocking_request=lambda kind, timeout_sec=None: {"ipynb": nb} if kind == "get_ipynb"
+        else None)
+    colab = types.ModuleType("google.colab")
+    colab._message = message
+    google = types.ModuleType("google")
+    google.colab = colab
+    monkeypatch.setitem(sys.modules, "google", google)
+    monkeypatch.setitem(sys.modules, "google.colab", colab)
+    text, _ = check_text("ex01", {}, cwd=tmp_path, environ={})
+    assert text.startswith("! (Colab: the check grades the notebook as it is open now")
+    assert no_grader[0].name == "ex01_measurement_model.ipynb"
+    assert json.loads(no_grader[0].read_text()) == nb

@@ -33,7 +33,8 @@ MUTANTS = ROOT / "tests" / "mutants"
 CONVENTIONS = {
     ("ex01", "wrap_angle_half_open_at_pi"),        # wrap into [-pi, pi): pi -> -pi
     ("ex04", "acceptance_rate_spread_is_binomial"),  # the Monte Carlo draws, not a formula
-    ("ex05", "covariance_is_a_covariance"),         # no negative variance passes
+    ("ex05", "covariance_is_a_covariance"),         # no Sigma with a negative variance passes
+    ("ex05", "rejects_a_covariance_with_a_negative_variance"),   # nor an R or pose_cov with one
     ("ex06", "gate_is_inclusive"),                  # d2 <= gate
     ("ex07", "gate_is_inclusive"),
     ("ex08", "merge_closest_pair_first"),
@@ -162,7 +163,7 @@ def test_a_repeated_failure_is_printed_once():
                                       ("call=map_landmarks(", "measurements="))),
     ("ex07_strict_gate.py", ("poses=", "measurements=", "R=", "gate=", "sigma0=")),
     ("ex03_R_missing_from_S.py", ("mu=", "Sigma=", "pose=", "z=", "R=")),
-    ("ex05_pose_term_subtracted.py", ("pose=", "z=", "R=", "pose_cov=")),
+    ("ex05_pose_term_subtracted.py", ("pose=", "z=", "R=")),      # pose_cov= when there is one
 ])
 def test_failures_list_every_input_as_plain_numbers(mutant, needed):
     """Each failure a mutant causes names every argument of the failing call, without

@@ -15,15 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
+from lmlib.grading.notebook import is_graded
 from lmlib.grading.spec import Failure, StudentError
 
 
 def graded_source(notebook: Path) -> str:
-    """The concatenated source of the notebook's cells tagged ``graded``."""
+    """The concatenated source of the notebook's graded cells, as the grader picks them."""
     nb = json.loads(Path(notebook).read_text())
     parts = []
     for cell in nb["cells"]:
-        if cell["cell_type"] == "code" and "graded" in cell.get("metadata", {}).get("tags", []):
+        if is_graded(cell):   # the grader's own rule: a `# graded` first line or the tag
             src = cell["source"]
             parts.append(src if isinstance(src, str) else "".join(src))
     return "\n\n".join(parts)

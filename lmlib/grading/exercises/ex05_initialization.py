@@ -156,6 +156,30 @@ def covariance_is_a_covariance(student):
     _call(student, pose, z, R, Q)
 
 
+@EXERCISE.test(points=1, requires=("covariance_from_measurement_noise",
+                                   "covariance_with_pose_uncertainty"))
+def rejects_a_covariance_with_a_negative_variance(student):
+    """An R or pose_cov that is not a covariance (a negative variance, a negative eigenvalue,
+    not symmetric) raises ValueError instead of coming back as a plausible-looking Sigma."""
+    pose, z = np.array([1.0, 2.0, 0.3]), np.array([4.0, -0.5])
+    R_ok, Q_ok = np.diag([0.15**2, np.deg2rad(2.0) ** 2]), np.diag([0.05**2, 0.05**2, 0.01**2])
+    cases = (
+        ("R with a negative variance", np.diag([-0.01, 0.001]), None),
+        # Positive diagonal, but the variance along (1, -1) is 0.01 - 0.02 < 0.
+        ("R with a negative eigenvalue", np.array([[0.01, 0.02], [0.02, 0.01]]), None),
+        ("R not symmetric", np.array([[0.01, 0.005], [0.0, 0.001]]), None),
+        ("pose_cov with a negative variance", R_ok, np.diag([0.0025, 0.0025, -1e-4])),
+        ("pose_cov not symmetric", R_ok, Q_ok + np.array([[0, 1e-3, 0], [0, 0, 0], [0, 0, 0]])),
+    )
+    for what, R, Q in cases:
+        args = (pose, z, R) if Q is None else (pose, z, R, Q)
+        inputs = dict(pose=pose, z=z, R=R) if Q is None else dict(pose=pose, z=z, R=R, pose_cov=Q)
+        expect_raises(lambda args=args: student.init_landmark(*args), "ValueError",
+                      what=f"init_landmark with {what}", inputs=inputs,
+                      hint="check that R (and pose_cov) is symmetric with no eigenvalue below 0 "
+                           "(np.linalg.eigvalsh) before propagating it; raise ValueError naming it")
+
+
 @EXERCISE.test(points=1, requires=("covariance_from_measurement_noise",))
 def rejects_bad_range(student):
     """init_landmark raises ValueError for a range <= 0."""

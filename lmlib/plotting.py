@@ -120,7 +120,7 @@ def plot_map(ax=None, *, poses=None, landmarks=None, landmap=None, confidence: f
     import matplotlib.pyplot as plt
 
     if ax is None:
-        _, ax = plt.subplots(figsize=(7, 5))
+        _, ax = plt.subplots(figsize=figsize(1, 0.75))
     if poses is not None:
         P = np.asarray(poses, dtype=float)
         ax.plot(P[:, 0], P[:, 1], "-", color="0.5", lw=1.2, label="robot path (known)")
@@ -139,7 +139,7 @@ def plot_map(ax=None, *, poses=None, landmarks=None, landmap=None, confidence: f
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize="small")
+    ax.legend(loc="best")
     if title:
         ax.set_title(title)
     return ax

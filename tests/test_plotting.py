@@ -1,8 +1,16 @@
+import base64
+import json
+import re
+import struct
+from pathlib import Path
+
+import matplotlib
 import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
 from lmlib import covariance_ellipse, mahalanobis2, map_landmarks, plot_map, simulate_lesson_world
+from lmlib.plotting import BOOK_STYLE, COLUMN_WIDTH, figsize, use_book_style
 
 
 @pytest.mark.parametrize("confidence, radius2", [(0.95, -2 * np.log(0.05)), (0.5, -2 * np.log(0.5))])
@@ -31,3 +39,99 @@ def test_plot_map_draws_everything():
     assert ax.get_xlabel() == "x [m]" and ax.get_ylabel() == "y [m]"
     assert len(ax.lines) == 1 + m.n_landmarks
     plt.close(ax.figure)
+
+
+# --- the book's figure style ---------------------------------------------------------------
+
+BOOK = Path(__file__).resolve().parents[1] / "book"
+FONT_KEYS = ("font.size", "axes.titlesize", "axes.labelsize", "xtick.labelsize", "ytick.labelsize",
+             "legend.fontsize")
+COLUMN_PX = COLUMN_WIDTH * BOOK_STYLE["figure.dpi"]       # the content column, CSS px
+
+
+@pytest.mark.parametrize("ncols, nrows", [(1, 1), (2, 1), (1, 2), (2, 3)])
+def test_figsize_spans_the_column(ncols, nrows):
+    w, h = figsize(ncols, 0.8, nrows=nrows)
+    assert w == COLUMN_WIDTH
+    assert h == pytest.approx(nrows * COLUMN_WIDTH / ncols * 0.8 + 0.3 * (nrows - 1), abs=0.01)
+
+
+@pytest.mark.parametrize("kwargs", [dict(ncols=3), dict(ncols=0), dict(ncols=1.0), dict(ncols=True),
+                                    dict(aspect=0.0), dict(aspect="wide"), dict(nrows=0)])
+def test_figsize_rejects_more_than_two_panels_and_bad_input(kwargs):
+    with pytest.raises(ValueError):
+        figsize(**kwargs)
+
+
+def test_book_style_fonts_are_at_least_10_pt_at_column_width():
+    # A figure as wide as the column is shown at 1:1, so its font sizes are the sizes seen.
+    assert 600 <= COLUMN_PX <= 615
+    assert BOOK_STYLE["figure.figsize"][0] == COLUMN_WIDTH
+    for key in FONT_KEYS:
+        assert BOOK_STYLE[key] >= 10, key
+
+
+def test_use_book_style_sets_the_rc_params_and_a_figure_renders_at_column_width(tmp_path):
+    with matplotlib.rc_context():
+        use_book_style()
+        for key, value in BOOK_STYLE.items():
+            got = matplotlib.rcParams[key]
+            assert (list(got) == list(value)) if isinstance(value, tuple) else got == value, key
+        fig, axes = plt.subplots(1, 2, figsize=figsize(2))
+        fig.savefig(tmp_path / "f.png", dpi=matplotlib.rcParams["figure.dpi"])
+        plt.close(fig)
+    width, _ = _png_size((tmp_path / "f.png").read_bytes())
+    assert abs(width - COLUMN_PX) <= 2
+
+
+def test_plot_map_uses_the_book_size_and_fonts():
+    with matplotlib.rc_context(BOOK_STYLE):
+        w = simulate_lesson_world(4)
+        ax = plot_map(poses=w.poses, landmarks=w.landmarks)
+        assert ax.figure.get_size_inches()[0] == COLUMN_WIDTH
+        assert all(t.get_fontsize() >= 10 for t in ax.get_legend().get_texts())
+        plt.close(ax.figure)
+
+
+def _png_size(data: bytes) -> tuple[int, int]:
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    return struct.unpack(">II", data[16:24])
+
+
+# Chapters held to the style below. Chapters 1-5 are converted; add the others here as
+# they are (a chapter that merely calls use_book_style() may still be half-way).
+STYLED_CHAPTERS = ("01_", "02_", "03_", "04_", "05_")
+
+
+def _styled_chapters():
+    """The book notebooks in STYLED_CHAPTERS, with their code."""
+    out = []
+    for path in sorted(p for p in BOOK.glob("*.ipynb") if p.name.startswith(STYLED_CHAPTERS)):
+        nb = json.loads(path.read_text())
+        code = "\n".join("".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "code")
+        if "use_book_style()" in code:
+            out.append((path, nb, code))
+    return out
+
+
+def test_styled_chapters_call_use_book_style():
+    found = _styled_chapters()
+    assert {p.name[:3] for p, _, _ in found} == set(STYLED_CHAPTERS)
+
+
+@pytest.mark.parametrize("path, nb, code", _styled_chapters(), ids=lambda v: getattr(v, "name", ""))
+def test_styled_chapters_keep_to_the_style(path, nb, code):
+    # One style: no ad-hoc rcParams, figure sizes from figsize(), at most two panels per
+    # row, no font below 10 pt; and every stored figure fits the column, so it is shown 1:1.
+    assert "rcParams.update" not in code
+    assert not re.search(r"figsize=\(", code), "a literal figsize: use lmlib.plotting.figsize"
+    assert not re.search(r"subplots\(\s*\d+\s*,\s*[3-9]", code), "more than two panels per row"
+    for size in re.findall(r"fontsize\s*=\s*([0-9.]+)", code):
+        assert float(size) >= 10, f"fontsize={size}"
+    assert "tight_layout" not in code, "the style uses constrained layout"
+    for cell in nb["cells"]:
+        for out in cell.get("outputs", []):
+            png = out.get("data", {}).get("image/png")
+            if png:
+                width, _ = _png_size(base64.b64decode(png))
+                assert width <= COLUMN_PX + 2, f"a figure {width} px wide is shrunk to the column"

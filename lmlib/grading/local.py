@@ -262,6 +262,8 @@ def kernel_notes(cells: list, functions, namespace: dict, run: Executed) -> list
         by_source.setdefault(_norm(c.source), c)
     notes, seen = [], set()
     unsaved = []
+    # The execution number JupyterLab shows next to a cell ([7]), to find it by.
+    ran_as = {_norm(src): n for n, src in sorted(run.inputs.items())}
 
     # 1. An asked function whose last definition is not in a graded cell.
     for name in functions:
@@ -302,7 +304,8 @@ def kernel_notes(cells: list, functions, namespace: dict, run: Executed) -> list
             sym = _symbols(c.source)
             if sym is not None and name in sym[0]:
                 notes.append(f"`{name}` is used in the graded cells but defined only in "
-                             f"cell {c.number}, which is not graded: the grader runs only "
+                             f"{_where(c, ran_as.get(_norm(c.source)))}, which is not graded: "
+                             "the grader runs only "
                              f"the graded cells, so move it (or its import) into a cell "
                              f"marked `{MARKER}`")
                 break

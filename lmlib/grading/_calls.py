@@ -213,7 +213,7 @@ def perform(namespace: dict, name: str, args, kwargs, attrs=None, subs=None, che
         return "error", error_dict(
             "MissingFunction",
             f"`{name}` {what} in the graded cells of your notebook "
-            f"(was it renamed, or moved out of a cell tagged `graded`?)")
+            f"(was it renamed, or moved out of a cell marked `# graded`?)")
     if check_obj is not None:
         problem = check_obj(fn)
         if problem:

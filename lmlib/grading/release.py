@@ -159,8 +159,8 @@ Read it online (the course's GitHub Pages site), or build it: `jupyter-book buil
 
 Open one (`jupyter lab exercises/ex01_measurement_model.ipynb`), write each function where it
 says `# YOUR CODE HERE`, deleting the `raise NotImplementedError(...)` line, and keep your code
-in the cells tagged `graded`. The notebook's last cell runs the exercise's tests and prints your
-score; from the shell, the same tests run in a sandbox as the grader runs them:
+in the cells whose first line is `# graded` (only those are graded). The notebook's last cell runs
+the grader on the saved notebook and prints your score; from the shell, the same check:
 
 ```bash
 python -m lmlib.grading check exercises/ex01_measurement_model.ipynb   # exit 0 = all pass

@@ -99,7 +99,7 @@ def signature_problems(exercise, defined: dict) -> list:
         info = defined.get(name)
         if info is None:
             problems.append(f"function `{name}` is not defined in the graded cells "
-                            "(missing, renamed, or moved out of a cell tagged `graded`)")
+                            "(missing, renamed, or moved out of a cell marked `# graded`)")
             continue
         if not info.get("callable", False):
             problems.append(f"`{name}` is defined but is not a function")

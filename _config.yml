@@ -53,7 +53,7 @@ sphinx:
     nb_execution_raise_on_error: true
     graphviz_output_format: svg
     nb_merge_streams: true
-    bibtex_reference_style: author_year
+    bibtex_reference_style: authoryear   # author_year with '; ' between works (book/_ext/bibstyle.py)
     suppress_warnings: ["mystnb.unknown_mime_type"]
     html_show_copyright: true
     # pydata-sphinx-theme logs a console error ("invalid theme mode") on a fresh

@@ -8,16 +8,25 @@ author, year and title, each labelled exactly as the in-text citation names it
 ("Neira and Tardós, 2001"; three or more authors "Thrun et al., 2005"; a letter after the
 year when two entries would share a label). ``book/bibliography.md`` selects it with
 ``:style: authoryear``.
+
+It also registers a referencing style ``authoryear`` (``bibtex_reference_style`` in
+``_config.yml``): sphinxcontrib-bibtex's ``author_year`` with a semicolon between the
+works of one citation, "[Montemerlo et al., 2002; Thrun et al., 2005, ch. 13]", where the
+default comma would run into the comma between author and year.
 """
 
 from __future__ import annotations
 
 from collections import Counter
+from dataclasses import dataclass, field
 
 from pybtex.plugin import register_plugin
 from pybtex.richtext import Text
 from pybtex.style.formatting.unsrt import Style as UnsrtStyle
 from pybtex.style.labels import BaseLabelStyle
+from sphinxcontrib.bibtex.plugin import register_plugin as register_bibtex_plugin
+from sphinxcontrib.bibtex.style.referencing import BracketStyle
+from sphinxcontrib.bibtex.style.referencing.author_year import AuthorYearReferenceStyle
 
 
 def _last_name(person) -> str:
@@ -57,8 +66,22 @@ class AuthorYearStyle(UnsrtStyle):
     default_label_style = "authoryear"
 
 
+def _brackets() -> BracketStyle:
+    return BracketStyle(sep="; ")
+
+
+@dataclass
+class SemicolonAuthorYearReferenceStyle(AuthorYearReferenceStyle):
+    """Author-year citations, works separated by semicolons (textual and parenthetical)."""
+
+    bracket_parenthetical: BracketStyle = field(default_factory=_brackets)
+    bracket_textual: BracketStyle = field(default_factory=_brackets)
+
+
 register_plugin("pybtex.style.labels", "authoryear", AuthorYearLabelStyle)
 register_plugin("pybtex.style.formatting", "authoryear", AuthorYearStyle)
+register_bibtex_plugin("sphinxcontrib.bibtex.style.referencing", "authoryear",
+                       SemicolonAuthorYearReferenceStyle)
 
 
 def setup(app):

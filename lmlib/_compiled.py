@@ -58,7 +58,7 @@ _SAFETY = 1e-6
 
 @_jit
 def wrap(a):
-    """Copy of :func:`lmlib.angles.wrap_angle` for one float."""
+    """Copy of :func:`lmlib.angles._wrap` (the home of :func:`lmlib.angles.wrap_angle`) for one float."""
     w = (a + _PI) % _TWO_PI - _PI
     if w >= _PI:
         w -= _TWO_PI
@@ -67,14 +67,14 @@ def wrap(a):
 
 @_jit
 def inverse_model(px, py, th, r, phi):
-    """Copy of :func:`lmlib.sensor.inverse_range_bearing`: ``g(x, z)``."""
+    """Copy of :func:`lmlib.sensor._inverse`: ``g(x, z)``."""
     heading = th + phi
     return px + r * math.cos(heading), py + r * math.sin(heading)
 
 
 @_jit
 def landmark_jacobian(dx, dy):
-    """Copy of :func:`lmlib.jacobians.landmark_jacobian` from the offsets ``mu - (x, y)``."""
+    """Copy of :func:`lmlib.jacobians._H`: the entries of H from the offsets ``mu - (x, y)``."""
     q = dx * dx + dy * dy
     r = math.sqrt(q)
     return dx / r, dy / r, -dy / q, dx / q
@@ -108,42 +108,48 @@ def gate_radius(r, lam, gate, R_rr, R_bb):
 
 
 @_jit
+def d2_2x2(y0, y1, S00, S01, S11):
+    """Copy of :func:`lmlib.gating._d2_2x2`."""
+    det = S00 * S11 - S01 * S01
+    return (S11 * y0 * y0 - 2.0 * S01 * y0 * y1 + S00 * y1 * y1) / det
+
+
+@_jit
 def d2(px, py, th, z0, z1, mx, my, s00, s01, s11, R00, R01, R11):
     r"""Copy of the d^2 of :func:`lmlib.association.innovations` for one landmark.
 
-    The operations of :func:`lmlib.mapper._d2_kernel` in the same order (so the
-    value is the same bit for bit, except where ``atan2`` and ``np.arctan2``
-    differ in the last bit); ``inf`` for a mean exactly on the sensor.
+    The operations of :func:`lmlib.association._innovation_terms` and
+    :func:`lmlib.gating._d2_2x2` in the same order (so the value is the same bit
+    for bit, except where ``atan2`` and ``np.arctan2`` differ in the last bit);
+    ``inf`` for a mean exactly on the sensor.
     """
     dx = mx - px
     dy = my - py
-    q = dx * dx + dy * dy
-    if q == 0.0:
+    if dx == 0.0 and dy == 0.0:
         return np.inf
-    r = math.sqrt(q)
+    h00, h01, h10, h11 = landmark_jacobian(dx, dy)
+    r = math.sqrt(dx * dx + dy * dy)
     y_r = z0 - r
     y_b = wrap(z1 - math.atan2(dy, dx) + th)
-    u0, u1 = dx * s00 + dy * s01, dx * s01 + dy * s11
-    w0, w1 = dx * s01 - dy * s00, dx * s11 - dy * s01
-    S_rr = (dx * u0 + dy * u1) / q + R00
-    S_rb = (dx * u1 - dy * u0) / q / r + R01
-    S_bb = (dx * w1 - dy * w0) / q / q + R11
-    det = S_rr * S_bb - S_rb * S_rb
-    return (S_bb * y_r * y_r - 2.0 * S_rb * y_r * y_b + S_rr * y_b * y_b) / det
+    u0, u1 = s00 * h00 + s01 * h01, s01 * h00 + s11 * h01
+    w0, w1 = s00 * h10 + s01 * h11, s01 * h10 + s11 * h11
+    S_rr = h00 * u0 + h01 * u1 + R00
+    S_bb = h10 * w0 + h11 * w1 + R11
+    S_rb = 0.5 * ((h00 * w0 + h01 * w1) + (h10 * u0 + h11 * u1)) + R01
+    return d2_2x2(y_r, y_b, S_rr, S_rb, S_bb)
 
 
 @_jit
 def ekf_step(mx, my, s00, s01, s11, px, py, th, z0, z1, r00, r01, r11):
-    """Copy of :func:`lmlib.ekf.ekf_update` (Joseph form): the arithmetic of ``mapper._ekf_step``.
+    """Copy of :func:`lmlib.ekf._update_floats` (the Joseph-form update of :func:`lmlib.ekf.ekf_update`).
 
     Returns ``(mu_x, mu_y, Sigma_00, Sigma_01, Sigma_11)``.
     """
     dx, dy = mx - px, my - py
-    q = dx * dx + dy * dy
-    r = math.sqrt(q)
+    r = math.sqrt(dx * dx + dy * dy)
     y0 = z0 - r
     y1 = wrap(z1 - math.atan2(dy, dx) + th)
-    h00, h01, h10, h11 = dx / r, dy / r, -dy / q, dx / q
+    h00, h01, h10, h11 = landmark_jacobian(dx, dy)
     p00, p01 = s00 * h00 + s01 * h01, s00 * h10 + s01 * h11
     p10, p11 = s01 * h00 + s11 * h01, s01 * h10 + s11 * h11
     S00 = h00 * p00 + h01 * p10 + r00

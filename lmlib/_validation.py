@@ -17,16 +17,26 @@ import numpy as np
 SYMMETRY_RTOL = 1e-9
 
 
+class ArgumentTypeError(TypeError, ValueError):
+    """An argument of the wrong type (a string, a bool, a non-number) where a number was expected.
+
+    A ``TypeError``, as the validation contract asks, and also a ``ValueError``, so
+    callers and tests written against the earlier ``ValueError`` keep working.
+    """
+
+
 def as_float_array(value, name: str, shape: tuple[int | None, ...] | None = None) -> np.ndarray:
     """Return ``value`` as a finite float array, checking its shape.
 
     ``shape`` may contain ``None`` for a free dimension.
     """
     if isinstance(value, (str, bytes)):
-        raise ValueError(f"{name} must be numeric, got a string {value!r}")
+        raise ArgumentTypeError(f"{name} must be numeric, got a string {value!r}")
+    if isinstance(value, (bool, np.bool_)) or getattr(value, "dtype", None) == np.bool_:
+        raise ArgumentTypeError(f"{name} must be numeric, got booleans {value!r}")
     try:
         arr = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError) as exc:  # ragged nesting, None, objects
         raise ValueError(f"{name} must be an array of numbers, got {type(value).__name__}") from exc
     if shape is not None:
         ok = arr.ndim == len(shape) and all(
@@ -42,6 +52,16 @@ def as_float_array(value, name: str, shape: tuple[int | None, ...] | None = None
     return arr
 
 
+def _try_float_array(value):
+    """``value`` as a float array, or None when it is not one (as_float_array then says why)."""
+    if isinstance(value, (str, bytes)):
+        return None
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):  # ragged, or not numbers
+        return None
+
+
 def as_pose(pose, name: str = "pose") -> np.ndarray:
     """A pose ``(x, y, theta)``: metres, metres, radians. Shape (3,)."""
     return as_float_array(pose, name, (3,))
@@ -54,7 +74,7 @@ def as_point(point, name: str = "landmark") -> np.ndarray:
 
 def as_points(points, name: str = "landmarks") -> np.ndarray:
     """A stack of planar points. Shape (N, 2); N may be 0."""
-    arr = np.asarray(points, dtype=float) if not isinstance(points, (str, bytes)) else points
+    arr = _try_float_array(points)
     if isinstance(arr, np.ndarray) and arr.size == 0:
         return np.zeros((0, 2))
     return as_float_array(points, name, (None, 2))
@@ -77,7 +97,7 @@ def as_covariance(matrix, name: str, dim: int) -> np.ndarray:
 
 def as_covariances(matrices, name: str, dim: int, count: int | None = None) -> np.ndarray:
     """A stack of symmetric positive-definite covariances. Shape (N, dim, dim)."""
-    arr = np.asarray(matrices, dtype=float) if not isinstance(matrices, (str, bytes)) else matrices
+    arr = _try_float_array(matrices)
     if isinstance(arr, np.ndarray) and arr.size == 0 and (count in (None, 0)):
         return np.zeros((0, dim, dim))
     arr = as_float_array(matrices, name, (count, dim, dim))
@@ -110,7 +130,7 @@ def check_spd(arr: np.ndarray, name: str) -> None:
 def as_probability(p, name: str) -> float:
     """A probability strictly inside (0, 1)."""
     if isinstance(p, bool) or not isinstance(p, (numbers.Real, np.floating, np.integer)):
-        raise ValueError(f"{name} must be a number in (0, 1), got {p!r}")
+        raise ArgumentTypeError(f"{name} must be a number in (0, 1), got {p!r}")
     p = float(p)
     if not (0.0 < p < 1.0):
         raise ValueError(f"{name} must lie strictly between 0 and 1, got {p!r}")
@@ -120,7 +140,7 @@ def as_probability(p, name: str) -> float:
 def as_positive(value, name: str) -> float:
     """A finite number > 0."""
     if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.floating, np.integer)):
-        raise ValueError(f"{name} must be a positive number, got {value!r}")
+        raise ArgumentTypeError(f"{name} must be a positive number, got {value!r}")
     value = float(value)
     if not (np.isfinite(value) and value > 0.0):
         raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
@@ -129,6 +149,8 @@ def as_positive(value, name: str) -> float:
 
 def as_positive_int(value, name: str) -> int:
     """An integer >= 1."""
-    if isinstance(value, bool) or not isinstance(value, (numbers.Integral, np.integer)) or value < 1:
+    if isinstance(value, bool) or not isinstance(value, (numbers.Integral, np.integer)):
+        raise ArgumentTypeError(f"{name} must be an integer >= 1, got {value!r}")
+    if value < 1:
         raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
     return int(value)

@@ -8,6 +8,8 @@ instead of 2 deg.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ._validation import as_float_array
@@ -30,9 +32,26 @@ def wrap_angle(a):
         ``+pi`` maps to ``-pi`` (the interval is closed below, open above).
     """
     arr = as_float_array(a, "a")
-    # np.mod returns a value in [0, 2 pi) for a positive modulus, whatever the sign of
-    # its argument, so the result lies in [-pi, pi).  Round-off can land exactly on
-    # 2 pi for tiny negative inputs; fold that case back explicitly.
-    wrapped = np.mod(arr + np.pi, 2.0 * np.pi) - np.pi
-    wrapped = np.where(wrapped >= np.pi, wrapped - 2.0 * np.pi, wrapped)
+    wrapped = _wrap(arr)
     return wrapped[()] if wrapped.ndim == 0 else wrapped
+
+
+_TWO_PI = 2.0 * math.pi
+
+
+def _wrap(a):
+    """The wrap on checked input: a Python float (fast path) or a float array.
+
+    The one home of the formula: :func:`wrap_angle`, the innovations, the EKF
+    update and the mappers call it (the compiled kernel's copy,
+    :func:`lmlib._compiled.wrap`, is checked against it in ``tests/test_compiled.py``).
+    A modulus with a positive divisor returns a value in [0, 2 pi), whatever the
+    sign of its argument (``%`` on floats and ``np.mod`` both use C's ``fmod`` and
+    the same sign correction), so the result lies in [-pi, pi); round-off can land
+    exactly on 2 pi for tiny negative inputs, and that case is folded back.
+    """
+    if isinstance(a, float):
+        w = (a + math.pi) % _TWO_PI - math.pi
+        return w - _TWO_PI if w >= math.pi else w
+    w = np.mod(a + math.pi, _TWO_PI) - math.pi
+    return np.where(w >= math.pi, w - _TWO_PI, w)

@@ -10,6 +10,8 @@ within the gate, and starts a new landmark otherwise.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from ._validation import (
@@ -20,53 +22,105 @@ from ._validation import (
     as_pose,
     as_positive,
 )
-from .angles import wrap_angle
+from .angles import _wrap
+from .gating import _d2_2x2
+from .jacobians import _H
 
 
-def innovations(pose, z, means, covs, R):
+class Innovations(NamedTuple):
+    """Innovations of one measurement against many landmarks; unpacks as ``y, S, d2``."""
+
+    y: np.ndarray
+    """``z - h(pose, mu_i)``, bearing wrapped into [-pi, pi), shape (N, 2)."""
+    S: np.ndarray
+    """``H_i Sigma_i H_i^T + R``, shape (N, 2, 2), exactly symmetric."""
+    d2: np.ndarray
+    """``y_i^T S_i^{-1} y_i``, shape (N,); ``inf`` for a mean exactly on the sensor."""
+
+
+def innovations(pose, z, means, covs, R) -> Innovations:
     r"""Innovations, their covariances and d^2 of one measurement against many landmarks.
-
-    The vectorised kernel of :func:`associate` and of the mappers; it assumes
-    checked inputs (float arrays of the right shapes).
 
     Parameters
     ----------
-    pose : ndarray, shape (3,)
-    z : ndarray, shape (2,)
-    means : ndarray, shape (N, 2)
-    covs : ndarray, shape (N, 2, 2)
-    R : ndarray, shape (2, 2)
+    pose : array_like, shape (3,)
+        Robot pose ``(x, y, theta)``.
+    z : array_like, shape (2,)
+        Measurement ``(r, bearing)``.
+    means : array_like, shape (N, 2)
+        Landmark means; N may be 0.
+    covs : array_like, shape (N, 2, 2)
+        Landmark covariances, symmetric positive-definite.
+    R : array_like, shape (2, 2)
+        Measurement noise covariance.
 
     Returns
     -------
-    y : ndarray, shape (N, 2)
-        ``z - h(pose, mu_i)``, bearing wrapped.
-    S : ndarray, shape (N, 2, 2)
-        ``H_i Sigma_i H_i^T + R``.
-    d2 : ndarray, shape (N,)
-        ``y_i^T S_i^{-1} y_i``; ``inf`` for a landmark whose mean sits exactly
-        on the sensor, which a range-bearing sensor cannot observe.
+    Innovations
+        ``(y, S, d2)`` of shapes (N, 2), (N, 2, 2), (N,).  d2 is ``inf`` for a
+        landmark whose mean sits exactly on the sensor, which a range-bearing
+        sensor cannot observe.
+
+    Notes
+    -----
+    The arithmetic is that of the mappers' d^2 (:func:`_innovation_terms`, then
+    :func:`lmlib.gating._d2_2x2`), so the d^2 are the mappers' bit for bit.
+    """
+    x = as_pose(pose)
+    zz = as_measurement(z)
+    mu = as_points(means, "means")
+    Sig = as_covariances(covs, "covs", 2)
+    if len(Sig) != len(mu):
+        raise ValueError(f"covs must hold one 2x2 matrix per mean: {len(mu)} means, "
+                         f"{len(Sig)} covariances")
+    return _innovations(x, zz, mu, Sig, as_covariance(R, "R", 2))
+
+
+def _innovations(pose, z, means, covs, R) -> Innovations:
+    """:func:`innovations` on checked arrays (the robust mapper's kernel)."""
+    y_r, y_b, S_rr, S_rb, S_bb, at_sensor = _innovation_terms(pose, z, means, covs, R)
+    d2 = _d2_2x2(y_r, y_b, S_rr, S_rb, S_bb)
+    if at_sensor.any():
+        d2[at_sensor] = np.inf
+    S = np.empty((len(means), 2, 2))
+    S[:, 0, 0], S[:, 0, 1], S[:, 1, 0], S[:, 1, 1] = S_rr, S_rb, S_rb, S_bb
+    return Innovations(np.stack([y_r, y_b], axis=-1), S, d2)
+
+
+def _innovation_terms(pose, z, means, covs, R):
+    r"""The innovation and the entries of S for many landmarks, on checked arrays.
+
+    The one home of the innovation of many landmarks: :func:`innovations`, the
+    mappers' d^2 (:func:`lmlib.mapper._d2_kernel`) and, as a copy checked against
+    it, the compiled kernel.  With :math:`\mathbf{h}_r, \mathbf{h}_\beta` the rows of
+    H (:func:`lmlib.jacobians._H`),
+    :math:`S_{rr} = \mathbf{h}_r^\top\boldsymbol{\Sigma}\mathbf{h}_r + R_{rr}`,
+    :math:`S_{\beta\beta} = \mathbf{h}_\beta^\top\boldsymbol{\Sigma}\mathbf{h}_\beta + R_{\beta\beta}`
+    and :math:`S_{r\beta}` the mean of the two off-diagonal products, the same
+    operations as the EKF update on floats (:func:`lmlib.ekf._update_floats`).
+
+    Returns
+    -------
+    y_r, y_b, S_rr, S_rb, S_bb : ndarray, shape (N,)
+    at_sensor : ndarray of bool, shape (N,)
+        Means exactly on the sensor (their entries are meaningless; d^2 is inf there).
     """
     dx = means[:, 0] - pose[0]
     dy = means[:, 1] - pose[1]
-    q = dx * dx + dy * dy
-    at_sensor = q == 0.0
-    q = np.where(at_sensor, 1.0, q)
-    r = np.sqrt(q)
-    y = np.stack([z[0] - r, wrap_angle(z[1] - np.arctan2(dy, dx) + pose[2])], axis=-1)
-    H = np.empty((len(means), 2, 2))
-    H[:, 0, 0] = dx / r
-    H[:, 0, 1] = dy / r
-    H[:, 1, 0] = -dy / q
-    H[:, 1, 1] = dx / q
-    S = H @ covs @ np.swapaxes(H, 1, 2) + R
-    # Closed-form inverse of a symmetric 2x2: exact to round-off and far cheaper than
-    # a batched solve for the thousands of candidates a dense map produces.
-    a, b, c = S[:, 0, 0], 0.5 * (S[:, 0, 1] + S[:, 1, 0]), S[:, 1, 1]
-    det = a * c - b * b
-    d2 = (c * y[:, 0] ** 2 - 2.0 * b * y[:, 0] * y[:, 1] + a * y[:, 1] ** 2) / det
-    d2 = np.where(at_sensor, np.inf, d2)
-    return y, S, d2
+    at_sensor = (dx == 0.0) & (dy == 0.0)
+    if at_sensor.any():
+        dx = np.where(at_sensor, 1.0, dx)
+    h00, h01, h10, h11 = _H(dx, dy)
+    r = np.sqrt(dx * dx + dy * dy)
+    y_r = z[0] - r
+    y_b = _wrap(z[1] - np.arctan2(dy, dx) + pose[2])
+    s00, s01, s11 = covs[:, 0, 0], covs[:, 0, 1], covs[:, 1, 1]
+    u0, u1 = s00 * h00 + s01 * h01, s01 * h00 + s11 * h01  # Sigma h_r
+    w0, w1 = s00 * h10 + s01 * h11, s01 * h10 + s11 * h11  # Sigma h_b
+    S_rr = h00 * u0 + h01 * u1 + R[0, 0]
+    S_bb = h10 * w0 + h11 * w1 + R[1, 1]
+    S_rb = 0.5 * ((h00 * w0 + h01 * w1) + (h10 * u0 + h11 * u1)) + 0.5 * (R[0, 1] + R[1, 0])
+    return y_r, y_b, S_rr, S_rb, S_bb, at_sensor
 
 
 def associate(pose, z, means, covs, R, gate):
@@ -107,7 +161,7 @@ def associate(pose, z, means, covs, R, gate):
     g = as_positive(gate, "gate")
     if len(mu) == 0:
         return -1, float("inf")
-    _, _, d2 = innovations(x, zz, mu, Sig, R_)
+    _, _, d2 = _innovations(x, zz, mu, Sig, R_)
     best = int(np.argmin(d2))
     best_d2 = float(d2[best])
     return (best if best_d2 <= g else -1), best_d2

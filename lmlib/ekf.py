@@ -33,12 +33,14 @@ singular in some cases, whose determinant overflows (inf or NaN) from about
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 
 from ._validation import as_covariance, as_measurement, as_point, as_pose
-from .angles import wrap_angle
+from .angles import _wrap
+from .jacobians import _H
 
 
 class EKFUpdate(NamedTuple):
@@ -62,8 +64,8 @@ def _update(mu, Sigma, pose, z, R):
         raise ValueError("mu must not coincide with the sensor position (r = 0): "
                          "the measurement model cannot be linearised there")
     r = np.sqrt(q)
-    y = np.array([z[0] - r, wrap_angle(z[1] - np.arctan2(dy, dx) + pose[2])])
-    H = np.array([[dx / r, dy / r], [-dy / q, dx / q]])
+    y = np.array([z[0] - r, _wrap(z[1] - np.arctan2(dy, dx) + pose[2])])
+    H = np.array(_H(dx, dy)).reshape(2, 2)
     PHt = Sigma @ H.T
     S = H @ PHt + R
     S = 0.5 * (S + S.T)
@@ -113,3 +115,56 @@ def ekf_update(mu, Sigma, pose, z, R):
         as_measurement(z),
         as_covariance(R, "R", 2),
     )
+
+
+def _update_floats(mu, Sigma, pose, z, R):
+    r"""The update of :func:`ekf_update` (Joseph form) on Python floats, for the mappers.
+
+    The same equations written out for 2x2 matrices (a numpy call on a 2x2 array
+    costs about a microsecond, and the update is the one step of a mapper that no
+    index skips); S is formed exactly as in :func:`lmlib.association._innovation_terms`,
+    so a mapper's gate decision and its update see the same S.  K is
+    :math:`\boldsymbol{\Sigma}\mathbf{H}^\top\mathbf{S}^{-1}` with the closed-form
+    inverse of the symmetric S, where :func:`_update` solves; the tests check the
+    two agree to round-off.  The compiled kernel's copy
+    (:func:`lmlib._compiled.ekf_step`) is checked against this one bit for bit.
+
+    Returns
+    -------
+    mu_new : ndarray, shape (2,)
+    Sigma_new : ndarray, shape (2, 2)
+    """
+    mx, my = float(mu[0]), float(mu[1])
+    dx, dy = mx - float(pose[0]), my - float(pose[1])
+    r = math.sqrt(dx * dx + dy * dy)
+    y0 = float(z[0]) - r
+    y1 = _wrap(float(z[1]) - math.atan2(dy, dx) + float(pose[2]))
+    h00, h01, h10, h11 = _H(dx, dy)
+    s00, s01, s11 = float(Sigma[0, 0]), float(Sigma[0, 1]), float(Sigma[1, 1])
+    r00, r01, r11 = float(R[0, 0]), 0.5 * float(R[0, 1] + R[1, 0]), float(R[1, 1])
+    # P = Sigma H^T (columns: Sigma h_r, Sigma h_b)
+    p00, p01 = s00 * h00 + s01 * h01, s00 * h10 + s01 * h11
+    p10, p11 = s01 * h00 + s11 * h01, s01 * h10 + s11 * h11
+    # S = H Sigma H^T + R (symmetric), and its inverse
+    S00 = h00 * p00 + h01 * p10 + r00
+    S11 = h10 * p01 + h11 * p11 + r11
+    S01 = 0.5 * ((h00 * p01 + h01 * p11) + (h10 * p00 + h11 * p10)) + r01
+    det = S00 * S11 - S01 * S01
+    i00, i01, i11 = S11 / det, -S01 / det, S00 / det
+    # K = P S^-1
+    k00, k01 = p00 * i00 + p01 * i01, p00 * i01 + p01 * i11
+    k10, k11 = p10 * i00 + p11 * i01, p10 * i01 + p11 * i11
+    # A = I - K H
+    a00, a01 = 1.0 - (k00 * h00 + k01 * h10), -(k00 * h01 + k01 * h11)
+    a10, a11 = -(k10 * h00 + k11 * h10), 1.0 - (k10 * h01 + k11 * h11)
+    # Joseph form: A Sigma A^T + K R K^T
+    b00, b01 = a00 * s00 + a01 * s01, a00 * s01 + a01 * s11
+    b10, b11 = a10 * s00 + a11 * s01, a10 * s01 + a11 * s11
+    c00, c01 = k00 * r00 + k01 * r01, k00 * r01 + k01 * r11
+    c10, c11 = k10 * r00 + k11 * r01, k10 * r01 + k11 * r11
+    n00 = b00 * a00 + b01 * a01 + c00 * k00 + c01 * k01
+    n11 = b10 * a10 + b11 * a11 + c10 * k10 + c11 * k11
+    n01 = 0.5 * ((b00 * a10 + b01 * a11 + c00 * k10 + c01 * k11)
+                 + (b10 * a00 + b11 * a01 + c10 * k00 + c11 * k01))
+    mu_new = np.array([mx + k00 * y0 + k01 * y1, my + k10 * y0 + k11 * y1])
+    return mu_new, np.array([[n00, n01], [n01, n11]])

@@ -56,6 +56,19 @@ def mahalanobis2(y, S):
     return np.einsum("ni,ni->n", u, u)
 
 
+def _d2_2x2(y0, y1, S00, S01, S11):
+    r"""d^2 of a 2-vector for a symmetric 2x2 S in closed form; floats or arrays, unchecked.
+
+    .. math:: d^2 = \frac{S_{11} y_0^2 - 2 S_{01} y_0 y_1 + S_{00} y_1^2}{S_{00} S_{11} - S_{01}^2}
+
+    The one home of the 2x2 case, used by the innovations and every mapper (the
+    compiled kernel's copy is checked against it); :func:`mahalanobis2` is the
+    general route through a Cholesky factor, and the tests check the two agree.
+    """
+    det = S00 * S11 - S01 * S01
+    return (S11 * y0 * y0 - 2.0 * S01 * y0 * y1 + S00 * y1 * y1) / det
+
+
 def chi2_gate(confidence, dof=2) -> float:
     r"""Gate threshold :math:`\chi^2_{\text{dof}}(\text{confidence})`, the chi-square quantile.
 

@@ -23,6 +23,9 @@ and with :math:`\psi = \theta + \varphi` for the inverse model:
 
 from __future__ import annotations
 
+import math
+from typing import NamedTuple
+
 import numpy as np
 
 from ._validation import as_measurement, as_point, as_pose
@@ -55,11 +58,33 @@ def landmark_jacobian(pose, landmark) -> np.ndarray:
     if q == 0.0:
         raise ValueError("landmark must not coincide with the sensor position (r = 0): "
                          "H divides by r and r^2")
-    r = np.sqrt(q)
-    return np.array([[dx / r, dy / r], [-dy / q, dx / q]])
+    return np.array(_H(dx, dy)).reshape(2, 2)
 
 
-def inverse_jacobians(pose, z) -> tuple[np.ndarray, np.ndarray]:
+def _H(dx, dy):
+    r"""The entries ``(h00, h01, h10, h11)`` of H from the offsets ``mu - (x, y)``; unchecked.
+
+    The one home of H: :func:`landmark_jacobian`, the EKF update
+    (:mod:`lmlib.ekf`), the innovations (:mod:`lmlib.association`) and the
+    mappers call it, with Python floats or with arrays (one entry per landmark);
+    the compiled kernel's copy is checked against it.  ``q = 0`` divides by zero:
+    callers exclude a mean on the sensor first.
+    """
+    q = dx * dx + dy * dy
+    r = math.sqrt(q) if isinstance(q, float) else np.sqrt(q)
+    return dx / r, dy / r, -dy / q, dx / q
+
+
+class InverseJacobians(NamedTuple):
+    """The Jacobians of the inverse model; unpacks as ``G_x, G_z``."""
+
+    G_x: np.ndarray
+    """d g / d(x, y, theta), shape (2, 3)."""
+    G_z: np.ndarray
+    """d g / d(r, phi), shape (2, 2)."""
+
+
+def inverse_jacobians(pose, z) -> InverseJacobians:
     r"""Jacobians of the inverse model :math:`\mathbf{m} = \mathbf{g}(\mathbf{x}, \mathbf{z})`.
 
     Parameters
@@ -78,7 +103,13 @@ def inverse_jacobians(pose, z) -> tuple[np.ndarray, np.ndarray]:
     """
     x = as_pose(pose)
     r, phi = as_measurement(z)
-    c, s = np.cos(x[2] + phi), np.sin(x[2] + phi)
+    return _inverse_jacobians(float(x[2]), float(r), float(phi))
+
+
+def _inverse_jacobians(theta: float, r: float, phi: float) -> InverseJacobians:
+    """G_x and G_z on checked floats: the one home of both (the robust mapper and
+    :func:`lmlib.initialization.init_landmark` call it)."""
+    c, s = math.cos(theta + phi), math.sin(theta + phi)
     G_x = np.array([[1.0, 0.0, -r * s], [0.0, 1.0, r * c]])
     G_z = np.array([[c, -r * s], [s, r * c]])
-    return G_x, G_z
+    return InverseJacobians(G_x, G_z)

@@ -72,10 +72,12 @@ import warnings
 
 import numpy as np
 
-from ._validation import as_covariance, as_covariances, as_points, as_positive
-from .ekf import _update
+from ._validation import ArgumentTypeError, as_covariance, as_covariances, as_points, as_positive
+from .association import _innovation_terms
+from .ekf import _update, _update_floats
+from .gating import _d2_2x2
 from .maptypes import LESSON_GATE, LESSON_SIGMA0, GrowingMap, LandmarkMap, check_scans
-from .sensor import inverse_range_bearing
+from .sensor import _inverse
 from .spatial_index import GridIndex, _gate_radius, max_eigenvalue
 
 __all__ = ["LESSON_GATE", "LESSON_SIGMA0", "METHODS", "LandmarkMap", "check_scans",
@@ -159,7 +161,7 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
     if method is None:
         method = DEFAULT_METHOD
     if not isinstance(method, str):
-        raise TypeError(f"method must be a string, one of {METHODS}, got {method!r}")
+        raise ArgumentTypeError(f"method must be a string, one of {METHODS}, got {method!r}")
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     start = _check_initial(initial)
@@ -197,7 +199,7 @@ def _check_initial(initial):
     if initial is None:
         return None
     if not isinstance(initial, LandmarkMap):
-        raise TypeError(f"initial must be a LandmarkMap, got {type(initial).__name__}")
+        raise ArgumentTypeError(f"initial must be a LandmarkMap, got {type(initial).__name__}")
     means = as_points(initial.means, "initial.means")
     covs = as_covariances(initial.covs, "initial.covs", 2, len(means))
     counts = np.asarray(initial.counts)
@@ -268,7 +270,9 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
     covs[:, 0, 0], covs[:, 0, 1], covs[:, 1, 0], covs[:, 1, 1] = (st.s00[:n], st.s01[:n],
                                                                   st.s01[:n], st.s11[:n])
     associations = [] if start is None else list(start.associations)
-    associations += np.split(assoc, np.cumsum(lens)[:-1]) if len(lens) else []
+    ends = np.cumsum(lens).tolist()
+    # views of one array (np.split costs microseconds a piece)
+    associations += [assoc[a:b] for a, b in zip([0] + ends[:-1], ends)]
     return LandmarkMap(np.column_stack([st.mx[:n], st.my[:n]]), covs, st.counts[:n].copy(),
                        associations)
 
@@ -375,7 +379,9 @@ class _MapperRun:
                     store.means[best], store.covs[best] = mu, Sigma
                     store.counts[best] += 1
                 else:
-                    best = store.add(inverse_range_bearing(pose, z), Sigma0)
+                    best = store.add(np.array(_inverse(float(pose[0]), float(pose[1]),
+                                                       float(pose[2]), float(z[0]), float(z[1]))),
+                                     Sigma0)
                 chosen[j] = best
             self.associations.append(chosen)
 
@@ -396,7 +402,7 @@ class _MapperRun:
             for j, z in enumerate(scan):
                 r, phi = float(z[0]), float(z[1])
                 # g(x, z): where this measurement puts its landmark (the disc's centre).
-                cx, cy = px + r * math.cos(th + phi), py + r * math.sin(th + phi)
+                cx, cy = _inverse(px, py, th, r, phi)
                 cand = index._query_cells(cx, cy, _gate_radius(r, lam, gate, R_rr, R_bb))
                 best = -1
                 if len(cand):
@@ -411,9 +417,8 @@ class _MapperRun:
                     index._move(best, float(mu[0]), float(mu[1]))
                     lam = max(lam, max_eigenvalue(Sigma))
                 else:
-                    mu = inverse_range_bearing(pose, z)
-                    best = store.add(mu, Sigma0)
-                    index._insert(float(mu[0]), float(mu[1]))
+                    best = store.add((cx, cy), Sigma0)
+                    index._insert(cx, cy)
                 chosen[j] = best
             self.associations.append(chosen)
         self.lam = lam
@@ -438,74 +443,17 @@ def _nearest(store: _GrowingMap, pose, z, R, method):
     return best, best_d2
 
 
-_TWO_PI = 2.0 * math.pi
-
-
-def _ekf_step(mu, Sigma, pose, z, R):
-    r"""The EKF update of :mod:`lmlib.ekf` (Joseph form), on Python floats.
-
-    The same equations as :func:`lmlib.ekf.ekf_update`, written out for 2x2
-    matrices: a numpy call on a 2x2 array costs about a microsecond, and the
-    update is the one step of the mapper that no index can skip.  Shared by
-    ``"scan"`` and ``"indexed"`` (so those two agree bit for bit); ``"loop"``
-    keeps :func:`lmlib.ekf._update`, and the tests check the two agree to round-off.
-
-    Returns
-    -------
-    mu_new : ndarray, shape (2,)
-    Sigma_new : ndarray, shape (2, 2)
-    """
-    mx, my = float(mu[0]), float(mu[1])
-    dx, dy = mx - float(pose[0]), my - float(pose[1])
-    q = dx * dx + dy * dy
-    r = math.sqrt(q)
-    y0 = float(z[0]) - r
-    # wrap into [-pi, pi), as lmlib.angles.wrap_angle does
-    y1 = (float(z[1]) - math.atan2(dy, dx) + float(pose[2]) + math.pi) % _TWO_PI - math.pi
-    if y1 >= math.pi:
-        y1 -= _TWO_PI
-    h00, h01, h10, h11 = dx / r, dy / r, -dy / q, dx / q
-    s00, s01, s11 = float(Sigma[0, 0]), float(Sigma[0, 1]), float(Sigma[1, 1])
-    r00, r01, r11 = float(R[0, 0]), 0.5 * float(R[0, 1] + R[1, 0]), float(R[1, 1])
-    # P = Sigma H^T
-    p00, p01 = s00 * h00 + s01 * h01, s00 * h10 + s01 * h11
-    p10, p11 = s01 * h00 + s11 * h01, s01 * h10 + s11 * h11
-    # S = H Sigma H^T + R (symmetric), and its inverse
-    S00 = h00 * p00 + h01 * p10 + r00
-    S11 = h10 * p01 + h11 * p11 + r11
-    S01 = 0.5 * ((h00 * p01 + h01 * p11) + (h10 * p00 + h11 * p10)) + r01
-    det = S00 * S11 - S01 * S01
-    i00, i01, i11 = S11 / det, -S01 / det, S00 / det
-    # K = P S^-1
-    k00, k01 = p00 * i00 + p01 * i01, p00 * i01 + p01 * i11
-    k10, k11 = p10 * i00 + p11 * i01, p10 * i01 + p11 * i11
-    # A = I - K H
-    a00, a01 = 1.0 - (k00 * h00 + k01 * h10), -(k00 * h01 + k01 * h11)
-    a10, a11 = -(k10 * h00 + k11 * h10), 1.0 - (k10 * h01 + k11 * h11)
-    # Joseph form: A Sigma A^T + K R K^T
-    b00, b01 = a00 * s00 + a01 * s01, a00 * s01 + a01 * s11
-    b10, b11 = a10 * s00 + a11 * s01, a10 * s01 + a11 * s11
-    c00, c01 = k00 * r00 + k01 * r01, k00 * r01 + k01 * r11
-    c10, c11 = k10 * r00 + k11 * r01, k10 * r01 + k11 * r11
-    n00 = b00 * a00 + b01 * a01 + c00 * k00 + c01 * k01
-    n11 = b10 * a10 + b11 * a11 + c10 * k10 + c11 * k11
-    n01 = 0.5 * ((b00 * a10 + b01 * a11 + c00 * k10 + c01 * k11)
-                 + (b10 * a00 + b11 * a01 + c10 * k00 + c11 * k01))
-    mu_new = np.array([mx + k00 * y0 + k01 * y1, my + k10 * y0 + k11 * y1])
-    return mu_new, np.array([[n00, n01], [n01, n11]])
+#: The EKF update on floats shared by ``"scan"`` and ``"indexed"`` (its home is
+#: :mod:`lmlib.ekf`; the compiled kernel holds a copy checked against it).
+_ekf_step = _update_floats
 
 
 def _d2_kernel(pose, z, means, covs, R):
     r"""d^2 of one measurement against many landmarks: the d^2 of ``innovations``, alone.
 
-    With :math:`(d_x, d_y) = \boldsymbol{\mu}_i - (x, y)`, :math:`q = d_x^2 + d_y^2` and
-    :math:`\hat r = \sqrt{q}`, the rows of :math:`\mathbf{H}` are :math:`(d_x, d_y)/\hat r`
-    and :math:`(-d_y, d_x)/q`, so the entries of :math:`\mathbf{S}` are quadratic forms
-    of :math:`\boldsymbol{\Sigma}_i` in those two vectors (plus :math:`\mathbf{R}`), and
-    :math:`d^2 = (S_{\beta\beta} y_r^2 - 2 S_{r\beta} y_r y_\beta + S_{rr} y_\beta^2) / \det\mathbf{S}`.
-    About half the numpy calls of :func:`lmlib.association.innovations`, which
-    matters because the indexed mapper calls it once per measurement on a
-    handful of candidates; ``tests/test_mapper_indexed.py`` checks the two agree.
+    The terms of :func:`lmlib.association._innovation_terms` and the closed form
+    :func:`lmlib.gating._d2_2x2`, without assembling y and S: the d^2 of
+    :func:`lmlib.association.innovations` bit for bit, at a third of its cost.
 
     Parameters
     ----------
@@ -521,25 +469,8 @@ def _d2_kernel(pose, z, means, covs, R):
     ndarray, shape (n,)
         d^2; ``inf`` for a mean exactly at the sensor, as in ``innovations``.
     """
-    dx = means[:, 0] - pose[0]
-    dy = means[:, 1] - pose[1]
-    q = dx * dx + dy * dy
-    at_sensor = q == 0.0
-    if at_sensor.any():
-        q = np.where(at_sensor, 1.0, q)
-    r = np.sqrt(q)
-    y_r = z[0] - r
-    # the bearing innovation wrapped into [-pi, pi), as lmlib.angles.wrap_angle does
-    y_b = np.mod(z[1] - np.arctan2(dy, dx) + pose[2] + math.pi, _TWO_PI) - math.pi
-    y_b[y_b >= math.pi] -= _TWO_PI
-    s00, s01, s11 = covs[:, 0, 0], covs[:, 0, 1], covs[:, 1, 1]
-    u0, u1 = dx * s00 + dy * s01, dx * s01 + dy * s11   # Sigma (dx, dy)
-    w0, w1 = dx * s01 - dy * s00, dx * s11 - dy * s01   # Sigma (-dy, dx)
-    S_rr = (dx * u0 + dy * u1) / q + R[0, 0]
-    S_rb = (dx * u1 - dy * u0) / q / r + 0.5 * (R[0, 1] + R[1, 0])
-    S_bb = (dx * w1 - dy * w0) / q / q + R[1, 1]
-    det = S_rr * S_bb - S_rb * S_rb
-    d2 = (S_bb * y_r * y_r - 2.0 * S_rb * y_r * y_b + S_rr * y_b * y_b) / det
+    y_r, y_b, S_rr, S_rb, S_bb, at_sensor = _innovation_terms(pose, z, means, covs, R)
+    d2 = _d2_2x2(y_r, y_b, S_rr, S_rb, S_bb)
     if at_sensor.any():
         d2[at_sensor] = np.inf
     return d2

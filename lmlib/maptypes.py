@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validation import as_float_array
+from ._validation import ArgumentTypeError, as_float_array
 
 #: The lesson's gate: chi-square with 2 degrees of freedom at 0.99, rounded to 9.21
 #: (the exact quantile is ``chi2_gate(0.99)`` = 9.2103...).  Kept as the default so
@@ -73,11 +73,20 @@ def check_scans(poses, measurements):
     if isinstance(measurements, np.ndarray) and measurements.ndim == 3:
         measurements = list(measurements)
     if not isinstance(measurements, (list, tuple)):
-        raise TypeError("measurements must be a list with one (M_k, 2) array per pose, "
+        raise ArgumentTypeError("measurements must be a list with one (M_k, 2) array per pose, "
                         f"got {type(measurements).__name__}")
     if len(measurements) != len(P):
         raise ValueError(f"measurements must hold one scan per pose: {len(P)} poses, "
                          f"{len(measurements)} scans")
+    # Fast path for the common case, float arrays of shape (M_k, 2): one check of all
+    # of them at once (the per-scan checks below cost tens of microseconds a scan, more
+    # than the compiled mapper spends on the scan's measurements).  Any failure falls
+    # through to the per-scan checks, which name the offending scan.
+    if all(type(s) is np.ndarray and s.dtype == np.float64 and s.ndim == 2 and s.shape[1] == 2
+           for s in measurements):
+        Z = np.concatenate(measurements) if len(measurements) else np.zeros((0, 2))
+        if np.isfinite(Z).all() and (Z[:, 0] > 0.0).all():
+            return P, list(measurements)
     scans = []
     for k, scan in enumerate(measurements):
         arr = as_float_array(scan, f"measurements[{k}]")

@@ -17,6 +17,8 @@ and the inverse model puts a measured landmark back in the plane:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ._validation import as_float_array, as_measurement, as_pose
@@ -50,8 +52,8 @@ def range_bearing(pose, landmark) -> np.ndarray:
         sensor (r = 0), where the bearing is undefined.
     """
     x = as_pose(pose)
-    m = np.asarray(landmark, dtype=float) if not isinstance(landmark, (str, bytes)) else landmark
-    shape = (None, 2) if isinstance(m, np.ndarray) and m.ndim == 2 else (2,)
+    m = as_float_array(landmark, "landmark")
+    shape = (None, 2) if m.ndim == 2 else (2,)
     m = as_float_array(landmark, "landmark", shape)
     dx, dy = _offsets(x, m)
     r = np.hypot(dx, dy)
@@ -81,5 +83,18 @@ def inverse_range_bearing(pose, z) -> np.ndarray:
     """
     x = as_pose(pose)
     r, phi = as_measurement(z)
-    heading = x[2] + phi
-    return np.array([x[0] + r * np.cos(heading), x[1] + r * np.sin(heading)])
+    return np.array(_inverse(float(x[0]), float(x[1]), float(x[2]), float(r), float(phi)))
+
+
+def _inverse(x, y, theta, r, phi):
+    """g(x, z) on checked input, Python floats or arrays: the one home of the inverse model.
+
+    :func:`inverse_range_bearing`, the mappers and the initialisation call it; the
+    compiled kernel's copy is checked against it.  ``math.cos`` on a float and
+    ``np.cos`` on an array give the same bits here (both the C library's), which
+    ``tests/test_compiled.py`` checks.
+    """
+    heading = theta + phi
+    if isinstance(heading, float):
+        return x + r * math.cos(heading), y + r * math.sin(heading)
+    return x + r * np.cos(heading), y + r * np.sin(heading)

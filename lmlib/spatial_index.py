@@ -100,7 +100,7 @@ import math
 
 import numpy as np
 
-from ._validation import as_covariance, as_point, as_positive
+from ._validation import ArgumentTypeError, as_covariance, as_point, as_positive
 
 #: Relative inflation of the gate, the eigenvalue bound and the radius, so that
 #: floating-point round-off in d^2 cannot turn a pruned landmark into a passing one.
@@ -235,7 +235,9 @@ class GridIndex:
 
     def move(self, i, point) -> None:
         """Move point ``i`` to ``point``, re-hashing it if it changed cell."""
-        if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < len(self):
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)):
+            raise ArgumentTypeError(f"i must be the integer id of a stored point, got {i!r}")
+        if not 0 <= i < len(self):
             raise ValueError(f"i must be the id of a stored point, 0 <= i < {len(self)}, got {i!r}")
         p = as_point(point, "point")
         self._move(int(i), float(p[0]), float(p[1]))
@@ -269,7 +271,7 @@ class GridIndex:
         """
         c = as_point(center, "center")
         if isinstance(radius, bool) or not isinstance(radius, (int, float, np.integer, np.floating)):
-            raise ValueError(f"radius must be a number >= 0, got {radius!r}")
+            raise ArgumentTypeError(f"radius must be a number >= 0, got {radius!r}")
         if not (math.isfinite(radius) and radius >= 0.0):
             raise ValueError(f"radius must be a finite number >= 0, got {radius!r}")
         return self._query_disc(float(c[0]), float(c[1]), float(radius))

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ._validation import as_covariance
+from ._validation import ArgumentTypeError, as_covariance
 from .angles import wrap_angle
 
 #: The lesson's sensor noise: 0.15 m in range, 2 degrees in bearing.
@@ -167,7 +167,7 @@ VECTORISED_FROM = 20_000
 def _real(value, name, *, low=None, high=None, low_open=False):
     """A real number in range: TypeError for a non-number (or a bool), ValueError outside it."""
     if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.floating, np.integer)):
-        raise TypeError(f"{name} must be a number, got {type(value).__name__} {value!r}")
+        raise ArgumentTypeError(f"{name} must be a number, got {type(value).__name__} {value!r}")
     v = float(value)
     ok = bool(np.isfinite(v))
     if low is not None:
@@ -184,7 +184,7 @@ def _real(value, name, *, low=None, high=None, low_open=False):
 def _integer(value, name, *, minimum=1):
     """An integer >= minimum: TypeError for a non-integer (or a bool), ValueError below."""
     if isinstance(value, bool) or not isinstance(value, (numbers.Integral, np.integer)):
-        raise TypeError(f"{name} must be an integer, got {type(value).__name__} {value!r}")
+        raise ArgumentTypeError(f"{name} must be an integer, got {type(value).__name__} {value!r}")
     if value < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
     return int(value)
@@ -239,11 +239,11 @@ def make_world(n_landmarks: int = 200, density: float = 0.01, path: str = "lawnm
     n = _integer(n_landmarks, "n_landmarks")
     rho = _real(density, "density", low=0.0, low_open=True)
     if not isinstance(path, str):
-        raise TypeError(f"path must be a string, one of {PATHS}, got {path!r}")
+        raise ArgumentTypeError(f"path must be a string, one of {PATHS}, got {path!r}")
     if path not in PATHS:
         raise ValueError(f"path must be one of {PATHS}, got {path!r}")
     if isinstance(seed, bool) or not isinstance(seed, (numbers.Integral, np.integer)):
-        raise TypeError(f"seed must be an integer, got {type(seed).__name__} {seed!r}")
+        raise ArgumentTypeError(f"seed must be an integer, got {type(seed).__name__} {seed!r}")
     R_ = LESSON_R.copy() if R is None else as_covariance(R, "R", 2)
     max_range = _real(max_range, "max_range", low=0.0, low_open=True)
     fov = _real(fov, "fov", low=0.0, low_open=True, high=2 * np.pi)
@@ -257,7 +257,7 @@ def make_world(n_landmarks: int = 200, density: float = 0.01, path: str = "lawnm
     if vectorised is None:
         vectorised = n >= VECTORISED_FROM
     elif not isinstance(vectorised, (bool, np.bool_)):
-        raise TypeError(f"vectorised must be True, False or None, got {vectorised!r}")
+        raise ArgumentTypeError(f"vectorised must be True, False or None, got {vectorised!r}")
 
     rng = np.random.default_rng(seed)
     side = float(np.sqrt(n / rho))

@@ -28,6 +28,23 @@ def test_window_start_finds_the_shortest_suffix():
     assert tool.window_start(counts, 100) == 0
 
 
+def test_the_kdtree_baseline_is_exact():
+    # the baseline a user would write with scipy makes the lesson's map (it updates
+    # through lmlib.ekf_update, so its means equal the scan's to round-off)
+    import lmlib
+
+    tool = load_tool()
+    for seed in range(3):
+        w = lmlib.make_world(150, 0.1, "random_walk", seed=seed, clutter_rate=1.0)
+        a = tool.map_kdtree(w.poses, w.measurements, w.R)
+        b = lmlib.map_landmarks(w.poses, w.measurements, w.R, method="scan")
+        assert tool.agrees(b, a, 0, bitwise=False)
+        k = len(w.poses) // 2
+        first = lmlib.map_landmarks(w.poses[:k], w.measurements[:k], w.R)
+        c = tool.map_kdtree(w.poses[k:], w.measurements[k:], w.R, initial=first)
+        assert tool.agrees(b, c, k, bitwise=False)
+
+
 @pytest.mark.slow
 def test_quick_benchmark_runs_and_every_method_agrees(tmp_path, capsys):
     tool = load_tool()
@@ -37,22 +54,25 @@ def test_quick_benchmark_runs_and_every_method_agrees(tmp_path, capsys):
     rows = {r["N"]: r for r in result["rows"]}
     assert sorted(rows) == [100, 1000]
     for r in rows.values():
-        assert r["measurements"] > 0 and r["indexed_per_s"] > 0 and r["peak_mb"] > 0
-        for method in ("loop", "scan"):
+        assert r["measurements"] > 0 and r["compiled"]["per_cpu_s"] > 0 and r["peak_bytes"] > 0
+        for method in tool.METHODS:
             assert r[method]["agrees"] is True
             assert 0 < r[method]["window"] <= r["measurements"]
-    assert rows[1000]["loop"]["speedup"] > 1.0  # even --quick shows the loop is slower
+    assert result["compile"]["first_call_empty_cache"]["cpu_s"] > 0
     text = capsys.readouterr().out
-    assert "x loop" in text and "wrote" in text
+    assert "compiled / scan" in text and "wrote" in text
 
 
 def test_committed_results_cover_the_issue():
-    path = ROOT / "benchmarks" / "mapper_scaling.json"
-    result = json.loads(path.read_text())
+    from lmlib.data import load_json
+
+    result = load_json("mapper_scaling.json")
     assert result["command"] == "python tools/benchmark_mapper.py"
     rows = {r["N"]: r for r in result["rows"]}
     assert sorted(rows) == [100, 1000, 10000, 100000]
     for r in rows.values():
-        for method in ("loop", "scan"):
+        for method in ("indexed", "scan", "kdtree", "loop"):
             assert r[method] is None or r[method]["agrees"] is True
-    assert rows[1000]["loop"] is not None
+    for method in ("indexed", "scan", "kdtree", "loop"):
+        assert rows[1000][method] is not None
+    assert set(result["compile"]) == {"first_call_empty_cache", "first_call_cached"}

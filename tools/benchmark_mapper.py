@@ -1,33 +1,42 @@
-"""Benchmark the lesson's mapper: the plain loop, the vectorised scan and the indexed default.
+"""Benchmark the lesson's mapper: the compiled default against every exact alternative, in one run.
 
-    python tools/benchmark_mapper.py                  # N = 1e2 .. 1e5, writes benchmarks/mapper_scaling.json
-    python tools/benchmark_mapper.py --quick --out /tmp/bench.json      # N = 1e2, 1e3 in seconds
+    python tools/benchmark_mapper.py            # N = 1e2 .. 1e5, writes lmlib/data/mapper_scaling.json
+    python tools/benchmark_mapper.py --quick --out /tmp/bench.json      # N = 1e2, 1e3 in a minute
 
 For each map size N: a random world of N landmarks at 0.05 landmarks per square
 metre, swept by a lawnmower path that covers all of it (``lmlib.make_world``,
-the lesson's sensor, seed 0), mapped by ``lmlib.map_landmarks``.
+the lesson's sensor, seed 0), mapped with ``lmlib.map_landmarks`` by each method
+(public API only):
 
-* ``indexed`` (the default method) maps the whole run; its time and
-  measurements per second are for every measurement of the world.
-* ``loop`` (the lesson's landmark-by-landmark search) and ``scan`` (d^2 against
-  the whole map in one numpy pass) cost O(map size) per measurement, so at
-  large N they are timed on a *window*: the last W measurements of the run,
-  starting from the map the indexed mapper had built just before them.  The
-  map is then nearly complete, so the window's rate is the method's rate at
-  full map size (an early prefix would time a nearly empty map and flatter
-  the O(N) methods).  The indexed mapper is timed again on the same window
-  from the same map, and the speedup is the ratio of those two times.  After
-  each window the benchmark checks that the method's associations and counts
-  equal the indexed run's (means: bitwise for ``scan``, to 1e-9 m for
-  ``loop``, whose d^2 and update go through ``lmlib.ekf``).
-* Peak memory is the largest ``tracemalloc`` total while copying the indexed
-  mapper's state (map, grid index, associations so far) and processing the
-  last ``--mem-window`` measurements: the state is everything that grows with
-  N.  (Tracing slows the mapper about tenfold, so the full run is not traced.)
+* ``compiled`` (the default): numba, one compiled loop over the whole run.
+* ``indexed``: the same exact pruning in numpy (the version chapter 10a teaches).
+* ``scan``: d^2 against the whole map in one vectorised numpy pass per measurement.
+* ``kdtree``: what a user would write with scipy: a ``cKDTree`` of the means rebuilt
+  for every scan, queried with the exact radius ``lmlib.spatial_index.gate_radius``
+  (landmarks changed during the scan are added to the candidates), ``lmlib.innovations``
+  on the candidates and ``lmlib.ekf_update``.
+* ``loop``: the lesson's landmark-by-landmark search.
 
-The table goes to standard output and everything, with the machine's load
-average, to the JSON file.  Times are wall-clock; the JSON also holds the CPU
-seconds of each timed stretch, which a busy shared machine inflates far less.
+The compiled mapper maps the whole run.  A method whose cost grows with the map
+(or that is simply slow) is timed on a *window* when a full run would take too
+long: the last W measurements of the run, continued (``initial=``) from the map
+the compiled mapper had built just before them, so the map is nearly complete and
+the window's rate is the method's rate at full map size.  Rates are measurements
+per CPU second of this process (``time.process_time``): the shared machine this
+runs on inflates wall-clock times, CPU time far less; wall-clock times are in
+the JSON too.  The ratios compare rates: a method's window rate against the
+compiled mapper's full-run rate at the same N (per-measurement cost is what the
+two share; the compiled mapper's is flat in the map size).  Each window's
+associations and counts are checked against the compiled run (means bit for bit
+for ``indexed`` and ``scan``, to 1e-9 m for ``loop`` and ``kdtree``, which update
+through ``lmlib.ekf_update``).
+
+The first call of the compiled mapper in a process compiles it; the benchmark
+measures that separately, in two fresh processes sharing an empty numba cache
+directory: the first compiles (and writes the cache), the second loads the
+cache.  The mapping rates are taken after a warm-up call, so they never include
+compilation.  Memory: the ``tracemalloc`` peak of one compiled run over the
+whole world (inputs excluded), divided by the number of landmarks mapped.
 """
 
 from __future__ import annotations
@@ -36,30 +45,39 @@ import argparse
 import json
 import os
 import platform
+import subprocess
 import sys
+import tempfile
 import time
 import tracemalloc
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 import lmlib
-from lmlib.mapper import LESSON_GATE, LESSON_SIGMA0, _MapperRun, check_scans
+from lmlib.spatial_index import gate_radius
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_OUT = ROOT / "benchmarks" / "mapper_scaling.json"
+DEFAULT_OUT = ROOT / "lmlib" / "data" / "mapper_scaling.json"
 DENSITY = 0.05
 SEED = 0
+GATE, SIGMA0 = lmlib.LESSON_GATE, lmlib.LESSON_SIGMA0
+METHODS = ("indexed", "scan", "kdtree", "loop")
 
-# Window sizes (measurements) per N; None = the whole run, 0 = not run.
+# Window sizes (measurements) per method and N; None = the whole run, 0 = not run.
 FULL = {"sizes": [100, 1000, 10000, 100000],
-        "loop": {100: None, 1000: 100, 10000: 10, 100000: 0},
-        "scan": {100: None, 1000: None, 10000: 1000, 100000: 100},
-        "mem": 1000}
+        "indexed": {100: None, 1000: None, 10000: None, 100000: 20000},
+        "scan": {100: None, 1000: None, 10000: 2000, 100000: 200},
+        "kdtree": {100: None, 1000: None, 10000: 3000, 100000: 1000},
+        "loop": {100: None, 1000: 300, 10000: 30, 100000: 0},
+        "repeats": 3}
 QUICK = {"sizes": [100, 1000],
-         "loop": {100: 200, 1000: 30},
-         "scan": {100: None, 1000: 500},
-         "mem": 200}
+         "indexed": {100: None, 1000: None},
+         "scan": {100: None, 1000: 1000},
+         "kdtree": {100: None, 1000: 1000},
+         "loop": {100: 300, 1000: 50},
+         "repeats": 1}
 
 
 def window_start(counts: np.ndarray, size) -> int:
@@ -71,14 +89,76 @@ def window_start(counts: np.ndarray, size) -> int:
     return int(ok[-1]) if len(ok) else 0
 
 
-def timed(run: _MapperRun, P, scans) -> tuple[float, float]:
-    """Wall-clock and CPU seconds of ``run.process`` (CPU time is what load cannot inflate)."""
-    t, c = time.perf_counter(), time.process_time()
-    run.process(P, scans)
-    return time.perf_counter() - t, time.process_time() - c
+def map_kdtree(poses, measurements, R, gate=GATE, sigma0=SIGMA0, initial=None):
+    """The lesson's mapper as a user would speed it up with scipy: a k-d tree per scan.
+
+    Exact: the tree holds the means as they were at the start of the scan, and every
+    landmark updated or started during the scan joins the candidates, so every
+    landmark within the gate radius is a candidate; ties go to the lowest index.
+    Storage is numpy arrays grown by doubling, as a careful user would keep it.
+    """
+    cap = 64 if initial is None else 2 * initial.n_landmarks + 64
+    means, covs, counts = np.empty((cap, 2)), np.empty((cap, 2, 2)), np.zeros(cap, np.int64)
+    n, assoc, lam = 0, [], sigma0**2
+    if initial is not None:
+        n = initial.n_landmarks
+        means[:n], covs[:n], counts[:n] = initial.means, initial.covs, initial.counts
+        assoc = list(initial.associations)
+        if n:
+            lam = max(lam, float(np.linalg.eigvalsh(initial.covs).max()))
+    Sigma0 = sigma0**2 * np.eye(2)
+    for pose, scan in zip(poses, measurements):
+        tree = cKDTree(means[:n]) if n else None
+        touched: set[int] = set()
+        chosen = np.empty(len(scan), dtype=np.int64)
+        for j, z in enumerate(scan):
+            g = lmlib.inverse_range_bearing(pose, z)
+            cand = set(tree.query_ball_point(g, gate_radius(z[0], lam, gate, R))) if tree else set()
+            cand = np.array(sorted(cand | touched), dtype=np.int64)
+            best = -1
+            if len(cand):
+                _, _, d2 = lmlib.innovations(pose, z, means[cand], covs[cand], R)
+                k = int(np.argmin(d2))
+                if d2[k] <= gate:
+                    best = int(cand[k])
+            if best >= 0:
+                mu, Sigma, _, _ = lmlib.ekf_update(means[best], covs[best], pose, z, R)
+                means[best], covs[best] = mu, Sigma
+                counts[best] += 1
+                lam = max(lam, float(np.linalg.eigvalsh(Sigma)[-1]))
+            else:
+                if n == len(means):
+                    means = np.concatenate([means, np.empty_like(means)])
+                    covs = np.concatenate([covs, np.empty_like(covs)])
+                    counts = np.concatenate([counts, np.zeros_like(counts)])
+                best = n
+                means[n], covs[n], counts[n] = g, Sigma0, 1
+                n += 1
+            touched.add(best)
+            chosen[j] = best
+        assoc.append(chosen)
+    return lmlib.LandmarkMap(means[:n].copy(), covs[:n].copy(), counts[:n].copy(), assoc)
 
 
-def same_as(reference, other, k0: int, bitwise: bool) -> bool:
+def run(method, poses, scans, R, initial=None):
+    if method == "kdtree":
+        return map_kdtree(poses, scans, R, initial=initial)
+    return lmlib.map_landmarks(poses, scans, R, GATE, SIGMA0, method=method, initial=initial)
+
+
+def timed(method, poses, scans, R, initial=None, repeats=1):
+    """(result, best CPU seconds, wall seconds of that repeat) of ``repeats`` runs."""
+    best = None
+    for _ in range(repeats):
+        t, c = time.perf_counter(), time.process_time()
+        m = run(method, poses, scans, R, initial)
+        c, t = time.process_time() - c, time.perf_counter() - t
+        if best is None or c < best[1]:
+            best = (m, c, t)
+    return best
+
+
+def agrees(reference, other, k0: int, bitwise: bool) -> bool:
     """Do two results agree on scans k0.. (associations), counts, and means?"""
     if other.n_landmarks != reference.n_landmarks:
         return False
@@ -88,109 +168,132 @@ def same_as(reference, other, k0: int, bitwise: bool) -> bool:
     if not np.array_equal(reference.counts, other.counts):
         return False
     if bitwise:
-        return np.array_equal(reference.means, other.means) and np.array_equal(
-            reference.covs, other.covs)
+        return bool(np.array_equal(reference.means, other.means)
+                    and np.array_equal(reference.covs, other.covs))
     return bool(np.allclose(reference.means, other.means, rtol=0, atol=1e-9))
 
 
+def peak_bytes(P, scans, R) -> int:
+    """tracemalloc peak of one compiled run (the inputs already exist)."""
+    tracemalloc.start()
+    m = lmlib.map_landmarks(P, scans, R, GATE, SIGMA0)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    del m
+    return peak
+
+
 def bench_one(n: int, plan: dict) -> dict:
-    t = time.perf_counter()
+    t = time.process_time()
     world = lmlib.make_world(n, DENSITY, "lawnmower", seed=SEED)
-    t_world = time.perf_counter() - t
-    P, scans = check_scans(world.poses, world.measurements)
+    t_world = time.process_time() - t
+    P, scans, R = world.poses, world.measurements, world.R
     counts = np.array([len(s) for s in scans])
-    R, gate, Sigma0 = world.R, LESSON_GATE, LESSON_SIGMA0**2 * np.eye(2)
-    starts = {"loop": window_start(counts, plan["loop"][n]) if plan["loop"][n] != 0 else None,
-              "scan": window_start(counts, plan["scan"][n]),
-              "mem": window_start(counts, plan["mem"])}
-
-    # The indexed full run, paused (clock stopped) at each window start for a copy.
-    run = _MapperRun(R, gate, Sigma0, "indexed")
-    snapshots, t_indexed, c_indexed, k = {}, 0.0, 0.0, 0
-    for k0 in sorted({s for s in starts.values() if s is not None}):
-        t, c = timed(run, P[k:k0], scans[k:k0])
-        t_indexed, c_indexed = t_indexed + t, c_indexed + c
-        snapshots[k0], k = run.copy(), k0
-    t, c = timed(run, P[k:], scans[k:])
-    t_indexed, c_indexed = t_indexed + t, c_indexed + c
-    reference = run.result()
     m_total = int(counts.sum())
-
+    reference, c_comp, t_comp = timed("compiled", P, scans, R, repeats=plan["repeats"])
+    rate = m_total / c_comp
     row = {"N": n, "landmarks_mapped": reference.n_landmarks, "measurements": m_total,
-           "poses": len(P), "world_s": t_world, "indexed_s": t_indexed,
-           "indexed_per_s": m_total / t_indexed, "indexed_cpu_s": c_indexed,
-           "indexed_per_cpu_s": m_total / c_indexed}
-    for method in ("loop", "scan"):
-        k0 = starts[method]
-        if k0 is None:
+           "poses": len(P), "world_cpu_s": t_world,
+           "compiled": {"cpu_s": c_comp, "wall_s": t_comp, "per_cpu_s": rate,
+                        "us_per_measurement": 1e6 * c_comp / m_total}}
+    for method in METHODS:
+        size = plan[method].get(n, 0)
+        if size == 0:
             row[method] = None
             continue
+        k0 = window_start(counts, size)
+        start = None
+        if k0 > 0:
+            start = lmlib.map_landmarks(P[:k0], scans[:k0], R, GATE, SIGMA0)
         m_win = int(counts[k0:].sum())
-        other = snapshots[k0].copy(method)
-        t_other, c_other = timed(other, P[k0:], scans[k0:])
-        again = snapshots[k0].copy("indexed")
-        t_again, c_again = timed(again, P[k0:], scans[k0:])
-        row[method] = {
-            "window": m_win, "full_run": k0 == 0, "map_size_at_start": snapshots[k0].store.n,
-            "s": t_other, "per_s": m_win / t_other, "indexed_s": t_again,
-            "indexed_per_s": m_win / t_again, "speedup": t_other / t_again,
-            "cpu_s": c_other, "indexed_cpu_s": c_again, "cpu_speedup": c_other / c_again,
-            "agrees": same_as(reference, other.result(), k0, bitwise=(method == "scan"))
-            and same_as(reference, again.result(), k0, bitwise=True)}
-    k0 = starts["mem"]
-    tracemalloc.start()
-    copy = snapshots[k0].copy("indexed")
-    copy.process(P[k0:], scans[k0:])
-    row["peak_mb"] = tracemalloc.get_traced_memory()[1] / 1e6
-    tracemalloc.stop()
-    row["mem_window"] = int(counts[k0:].sum())
-    row["mem_bytes_per_landmark"] = row["peak_mb"] * 1e6 / reference.n_landmarks
-    del copy, snapshots
+        other, c, t = timed(method, P[k0:], scans[k0:], R, start,
+                            repeats=plan["repeats"] if k0 == 0 else 1)
+        row[method] = {"window": m_win, "full_run": k0 == 0,
+                       "map_size_at_start": 0 if start is None else start.n_landmarks,
+                       "cpu_s": c, "wall_s": t, "per_cpu_s": m_win / c,
+                       "us_per_measurement": 1e6 * c / m_win,
+                       "compiled_speedup": rate / (m_win / c),
+                       "agrees": agrees(reference, other, k0,
+                                        bitwise=method in ("indexed", "scan"))}
+    peak = peak_bytes(P, scans, R)
+    row["peak_bytes"] = peak
+    row["bytes_per_landmark"] = peak / reference.n_landmarks
     return row
+
+
+COMPILE_CODE = """
+import time, lmlib
+w = lmlib.make_world(50, 0.05, "arc", seed=1)
+c = time.process_time(); t = time.perf_counter()
+lmlib.map_landmarks(w.poses, w.measurements, w.R)
+print(time.process_time() - c, time.perf_counter() - t)
+"""
+
+
+def compile_times() -> dict:
+    """CPU and wall seconds of the first compiled call: with an empty cache, then with it."""
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = os.environ | {"NUMBA_CACHE_DIR": cache}
+        for label in ("first_call_empty_cache", "first_call_cached"):
+            res = subprocess.run([sys.executable, "-c", COMPILE_CODE], capture_output=True,
+                                 text=True, env=env, cwd=ROOT)
+            if res.returncode:
+                raise RuntimeError(f"the compile-time probe failed:\n{res.stderr}")
+            cpu, wall = map(float, res.stdout.split())
+            out[label] = {"cpu_s": cpu, "wall_s": wall}
+    return out
 
 
 def fmt(x, spec):
     return "-" if x is None else format(x, spec)
 
 
-def table(rows) -> str:
-    head = (f"{'N':>7} {'mapped':>7} {'meas':>8} {'indexed s':>9} {'idx m/s':>8} {'(cpu)':>7} | "
-            f"{'loop win':>8} {'loop m/s':>8} {'x loop':>7} | "
-            f"{'scan win':>8} {'scan m/s':>8} {'x scan':>7} | {'peak MB':>7} {'agree':>5}")
+def table(rows, compile_t) -> str:
+    head = (f"{'N':>7} {'mapped':>7} {'meas':>8} | {'compiled':>9} {'us/m':>5} | "
+            + " | ".join(f"{m:>7} {'win':>6} {'x':>6}" for m in METHODS) + f" | {'B/lmk':>6} ok")
     lines = [head, "-" * len(head)]
     for r in rows:
-        lo, sc = r["loop"] or {}, r["scan"] or {}
-        agree = all(d.get("agrees", True) for d in (lo, sc))
-
-        def win(d):
-            return "-" if not d else ("all" if d["full_run"] else str(d["window"]))
-
-        lines.append(
-            f"{r['N']:>7} {r['landmarks_mapped']:>7} {r['measurements']:>8} "
-            f"{r['indexed_s']:>9.2f} {r['indexed_per_s']:>8.0f} {r['indexed_per_cpu_s']:>7.0f} | "
-            f"{win(lo):>8} {fmt(lo.get('per_s'), '8.1f'):>8} {fmt(lo.get('speedup'), '7.0f'):>7} | "
-            f"{win(sc):>8} {fmt(sc.get('per_s'), '8.1f'):>8} {fmt(sc.get('speedup'), '7.1f'):>7} | "
-            f"{r['peak_mb']:>7.2f} {'yes' if agree else 'NO':>5}")
-    lines.append("win = measurements timed (the last ones of the run, from the indexed mapper's "
-                 "map at that point; all = whole run);")
-    lines.append("x loop, x scan = that method's time / the indexed mapper's time on the same "
-                 "window; peak MB = tracemalloc peak of the indexed state + its last window;")
-    lines.append("m/s = measurements per wall-clock second; (cpu) = per CPU second of this "
-                 "process, which a busy machine inflates far less.")
+        cells = []
+        ok = True
+        for m in METHODS:
+            d = r[m]
+            if d is None:
+                cells.append(f"{'-':>7} {'-':>6} {'-':>6}")
+                continue
+            ok &= d["agrees"]
+            win = "all" if d["full_run"] else str(d["window"])
+            cells.append(f"{d['per_cpu_s']:>7.0f} {win:>6} {d['compiled_speedup']:>6.1f}")
+        lines.append(f"{r['N']:>7} {r['landmarks_mapped']:>7} {r['measurements']:>8} | "
+                     f"{r['compiled']['per_cpu_s']:>9.0f} {r['compiled']['us_per_measurement']:>5.2f} | "
+                     + " | ".join(cells) + f" | {r['bytes_per_landmark']:>6.0f} {'yes' if ok else 'NO'}")
+    lines += [
+        "rates: measurements per CPU second of this process; x = compiled rate / that method's rate;",
+        "win = measurements timed (the last ones of the run, continued from the compiled map; all = "
+        "whole run); B/lmk = tracemalloc peak of a compiled run / landmarks mapped; ok = same map.",
+        "compile (first call, fresh process): "
+        f"{compile_t['first_call_empty_cache']['cpu_s']:.1f} s CPU with an empty numba cache, "
+        f"{compile_t['first_call_cached']['cpu_s']:.2f} s CPU with the cache written."]
     return "\n".join(lines)
 
 
 def targets(rows) -> dict:
     by_n = {r["N"]: r for r in rows}
     out = {}
-    if 1000 in by_n and by_n[1000]["loop"]:
-        out["speedup_vs_loop_at_1000"] = by_n[1000]["loop"]["speedup"]
-        out["cpu_speedup_vs_loop_at_1000"] = by_n[1000]["loop"]["cpu_speedup"]
-    if 1000 in by_n and 100000 in by_n:
-        out["rate_1e5_over_rate_1e3"] = by_n[100000]["indexed_per_s"] / by_n[1000]["indexed_per_s"]
-        out["cpu_rate_1e5_over_rate_1e3"] = (by_n[100000]["indexed_per_cpu_s"]
-                                             / by_n[1000]["indexed_per_cpu_s"])
-    out["bytes_per_landmark"] = {str(r["N"]): r["mem_bytes_per_landmark"] for r in rows}
+    if 1000 in by_n:
+        r = by_n[1000]
+        out["compiled_over_scan_at_1000"] = r["scan"]["compiled_speedup"]
+        out["compiled_over_indexed_at_1000"] = r["indexed"]["compiled_speedup"]
+        if r["kdtree"]:
+            out["compiled_over_kdtree_at_1000"] = r["kdtree"]["compiled_speedup"]
+        if r["loop"]:
+            out["compiled_over_loop_at_1000"] = r["loop"]["compiled_speedup"]
+    big = [r for r in rows if r["N"] >= 1000]
+    if big:
+        rates = [r["compiled"]["per_cpu_s"] for r in big]
+        out["min_rate_1e3_to_1e5_per_cpu_s"] = min(rates)
+        out["max_over_min_rate_1e3_to_1e5"] = max(rates) / min(rates)
+    out["bytes_per_landmark"] = {str(r["N"]): r["bytes_per_landmark"] for r in rows}
     return out
 
 
@@ -202,18 +305,28 @@ def main(argv=None) -> int:
     plan = QUICK if args.quick else FULL
     load0 = os.getloadavg()
     t0, c0 = time.perf_counter(), time.process_time()
+    compile_t = compile_times()
+    w = lmlib.make_world(50, 0.05, "arc", seed=1)  # warm-up: compile (or load) before timing
+    lmlib.map_landmarks(w.poses, w.measurements, w.R)
     rows = []
     for n in plan["sizes"]:
         rows.append(bench_one(n, plan))
         print(f"N = {n}: done after {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+    import numba
+
     result = {
         "command": "python tools/benchmark_mapper.py" + (" --quick" if args.quick else ""),
         "world": {"generator": "lmlib.make_world", "density_per_m2": DENSITY, "path": "lawnmower",
-                  "seed": SEED, "gate": LESSON_GATE, "sigma0_m": LESSON_SIGMA0,
+                  "seed": SEED, "gate": GATE, "sigma0_m": SIGMA0,
+                  "vectorised_from": lmlib.worlds.VECTORISED_FROM,
                   "sensor": "lesson: 8 m, 140 deg, R = diag(0.15^2, (2 deg)^2)"},
         "machine": {"python": platform.python_version(), "numpy": np.__version__,
-                    "platform": platform.platform(), "cpus": os.cpu_count(),
-                    "load_average_start": load0, "load_average_end": os.getloadavg()},
+                    "numba": numba.__version__, "platform": platform.platform(),
+                    "cpus": os.cpu_count(), "load_average_start": load0,
+                    "load_average_end": os.getloadavg()},
+        "timing": "CPU seconds of this process (time.process_time), best of 'repeats' for full runs",
+        "repeats": plan["repeats"],
+        "compile": compile_t,
         "total_s": time.perf_counter() - t0,
         "total_cpu_s": time.process_time() - c0,
         "rows": rows,
@@ -221,22 +334,21 @@ def main(argv=None) -> int:
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1) + "\n")
-    print(table(rows))
+    print(table(rows, compile_t))
     tg = result["targets"]
-    if "speedup_vs_loop_at_1000" in tg:
-        s, sc = tg["speedup_vs_loop_at_1000"], tg["cpu_speedup_vs_loop_at_1000"]
-        print(f"speedup over the plain loop at N = 1000: {s:.0f}x wall-clock, {sc:.0f}x CPU "
-              f"(target >= 100x): {'met' if min(s, sc) >= 100 else 'NOT met'}")
-    if "rate_1e5_over_rate_1e3" in tg:
-        q, qc = tg["rate_1e5_over_rate_1e3"], tg["cpu_rate_1e5_over_rate_1e3"]
-        ok = all(0.5 <= x <= 2.0 for x in (q, qc))
-        print(f"measurements/s at N = 1e5 over N = 1e3: {q:.2f} wall-clock, {qc:.2f} CPU "
-              f"(target: within a factor 2): {'met' if ok else 'NOT met'}")
+    if "compiled_over_scan_at_1000" in tg:
+        s, i = tg["compiled_over_scan_at_1000"], tg["compiled_over_indexed_at_1000"]
+        print(f"at N = 1000: compiled / scan = {s:.0f}x (target >= 20x), compiled / indexed = "
+              f"{i:.0f}x (target >= 30x): {'met' if s >= 20 and i >= 30 else 'NOT met'}")
+    if not args.quick:
+        lo, q = tg["min_rate_1e3_to_1e5_per_cpu_s"], tg["max_over_min_rate_1e3_to_1e5"]
+        print(f"compiled rate N = 1e3..1e5: at least {lo:.0f} per CPU s (target >= 200000), "
+              f"max/min {q:.2f} (target <= 1.5): {'met' if lo >= 2e5 and q <= 1.5 else 'NOT met'}")
     print(f"wrote {args.out} in {result['total_s']:.0f} s "
           f"({result['total_cpu_s']:.0f} s of CPU; load average {load0[0]:.1f} at the start)")
-    ok = all((r[m] or {}).get("agrees", True) for r in rows for m in ("loop", "scan"))
+    ok = all((r[m] or {}).get("agrees", True) for r in rows for m in METHODS)
     if not ok:
-        print("ERROR: a method disagreed with the indexed mapper", file=sys.stderr)
+        print("ERROR: a method disagreed with the compiled mapper", file=sys.stderr)
     return 0 if ok else 1
 
 

@@ -1,0 +1,212 @@
+"""Every formula copy in the compiled kernel agrees with its one home, on many inputs.
+
+numba cannot call the numpy homes, so :mod:`lmlib._compiled` holds scalar copies;
+this table lists each copy with its home and checks them on random inputs (bit for
+bit wherever both use the same C library calls).  The homes themselves are checked
+against independent routes (sympy, finite differences, Cholesky) in the tests of
+their modules; the last tests here check the two private homes the mappers added.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from _helpers import random_spd
+
+import lmlib._compiled as C
+from lmlib import spatial_index
+from lmlib.angles import _wrap, wrap_angle
+from lmlib.association import _innovation_terms, innovations
+from lmlib.ekf import _update_floats, ekf_update
+from lmlib.gating import _d2_2x2, mahalanobis2
+from lmlib.jacobians import _H, landmark_jacobian
+from lmlib.mapper import _d2_kernel
+from lmlib.sensor import _inverse, inverse_range_bearing
+
+RNG = np.random.default_rng(2024)
+N = 3000
+
+
+def _angles():
+    a = RNG.uniform(-30, 30, N)
+    a[:8] = [np.pi, -np.pi, 0.0, -1e-17, 1e-17, 3 * np.pi, -3 * np.pi, np.nextafter(np.pi, 0)]
+    return a
+
+
+def case_wrap():
+    a = _angles()
+    return [(C.wrap(x), _wrap(float(x))) for x in a] + [
+        (C.wrap(x), float(wrap_angle(x))) for x in a[:200]]
+
+
+def case_inverse():
+    out = []
+    for _ in range(N):
+        x, y, th = RNG.uniform(-50, 50), RNG.uniform(-50, 50), RNG.uniform(-4, 4)
+        r, phi = RNG.uniform(0.01, 30), RNG.uniform(-4, 4)
+        out.append((C.inverse_model(x, y, th, r, phi), _inverse(x, y, th, r, phi)))
+        if len(out) < 200:
+            out.append((C.inverse_model(x, y, th, r, phi),
+                        tuple(inverse_range_bearing([x, y, th], [r, phi]))))
+    return out
+
+
+def case_jacobian():
+    out = []
+    for _ in range(N):
+        dx, dy = RNG.normal(0, 10, 2)
+        out.append((C.landmark_jacobian(dx, dy), _H(float(dx), float(dy))))
+        if len(out) < 200:
+            out.append((C.landmark_jacobian(dx, dy),
+                        tuple(landmark_jacobian([0, 0, 0], [dx, dy]).ravel())))
+    return out
+
+
+def case_d2_2x2():
+    out = []
+    for _ in range(N):
+        S = random_spd(RNG, scale=10 ** RNG.uniform(-3, 1), cond=100)
+        y = RNG.normal(0, 1, 2)
+        args = (float(y[0]), float(y[1]), float(S[0, 0]), float(S[0, 1]), float(S[1, 1]))
+        out.append((C.d2_2x2(*args), _d2_2x2(*args)))
+    return out
+
+
+def case_ekf_step():
+    out = []
+    for _ in range(N):
+        pose = np.array([*RNG.uniform(-5, 5, 2), RNG.uniform(-np.pi, np.pi)])
+        mu = pose[:2] + RNG.uniform(-9, 9, 2)
+        Sigma = random_spd(RNG, scale=10 ** RNG.uniform(-3, 0.5), cond=50)
+        Sigma = 0.5 * (Sigma + Sigma.T)
+        R = random_spd(RNG, scale=0.01, cond=20)
+        z = np.array([RNG.uniform(0.5, 9), RNG.uniform(-np.pi, np.pi)])
+        got = C.ekf_step(mu[0], mu[1], Sigma[0, 0], Sigma[0, 1], Sigma[1, 1], *pose, *z,
+                         R[0, 0], 0.5 * (R[0, 1] + R[1, 0]), R[1, 1])
+        m, S = _update_floats(mu, Sigma, pose, z, R)
+        out.append((got, (m[0], m[1], S[0, 0], S[0, 1], S[1, 1])))
+    return out
+
+
+def case_max_eigenvalue():
+    out = []
+    for _ in range(N):
+        S = random_spd(RNG, scale=10 ** RNG.uniform(-4, 1), cond=1000)
+        out.append(((C.max_eigenvalue(S[0, 0], S[0, 1], S[1, 1]),),
+                    (spatial_index.max_eigenvalue(S),)))
+    return out
+
+
+def case_gate_radius():
+    out = []
+    for _ in range(N):
+        r, lam = RNG.uniform(0.05, 50), 10 ** RNG.uniform(-5, 1)
+        gate, R_rr, R_bb = RNG.uniform(0.5, 60), 10 ** RNG.uniform(-5, 0), 10 ** RNG.uniform(-6, 0)
+        out.append(((C.gate_radius(r, lam, gate, R_rr, R_bb),),
+                    (spatial_index._gate_radius(r, lam, gate, R_rr, R_bb),)))
+    return out
+
+
+# copy, home, how close: 0 = bit for bit; otherwise a relative tolerance
+TABLE = [
+    ("wrap", case_wrap, 0),
+    ("inverse_model", case_inverse, 0),
+    ("landmark_jacobian", case_jacobian, 0),
+    ("d2_2x2", case_d2_2x2, 0),
+    ("ekf_step", case_ekf_step, 0),
+    ("gate_radius", case_gate_radius, 0),
+    # math.hypot (CPython's own) and the C library's hypot may differ in the last bit;
+    # the eigenvalue feeds only the radius, which carries a relative SAFETY of 1e-6
+    ("max_eigenvalue", case_max_eigenvalue, 4e-16),
+]
+
+
+@pytest.mark.parametrize("name, make, rtol", TABLE, ids=[t[0] for t in TABLE])
+def test_every_compiled_copy_agrees_with_its_home(name, make, rtol):
+    pairs = make()
+    assert len(pairs) >= N
+    got = np.array([np.ravel(g) for g, _ in pairs], dtype=float)
+    want = np.array([np.ravel(w) for _, w in pairs], dtype=float)
+    if rtol == 0:
+        np.testing.assert_array_equal(got, want)
+    else:
+        np.testing.assert_allclose(got, want, rtol=rtol, atol=0)
+
+
+def test_the_compiled_d2_is_the_mappers_d2_up_to_atan2():
+    # the one documented difference: atan2 (C library) against np.arctan2, which differ in
+    # the last bit on some inputs; where the two agree, the d^2 agree bit for bit
+    n_same = n_equal = 0
+    for _ in range(300):
+        pose = np.array([*RNG.uniform(-5, 5, 2), RNG.uniform(-np.pi, np.pi)])
+        means = pose[:2] + RNG.uniform(-10, 10, (20, 2))
+        means[0] = pose[:2]
+        covs = np.array([random_spd(RNG, scale=10 ** RNG.uniform(-3, 0.5), cond=50)
+                         for _ in range(20)])
+        covs = 0.5 * (covs + np.swapaxes(covs, 1, 2))
+        R = random_spd(RNG, scale=0.01, cond=20)
+        z = np.array([RNG.uniform(0.5, 9), RNG.uniform(-np.pi, np.pi)])
+        want = _d2_kernel(pose, z, means, covs, R)
+        R01 = 0.5 * (R[0, 1] + R[1, 0])
+        got = np.array([C.d2(*pose, *z, *m, c[0, 0], c[0, 1], c[1, 1], R[0, 0], R01, R[1, 1])
+                        for m, c in zip(means, covs)])
+        assert np.isinf(got[0]) and np.isinf(want[0])
+        np.testing.assert_allclose(got[1:], want[1:], rtol=1e-12)
+        d = means[1:] - pose[:2]
+        same = np.arctan2(d[:, 1], d[:, 0]) == np.array([math.atan2(b, a) for a, b in d])
+        n_same += int(same.sum())
+        n_equal += int(np.sum(got[1:][same] == want[1:][same]))
+    assert n_same > 0.5 * 300 * 19 and n_equal == n_same
+
+
+def test_the_safety_margin_is_the_same():
+    assert C._SAFETY == spatial_index.SAFETY
+
+
+def test_math_cos_and_np_cos_agree_bit_for_bit():
+    # the inverse model's home takes math.cos for floats and np.cos for arrays
+    a = RNG.uniform(-40, 40, 20000)
+    np.testing.assert_array_equal(np.cos(a), [math.cos(x) for x in a])
+    np.testing.assert_array_equal(np.sin(a), [math.sin(x) for x in a])
+
+
+def test_the_closed_form_d2_agrees_with_cholesky():
+    for _ in range(500):
+        S = random_spd(RNG, scale=10 ** RNG.uniform(-3, 1), cond=100)
+        S = 0.5 * (S + S.T)
+        y = RNG.normal(0, 1, 2)
+        assert _d2_2x2(y[0], y[1], S[0, 0], S[0, 1], S[1, 1]) == pytest.approx(
+            mahalanobis2(y, S), rel=1e-10)
+
+
+def test_the_float_update_agrees_with_ekf_update():
+    for _ in range(500):
+        pose = np.array([*RNG.uniform(-5, 5, 2), RNG.uniform(-np.pi, np.pi)])
+        mu = pose[:2] + RNG.uniform(-9, 9, 2)
+        Sigma = random_spd(RNG, scale=10 ** RNG.uniform(-3, 0.5), cond=50)
+        Sigma = 0.5 * (Sigma + Sigma.T)
+        R = np.diag([0.15**2, np.deg2rad(2.0) ** 2])
+        z = np.array([RNG.uniform(0.5, 9), RNG.uniform(-np.pi, np.pi)])
+        m1, S1 = _update_floats(mu, Sigma, pose, z, R)
+        m2, S2, _, _ = ekf_update(mu, Sigma, pose, z, R)
+        np.testing.assert_allclose(m1, m2, rtol=0, atol=1e-9 * (1 + np.abs(m2).max()))
+        np.testing.assert_allclose(S1, S2, rtol=1e-7, atol=1e-12)
+
+
+def test_innovations_terms_are_H_sigma_H_transpose():
+    # an independent route to S: the matrix product with the public Jacobian
+    for _ in range(100):
+        pose = np.array([*RNG.uniform(-5, 5, 2), RNG.uniform(-np.pi, np.pi)])
+        means = pose[:2] + RNG.uniform(-10, 10, (5, 2))
+        covs = np.array([random_spd(RNG, scale=1.0, cond=30) for _ in range(5)])
+        covs = 0.5 * (covs + np.swapaxes(covs, 1, 2))
+        R = random_spd(RNG, scale=0.01, cond=20)
+        R = 0.5 * (R + R.T)
+        z = np.array([RNG.uniform(0.5, 9), RNG.uniform(-np.pi, np.pi)])
+        y, S, d2 = innovations(pose, z, means, covs, R)
+        for i in range(5):
+            H = landmark_jacobian(pose, means[i])
+            np.testing.assert_allclose(S[i], H @ covs[i] @ H.T + R, rtol=1e-12, atol=1e-15)
+            assert d2[i] == pytest.approx(mahalanobis2(y[i], S[i]), rel=1e-9)
+        terms = _innovation_terms(pose, z, means, covs, R)
+        np.testing.assert_array_equal(_d2_2x2(*terms[:5]), d2)

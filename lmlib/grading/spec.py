@@ -244,6 +244,16 @@ def as_result_array(got, what: str, shape=None, inputs=None, allow_inf: bool = F
     return arr
 
 
+def _int_like(arr: np.ndarray, expected):
+    """``arr`` as ints when the expected values are ints (counts, labels) and it is whole."""
+    if np.asarray(expected).dtype.kind not in "iu":
+        return arr
+    if arr.size and not (np.all(np.isfinite(arr)) and np.all(arr == np.round(arr))
+                         and np.max(np.abs(arr)) < 2.0**53):
+        return arr
+    return arr.astype(np.int64)
+
+
 def expect_close(got, expected, *, what: str, inputs=None, atol: float = 1e-8,
                  rtol: float = 1e-6, hint: str | None = None) -> None:
     """Fail unless ``got`` has ``expected``'s shape and matches it within ``atol + rtol |expected|``."""
@@ -251,8 +261,9 @@ def expect_close(got, expected, *, what: str, inputs=None, atol: float = 1e-8,
     arr = as_result_array(got, what, want.shape, inputs)
     if not np.allclose(arr, want, atol=atol, rtol=rtol):
         diff = np.max(np.abs(arr - want)) if arr.size else 0.0
-        msg = (f"{what}: expected {show(want)}, got {show(arr)}"
-               f" (largest difference {diff:.3g})" + _describe_inputs(inputs))
+        msg = (f"{what}: expected {show(_int_like(want, expected))}, got "
+               f"{show(_int_like(arr, expected))} (largest difference {diff:.3g})"
+               + _describe_inputs(inputs))
         if hint:
             msg += f"\n  hint: {hint}"
         raise Failure(msg)

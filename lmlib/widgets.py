@@ -1,0 +1,231 @@
+"""Interactive figures that need no kernel: precomputed frames behind a slider or a player.
+
+The published book is static HTML, read offline and from ``file://``. A figure the reader
+can move therefore cannot ask Python for a new frame; instead the chapter computes every
+frame when it executes and ships them in the page:
+
+* :func:`frame_slider`: a row of frames (PNG images) with an ``<input type="range">``
+  slider and a caption per frame: the reader moves a parameter and sees its effect.
+* :func:`frame_player`: the same frames with play/pause and step buttons: an animation.
+* :func:`animation_html`: a matplotlib animation as matplotlib's own JavaScript player
+  (``FuncAnimation.to_jshtml``), frames embedded, with a size check. Its frames are
+  full-colour PNGs, about four times heavier than :func:`frame_player`'s quantised ones.
+
+Both return an ``IPython.display.HTML`` object whose markup is self-contained: inline
+images (``data:`` URLs), an inline script, no network. :func:`html_size` says how many
+bytes a page gains, so a chapter can state it.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+import re
+
+#: Largest page weight one interactive figure may add, in bytes (2 MB).
+MAX_BYTES = 2_000_000
+
+
+def figure_png(fig, dpi: int = 96, colors: int | None = None) -> bytes:
+    """PNG bytes of a matplotlib figure, at ``dpi`` (the book column is 6.3 in = 605 px at 96).
+
+    ``colors`` quantises the image to a palette of that many colours: line art loses
+    nothing visible at 64 and the file shrinks about fourfold, which is what lets an
+    animation of dozens of frames ship inside a page.
+    """
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
+    if colors is None:
+        return buf.getvalue()
+    if isinstance(colors, bool) or not isinstance(colors, int) or not 2 <= colors <= 256:
+        raise ValueError(f"colors must be an int in [2, 256] or None, got {colors!r}")
+    from PIL import Image
+
+    img = Image.open(io.BytesIO(buf.getvalue())).convert("RGB")
+    small = img.quantize(colors=colors, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    out = io.BytesIO()
+    small.save(out, format="PNG", optimize=True)
+    return out.getvalue()
+
+
+def _slug(name: str) -> str:
+    if not isinstance(name, str) or not re.fullmatch(r"[a-z][a-z0-9-]{0,40}", name):
+        raise ValueError(f"name must be a short lowercase id such as 'gate-slider' (letters, digits, "
+                         f"hyphens), got {name!r}")
+    return name
+
+
+def frame_slider(name: str, frames, labels, *, title: str, initial: int = 0, alt: str = ""):
+    """A slider over precomputed images: the figure changes as the reader drags it.
+
+    Parameters
+    ----------
+    name : str
+        A page-unique id (lowercase letters, digits, hyphens); the browser test finds the
+        slider by it (``data-lmlib-slider="<name>"``).
+    frames : sequence of bytes
+        PNG images, one per slider position (see :func:`figure_png`).
+    labels : sequence of str
+        The caption shown under the image for each position (e.g. ``"gamma = 9.21"``).
+    title : str
+        The slider's label: what the reader is moving.
+    initial : int
+        The position shown first.
+    alt : str
+        Alternative text for the image (what the figure shows).
+
+    Returns
+    -------
+    IPython.display.HTML
+    """
+    from IPython.display import HTML
+
+    name = _slug(name)
+    uris, labels = _check_frames(frames, labels)
+    if isinstance(initial, bool) or not isinstance(initial, int) or not 0 <= initial < len(uris):
+        raise ValueError(f"initial must be an index in [0, {len(uris)}), got {initial!r}")
+    # The frames live in a JSON array in the page; the script swaps the image's src.
+    markup = f"""<div class="lmlib-slider" data-lmlib-slider="{name}">
+<img src="{uris[initial]}" alt="{html.escape(alt or title)}" style="max-width:100%;height:auto;display:block">
+<label style="display:flex;align-items:center;gap:0.6em;flex-wrap:wrap;margin-top:0.3em">
+<span>{html.escape(title)}</span>
+<input type="range" min="0" max="{len(uris) - 1}" step="1" value="{initial}"
+ aria-label="{html.escape(title)}" style="flex:1 1 12em;min-width:8em">
+<output>{html.escape(labels[initial])}</output>
+</label>
+<script type="application/json">{json.dumps({"frames": uris, "labels": labels})}</script>
+<script>
+(function () {{
+  // Bind every copy of this slider not bound yet (a notebook front end may render it twice;
+  // document.currentScript is not set everywhere scripts in outputs run).
+  document.querySelectorAll('[data-lmlib-slider="{name}"]').forEach(function (box) {{
+    if (box.dataset.bound) return;
+    box.dataset.bound = "1";
+    var data = JSON.parse(box.querySelector('script[type="application/json"]').textContent);
+    var img = box.querySelector("img"), input = box.querySelector("input"), out = box.querySelector("output");
+    input.addEventListener("input", function () {{
+      var k = parseInt(input.value, 10);
+      img.src = data.frames[k];
+      out.textContent = data.labels[k];
+    }});
+  }});
+}})();
+</script>
+</div>"""
+    if len(markup) > MAX_BYTES:
+        raise ValueError(f"the slider's frames weigh {len(markup)} bytes, over {MAX_BYTES}: use fewer "
+                         f"frames or a lower dpi")
+    return HTML(markup)
+
+
+def _check_frames(frames, labels):
+    frames, labels = list(frames), [str(s) for s in labels]
+    if not frames or len(frames) != len(labels):
+        raise ValueError(f"frames and labels must be non-empty and of one length, got {len(frames)} "
+                         f"frames and {len(labels)} labels")
+    if not all(isinstance(f, (bytes, bytearray)) and f[:8] == b"\x89PNG\r\n\x1a\n" for f in frames):
+        raise TypeError("frames must be PNG images as bytes (see lmlib.widgets.figure_png)")
+    return ["data:image/png;base64," + base64.b64encode(f).decode("ascii") for f in frames], labels
+
+
+def frame_player(name: str, frames, labels, *, title: str, interval_ms: int = 400, alt: str = ""):
+    """An animation from precomputed frames: play/pause, step buttons and a scrubber.
+
+    Like :func:`frame_slider` (same arguments) with a player's controls; the frames are
+    inline PNGs (quantise them with ``figure_png(..., colors=64)`` to keep the page light).
+    The browser test finds it by ``data-lmlib-player="<name>"``.
+
+    Returns
+    -------
+    IPython.display.HTML
+    """
+    from IPython.display import HTML
+
+    name = _slug(name)
+    uris, labels = _check_frames(frames, labels)
+    if isinstance(interval_ms, bool) or not isinstance(interval_ms, int) or interval_ms < 20:
+        raise ValueError(f"interval_ms must be an int >= 20, got {interval_ms!r}")
+    button = "style=\"font:inherit;padding:0.1em 0.6em;cursor:pointer\""
+    markup = f"""<div class="lmlib-player" data-lmlib-player="{name}">
+<img src="{uris[0]}" alt="{html.escape(alt or title)}" style="max-width:100%;height:auto;display:block">
+<div style="display:flex;align-items:center;gap:0.4em;flex-wrap:wrap;margin-top:0.3em">
+<button type="button" data-act="first" {button} aria-label="first frame">&#x23EE;</button>
+<button type="button" data-act="prev" {button} aria-label="previous frame">&#x25C0;</button>
+<button type="button" data-act="play" {button} aria-label="play or pause">&#x25B6;</button>
+<button type="button" data-act="next" {button} aria-label="next frame">&#x25B6;&#x25B6;</button>
+<input type="range" min="0" max="{len(uris) - 1}" step="1" value="0" aria-label="{html.escape(title)}"
+ style="flex:1 1 10em;min-width:6em">
+<output>{html.escape(labels[0])}</output>
+</div>
+<script type="application/json">{json.dumps({"frames": uris, "labels": labels})}</script>
+<script>
+(function () {{
+  document.querySelectorAll('[data-lmlib-player="{name}"]').forEach(function (box) {{
+    if (box.dataset.bound) return;
+    box.dataset.bound = "1";
+    var data = JSON.parse(box.querySelector('script[type="application/json"]').textContent);
+    var img = box.querySelector("img"), input = box.querySelector("input"), out = box.querySelector("output");
+    var play = box.querySelector('[data-act="play"]'), timer = null, n = data.frames.length;
+    function show(k) {{
+      k = Math.max(0, Math.min(n - 1, k));
+      input.value = k; img.src = data.frames[k]; out.textContent = data.labels[k];
+    }}
+    function stop() {{ if (timer) {{ clearInterval(timer); timer = null; play.innerHTML = "&#x25B6;"; }} }}
+    input.addEventListener("input", function () {{ stop(); show(parseInt(input.value, 10)); }});
+    box.querySelector('[data-act="first"]').addEventListener("click", function () {{ stop(); show(0); }});
+    box.querySelector('[data-act="prev"]').addEventListener("click", function () {{
+      stop(); show(parseInt(input.value, 10) - 1); }});
+    box.querySelector('[data-act="next"]').addEventListener("click", function () {{
+      stop(); show(parseInt(input.value, 10) + 1); }});
+    play.addEventListener("click", function () {{
+      if (timer) {{ stop(); return; }}
+      if (parseInt(input.value, 10) >= n - 1) show(0);
+      play.innerHTML = "&#x23F8;";
+      timer = setInterval(function () {{
+        var k = parseInt(input.value, 10) + 1;
+        if (k >= n) {{ stop(); return; }}
+        show(k);
+      }}, {interval_ms});
+    }});
+  }});
+}})();
+</script>
+</div>"""
+    if len(markup) > MAX_BYTES:
+        raise ValueError(f"the player's frames weigh {len(markup)} bytes, over {MAX_BYTES}: use fewer "
+                         f"frames, fewer colours or a lower dpi")
+    return HTML(markup)
+
+
+def animation_html(anim, *, max_bytes: int = MAX_BYTES):
+    """A matplotlib animation as a self-contained JavaScript player (frames inline).
+
+    Parameters
+    ----------
+    anim : matplotlib.animation.Animation
+    max_bytes : int
+        Refuse a player heavier than this (the page must stay light).
+
+    Returns
+    -------
+    IPython.display.HTML
+    """
+    import matplotlib
+    from IPython.display import HTML
+
+    with matplotlib.rc_context({"animation.embed_limit": max_bytes / 1e6 * 1.5}):
+        markup = anim.to_jshtml(default_mode="once")
+    if len(markup) > max_bytes:
+        raise ValueError(f"the animation weighs {len(markup)} bytes, over {max_bytes}: use fewer "
+                         f"frames, a smaller figure or a lower dpi")
+    return HTML(markup)
+
+
+def html_size(obj) -> int:
+    """Bytes of markup an HTML object adds to the page."""
+    data = getattr(obj, "data", obj)
+    if not isinstance(data, str):
+        raise TypeError(f"obj must be an IPython HTML object or a string, got {type(obj).__name__}")
+    return len(data.encode("utf-8"))

@@ -1,0 +1,85 @@
+"""lmlib.widgets: self-contained sliders and animation players (the browser test drives them)."""
+
+import re
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from matplotlib import animation  # noqa: E402
+
+from lmlib import widgets  # noqa: E402
+
+
+def _frames(n):
+    out = []
+    for k in range(n):
+        fig, ax = plt.subplots(figsize=(2, 1.5))
+        ax.plot([0, 1], [0, k])
+        out.append(widgets.figure_png(fig, dpi=50))
+        plt.close(fig)
+    return out
+
+
+def test_slider_embeds_every_frame_and_label_and_no_network():
+    frames = _frames(3)
+    h = widgets.frame_slider("demo-slider", frames, ["a = 0", "a = 1", "a = 2"], title="a", initial=1)
+    assert h.data.count("data:image/png;base64,") == 4          # the shown image and the 3 frames
+    assert 'data-lmlib-slider="demo-slider"' in h.data
+    assert 'max="2"' in h.data and 'value="1"' in h.data and "a = 1</output>" in h.data
+    assert not re.search(r"(src|href)=\"(https?:)?//", h.data)  # nothing fetched from the network
+    assert widgets.html_size(h) == len(h.data.encode())
+
+
+def test_png_bytes_are_deterministic():
+    a, b = _frames(1)[0], _frames(1)[0]
+    assert a == b
+
+
+@pytest.mark.parametrize("kwargs, err, match", [
+    (dict(name="Bad Name"), ValueError, "name"),
+    (dict(labels=["only one"]), ValueError, "one length"),
+    (dict(frames=[b"not a png", b"x"]), TypeError, "PNG"),
+    (dict(initial=5), ValueError, "initial"),
+])
+def test_slider_rejects_bad_input(kwargs, err, match):
+    args = dict(name="ok", frames=_frames(2), labels=["0", "1"], title="t")
+    args.update(kwargs)
+    with pytest.raises(err, match=match):
+        widgets.frame_slider(args.pop("name"), args.pop("frames"), args.pop("labels"), **args)
+
+
+def test_animation_player_is_inline_and_size_checked():
+    fig, ax = plt.subplots(figsize=(2, 1.5))
+    (line,) = ax.plot([], [])
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 5)
+
+    def draw(k):
+        line.set_data([0, 1], [0, k])
+        return (line,)
+
+    anim = animation.FuncAnimation(fig, draw, frames=5)
+    h = widgets.animation_html(anim)
+    assert "<script" in h.data and h.data.count("data:image/png;base64,") >= 5
+    with pytest.raises(ValueError, match="weighs"):
+        widgets.animation_html(anim, max_bytes=1000)
+    plt.close(fig)
+
+
+def test_player_has_controls_and_quantised_frames_are_smaller():
+    fig, ax = plt.subplots(figsize=(3, 2))
+    ax.plot(np.linspace(0, 1, 50), np.sin(np.linspace(0, 6, 50)))
+    full, small = widgets.figure_png(fig, dpi=72), widgets.figure_png(fig, dpi=72, colors=32)
+    plt.close(fig)
+    assert small[:8] == b"\x89PNG\r\n\x1a\n" and len(small) < len(full)
+    h = widgets.frame_player("demo-player", [small, small], ["k = 0", "k = 1"], title="scan")
+    for act in ("first", "prev", "play", "next"):
+        assert f'data-act="{act}"' in h.data
+    assert 'data-lmlib-player="demo-player"' in h.data
+    with pytest.raises(ValueError, match="colors"):
+        widgets.figure_png(plt.figure(), colors=1)
+    with pytest.raises(ValueError, match="interval_ms"):
+        widgets.frame_player("p", [small], ["0"], title="t", interval_ms=5)

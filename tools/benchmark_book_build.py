@@ -83,9 +83,14 @@ def benchmark_chapter(path: Path, timeout: int) -> dict:
     return result
 
 
-def benchmark_full_build() -> dict:
+def benchmark_full_build(build_dir: str | None = None) -> dict:
     jb = Path(sys.executable).with_name("jupyter-book")
-    out = Path(tempfile.mkdtemp(prefix="lmlib-benchmark-build-"))
+    if build_dir:                      # kept afterwards (its jupyter-cache can serve a later build)
+        out = Path(build_dir)
+        shutil.rmtree(out, ignore_errors=True)
+        out.mkdir(parents=True)
+    else:
+        out = Path(tempfile.mkdtemp(prefix="lmlib-benchmark-build-"))
     try:
         env = dict(os.environ, PYTHONHASHSEED="0", NO_COLOR="1")
         run = _measured([str(jb), "build", "-W", "-n", "--keep-going", str(ROOT), "--path-output", str(out)],
@@ -97,7 +102,8 @@ def benchmark_full_build() -> dict:
                 "notebook_execution_wall_seconds": executed,
                 "command": "jupyter-book build -W -n --keep-going . (fresh output folder, no cache)"}
     finally:
-        shutil.rmtree(out, ignore_errors=True)
+        if not build_dir:
+            shutil.rmtree(out, ignore_errors=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -105,6 +111,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("chapters", nargs="*", help="notebooks to time (default: every notebook in _toc.yml)")
     parser.add_argument("--no-full-build", action="store_true", help="skip the full jupyter-book build")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "book_build.json"))
+    parser.add_argument("--build-dir", help="output folder of the full build, emptied first and "
+                                            "kept afterwards (default: a temporary folder)")
     parser.add_argument("--timeout", type=int, default=600, help="seconds per cell")
     parser.add_argument("--_execute-one", dest="execute_one", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -135,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     print(f"{'chapters, total':40s} {total_cpu:7.1f} s CPU")
     if not args.no_full_build and not args.chapters:
-        full = benchmark_full_build()
+        full = benchmark_full_build(args.build_dir)
         report["full_build"] = full
         print(f"{'full build (jupyter-book build)':40s} {full['cpu_seconds']:7.1f} s CPU "
               f"{full['wall_seconds']:7.1f} s wall{'' if full['ok'] else '  FAILED'}")

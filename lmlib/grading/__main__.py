@@ -87,6 +87,12 @@ def _release(args) -> int:
     return release(args)
 
 
+def _gradescope(args) -> int:
+    from .gradescope import main as gradescope
+
+    return gradescope(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m lmlib.grading",
                                      description=__doc__.splitlines()[0])
@@ -111,6 +117,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="new or empty output folder")
     p.add_argument("--url", default=None, help="the public repository (default: _config.yml's)")
     p.set_defaults(run=_release)
+    p = sub.add_parser("gradescope", help="write Gradescope's autograder zip (setup.sh, run_autograder)")
+    p.add_argument("--out", required=True, help="the .zip to write")
+    p.add_argument("--hidden", default=None, help="folder of instructor-only test files to include")
+    p.add_argument("--exercises", default=None,
+                   help="comma-separated exercise ids the assignment grades (default: all)")
+    p.set_defaults(run=_gradescope)
     return parser
 
 

@@ -19,10 +19,18 @@ chi-square test on their difference: under that hypothesis
 :math:`\boldsymbol{\mu}_a - \boldsymbol{\mu}_b \sim \mathcal{N}(\mathbf{0},
 \boldsymbol{\Sigma}_a + \boldsymbol{\Sigma}_b)`.
 
-Both formulas assume the two estimates are independent.  Two landmarks of one
-map built from the same poses are nearly so under known poses (each absorbed
-different measurements), which is why merging is safe here and needs more care
-in SLAM, where pose errors correlate them.
+Both formulas assume the two estimates are independent, and the test assumes
+that each covariance describes its estimate's error.  Under known poses two
+landmarks of one map that absorbed different measurements are independent; in
+SLAM pose errors correlate them and the test needs the cross-covariance.  The
+second assumption fails for a landmark the lesson's mapper has just started:
+its covariance :math:`\sigma_0^2\mathbf{I}` (:math:`\sigma_0 = 1.5` m) is a
+deliberately wide placeholder, and against it a well-mapped landmark up to
+:math:`\sqrt{13.82 \times 2.25} \approx 5.6` m away passes a gate of 13.82
+(two fresh ones: 7.9 m).  So a passing test is evidence of one
+landmark only between estimates whose covariances are honest: ones that have
+absorbed a measurement, or were initialised with the propagated
+:math:`\mathbf{G}_z\mathbf{R}\mathbf{G}_z^\top` (:mod:`lmlib.robust` merges only those).
 """
 
 from __future__ import annotations

@@ -32,7 +32,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy import stats
 
+from ._validation import ArgumentTypeError
 from .ekf import _update
+from .initialization import init_landmark
+from .maptypes import LandmarkMap
 
 
 @dataclass(frozen=True)
@@ -102,13 +105,12 @@ class MapMetrics:
 
 
 def _check(landmap, world):
-    from .mapper import LandmarkMap
     from .worlds import World
 
     if not isinstance(world, World):
-        raise ValueError(f"world must be an lmlib.World, got {type(world).__name__}")
+        raise ArgumentTypeError(f"world must be an lmlib.World, got {type(world).__name__}")
     if not isinstance(landmap, LandmarkMap):
-        raise ValueError(f"landmap must be an lmlib.LandmarkMap, got {type(landmap).__name__}")
+        raise ArgumentTypeError(f"landmap must be an lmlib.LandmarkMap, got {type(landmap).__name__}")
     if len(landmap.associations) != len(world.ids):
         raise ValueError(f"landmap.associations must hold one array per scan of the world: "
                          f"{len(world.ids)} scans, {len(landmap.associations)} arrays")
@@ -228,11 +230,10 @@ def oracle_map(world):
     LandmarkMap
         With ``associations`` from the true ids (-1 for clutter).
     """
-    from .mapper import LandmarkMap
     from .worlds import World
 
     if not isinstance(world, World):
-        raise ValueError(f"world must be an lmlib.World, got {type(world).__name__}")
+        raise ArgumentTypeError(f"world must be an lmlib.World, got {type(world).__name__}")
     R = world.R
     index = {}
     means, covs, counts, associations = [], [], [], []
@@ -242,11 +243,10 @@ def oracle_map(world):
             if t < 0:
                 continue
             if t not in index:
-                c, s = np.cos(pose[2] + z[1]), np.sin(pose[2] + z[1])
-                G_z = np.array([[c, -z[0] * s], [s, z[0] * c]])
+                mu, Sigma = init_landmark(pose, z, R)  # g(x, z), G_z R G_z^T
                 index[t] = len(means)
-                means.append(pose[:2] + z[0] * np.array([c, s]))
-                covs.append(G_z @ R @ G_z.T)
+                means.append(mu)
+                covs.append(Sigma)
                 counts.append(1)
             else:
                 i = index[t]

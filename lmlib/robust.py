@@ -17,13 +17,14 @@ so that its effect can be measured alone:
     An unpaired measurement starts a landmark, exactly as a measurement that
     misses the gate does in the lesson's mapper.
 
-``association="jcbb"`` -- joint compatibility branch and bound :cite:`neira2001jcbb`.
-    Searches for the largest set of one-to-one pairings whose *joint*
-    innovation passes :math:`\chi^2_{2k}` (k pairings), ties broken by the
-    smaller joint :math:`d^2`.  With known poses the landmarks are independent
-    and so are the measurements, so the joint innovation covariance is block
-    diagonal and the joint :math:`d^2` is the sum of the individual ones; in
-    SLAM the pose error correlates them and the joint test sees more.
+``association="jcbb"`` -- the optimum that joint compatibility branch and bound
+    :cite:`neira2001jcbb` searches for: the largest set of one-to-one pairings,
+    each inside the individual gate, whose *joint* innovation passes
+    :math:`\chi^2_{2k}` (k pairings), ties broken by the smaller joint :math:`d^2`.
+    With known poses the joint :math:`d^2` is the sum of the pairs' :math:`d^2`,
+    and the optimum is found exactly in polynomial time by min-cost
+    k-matchings (:func:`_jcbb`, where the argument is written out) instead of
+    by a branch and bound.
 
 ``jacobian_init=True`` -- a new landmark gets
     :math:`\boldsymbol{\Sigma}_{\text{init}} = \mathbf{G}_z\mathbf{R}\mathbf{G}_z^\top`
@@ -33,70 +34,108 @@ so that its effect can be measured alone:
     ``confirm_hits`` (M) times within its first ``confirm_chances`` (N)
     chances; one that uses up its N chances unconfirmed is pruned, and so is
     one still unconfirmed when the run ends.  A *chance* is a scan in which the
-    landmark was re-observed, or in which its predicted measurement lies inside
-    the sensor's range and field of view by a margin of three standard
-    deviations of the predicted range and bearing (so that a landmark at the
-    edge of the view is not charged with misses it never had).  Confirmed
-    landmarks are never pruned: a missed detection costs them nothing.
-    When a return could go to a confirmed or to a tentative landmark, the
-    confirmed one has precedence (the association runs on confirmed landmarks
-    first, then on tentative ones with the returns left over).
-    This is what removes clutter (false alarms), which is almost never seen twice
-    in the same place.
+    landmark was re-observed, or in which the predicted measurement of its mean,
+    :math:`\mathbf{h}(\mathbf{x}, \boldsymbol{\mu})`, lies inside the sensor's
+    range and field of view by a margin of three standard deviations of a
+    once-seen landmark's predicted measurement, :math:`\sqrt{2R_{rr}}` in range and
+    :math:`\sqrt{2R_{\varphi\varphi}}` in bearing (:func:`_in_view`).  The margin is
+    that of the *sensor*, not of the landmark's covariance: a landmark's mean is
+    where a measurement put it, within the measurement's noise, whatever prior
+    covariance the mapper gave it, and with the lesson's
+    :math:`\sigma_0 = 1.5` m a margin of :math:`3\sqrt{S}` would need
+    :math:`\hat r > 4.5` m and :math:`\hat r \le 3.5` m at once, so that no scan
+    would ever count.  Confirmed landmarks are never pruned by this rule: a
+    missed detection costs them nothing.  When a return could go to a confirmed
+    or to a tentative landmark, the confirmed one has precedence (the association
+    runs on confirmed landmarks first, then on tentative ones with the returns
+    left over).  This is what removes clutter (false alarms), which is almost
+    never seen twice in the same place.
+
+``prune_sigma=s`` -- prune landmarks with persistently high uncertainty.
+    A landmark whose position standard deviation
+    :math:`\sqrt{\lambda_{\max}(\boldsymbol{\Sigma})}` is still above ``s`` metres
+    after ``confirm_chances`` chances (counted as for ``tentative``) is pruned:
+    the sensor had that many opportunities to improve it and did not.  It is
+    the lesson's "remove landmarks with persistently high uncertainty", and it
+    applies to every landmark, tentative or confirmed.
 
 ``merge=True`` -- after each scan, every landmark the scan touched is tested
     against its neighbours: if :math:`(\boldsymbol{\mu}_a-\boldsymbol{\mu}_b)^\top
     (\boldsymbol{\Sigma}_a+\boldsymbol{\Sigma}_b)^{-1}(\boldsymbol{\mu}_a-\boldsymbol{\mu}_b)
-    \le` ``merge_gate`` the two are fused (:func:`lmlib.fuse_gaussians`).  Two
-    landmarks that took two different measurements of one scan are two
-    objects (a sensor returns one echo per object) and are never merged.  The
-    fusion assumes the two estimates independent, true here because each
-    absorbed different measurements from exactly known poses.  With
-    ``tentative``, at least one of the two must be confirmed.
+    \le` ``merge_gate`` the two are fused (:func:`lmlib.fuse_gaussians`).  Only
+    estimates whose covariance describes their error are tested: a landmark
+    qualifies once it has absorbed a measurement by an EKF update (count >= 2),
+    or from its first sighting with ``jacobian_init``.  A fresh landmark of the
+    lesson's mapper still carries :math:`\sigma_0^2\mathbf{I}`, and against it a
+    well-mapped landmark up to :math:`\sqrt{13.82 \times 2.25} \approx 5.6` m away
+    passes the test.  Two landmarks that took
+    two different measurements of one scan are two objects (a sensor returns one
+    echo per object) and are never merged.  The fusion assumes the two estimates
+    independent, true here because each absorbed different measurements from
+    exactly known poses.  With ``tentative``, at least one of the two must be
+    confirmed.
 
 With the default options the mapper is the lesson's algorithm and gives the
 same map as :func:`lmlib.map_landmarks`.
+
+Cost
+----
+The map is kept in a :class:`lmlib.spatial_index.GridIndex`, updated as landmarks
+are added, moved, merged and pruned; the bound on the covariances' largest
+eigenvalue is kept as a running maximum; the tentative landmarks are a set
+updated as they are born, confirmed and pruned.  A scan therefore touches only
+the landmarks within the proven gate radius (:func:`lmlib.spatial_index.gate_radius`)
+of its measurements, within the sensor's range (to count chances), and within the
+proven merge radius of the landmarks it touched: its cost depends on the local
+density of the map, not on its size.
 """
 
 from __future__ import annotations
 
+import math
 import numbers
 from dataclasses import dataclass, fields
 
 import numpy as np
 from scipy import stats
 from scipy.optimize import linear_sum_assignment
-from scipy.spatial import cKDTree
 
-from ._validation import as_covariance
+from ._validation import ArgumentTypeError, as_covariance
 from .association import innovations
 from .ekf import _update
-from .spatial_index import _gate_radius
+from .fusion import fuse_gaussians
+from .gating import mahalanobis2
+from .initialization import init_landmark
+from .maptypes import LESSON_GATE, LESSON_SIGMA0, LandmarkMap, check_scans
+from .sensor import inverse_range_bearing, range_bearing
+from .spatial_index import SAFETY, GridIndex, _gate_radius, max_eigenvalue
+from .worlds import LESSON_FOV, LESSON_MAX_RANGE
 
-# The lesson's gate and initial standard deviation, restated rather than imported so
-# that lmlib.mapper can import this module at load time (tests check the values agree
-# with lmlib.mapper.LESSON_GATE and LESSON_SIGMA0).
-_LESSON_GATE = 9.21
-_LESSON_SIGMA0 = 1.5
-_LESSON_MAX_RANGE = 8.0
-_LESSON_FOV = float(np.deg2rad(140.0))
+# The lesson's settings, from their homes.
+_LESSON_GATE = LESSON_GATE
+_LESSON_SIGMA0 = LESSON_SIGMA0
+_LESSON_MAX_RANGE = float(LESSON_MAX_RANGE)
+_LESSON_FOV = float(LESSON_FOV)
 
 ASSOCIATIONS = ("nearest", "assignment", "jcbb")
 
 # Landmark states.
 _DEAD, _TENTATIVE, _CONFIRMED = -1, 0, 1
 
-# Cost standing for "this pairing is forbidden" in the assignment problem; finite,
-# because linear_sum_assignment rejects a matrix with no feasible full assignment.
-_FORBIDDEN = 1e12
+# Standard deviations of margin in the "could the sensor have seen it" test.
+_VIEW_SIGMAS = 3.0
+
+# Where a pruned or merged landmark's point is parked in the grid index: a cell no
+# query near the mapped area visits, so dead landmarks cost nothing.
+_GRAVEYARD = 1e15
 
 
-def _check_number(value, name, *, positive=True, integer=False):
+def _check_number(value, name, *, integer=False):
     if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.floating, np.integer)):
-        raise ValueError(f"{name} must be a number, got {value!r}")
+        raise ArgumentTypeError(f"{name} must be a number, got {type(value).__name__} {value!r}")
     if integer and not isinstance(value, (numbers.Integral, np.integer)):
-        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-    if not np.isfinite(value) or (positive and value <= 0):
+        raise ArgumentTypeError(f"{name} must be an integer >= 1, got {value!r}")
+    if not np.isfinite(value) or value <= 0:
         kind = "an integer >= 1" if integer else "a finite number > 0"
         raise ValueError(f"{name} must be {kind}, got {value!r}")
 
@@ -115,7 +154,7 @@ class MapperOptions:
     association : {"nearest", "assignment", "jcbb"}
         ``"nearest"``: each measurement in turn to its nearest landmark (the lesson's);
         ``"assignment"``: optimal one-to-one assignment within each scan;
-        ``"jcbb"``: joint compatibility branch and bound within each scan.
+        ``"jcbb"``: the joint-compatibility optimum within each scan.
     jcbb_confidence : float in (0, 1)
         Confidence of the joint chi-square test of ``"jcbb"``.
     jacobian_init : bool
@@ -124,7 +163,11 @@ class MapperOptions:
         New landmarks must be confirmed by ``confirm_hits`` sightings within
         ``confirm_chances`` chances, or they are pruned.
     confirm_hits, confirm_chances : int >= 1
-        M and N of the M-of-N confirmation (``confirm_hits <= confirm_chances``).
+        M and N of the M-of-N confirmation (``confirm_hits <= confirm_chances``);
+        N is also the number of chances after which ``prune_sigma`` applies.
+    prune_sigma : float > 0 or None
+        Prune a landmark whose ``sqrt(lambda_max(Sigma))`` (metres) is still above
+        this after ``confirm_chances`` chances; ``None`` (default) never does.
     merge : bool
         Fuse landmarks whose difference passes ``merge_gate``.
     merge_gate : float > 0
@@ -136,7 +179,7 @@ class MapperOptions:
         the gate, is what keeps two close true landmarks apart.
     max_range, fov : float > 0
         The sensor's range (metres) and full field of view (radians), used to
-        count a tentative landmark's chances.
+        count chances.
     """
 
     gate: float = _LESSON_GATE
@@ -147,6 +190,7 @@ class MapperOptions:
     tentative: bool = False
     confirm_hits: int = 3
     confirm_chances: int = 5
+    prune_sigma: float | None = None
     merge: bool = False
     merge_gate: float = float(stats.chi2.ppf(0.999, 2))
     max_range: float = _LESSON_MAX_RANGE
@@ -155,6 +199,8 @@ class MapperOptions:
     def __post_init__(self):
         for name in ("gate", "sigma0", "merge_gate", "max_range", "fov"):
             _check_number(getattr(self, name), f"options.{name}")
+        if self.prune_sigma is not None:
+            _check_number(self.prune_sigma, "options.prune_sigma")
         if self.fov > 2 * np.pi:
             raise ValueError(f"options.fov is a full field of view in radians and must be "
                              f"<= 2 pi, got {self.fov!r}")
@@ -163,23 +209,30 @@ class MapperOptions:
         if self.confirm_hits > self.confirm_chances:
             raise ValueError(f"options.confirm_hits (M = {self.confirm_hits}) must not exceed "
                              f"options.confirm_chances (N = {self.confirm_chances})")
+        if not isinstance(self.association, str):
+            raise ArgumentTypeError(f"options.association must be one of {ASSOCIATIONS}, "
+                            f"got {type(self.association).__name__}")
         if self.association not in ASSOCIATIONS:
             raise ValueError(f"options.association must be one of {ASSOCIATIONS}, "
                              f"got {self.association!r}")
         c = self.jcbb_confidence
-        if isinstance(c, bool) or not isinstance(c, (numbers.Real, np.floating)) or not 0 < c < 1:
+        if isinstance(c, bool) or not isinstance(c, (numbers.Real, np.floating)):
+            raise ArgumentTypeError(f"options.jcbb_confidence must be a number in (0, 1), got {c!r}")
+        if not 0 < c < 1:
             raise ValueError(f"options.jcbb_confidence must lie strictly between 0 and 1, "
                              f"got {c!r}")
         for name in ("jacobian_init", "tentative", "merge"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise ValueError(f"options.{name} must be True or False, "
-                                 f"got {getattr(self, name)!r}")
+                raise ArgumentTypeError(f"options.{name} must be True or False, "
+                                f"got {getattr(self, name)!r}")
 
     def describe(self) -> str:
         """The switches that differ from the lesson's mapper, e.g. ``"assignment+merge"``."""
         parts = [] if self.association == "nearest" else [self.association]
         parts += [f.name for f in fields(self) if f.name in ("jacobian_init", "tentative", "merge")
                   and getattr(self, f.name)]
+        if self.prune_sigma is not None:
+            parts.append(f"prune_sigma={self.prune_sigma:g}")
         return "+".join(parts) or "lesson"
 
 
@@ -189,9 +242,10 @@ ROBUST = MapperOptions(association="assignment", jacobian_init=True, tentative=T
 
 
 class _State:
-    """The map while it is being built: parallel arrays grown by doubling."""
+    """The map while it is being built: parallel arrays grown by doubling, a grid
+    index of the means, the running eigenvalue bound and the set of tentative ids."""
 
-    def __init__(self, capacity=256):
+    def __init__(self, cell_size, capacity=256):
         self.n = 0
         self.means = np.empty((capacity, 2))
         self.covs = np.empty((capacity, 2, 2))
@@ -201,6 +255,10 @@ class _State:
         self.status = np.full(capacity, _DEAD, np.int64)
         self.parent = np.arange(capacity)  # union-find: where a merged landmark went
         self.distinct: list[set] = []      # landmarks proven to be other objects
+        self.tentative: set[int] = set()
+        self.index = GridIndex(cell_size)
+        # Largest eigenvalue of any covariance ever stored: a bound on every current one.
+        self.lam = 0.0
 
     def add(self, mu, Sigma, status) -> int:
         if self.n == len(self.means):
@@ -215,9 +273,32 @@ class _State:
         self.means[i], self.covs[i] = mu, Sigma
         self.counts[i] = self.hits[i] = self.chances[i] = 1
         self.status[i] = status
+        if status == _TENTATIVE:
+            self.tentative.add(i)
         self.distinct.append(set())
+        self.index._insert(float(mu[0]), float(mu[1]))  # the index's id is i
+        self.lam = max(self.lam, max_eigenvalue(Sigma))
         self.n += 1
         return i
+
+    def set(self, i, mu, Sigma) -> None:
+        self.means[i], self.covs[i] = mu, Sigma
+        self.index._move(i, float(mu[0]), float(mu[1]))
+        self.lam = max(self.lam, max_eigenvalue(Sigma))
+
+    def kill(self, i) -> None:
+        self.status[i] = _DEAD
+        self.tentative.discard(i)
+        self.index._move(i, _GRAVEYARD, _GRAVEYARD)
+
+    def confirm(self, i) -> None:
+        self.status[i] = _CONFIRMED
+        self.tentative.discard(i)
+
+    def near(self, x, y, radius) -> np.ndarray:
+        """Sorted ids of the live landmarks within ``radius`` of (x, y)."""
+        ids = self.index._query_disc(x, y, radius)
+        return ids[self.status[ids] != _DEAD]
 
     def find(self, i: int) -> int:
         while self.parent[i] != i:
@@ -225,24 +306,12 @@ class _State:
             i = self.parent[i]
         return int(i)
 
-    def alive(self) -> np.ndarray:
-        return np.flatnonzero(self.status[: self.n] != _DEAD)
 
-
-def _initial_covariance(pose, z, R, options):
-    if not options.jacobian_init:
-        return options.sigma0**2 * np.eye(2)
-    # G_z of the inverse model g(x, z) (lmlib.jacobians.inverse_jacobians, inlined
-    # because the inputs are already checked); Sigma = G_z R G_z^T.
-    c, s = np.cos(pose[2] + z[1]), np.sin(pose[2] + z[1])
-    G_z = np.array([[c, -z[0] * s], [s, z[0] * c]])
-    Sigma = G_z @ R @ G_z.T
-    return 0.5 * (Sigma + Sigma.T)
-
-
-def _inverse(pose, z):
-    heading = pose[2] + z[1]
-    return np.array([pose[0] + z[0] * np.cos(heading), pose[1] + z[0] * np.sin(heading)])
+def _new_landmark(pose, z, R, opt):
+    """Mean g(x, z) and the initial covariance the options ask for."""
+    if opt.jacobian_init:
+        return init_landmark(pose, z, R)
+    return inverse_range_bearing(pose, z), opt.sigma0**2 * np.eye(2)
 
 
 def _absorb(state, i, pose, z, R, opt, new_status, updated, created) -> int:
@@ -251,27 +320,15 @@ def _absorb(state, i, pose, z, R, opt, new_status, updated, created) -> int:
     Records the index in ``updated`` or ``created`` and returns it.
     """
     if i >= 0:
-        state.means[i], state.covs[i], _, _ = _update(state.means[i], state.covs[i], pose, z, R)
+        mu, Sigma, _, _ = _update(state.means[i], state.covs[i], pose, z, R)
+        state.set(i, mu, Sigma)
         state.counts[i] += 1
         updated.append(i)
         return i
-    i = state.add(_inverse(pose, z), _initial_covariance(pose, z, R, opt), new_status)
+    mu, Sigma = _new_landmark(pose, z, R, opt)
+    i = state.add(mu, Sigma, new_status)
     created.append(i)
     return i
-
-
-def _search_radius(state, alive, R, gate, max_r):
-    """Radius around a measured point that holds every landmark that can pass the gate.
-
-    To first order, d^2 is the Mahalanobis distance between the measured point
-    g(x, z) and the landmark's mean under Sigma + G_z R G_z^T, so no landmark
-    beyond sqrt(gate * (lambda_max(Sigma) + lambda_max(G_z R G_z^T))) can pass.
-    Doubling that, plus a metre, covers the nonlinearity of h by a wide margin;
-    tests compare the result with the lesson's search over the whole map.
-    """
-    lam_sigma = float(np.max(np.trace(state.covs[alive], axis1=1, axis2=2)))
-    lam_meas = max(R[0, 0], max_r * max_r * R[1, 1]) + abs(R[0, 1]) * max_r
-    return 2.0 * np.sqrt(gate * (lam_sigma + lam_meas)) + 1.0
 
 
 def _assign(d2, gate):
@@ -282,9 +339,9 @@ def _assign(d2, gate):
     paired column or -1.
     """
     m, c = d2.shape
-    cost = np.full((m, c + m), _FORBIDDEN)
-    cost[:, :c] = np.where(d2 <= gate, d2, _FORBIDDEN)
-    cost[np.arange(m), c + np.arange(m)] = gate
+    cost = np.full((m, c + m), np.inf)
+    cost[:, :c] = np.where(d2 <= gate, d2, np.inf)
+    cost[np.arange(m), c + np.arange(m)] = gate  # always feasible: every row can stay unpaired
     rows, cols = linear_sum_assignment(cost)
     out = np.full(m, -1, np.int64)
     real = cols < c
@@ -292,60 +349,78 @@ def _assign(d2, gate):
     return out
 
 
-def _jcbb(d2, gate, confidence, max_nodes=20000):
-    """Joint compatibility branch and bound on a scan's d^2 table.
+def _min_cost_k_matching(cost, k):
+    """Min-cost one-to-one pairing of exactly ``k`` rows with ``k`` columns of ``cost``.
 
-    Maximises the number of one-to-one pairings whose joint d^2 (here the sum
-    of the individual ones: the joint innovation covariance is block diagonal
-    with known poses) passes chi-square(2k) at ``confidence``; ties go to the
-    smaller joint d^2.  Every pairing must also pass the individual ``gate``.
-    The search stops after ``max_nodes`` nodes and returns the best found so far
-    (a scan of the worlds used here needs far fewer).
+    ``cost`` is (m, c) with ``inf`` for a forbidden pair.  Padded with m - k columns
+    of zeros, every row is assigned: at most m - k rows can take a zero column, so at
+    least k take a real one, and at an optimum exactly k do (a real pair can always
+    give its row to an unused zero column at no extra cost, the costs being >= 0).
+    Returns (rows, cols, total) of the real pairs, or None when no k pairs exist.
+    """
+    m, c = cost.shape
+    padded = np.concatenate([cost, np.zeros((m, m - k))], axis=1)
+    try:
+        rows, cols = linear_sum_assignment(padded)
+    except ValueError:  # no assignment with finite cost: fewer than k disjoint pairs
+        return None
+    real = cols < c
+    rows, cols = rows[real], cols[real]
+    if len(rows) > k:  # zero-cost real pairs tied with the padding: drop the extras
+        rows, cols = rows[:k], cols[:k]
+    return rows, cols, float(cost[rows, cols].sum())
+
+
+def _jcbb(d2, gate, confidence):
+    r"""The joint-compatibility optimum of a scan's d^2 table, exactly.
+
+    The problem JCBB :cite:`neira2001jcbb` solves: among one-to-one pairings of
+    measurements (rows) with landmarks (columns), each pairing inside the
+    individual ``gate``, whose joint innovation passes the chi-square test with
+    2k degrees of freedom (k pairings), take one with the most pairings, and
+    among those one with the smallest joint :math:`d^2`.
+
+    With known poses the landmarks are independent of each other and of the
+    measurement noise, so the joint innovation covariance is block diagonal and
+    the joint :math:`d^2` of a pairing P is :math:`D(P) = \sum_{(j,i)\in P} d^2_{ji}`.
+    Let :math:`c_k` be the smallest :math:`D(P)` over the gated pairings with
+    :math:`|P| = k` (:math:`+\infty` if there is none), and :math:`\ell_k =
+    \chi^2_{2k}(\text{confidence})`.  A jointly compatible pairing with k pairs
+    exists if and only if :math:`c_k \le \ell_k` (if one exists its D is at least
+    :math:`c_k`; conversely the minimiser itself passes).  So the most pairings
+    possible is the largest k with :math:`c_k \le \ell_k`, found by trying k
+    from :math:`\min(m, c)` downwards and stopping at the first that passes; and
+    among the compatible pairings with that many pairs the smallest joint
+    :math:`d^2` is :math:`c_k`, attained by the min-cost k-matching itself.
+    No monotonicity of :math:`c_k` or :math:`\ell_k` is needed, since every k
+    is examined from the top.  Each :math:`c_k` is one rectangular assignment
+    problem (:func:`_min_cost_k_matching`), so a scan costs at most
+    :math:`\min(m, c)` of them instead of a search that grows exponentially.
+    When k = 0 is reached the scan pairs nothing.  ``tests/test_robust.py`` checks
+    the result against enumeration of every pairing.
+
+    Returns
+    -------
+    ndarray of int, shape (m,)
+        The paired column of each row, or -1.
     """
     m, c = d2.shape
-    options = [np.flatnonzero(d2[j] <= gate)[np.argsort(d2[j][d2[j] <= gate], kind="stable")]
-               for j in range(m)]
-    limits = stats.chi2.ppf(confidence, 2 * np.arange(m + 1).clip(min=1))
-    # How many of rows j.. could still be paired: the bound of the search.
-    can_pair = np.cumsum([len(o) > 0 for o in options][::-1])[::-1].tolist() + [0]
-    best = {"pairs": 0, "d2": 0.0, "h": [-1] * m}
-    used = set()
-    h = [-1] * m
-    nodes = 0
-
-    def search(j, pairs, total):
-        nonlocal nodes
-        nodes += 1
-        if nodes > max_nodes:
-            return
-        if j == m:
-            compatible = pairs == 0 or total <= limits[pairs]
-            if compatible and (pairs > best["pairs"]
-                               or (pairs == best["pairs"] and total < best["d2"])):
-                best.update(pairs=pairs, d2=total, h=list(h))
-            return
-        if pairs + can_pair[j] < best["pairs"]:
-            return
-        for i in options[j]:
-            if i in used:
-                continue
-            t = total + d2[j, i]
-            # d^2 only grows as pairings are added, so a branch is dead once it exceeds
-            # the loosest limit it could still reach (most pairings); this keeps the
-            # search exact for the test on the final set of pairings.
-            if t > limits[pairs + 1 + can_pair[j + 1]]:
-                continue
-            used.add(i)
-            h[j] = int(i)
-            search(j + 1, pairs + 1, t)
-            used.discard(i)
-            h[j] = -1
-        # leave j unpaired, only if that can still beat or equal the best
-        if pairs + can_pair[j + 1] >= best["pairs"]:
-            search(j + 1, pairs, total)
-
-    search(0, 0, 0.0)
-    return np.array(best["h"], dtype=np.int64)
+    out = np.full(m, -1, np.int64)
+    gated = d2 <= gate
+    rows_ok = np.flatnonzero(gated.any(axis=1))
+    cols_ok = np.flatnonzero(gated.any(axis=0))
+    if len(rows_ok) == 0:
+        return out
+    cost = np.where(gated, d2, np.inf)[np.ix_(rows_ok, cols_ok)]
+    for k in range(min(len(rows_ok), len(cols_ok)), 0, -1):
+        found = _min_cost_k_matching(cost, k)
+        if found is None:
+            continue
+        rows, cols, total = found
+        if total <= stats.chi2.ppf(confidence, 2 * k):
+            out[rows_ok[rows]] = cols_ok[cols]
+            return out
+    return out
 
 
 def _two_stage(d2, confirmed, gate, solve):
@@ -369,59 +444,84 @@ def _two_stage(d2, confirmed, gate, solve):
     return pick
 
 
-def _predicted_in_view(pose, means, covs, R, max_range, fov):
-    """Whether each landmark's predicted measurement lies inside the view by 3 sigma."""
-    dummy = np.array([1.0, 0.0])
-    _, S, _ = innovations(pose, dummy, means, covs, R)
-    d = means - pose[:2]
-    r = np.hypot(d[:, 0], d[:, 1])
-    b = np.arctan2(d[:, 1], d[:, 0]) - pose[2]
-    b = (b + np.pi) % (2 * np.pi) - np.pi
-    sr, sb = np.sqrt(S[:, 0, 0]), np.sqrt(S[:, 1, 1])
-    return (r + 3 * sr <= max_range) & (np.abs(b) + 3 * sb <= fov / 2) & (r > 3 * sr)
+def _in_view(pose, means, R, max_range, fov):
+    r"""Whether the sensor could have seen each landmark, were it at its mean.
+
+    True when :math:`\mathbf{h}(\mathbf{x}, \boldsymbol{\mu}) = (\hat r, \hat\varphi)`
+    has :math:`m_r < \hat r \le r_{\max} - m_r` and
+    :math:`|\hat\varphi| \le \text{fov}/2 - m_\varphi`, with the margins
+    :math:`m_r = 3\sqrt{2R_{rr}}` and :math:`m_\varphi = 3\sqrt{2R_{\varphi\varphi}}`:
+    three standard deviations of the predicted measurement of a landmark seen
+    once (its covariance :math:`\mathbf{G}_z\mathbf{R}\mathbf{G}_z^\top` maps to
+    :math:`\mathbf{R}` through :math:`\mathbf{H}`, plus the new measurement's
+    :math:`\mathbf{R}`).  For the lesson's sensor the margins are 0.64 m and 8.5 deg.
+    """
+    m_r = _VIEW_SIGMAS * math.sqrt(2.0 * float(R[0, 0]))
+    m_b = _VIEW_SIGMAS * math.sqrt(2.0 * float(R[1, 1]))
+    out = np.zeros(len(means), bool)
+    off = np.any(means != pose[:2], axis=1)  # a mean on the sensor has no bearing: not in view
+    if off.any():
+        r, b = range_bearing(pose, means[off]).T
+        out[off] = (r > m_r) & (r <= max_range - m_r) & (np.abs(b) <= fov / 2 - m_b)
+    return out
 
 
-def _merge_touched(state, touched, local, gate):
-    """Fuse touched landmarks with statistically indistinguishable neighbours in ``local``."""
-    from .fusion import fuse_gaussians
+def _mergeable(state, i, opt) -> bool:
+    r"""Whether landmark i's covariance describes its error (see the module docstring)."""
+    return opt.jacobian_init or state.counts[i] >= 2
 
+
+def _merge_touched(state, touched, opt):
+    r"""Fuse touched landmarks with statistically indistinguishable neighbours.
+
+    The neighbours searched are every live landmark within
+    :math:`\sqrt{2\gamma_m\lambda}` of a touched mean (:math:`\gamma_m` the merge
+    gate, :math:`\lambda` the running bound on every covariance's largest
+    eigenvalue): :math:`d^2_{ab} \ge \|\boldsymbol{\mu}_a-\boldsymbol{\mu}_b\|^2 /
+    \lambda_{\max}(\boldsymbol{\Sigma}_a+\boldsymbol{\Sigma}_b)` and
+    :math:`\lambda_{\max}(\boldsymbol{\Sigma}_a+\boldsymbol{\Sigma}_b) \le 2\lambda`, so no
+    landmark farther away can pass the test.  Returns the landmarks that survived a merge.
+    """
+    kept = []
     for a in touched:
         if state.status[a] == _DEAD:
             continue
-        while True:
+        while _mergeable(state, a, opt):
+            radius = math.sqrt(2.0 * opt.merge_gate * state.lam) * (1.0 + SAFETY)
+            near = state.near(float(state.means[a, 0]), float(state.means[a, 1]), radius)
             # Two tentative landmarks are never merged: a merge adds their sightings,
             # and false alarms that fall near each other would confirm one another.
             need_confirmed = state.status[a] != _CONFIRMED
-            others = np.array([b for b in local if b != a and state.status[b] != _DEAD
+            others = np.array([b for b in near.tolist() if b != a and _mergeable(state, b, opt)
                                and not (need_confirmed and state.status[b] != _CONFIRMED)
                                and b not in state.distinct[a]], dtype=np.int64)
             if len(others) == 0:
                 break
-            D = state.means[a] - state.means[others]
-            P = state.covs[a] + state.covs[others]
-            det = P[:, 0, 0] * P[:, 1, 1] - P[:, 0, 1] * P[:, 1, 0]
-            d2 = (P[:, 1, 1] * D[:, 0] ** 2 - 2 * P[:, 0, 1] * D[:, 0] * D[:, 1]
-                  + P[:, 0, 0] * D[:, 1] ** 2) / det
+            # lmlib.fusion.difference_d2 of a against each candidate, in one call
+            d2 = mahalanobis2(state.means[a] - state.means[others],
+                              state.covs[a] + state.covs[others])
             k = int(np.argmin(d2))
-            if d2[k] > gate:
+            if d2[k] > opt.merge_gate:
                 break
             b = int(others[k])
             # the older landmark survives, so indices of established landmarks stay put
             keep, drop = (a, b) if a < b else (b, a)
             mu, Sigma = fuse_gaussians(state.means[keep], state.covs[keep],
                                        state.means[drop], state.covs[drop])
-            state.means[keep], state.covs[keep] = mu, Sigma
+            state.set(keep, mu, Sigma)
             state.counts[keep] += state.counts[drop]
             state.hits[keep] += state.hits[drop]
             state.chances[keep] = max(state.chances[keep], state.chances[drop])
-            state.status[keep] = max(state.status[keep], state.status[drop])
-            state.status[drop] = _DEAD
+            if max(state.status[keep], state.status[drop]) == _CONFIRMED:
+                state.confirm(keep)
+            state.kill(drop)
             state.parent[drop] = keep
             state.distinct[keep] |= state.distinct[drop]
             for x in state.distinct[drop]:
                 state.distinct[x].add(keep)
-            if drop == a:
-                a = keep
+            a = keep
+            kept.append(keep)
+    return kept
 
 
 def map_landmarks_robust(poses, measurements, R, options=None):
@@ -446,41 +546,41 @@ def map_landmarks_robust(poses, measurements, R, options=None):
         The landmarks kept at the end (with ``tentative``, confirmed ones only).
         ``associations[k][j]`` is the index of the landmark measurement j of
         scan k ended up in (after merges), or -1 if that landmark was pruned.
-    """
-    from .mapper import LandmarkMap, check_scans
 
+    Raises
+    ------
+    TypeError
+        When ``options`` is not a :class:`MapperOptions`.
+    ValueError
+        On bad poses, measurements or R.
+    """
     if options is None:
         options = MapperOptions()
     if not isinstance(options, MapperOptions):
-        raise ValueError(f"options must be a MapperOptions, got {type(options).__name__}")
+        raise ArgumentTypeError(f"options must be a MapperOptions, got {type(options).__name__}")
     P, scans = check_scans(poses, measurements)
     R_ = as_covariance(R, "R", 2)
     opt = options
-    state = _State()
+    R_rr, R_bb = float(R_[0, 0]), float(R_[1, 1])
+    # Cells about as wide as the gate radius of a fresh landmark at the sensor's range.
+    lam0 = opt.sigma0**2 if not opt.jacobian_init else opt.max_range**2 * R_bb + R_rr
+    state = _State(cell_size=max(_gate_radius(opt.max_range, lam0, opt.gate, R_rr, R_bb), 1.0))
     raw = []  # per scan: internal index of the landmark each measurement went to
     new_status = _TENTATIVE if opt.tentative else _CONFIRMED
+    count_chances = opt.tentative or opt.prune_sigma is not None
     M, N = opt.confirm_hits, opt.confirm_chances
+    prune_lam = None if opt.prune_sigma is None else opt.prune_sigma**2
 
     for pose, scan in zip(P, scans):
-        alive = state.alive()
-        # Landmarks near the pose: every one that can pass the gate with a measurement
-        # of this scan, and (with tentative) every one this scan could have seen.
-        reach = float(scan[:, 0].max()) if len(scan) else 0.0
-        if opt.tentative:
-            reach = max(reach, opt.max_range)
-        if len(alive) and reach > 0:
-            radius = _search_radius(state, alive, R_, opt.gate, reach)
-            # The proven gate radius of lmlib.spatial_index: a landmark that can pass the
-            # gate with measurement j lies within r_j + rho(r_j) of the pose, so taking the
-            # larger of the two distances keeps the search exact, not just first-order safe.
-            lam = float(np.max(np.trace(state.covs[alive], axis1=1, axis2=2)))  # >= lambda_max
-            proven = max((zr + _gate_radius(zr, lam, opt.gate, R_[0, 0], R_[1, 1])
-                          for zr in scan[:, 0]), default=0.0)
-            tree = cKDTree(state.means[alive])
-            near = tree.query_ball_point(pose[:2], max(reach + radius, proven))
-            cand = np.sort(alive[np.asarray(near, dtype=np.int64)])
-        else:
-            cand = np.zeros(0, np.int64)
+        px, py = float(pose[0]), float(pose[1])
+        # Every landmark that can pass the gate with measurement j lies within
+        # r_j + rho(r_j) of the pose (the proven radius of lmlib.spatial_index), and every
+        # one whose chances this scan counts lies within max_range of it.
+        reach = opt.max_range if count_chances else 0.0
+        if state.n and len(scan):
+            reach = max(reach, max(zr + _gate_radius(zr, state.lam, opt.gate, R_rr, R_bb)
+                                   for zr in scan[:, 0].tolist()))
+        cand = state.near(px, py, reach) if state.n and reach > 0 else np.zeros(0, np.int64)
         chosen = np.empty(len(scan), np.int64)
         updated = []
         created = []
@@ -524,44 +624,41 @@ def map_landmarks_robust(poses, measurements, R, options=None):
 
         # Landmarks that each took a different measurement of this scan are different
         # objects; remember it so that merging never fuses them.
-        if opt.merge:
-            seen = sorted(set(updated) | set(created))
-            if len(seen) > 1:
-                pts = state.means[seen]
-                # Only pairs close enough for the merge test to pass need recording:
-                # d^2 >= |D|^2 / (tr Sigma_a + tr Sigma_b), doubled for later drift.
-                spread = float(np.max(np.trace(state.covs[seen], axis1=1, axis2=2)))
-                close = cKDTree(pts).query_pairs(2.0 * np.sqrt(2.0 * opt.merge_gate * spread))
-                for a, b in close:
-                    state.distinct[seen[a]].add(seen[b])
-                    state.distinct[seen[b]].add(seen[a])
+        touched = sorted(set(updated) | set(created))
+        if opt.merge and len(touched) > 1:
+            for a in touched:
+                state.distinct[a].update(b for b in touched if b != a)
 
-        if opt.tentative:
-            old = cand[(state.status[cand] == _TENTATIVE)]
+        if count_chances:
+            old = cand[state.status[cand] != _DEAD]
             old = old[~np.isin(old, created)]
             if len(old):
                 hit = np.isin(old, updated)
-                view = _predicted_in_view(pose, state.means[old], state.covs[old], R_,
-                                          opt.max_range, opt.fov)
+                view = _in_view(pose, state.means[old], R_, opt.max_range, opt.fov)
                 state.chances[old] += (hit | view).astype(np.int64)
                 state.hits[old] += hit.astype(np.int64)
+        else:
+            old = np.zeros(0, np.int64)
 
-        if opt.merge:
-            touched = sorted(set(updated) | set(created))
-            local = np.unique(np.concatenate([cand, np.asarray(created, np.int64)]))
-            _merge_touched(state, touched, local.tolist(), opt.merge_gate)
+        merged = _merge_touched(state, touched, opt) if opt.merge else []
 
+        # Only landmarks whose hits or chances changed can change state.
+        changed = set(old.tolist()) | set(created) | set(merged)
         if opt.tentative:
-            idx = np.arange(state.n)
-            tent = idx[state.status[: state.n] == _TENTATIVE]
-            confirmed = tent[state.hits[tent] >= M]
-            state.status[confirmed] = _CONFIRMED
-            expired = tent[(state.hits[tent] < M) & (state.chances[tent] >= N)]
-            state.status[expired] = _DEAD
+            for i in sorted(changed & state.tentative):
+                if state.hits[i] >= M:
+                    state.confirm(i)
+                elif state.chances[i] >= N:
+                    state.kill(i)
+        if prune_lam is not None:
+            for i in sorted(changed):
+                if (state.status[i] != _DEAD and state.chances[i] >= N
+                        and max_eigenvalue(state.covs[i]) > prune_lam):
+                    state.kill(i)
 
     # Unconfirmed at the end of the run: not enough evidence to keep.
-    if opt.tentative:
-        state.status[: state.n][state.status[: state.n] == _TENTATIVE] = _DEAD
+    for i in sorted(state.tentative):
+        state.kill(i)
     keep = np.flatnonzero(state.status[: state.n] == _CONFIRMED)
     new_index = np.full(state.n, -1, np.int64)
     new_index[keep] = np.arange(len(keep))
@@ -570,4 +667,3 @@ def map_landmarks_robust(poses, measurements, R, options=None):
     associations = [final[c] if len(c) else np.zeros(0, np.int64) for c in raw]
     return LandmarkMap(state.means[keep].copy(), state.covs[keep].copy(),
                        state.counts[keep].copy(), associations)
-

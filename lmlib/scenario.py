@@ -24,7 +24,8 @@ Map file::
     format,lmlib-map,1
     scans,K                      number of scans the map was built from
     landmark,i,mx,my,S00,S01,S10,S11,count     i = 0..N-1 in order (m, m^2)
-    assoc,k,j,i                  measurement j of scan k went to landmark i
+    assoc,k,j,i                  measurement j of scan k went to landmark i, or
+                                 i = -1: its landmark was pruned (lmlib.robust)
 
 All four covariance entries are written, so that an asymmetric covariance (from
 a program that does not symmetrise) shows up instead of being hidden.
@@ -39,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validation import as_covariance, as_float_array, as_positive
+from ._validation import ArgumentTypeError, as_covariance, as_float_array, as_positive
 from .mapper import LESSON_GATE, LESSON_SIGMA0, LandmarkMap, check_scans, map_landmarks
 
 SCENARIO_FORMAT = ("lmlib-scenario", "1")
@@ -95,9 +96,12 @@ class Scenario:
 def _check_ids(ids, scans):
     if ids is None:
         return [np.full(len(s), -1, dtype=np.int64) for s in scans]
-    if not isinstance(ids, (list, tuple)) or len(ids) != len(scans):
+    if not isinstance(ids, (list, tuple)):
+        raise ArgumentTypeError(f"ids must be a list with one array per scan ({len(scans)} scans), "
+                        f"got {type(ids).__name__}")
+    if len(ids) != len(scans):
         raise ValueError(f"ids must be a list with one array per scan ({len(scans)} scans), "
-                         f"got {type(ids).__name__} of length {len(ids) if hasattr(ids, '__len__') else '?'}")
+                         f"got {len(ids)} arrays")
     out = []
     for k, (scan_ids, scan) in enumerate(zip(ids, scans)):
         arr = np.asarray(scan_ids)
@@ -123,7 +127,8 @@ def scenario_from_world(world, gate=LESSON_GATE, sigma0=LESSON_SIGMA0) -> Scenar
     """
     for attr in ("poses", "measurements", "ids", "R"):
         if not hasattr(world, attr):
-            raise ValueError(f"world must be an lmlib.World (with .{attr}), got {type(world).__name__}")
+            raise ArgumentTypeError(f"world must be an lmlib.World (with .{attr}), "
+                                    f"got {type(world).__name__}")
     return Scenario(world.poses, world.measurements, world.ids, world.R, gate, sigma0)
 
 
@@ -133,7 +138,7 @@ def run_scenario(scenario: Scenario, method: str | None = None) -> LandmarkMap:
     ``method`` is passed on to ``map_landmarks``; None keeps its default.
     """
     if not isinstance(scenario, Scenario):
-        raise ValueError(f"scenario must be a Scenario, got {type(scenario).__name__}")
+        raise ArgumentTypeError(f"scenario must be a Scenario, got {type(scenario).__name__}")
     options = {} if method is None else {"method": method}
     return map_landmarks(scenario.poses, scenario.measurements, scenario.R, scenario.gate,
                          scenario.sigma0, **options)
@@ -149,7 +154,7 @@ def _f(x) -> str:
 def scenario_to_csv(scenario: Scenario) -> str:
     """The scenario file's text (see the module docstring for the format)."""
     if not isinstance(scenario, Scenario):
-        raise ValueError(f"scenario must be a Scenario, got {type(scenario).__name__}")
+        raise ArgumentTypeError(f"scenario must be a Scenario, got {type(scenario).__name__}")
     lines = [",".join(("format",) + SCENARIO_FORMAT),
              "R," + ",".join(_f(v) for v in scenario.R.ravel()),
              f"gate,{_f(scenario.gate)}",
@@ -163,7 +168,7 @@ def scenario_to_csv(scenario: Scenario) -> str:
 def map_to_csv(landmark_map: LandmarkMap) -> str:
     """The map file's text (see the module docstring for the format)."""
     if not isinstance(landmark_map, LandmarkMap):
-        raise ValueError(f"landmark_map must be a LandmarkMap, got {type(landmark_map).__name__}")
+        raise ArgumentTypeError(f"landmark_map must be a LandmarkMap, got {type(landmark_map).__name__}")
     m = landmark_map
     lines = [",".join(("format",) + MAP_FORMAT), f"scans,{len(m.associations)}"]
     for i, (mu, S, c) in enumerate(zip(m.means, m.covs, m.counts)):
@@ -186,7 +191,7 @@ def write_map(landmark_map: LandmarkMap, path) -> None:
 
 def _write(path, text: str) -> None:
     if not isinstance(path, (str, os.PathLike)):
-        raise ValueError(f"path must be a file path (str or os.PathLike), got {type(path).__name__}")
+        raise ArgumentTypeError(f"path must be a file path (str or os.PathLike), got {type(path).__name__}")
     with open(path, "w", encoding="utf-8", newline="\n") as fh:
         fh.write(text)
 
@@ -198,7 +203,7 @@ class _Records:
 
     def __init__(self, text: str, what: str, fmt: tuple[str, str]):
         if not isinstance(text, str):
-            raise ValueError(f"{what} text must be a str, got {type(text).__name__}")
+            raise ArgumentTypeError(f"{what} text must be a str, got {type(text).__name__}")
         self.what = what
         self.rows = []
         for n, line in enumerate(io.StringIO(text), start=1):
@@ -316,8 +321,9 @@ def map_from_csv(text: str) -> LandmarkMap:
         if not (0 <= k < K) or j != len(associations[k]):
             rec.fail(n, f"assoc records must run k in 0..{K - 1} and j = 0, 1, ... within each scan; "
                         f"got k={k}, j={j}")
-        if not (0 <= i < len(means)):
-            rec.fail(n, f"assoc names landmark {i}, but the map has {len(means)}")
+        if not (-1 <= i < len(means)):
+            rec.fail(n, f"assoc names landmark {i}, but the map has {len(means)} "
+                        f"(-1 stands for a pruned landmark)")
         associations[k].append(i)
     return LandmarkMap(np.array(means, dtype=float).reshape(-1, 2),
                        np.array(covs, dtype=float).reshape(-1, 2, 2),
@@ -337,7 +343,7 @@ def read_map(path) -> LandmarkMap:
 
 def _read(path) -> str:
     if not isinstance(path, (str, os.PathLike)):
-        raise ValueError(f"path must be a file path (str or os.PathLike), got {type(path).__name__}")
+        raise ArgumentTypeError(f"path must be a file path (str or os.PathLike), got {type(path).__name__}")
     with open(path, encoding="utf-8") as fh:
         return fh.read()
 
@@ -372,7 +378,7 @@ def compare_maps(a: LandmarkMap, b: LandmarkMap) -> MapDifference:
     """Compare two maps entry by entry (see :class:`MapDifference`)."""
     for name, m in (("a", a), ("b", b)):
         if not isinstance(m, LandmarkMap):
-            raise ValueError(f"{name} must be a LandmarkMap, got {type(m).__name__}")
+            raise ArgumentTypeError(f"{name} must be a LandmarkMap, got {type(m).__name__}")
     same = (a.n_landmarks == b.n_landmarks and np.array_equal(a.counts, b.counts)
             and len(a.associations) == len(b.associations)
             and all(np.array_equal(x, y) for x, y in zip(a.associations, b.associations)))

@@ -129,9 +129,9 @@ def test_as_dict_is_plain():
 
 def test_bad_input_names_the_argument():
     w, m = hand_world(IDS), hand_map(MEANS, COVS, ASSOC)
-    with pytest.raises(ValueError, match="world"):
+    with pytest.raises(TypeError, match="world"):
         map_metrics(m, "world")
-    with pytest.raises(ValueError, match="landmap"):
+    with pytest.raises(TypeError, match="landmap"):
         map_metrics({"means": MEANS}, w)
     with pytest.raises(ValueError, match=r"landmap\.associations"):
         map_metrics(hand_map(MEANS, COVS, ASSOC[:3]), w)
@@ -141,5 +141,5 @@ def test_bad_input_names_the_argument():
     bad.associations[0][0] = 7
     with pytest.raises(ValueError, match=r"landmap\.associations"):
         map_metrics(bad, w)
-    with pytest.raises(ValueError, match="world"):
+    with pytest.raises(TypeError, match="world"):
         oracle_map(None)

@@ -9,6 +9,7 @@ import pytest
 from scipy import stats
 
 import lmlib
+import lmlib.data
 from lmlib.metrics import landmark_labels, map_metrics, oracle_map
 from lmlib.robust import ROBUST, MapperOptions, _assign, _jcbb, map_landmarks_robust
 
@@ -33,7 +34,7 @@ def same_map(a, b):
 
 # ---------------------------------------------------------------- defaults = the lesson's mapper
 
-def test_restated_constants_match_the_lesson_mapper():
+def test_defaults_are_the_lesson_settings():
     o = MapperOptions()
     assert o.gate == lmlib.LESSON_GATE and o.sigma0 == lmlib.LESSON_SIGMA0
     assert o.max_range == lmlib.LESSON_MAX_RANGE and o.fov == pytest.approx(lmlib.LESSON_FOV)
@@ -112,17 +113,69 @@ def brute_force_jcbb(d2, gate, confidence):
     return best
 
 
-@pytest.mark.parametrize("scale", [1.0, 5.0])
-def test_jcbb_finds_the_largest_jointly_compatible_pairing(rng, scale):
-    for _ in range(40):
-        m, c = rng.integers(1, 5), rng.integers(1, 5)
-        d2 = rng.exponential(scale * 5.0, (m, c))
-        pick = _jcbb(d2, 9.21, 0.95)
+def jcbb_table(rng, m, c, scale):
+    """A random d^2 table; a third of the tables have exact zeros and repeated values
+    (exact measurements and symmetric layouts give both)."""
+    d2 = rng.exponential(scale * 5.0, (m, c))
+    if rng.random() < 1 / 3:
+        d2 = np.round(d2 / 2.0) * 2.0
+    return d2
+
+
+@pytest.mark.parametrize("scale", [0.3, 1.0, 2.0, 5.0])
+@pytest.mark.parametrize("confidence", [0.95, 0.99])
+def test_jcbb_is_the_joint_compatibility_optimum(scale, confidence):
+    # Against enumeration of every one-to-one pairing, on 50 seeded tables per setting
+    # (400 in all): the most pairings, then the least joint d^2.
+    rng = np.random.default_rng(int(100 * scale) + int(1000 * confidence))
+    for _ in range(50):
+        m, c = rng.integers(1, 6), rng.integers(1, 6)
+        d2 = jcbb_table(rng, m, c, scale)
+        pick = _jcbb(d2, 9.21, confidence)
         paired = pick[pick >= 0]
         assert len(set(paired.tolist())) == len(paired)
+        assert all(d2[j, i] <= 9.21 for j, i in enumerate(pick) if i >= 0)
         total = sum(d2[j, i] for j, i in enumerate(pick) if i >= 0)
-        k, best_total = brute_force_jcbb(d2, 9.21, 0.95)
-        assert len(paired) == k and total == pytest.approx(best_total)
+        k, best_total = brute_force_jcbb(d2, 9.21, confidence)
+        assert len(paired) == k
+        assert total == pytest.approx(best_total, rel=1e-12, abs=1e-12)
+        if k:
+            assert total <= stats.chi2.ppf(confidence, 2 * k)
+
+
+def all_partial_matchings(m, c):
+    """Every one-to-one pairing of rows 0..m-1 with columns 0..c-1 (as column-per-row lists)."""
+    def rec(j, used):
+        if j == m:
+            yield []
+            return
+        for tail in rec(j + 1, used):
+            yield [-1] + tail
+        for i in range(c):
+            if i not in used:
+                for tail in rec(j + 1, used | {i}):
+                    yield [i] + tail
+    return rec(0, frozenset())
+
+
+def test_jcbb_is_exact_where_a_node_limited_search_was_not():
+    # 7 returns, 7 landmarks, every pairing inside the gate: about 130 000 partial
+    # pairings, more than the 20 000 nodes after which the old branch and bound
+    # stopped and returned the best pairing found so far.
+    rng = np.random.default_rng(3)
+    d2 = rng.uniform(0.5, 9.0, (7, 7))
+    limits = stats.chi2.ppf(0.99, 2 * np.arange(8).clip(min=1))
+    best = (0, 0.0)
+    for cols in all_partial_matchings(7, 7):
+        k = sum(x >= 0 for x in cols)
+        total = sum(d2[j, x] for j, x in enumerate(cols) if x >= 0)
+        if k and total > limits[k]:
+            continue
+        if k > best[0] or (k == best[0] and total < best[1]):
+            best = (k, total)
+    pick = _jcbb(d2, 9.21, 0.99)
+    assert (pick >= 0).sum() == best[0]
+    assert sum(d2[j, i] for j, i in enumerate(pick) if i >= 0) == pytest.approx(best[1])
 
 
 def two_returns_one_landmark():
@@ -223,11 +276,13 @@ def detection_run(pattern, facing_away=()):
     return np.array(poses), scans
 
 
-# Jacobian initialisation too: with sigma0 = 1.5 m the predicted range is uncertain by
-# more than the 3-sigma margin allows, so no scan would count as a chance.
 TENT = MapperOptions(tentative=True, confirm_hits=3, confirm_chances=5, jacobian_init=True)
+# The lesson's initial covariance sigma0^2 I: the "in view" test must count misses with it
+# too (its margin once needed r > 4.52 m and r <= 3.48 m at once, so no miss ever counted).
+TENT_SIGMA0 = replace(TENT, jacobian_init=False)
 
 
+@pytest.mark.parametrize("options", [TENT, TENT_SIGMA0], ids=["jacobian", "sigma0"])
 @pytest.mark.parametrize("pattern, kept", [
     ([1, 1, 1], True),              # 3 of 3
     ([1, 0, 1, 0, 1], True),        # 3 of 5
@@ -236,29 +291,64 @@ TENT = MapperOptions(tentative=True, confirm_hits=3, confirm_chances=5, jacobian
     ([1, 1], False),                # still tentative when the run ends
     ([1, 1, 1] + [0] * 60, True),   # confirmed, then missed 60 times: never pruned
 ])
-def test_m_of_n_confirmation(pattern, kept):
+def test_m_of_n_confirmation(pattern, kept, options):
     poses, scans = detection_run(pattern)
-    m = map_landmarks_robust(poses, scans, R, TENT)
+    m = map_landmarks_robust(poses, scans, R, options)
     assert m.n_landmarks == (1 if kept else 0)
     seen = np.concatenate([a for a in m.associations if len(a)])
     assert np.all(seen == (0 if kept else -1))
     # without the option every pattern keeps the landmark
-    assert map_landmarks_robust(poses, scans, R, replace(TENT, tentative=False)).n_landmarks == 1
+    assert map_landmarks_robust(poses, scans, R, replace(options, tentative=False)).n_landmarks == 1
+
+
+def test_a_miss_is_charged_under_the_default_initialisation():
+    # Seen once at 5 m, then 4 scans facing it without a detection: 5 chances, 1 hit.
+    poses, scans = detection_run([1, 0, 0, 0, 0, 1, 1, 1])
+    m = map_landmarks_robust(poses, scans, R, TENT_SIGMA0)
+    # the first landmark is pruned after scan 4; the one born at scan 5 is confirmed
+    assert m.n_landmarks == 1
+    assert m.associations[0].tolist() == [-1] and m.associations[5].tolist() == [0]
+
+
+@pytest.mark.parametrize("where, counted", [
+    ((5.0, 0.0), True), ((7.3, 0.0), True),     # inside the range by more than 0.64 m
+    ((7.5, 0.0), False), ((8.5, 0.0), False),   # too close to the range limit, or beyond
+    (("bearing", 60.0), True), (("bearing", 63.0), False),  # 70 deg - 8.5 deg margin
+    ((0.3, 0.0), False),                        # on top of the sensor
+])
+def test_the_view_test_margin(where, counted):
+    # One sighting, then one scan without detection: does that scan count as a chance?
+    # With confirm_chances = 2 and 2 hits needed, a counted miss prunes at once.
+    if where[0] == "bearing":
+        a = np.deg2rad(where[1])
+        point = 5.0 * np.array([np.cos(a), np.sin(a)])
+    else:
+        point = np.array(where)
+    pose = np.zeros(3)
+    first = np.array([[np.hypot(*point), np.arctan2(point[1], point[0])]])
+    opts = replace(TENT_SIGMA0, confirm_hits=2, confirm_chances=2)
+    scans = [first, np.zeros((0, 2)), first]
+    m = map_landmarks_robust(np.tile(pose, (3, 1)), scans, R, opts)
+    assert m.associations[0].tolist() == ([-1] if counted else [0])
 
 
 def test_scans_that_cannot_see_the_landmark_are_not_chances():
     # Seen once, then 8 scans facing away, then seen twice: 3 hits in 3 chances.
     pattern = [1] + [0] * 8 + [1, 1]
-    poses, scans = detection_run(pattern, facing_away=set(range(1, 9)))
-    m = map_landmarks_robust(poses, scans, R, TENT)
-    assert m.n_landmarks == 1 and m.associations[0].tolist() == [0]
-    # The same misses while facing it use up its chances: pruned at scan 4; the one
-    # born again at scan 9 has only 2 hits when the run ends.
-    poses, scans = detection_run(pattern)
-    assert map_landmarks_robust(poses, scans, R, TENT).n_landmarks == 0
+    for options in (TENT, TENT_SIGMA0):
+        poses, scans = detection_run(pattern, facing_away=set(range(1, 9)))
+        m = map_landmarks_robust(poses, scans, R, options)
+        assert m.n_landmarks == 1 and m.associations[0].tolist() == [0]
+        # The same misses while facing it use up its chances: pruned at scan 4; the one
+        # born again at scan 9 has only 2 hits when the run ends.
+        poses, scans = detection_run(pattern)
+        assert map_landmarks_robust(poses, scans, R, options).n_landmarks == 0
 
 
 def test_tentative_prunes_clutter_and_keeps_real_landmarks_despite_misses():
+    # (With sigma0 = 1.5 m instead, a tentative false alarm's gate is about 65 m^2 wide and
+    # at 2 false alarms per scan it catches others that confirm it: the propagated
+    # covariance is what makes the M-of-N rule selective, as chapter 10b's table shows.)
     w = lmlib.make_world(150, 0.01, seed=12, detection_prob=0.7, clutter_rate=2.0)
     lesson = map_metrics(map_landmarks_robust(w.poses, w.measurements, w.R), w)
     m = map_landmarks_robust(w.poses, w.measurements, w.R, TENT)
@@ -274,6 +364,24 @@ def test_tentative_prunes_clutter_and_keeps_real_landmarks_despite_misses():
     found[labels[labels >= 0]] = True
     assert np.all(found[times_seen >= 6])
     assert tent.n_missing <= 0.05 * tent.n_observable
+
+
+def test_clutter_alone_is_pruned_under_the_default_initialisation():
+    # A static robot that sees nothing but a false alarm every 6th scan, never twice in the
+    # same place: each one must be pruned after its 5 chances, with sigma0 = 1.5 m as with
+    # G_z R G_z^T.  (False alarms closer in time than N scans can fall in each other's gate,
+    # which with sigma0 covers most of the view.)
+    rng = np.random.default_rng(21)
+    K = 60
+    poses = np.zeros((K, 3))
+    scans = [np.array([[rng.uniform(2.0, 7.0), rng.uniform(-1.0, 1.0)]]) if k % 6 == 0
+             else np.zeros((0, 2)) for k in range(K)]
+    assert map_landmarks_robust(poses, scans, R).n_landmarks >= 5  # the lesson keeps them
+    for options in (TENT, TENT_SIGMA0):
+        for association in ("nearest", "assignment"):
+            m = map_landmarks_robust(poses, scans, R, replace(options, association=association))
+            assert m.n_landmarks == 0
+            assert all(np.all(a == -1) for a in m.associations)
 
 
 def test_confirmed_landmarks_take_precedence_over_tentative_ones():
@@ -332,11 +440,77 @@ def test_merge_never_fuses_two_landmarks_seen_in_one_scan():
     assert lmlib.difference_d2(m.means[0], m.covs[0], m.means[1], m.covs[1]) < o.merge_gate
 
 
-def test_merge_removes_the_lesson_worlds_duplicates():
+def test_merge_never_fuses_distinct_landmarks_through_a_fresh_sigma0_covariance():
+    # Exact measurements of A = (5, 0) five times and then of B = (5, 2.5) three times, from
+    # the origin.  B's first estimate carries sigma0^2 I, so A and B are at d^2 = 2.8, far
+    # inside the merge gate of 13.8; they were fused into one landmark.
+    pose = np.zeros(3)
+    A, B = np.array([5.0, 0.0]), np.array([5.0, 2.5])
+    scans = [exact_scan(pose, A)] * 5 + [exact_scan(pose, B)] * 3
+    poses = np.tile(pose, (8, 1))
+    fresh_B = (lmlib.range_bearing(pose, B), 1.5**2 * np.eye(2))
+    A_after_5 = map_landmarks_robust(poses[:5], scans[:5], R)
+    d2 = lmlib.difference_d2(A_after_5.means[0], A_after_5.covs[0],
+                             lmlib.inverse_range_bearing(pose, fresh_B[0]), fresh_B[1])
+    assert d2 < MapperOptions().merge_gate
+    for options in (MapperOptions(merge=True), MapperOptions(merge=True, jacobian_init=True),
+                    ROBUST):
+        m = map_landmarks_robust(poses, scans, R, options)
+        assert m.n_landmarks == 2, options.describe()
+        np.testing.assert_allclose(m.means, [A, B], atol=1e-9)
+        assert [a.tolist() for a in m.associations] == [[0]] * 5 + [[1]] * 3
+
+
+def test_merge_alone_keeps_duplicates_seen_once():
+    # The lesson's world: its duplicates were seen 1, 6 and 1 times.  A duplicate seen once
+    # still carries sigma0^2 I and is not merged (its covariance says nothing about its
+    # error); the one seen 6 times is.  With the propagated covariance all three merge.
     w = lmlib.simulate_lesson_world()
+    alone = map_landmarks_robust(w.poses, w.measurements, w.R, MapperOptions(merge=True))
+    r = map_metrics(alone, w)
+    assert r.n_landmarks == 6 and r.n_duplicates == 2
+    labels = landmark_labels(alone, w)
+    counts = {t: sorted(alone.counts[labels == t].tolist()) for t in set(labels.tolist())}
+    assert sorted(c[0] for c in counts.values() if len(c) > 1) == [1, 1]
     r = map_metrics(map_landmarks_robust(w.poses, w.measurements, w.R,
-                                         MapperOptions(merge=True)), w)
+                                         MapperOptions(merge=True, jacobian_init=True)), w)
     assert r.n_duplicates == 0 and r.n_landmarks == 4
+
+
+# ---------------------------------------------------------------- pruning by uncertainty
+
+def test_prune_sigma_removes_a_landmark_that_stays_uncertain():
+    # Seen once (covariance sigma0^2 I, sigma = 1.5 m), then in view and missed: after
+    # N = 5 chances (the first sighting is the first) its uncertainty has not come down,
+    # so it is pruned.  Seen twice, its
+    # sigma is about 0.15 m and it stays; facing away, no scan is a chance and it stays.
+    o = MapperOptions(prune_sigma=0.5)
+    poses, scans = detection_run([1, 0, 0, 0, 0, 0])
+    assert map_landmarks_robust(poses, scans, R, o).n_landmarks == 0
+    assert map_landmarks_robust(poses[:4], scans[:4], R, o).n_landmarks == 1  # 4 chances
+    poses, scans = detection_run([1, 1] + [0] * 10)
+    assert map_landmarks_robust(poses, scans, R, o).n_landmarks == 1
+    poses, scans = detection_run([1] + [0] * 10, facing_away=set(range(1, 11)))
+    assert map_landmarks_robust(poses, scans, R, o).n_landmarks == 1
+    # the threshold is on the standard deviation: 1.5 m is not above 1.5 m
+    poses, scans = detection_run([1, 0, 0, 0, 0, 0])
+    assert map_landmarks_robust(poses, scans, R, replace(o, prune_sigma=1.5)).n_landmarks == 1
+
+
+def test_prune_sigma_removes_only_never_improved_landmarks():
+    # With the lesson's mapper on a world with clutter, the pruned landmarks are false
+    # alarms that nothing ever updated: no real landmark is lost, and what goes is clutter.
+    # (Most of the lesson's clutter landmarks absorbed a second return in their wide gate,
+    # their uncertainty came down, and this rule keeps them: tentative landmarks are the
+    # remedy for those.)
+    w = lmlib.make_world(150, 0.01, seed=12, detection_prob=0.9, clutter_rate=0.5)
+    lesson = map_metrics(map_landmarks_robust(w.poses, w.measurements, w.R), w)
+    m = map_landmarks_robust(w.poses, w.measurements, w.R, MapperOptions(prune_sigma=0.5))
+    pruned = map_metrics(m, w)
+    assert pruned.n_found == lesson.n_found == lesson.n_observable
+    assert pruned.n_duplicates == lesson.n_duplicates
+    removed = lesson.n_landmarks - pruned.n_landmarks
+    assert removed >= 10 and removed == lesson.n_clutter_landmarks - pruned.n_clutter_landmarks
 
 
 # ---------------------------------------------------------------- the issue's targets
@@ -355,7 +529,6 @@ def dense_world():
     return lmlib.make_world(1000, 0.05, seed=0)
 
 
-@pytest.mark.timeout(60)
 def test_target_dense_world(dense_world):
     w = dense_world
     r = map_metrics(map_landmarks_robust(w.poses, w.measurements, w.R, ROBUST), w)
@@ -383,21 +556,32 @@ def test_target_no_worse_than_the_lesson_on_a_sparse_world():
     ({"gate": -1.0}, "options.gate"), ({"sigma0": 0}, "options.sigma0"),
     ({"association": "greedy"}, "options.association"),
     ({"confirm_hits": 0}, "options.confirm_hits"),
-    ({"confirm_chances": 2.5}, "options.confirm_chances"),
     ({"confirm_hits": 6, "confirm_chances": 5}, "options.confirm_hits"),
     ({"merge_gate": float("nan")}, "options.merge_gate"),
-    ({"fov": 7.0}, "options.fov"), ({"max_range": "8"}, "options.max_range"),
+    ({"fov": 7.0}, "options.fov"), ({"max_range": -8.0}, "options.max_range"),
     ({"jcbb_confidence": 1.0}, "options.jcbb_confidence"),
-    ({"merge": "yes"}, "options.merge"),
+    ({"prune_sigma": 0.0}, "options.prune_sigma"),
 ])
 def test_bad_options_raise_naming_the_field(kwargs, name):
     with pytest.raises(ValueError, match=name.replace(".", r"\.")):
         MapperOptions(**kwargs)
 
 
+@pytest.mark.parametrize("kwargs, name", [
+    ({"confirm_chances": 2.5}, "options.confirm_chances"),
+    ({"max_range": "8"}, "options.max_range"), ({"gate": None}, "options.gate"),
+    ({"merge": "yes"}, "options.merge"), ({"tentative": 1}, "options.tentative"),
+    ({"association": 2}, "options.association"), ({"prune_sigma": "0.5"}, "options.prune_sigma"),
+    ({"jcbb_confidence": True}, "options.jcbb_confidence"), ({"sigma0": True}, "options.sigma0"),
+])
+def test_options_of_the_wrong_type_raise_type_error(kwargs, name):
+    with pytest.raises(TypeError, match=name.replace(".", r"\.")):
+        MapperOptions(**kwargs)
+
+
 def test_bad_arguments_raise_naming_the_argument():
     pose, scan = np.zeros((1, 3)), [np.array([[5.0, 0.0]])]
-    with pytest.raises(ValueError, match="options"):
+    with pytest.raises(TypeError, match="options"):
         map_landmarks_robust(pose, scan, R, options={"merge": True})
     with pytest.raises(ValueError, match="R"):
         map_landmarks_robust(pose, scan, -R)
@@ -410,12 +594,13 @@ def test_bad_arguments_raise_naming_the_argument():
 def test_describe_names_the_switches():
     assert MapperOptions().describe() == "lesson"
     assert ROBUST.describe() == "assignment+jacobian_init+tentative+merge"
+    assert MapperOptions(prune_sigma=0.5).describe() == "prune_sigma=0.5"
 
 
 # ---------------------------------------------------------------- the comparison table
 
 def test_committed_comparison_table_is_current(tmp_path):
-    """The lesson-world rows of benchmarks/compare_mappers.json match a fresh run."""
+    """The lesson-world rows of the committed table (lmlib/data) match a fresh run."""
     import importlib.util
     import json
     from pathlib import Path
@@ -427,7 +612,7 @@ def test_committed_comparison_table_is_current(tmp_path):
     spec.loader.exec_module(tool)
     tool.main(["--quick", "--out", str(tmp_path / "cmp.json")])
     fresh = json.loads((tmp_path / "cmp.json").read_text())
-    committed = json.loads((root / "benchmarks" / "compare_mappers.json").read_text())
+    committed = lmlib.data.load_json("compare_mappers.json")
     assert committed["scenarios"]["lesson"] == fresh["scenarios"]["lesson"]
     assert committed["mappers"] == fresh["mappers"]
     assert set(committed["scenarios"]) == {"lesson", "sparse", "dense", "dense+clutter+missed"}

@@ -97,6 +97,18 @@ def test_a_hand_written_map_reads_as_written():
     assert map_from_csv(map_to_csv(m)).counts.tolist() == [2, 1]
 
 
+def test_a_robust_map_with_pruned_landmarks_round_trips():
+    # lmlib.robust marks a measurement whose landmark was pruned with -1.
+    w = lmlib.make_world(60, 0.02, seed=3, detection_prob=0.8, clutter_rate=1.0)
+    m = lmlib.map_landmarks_robust(w.poses, w.measurements, w.R, lmlib.ROBUST)
+    assert any(np.any(a == -1) for a in m.associations)
+    back = map_from_csv(map_to_csv(m))
+    assert compare_maps(m, back).agrees(0.0)
+    assert all(np.array_equal(a, b) for a, b in zip(m.associations, back.associations))
+    with pytest.raises(ValueError, match="-1 stands for a pruned landmark"):
+        map_from_csv(map_to_csv(m).replace(",-1\n", ",-2\n", 1))
+
+
 def test_compare_maps_reports_structure_and_size_of_differences():
     a = map_from_csv("format,lmlib-map,1\nscans,1\nlandmark,0,1,2,1,0,0,1,1\nassoc,0,0,0\n")
     b = map_from_csv("format,lmlib-map,1\nscans,1\nlandmark,0,1,2.5,1,0,0,1.25,1\nassoc,0,0,0\n")
@@ -105,7 +117,7 @@ def test_compare_maps_reports_structure_and_size_of_differences():
     assert not d.agrees(1e-9) and d.agrees(0.5)
     c = map_from_csv("format,lmlib-map,1\nscans,1\nlandmark,0,1,2,1,0,0,1,2\nassoc,0,0,0\n")
     assert not compare_maps(a, c).same_structure  # a different count
-    with pytest.raises(ValueError, match="b must be a LandmarkMap"):
+    with pytest.raises(TypeError, match="b must be a LandmarkMap"):
         compare_maps(a, "map.csv")
 
 
@@ -150,9 +162,13 @@ def test_scenario_validates_its_fields():
         Scenario(np.zeros((2, 3)), [np.zeros((0, 2))], None, lmlib.LESSON_R)
     sc = Scenario(np.zeros((1, 3)), [[[5.0, 0.0]]], None, lmlib.LESSON_R)
     assert sc.ids[0].tolist() == [-1]  # unknown identities are written as -1
-    with pytest.raises(ValueError, match="world must be an lmlib.World"):
+    with pytest.raises(TypeError, match="world must be an lmlib.World"):
         scenario_from_world(object())
-    with pytest.raises(ValueError, match="path must be a file path"):
+    with pytest.raises(TypeError, match="ids must be a list"):
+        Scenario(np.zeros((1, 3)), [[[5.0, 0.0]]], np.array([[0]]), lmlib.LESSON_R)
+    with pytest.raises(ValueError, match="ids must be a list with one array per scan"):
+        Scenario(np.zeros((1, 3)), [[[5.0, 0.0]]], [[0], [1]], lmlib.LESSON_R)
+    with pytest.raises(TypeError, match="path must be a file path"):
         write_scenario(sc, 3)
-    with pytest.raises(ValueError, match="scenario must be a Scenario"):
+    with pytest.raises(TypeError, match="scenario must be a Scenario"):
         run_scenario("s.csv")

@@ -192,3 +192,15 @@ def test_hint_points_at_d2_when_S_is_wrong():
     message = results["gate_boundary"]
     assert message.startswith("d2:") and "S = H Sigma H^T + R" in message, message
     assert "accept when d2 <= gate" not in message
+
+
+def test_closed_form_monte_carlo_earns_none_of_the_monte_carlo_points():
+    """The fake min(n, round(p n) + seed % 2) / n used to take all of ex04's Monte Carlo points;
+    now every test of gate_acceptance_rate fails for it (they require the spread test)."""
+    ex = EXERCISES["ex04"]
+    source = (graded_source(ROOT / "solutions" / ex.notebook) + "\n\n"
+              + (MUTANTS / "ex04_monte_carlo_closed_form.py").read_text())
+    _, results = run_exercise(ex, LocalStudent.from_source(source))
+    monte_carlo = [name for name in results if name.startswith("acceptance_rate")]
+    assert len(monte_carlo) >= 5
+    assert [name for name in monte_carlo if results[name] is None] == []

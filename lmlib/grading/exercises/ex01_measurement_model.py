@@ -103,7 +103,7 @@ def wrap_angle_near_pi(student):
     _expect_bearings(got, want, "wrap_angle(a)", dict(a=a), WRAP_HINT)
 
 
-@EXERCISE.test(points=1)
+@EXERCISE.test(points=1, requires=("wrap_angle_values",))
 def wrap_angle_half_open_at_pi(student):
     """The interval is [-pi, pi): wrap_angle(pi) and wrap_angle(-pi) are both -pi."""
     # np.pi and -np.pi are the same direction; the course's convention (and lmlib's)

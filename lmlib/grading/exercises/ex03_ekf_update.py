@@ -147,7 +147,7 @@ def bearing_innovation_wraps_across_pi(student):
                      hint=_cause(got, mu, Sigma, pose, z, R))
 
 
-@EXERCISE.test(points=1)
+@EXERCISE.test(points=1, requires=("exact_posterior_of_linearised_model",))
 def covariance_stays_symmetric_positive_definite(student):
     """Sigma_new is symmetric, positive-definite and no larger than Sigma, even with a tiny R."""
     rng = seeded("ex03.spd")

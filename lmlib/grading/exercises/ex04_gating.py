@@ -135,7 +135,12 @@ def _rate(student, S, p, n, seed):
                      inputs=inputs), inputs
 
 
-@EXERCISE.test(points=3)
+# The Monte Carlo's tests pay only with the spread test: a closed form such as
+# round(p n) / n passes each of them, and only the spread tells it from random draws.
+MC = ("acceptance_rate_spread_is_binomial",)
+
+
+@EXERCISE.test(points=3, requires=MC)
 def acceptance_rate_within_binomial_interval(student):
     """The Monte Carlo rate lies in the 99.99% binomial interval around the confidence."""
     rng = seeded("ex04.rate")
@@ -153,7 +158,7 @@ def acceptance_rate_within_binomial_interval(student):
                          "d^2 <= chi2_gate(confidence, dof) with dof = S.shape[0]")
 
 
-@EXERCISE.test(points=1)
+@EXERCISE.test(points=1, requires=MC)
 def acceptance_rate_is_a_fraction_of_n(student):
     """With n samples the rate is a count over n: n = 1 gives 0 or 1, n = 7 a multiple of 1/7."""
     S = np.diag([0.04, 0.001])
@@ -165,7 +170,7 @@ def acceptance_rate_is_a_fraction_of_n(student):
                     inputs=inputs, hint="draw exactly n_samples innovations")
 
 
-@EXERCISE.test(points=1)
+@EXERCISE.test(points=1, requires=MC)
 def acceptance_rate_follows_the_seed(student):
     """The same seed gives the same rate; different seeds give different rates."""
     S = np.array([[0.5, 0.2], [0.2, 0.3]])
@@ -224,7 +229,7 @@ def acceptance_rate_spread_is_binomial(student):
                      "numpy.random.default_rng(seed), not from a formula in the confidence")
 
 
-@EXERCISE.test(points=1, requires=("acceptance_rate_within_binomial_interval",))
+@EXERCISE.test(points=1, requires=MC + ("acceptance_rate_within_binomial_interval",))
 def acceptance_rate_rejects_bad_arguments(student):
     """gate_acceptance_rate raises ValueError for n_samples < 1 or a confidence outside (0, 1)."""
     S = np.eye(2)
@@ -234,7 +239,7 @@ def acceptance_rate_rejects_bad_arguments(student):
                       inputs=dict(S=S, confidence=args[1], n_samples=args[2], seed=args[3]))
 
 
-@EXERCISE.test(points=1)
+@EXERCISE.test(points=1, requires=MC)
 def acceptance_rate_tracks_the_confidence(student):
     """Lowering the confidence lowers the rate: a gate that ignores its confidence fails here."""
     S = np.diag([2.0, 0.5])

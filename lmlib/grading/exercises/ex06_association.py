@@ -60,7 +60,12 @@ def _random_map(rng, pose, n):
     return means, covs
 
 
-@EXERCISE.test(points=1)
+# Tests whose answer is one fixed pair, (-1, inf) or (0, 0.25), pay only with the value
+# tests: a function that returns that pair for every input must not earn them.
+VALUES = ("smallest_d2_over_the_map",)
+
+
+@EXERCISE.test(points=1, requires=VALUES)
 def empty_map(student):
     """An empty map gives (-1, inf)."""
     pose, z = np.array([0.0, 0.0, 0.0]), np.array([3.0, 0.2])
@@ -129,7 +134,7 @@ def gate_boundary(student):
                     hint="accept when d2 <= gate, otherwise return -1 (and still the smallest d2)")
 
 
-@EXERCISE.test(points=1)
+@EXERCISE.test(points=1, requires=VALUES)
 def gate_is_inclusive(student):
     """A measurement whose d^2 equals the gate exactly is accepted (d2 <= gate, not d2 < gate)."""
     # Dyadic numbers throughout, so that every route computes d^2 = 0.25 exactly:
@@ -151,7 +156,7 @@ def gate_is_inclusive(student):
                     inputs=inputs, hint="the gate is inclusive: accept when d2 <= gate")
 
 
-@EXERCISE.test(points=1)
+@EXERCISE.test(points=1, requires=VALUES)
 def ties_go_to_the_lowest_index(student):
     """Two identical landmarks: the lower index wins."""
     pose = np.array([1.0, 1.0, 0.5])

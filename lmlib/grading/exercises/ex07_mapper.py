@@ -154,7 +154,7 @@ def lesson_world_map_agrees_with_lmlib(student):
              "lesson's world", inputs)
 
 
-@EXERCISE.test(points=1)
+@EXERCISE.test(points=1, requires=("lesson_world_counts",))
 def bookkeeping_is_consistent(student):
     """counts are the histogram of the associations, and landmarks are numbered as first seen."""
     w, label = _make_world(WORLDS[1])

@@ -236,7 +236,7 @@ def merge_random_clusters(student):
         _compare_merge(got, want, inputs, f"clustered map {k}")
 
 
-@EXERCISE.test(points=1)
+@EXERCISE.test(points=1, requires=("merge_lesson_map",))
 def merge_keeps_distinct_landmarks(student):
     """Landmarks far apart in d^2 are returned unchanged, labels 0..N-1."""
     rng = seeded("ex08.distinct")
@@ -283,7 +283,7 @@ def merge_closest_pair_first(student):
         _compare_merge(got, want, inputs, "three in a row")
 
 
-@EXERCISE.test(points=1)
+@EXERCISE.test(points=1, requires=("merge_lesson_map",))
 def merge_small_maps(student):
     """An empty map and a one-landmark map come back unchanged."""
     got, inputs = _merge(student, np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0, dtype=int),

@@ -46,6 +46,9 @@ CHROMIUM_ARGS = [
 LAPTOP = {"width": 1280, "height": 860}
 PHONE = {"width": 390, "height": 844}
 SCREENSHOTS = ARTIFACTS / "screenshots"
+# Every wait is a guard against a hang, never a speed requirement: on a busy machine (load 18
+# on 2 cores was seen) a page with MathJax took up to 18 s to load, so the guard is generous.
+TIMEOUT_MS = 120_000
 
 sync_api = pytest.importorskip(
     "playwright.sync_api", reason="the playwright package is not installed "
@@ -109,7 +112,7 @@ def _block_other_hosts(route):
 @pytest.fixture(scope="session")
 def context(browser):
     ctx = browser.new_context(viewport=LAPTOP)
-    ctx.set_default_timeout(15000)
+    ctx.set_default_timeout(TIMEOUT_MS)
     ctx.route("**/*", _block_other_hosts)
     yield ctx
     ctx.close()
@@ -216,7 +219,7 @@ def check_dropdowns(page) -> tuple[int, list[str]]:
             continue
         button.click()
         try:
-            body.wait_for(state="visible", timeout=3000)
+            body.wait_for(state="visible", timeout=TIMEOUT_MS)
         except sync_api.TimeoutError:
             problems.append(f"{name}: dropdown does not open on click")
     details = page.locator("article details")
@@ -341,8 +344,8 @@ def open_everything(page) -> None:
     for i in range(buttons.count()):
         buttons.nth(i).click()
     page.evaluate("document.querySelectorAll('article details').forEach(d => d.open = true)")
-    page.evaluate("() => window.dispatchEvent(new Event('resize'))")
-    page.wait_for_timeout(400)
+    # book-layout.js recomputes its scroll cues a moment after a click; do it now instead.
+    page.evaluate("() => window.lmLayoutRefresh && window.lmLayoutRefresh()")
 
 
 def check_layout(page) -> list[str]:
@@ -432,7 +435,7 @@ BOOK_STATIC = Path(__file__).resolve().parents[1] / "book" / "_ext" / "static"
 def phone(browser):
     ctx = browser.new_context(viewport=PHONE, is_mobile=True, has_touch=True,
                               device_scale_factor=1)
-    ctx.set_default_timeout(15000)
+    ctx.set_default_timeout(TIMEOUT_MS)
     ctx.route("**/*", _block_other_hosts)
     yield ctx
     ctx.close()
@@ -475,11 +478,11 @@ def test_search_finds_pages_offline(context, book, scheme):
     base = _serve(book.html) if scheme == "http" else book.html.as_uri() + "/"
     page, log = open_page(context, base + "search.html?q=landmark")
     results = page.locator("#search-results ul.search li")
-    results.first.wait_for(timeout=15000)
+    results.first.wait_for(timeout=TIMEOUT_MS)
     page.wait_for_function(
         "() => !document.querySelector('#search-results h2') ||"
         " !/Searching/.test(document.querySelector('#search-results h2').textContent)",
-        timeout=15000)
+        timeout=TIMEOUT_MS)
     assert results.count() > 0
     assert log.problems == []
     page.close()
@@ -557,6 +560,7 @@ def test_the_layout_checks_catch_overflow(phone, context, tmp_path):
 
     page, _ = open_page(phone, _layout_page(tmp_path, "styled.html", True).as_uri())
     page.wait_for_function("document.documentElement.dataset.lmLayout === 'done'")
+    open_everything(page)
     problems = check_layout(page)
     page.close()
     assert problems == []
@@ -623,6 +627,7 @@ def test_screenshots_at_laptop_and_phone_width(browser, book, probe):
     for name, size, mobile in (("laptop", LAPTOP, False), ("phone", PHONE, True)):
         ctx = browser.new_context(viewport=size, is_mobile=mobile, has_touch=mobile,
                                   device_scale_factor=1)
+        ctx.set_default_timeout(TIMEOUT_MS)
         ctx.route("**/*", _block_other_hosts)
         for build, rel in targets:
             page, log = open_page(ctx, _serve(build.html) + rel)

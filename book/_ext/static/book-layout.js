@@ -54,6 +54,8 @@
     document.documentElement.dataset.lmLayout = "done";
   }
 
+  window.lmLayoutRefresh = refresh; // for the browser test: lay out now, without a timer
+
   let timer = null;
   function later() {
     clearTimeout(timer);

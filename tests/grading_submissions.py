@@ -213,3 +213,27 @@ def build(root: Path, name: str, spec=None) -> Path:
     if isinstance(spec, (bytes, bytearray)):
         return write(root, name, spec)
     return write(root, name, notebook(spec.get("replace"), spec.get("prepend")))
+
+
+def appended(notebook_path: Path, code: str, *, prepend: bool = False) -> dict:
+    """The notebook at ``notebook_path`` with one more graded cell (last, or first)."""
+    nb = json.loads(Path(notebook_path).read_text(encoding="utf-8"))
+    cell = {"cell_type": "code", "execution_count": None, "id": "hostile1",
+            "metadata": {"tags": ["graded"]}, "outputs": [],
+            "source": "# graded (hostile)\n" + textwrap.dedent(code).strip("\n")}
+    code_cells = [k for k, c in enumerate(nb["cells"]) if c["cell_type"] == "code"]
+    at = code_cells[0] if prepend else code_cells[-1]        # before the check cell
+    nb["cells"].insert(at, cell)
+    return nb
+
+
+def folder(root: Path, name: str, notebooks: dict) -> Path:
+    """A submission folder ``root/name`` holding ``{file name: notebook dict or path}``."""
+    sub = Path(root) / name
+    sub.mkdir(parents=True, exist_ok=True)
+    for fname, content in notebooks.items():
+        if isinstance(content, dict):
+            (sub / fname).write_text(json.dumps(content, indent=1), encoding="utf-8")
+        else:
+            (sub / fname).write_bytes(Path(content).read_bytes())
+    return sub

@@ -71,3 +71,15 @@ def test_deep_nesting_is_refused():
         value = [value]
     with pytest.raises(CodecError):
         dumps(value)
+
+
+def test_replies_are_bounded_before_they_are_decoded():
+    from lmlib.grading.sandbox import MAX_CONTAINERS, MAX_ELEMENTS, check_reply_size
+
+    assert check_reply_size(dumps({"a": np.zeros((100, 2))})) is None
+    nested = b"[" + b"[]," * (MAX_CONTAINERS + 1) + b"[]]"
+    assert "lists or objects" in check_reply_size(nested)
+    flat = b"[" + b"0," * (MAX_ELEMENTS + 1) + b"0]"
+    assert "values" in check_reply_size(flat)
+    deep = b"[" * 100_000 + b"]" * 100_000
+    assert check_reply_size(deep) is not None

@@ -162,7 +162,7 @@ def grade_notebook(exercise, path, *, timeout=None, limits=None, tests=None,
         if t.grader_error:
             result.errors.append(f"grader error in test {t.name}: {t.message.splitlines()[0]}")
         elif t.message.startswith(("timed out", "the worker", "not run: this exercise's",
-                                   "the sandbox")):
+                                   "the sandbox", "the reply")):
             crashes.setdefault(t.message.splitlines()[0], []).append(t.name)
     for message, names in crashes.items():
         result.errors.append(f"{message} (in {', '.join(names)})")
@@ -522,6 +522,11 @@ def grade_batch(paths, out_dir, *, jobs=1, timeout=None, hidden=None, limits=Non
     if jobs > 1 and len(paths) > 1:
         probe.close()
     paths = [Path(p) for p in paths]
+    # The student views are built once, here, and inherited by the pool's processes.
+    from .view import view_for
+
+    for ex in exercises.values():
+        view_for(ex)
     if jobs <= 1 or len(paths) <= 1:
         subs = [grade_submission(p, exercises=exercises, registry_errors=registry_errors,
                                  timeout=timeout, limits=limits, sandbox=mode, fresh=fresh)

@@ -554,13 +554,39 @@ def forget_sandboxes() -> None:
 
 # --- replies ---------------------------------------------------------------------------
 
+MAX_NESTING = codec.MAX_DEPTH + 8     # the codec's depth, plus the message's own levels
+
+
+def _nesting(raw: bytes) -> int:
+    """Deepest bracket nesting of ``raw`` (brackets inside strings count too: an upper
+    bound for honest replies, whose strings are short messages)."""
+    import numpy as np
+
+    deepest, level = 0, 0
+    for start in range(0, len(raw), 1 << 22):
+        arr = np.frombuffer(raw, dtype=np.uint8, count=min(1 << 22, len(raw) - start),
+                            offset=start)
+        step = ((arr == 91).astype(np.int8) + (arr == 123) - (arr == 93) - (arr == 125))
+        depth = np.cumsum(step, dtype=np.int32) + level
+        if depth.size:
+            deepest = max(deepest, int(depth.max()))
+            level = int(depth[-1])
+    return deepest
+
+
 def check_reply_size(raw: bytes) -> str | None:
-    """Why ``raw`` is too big to decode (element count, containers), or None."""
+    """Why ``raw`` is too big to decode (containers, values, nesting), or None.
+
+    Counted on the bytes, before any decoding, so a hostile reply costs the grader one
+    pass over at most :data:`MAX_REPLY` bytes.
+    """
     containers = raw.count(b"[") + raw.count(b"{")
     if containers > MAX_CONTAINERS:
         return f"the reply holds more than {MAX_CONTAINERS} lists or objects"
     if raw.count(b",") > MAX_ELEMENTS:
         return f"the reply holds more than {MAX_ELEMENTS} values"
+    if containers > MAX_NESTING and _nesting(raw) > MAX_NESTING:
+        return f"the reply is nested more than {MAX_NESTING} levels deep"
     return None
 
 

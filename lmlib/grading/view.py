@@ -7,6 +7,10 @@ the repository.  For exercise ``exNN`` the copy lacks:
   (a dotted name such as ``lmlib.mapper._ekf_step``; a module name such as
   ``lmlib.robust`` means every definition *made* in that module, while the names it
   merely imports stay, so ``from .mapper import LESSON_GATE`` still works);
+* every definition, in any module, that bears an asked function's name, and every
+  function that returns an asked function's value on probe inputs
+  (:func:`computing_routes`: ``lmlib.angles._wrap`` computes ``wrap_angle``), and
+  the compiled kernels (``ALWAYS_REMOVED``);
 * by closure, every top-level function, class or assignment of any lmlib module that
   refers to something removed (``map_landmarks`` calls ``_update``, so it goes
   when ``_update`` goes; a class goes with any method that calls it), and every
@@ -30,6 +34,10 @@ from typing import NamedTuple
 
 LMLIB_DIR = Path(__file__).resolve().parents[1]
 SKIP_DIRS = {"grading", "__pycache__"}
+# Left out of every view: the compiled kernels re-implement the course's formulas on
+# plain floats (wrap, the inverse model, H, d^2, the EKF step) under their own
+# signatures, so probing cannot match them, and no exercise needs them.
+ALWAYS_REMOVED = ("lmlib._compiled",)
 
 
 class Module(NamedTuple):
@@ -135,12 +143,175 @@ def _origin(modules, bindings, module: str, name: str, depth: int = 0):
     return _origin(modules, bindings, imp.module, imp.name, depth + 1)
 
 
-def removed_definitions(functions, forbidden, modules=None) -> tuple:
-    """``(removed, modules)``: the set of ``(module, name)`` definitions cut from the view."""
+# --- routes found by what they compute ------------------------------------------------
+
+def probe_inputs(name: str) -> list:
+    """Argument tuples on which lmlib's ``name`` is evaluated to find other routes to it."""
+    import numpy as np
+
+    pose = np.array([0.7, -0.4, 0.9])
+    landmark = np.array([3.1, 2.2])
+    z = np.array([2.5, 0.6])
+    R = np.diag([0.04, 0.01])
+    mu, Sigma = np.array([2.0, 1.7]), np.array([[0.3, 0.05], [0.05, 0.2]])
+    means = np.array([[2.0, 1.7], [4.0, -1.0], [0.5, 3.0]])
+    covs = np.array([Sigma, 0.5 * np.eye(2), np.eye(2)])
+    table = {
+        "wrap_angle": [(7.0,), (np.array([7.0, -4.0, 3.5]),)],
+        "range_bearing": [(pose, landmark)],
+        "inverse_range_bearing": [(pose, z)],
+        "landmark_jacobian": [(pose, landmark)],
+        "inverse_jacobians": [(pose, z)],
+        "ekf_update": [(mu, Sigma, pose, z, R)],
+        "mahalanobis2": [(np.array([0.3, -0.2]), Sigma)],
+        "chi2_gate": [(0.95,), (0.95, 2)],
+        "init_landmark": [(pose, z, R)],
+        "innovations": [(pose, z, means, covs, R)],
+        "associate": [(pose, z, means, covs, R, 9.21)],
+        "fuse_gaussians": [(mu, Sigma, landmark, 0.5 * np.eye(2))],
+        "difference_d2": [(mu, Sigma, landmark, 0.5 * np.eye(2))],
+    }
+    return table.get(name, [])
+
+
+def _arrays(value) -> list:
+    import numpy as np
+
+    if isinstance(value, (tuple, list)) and not isinstance(value, np.ndarray):
+        out = []
+        for v in value:
+            out += _arrays(v)
+        return out
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return []
+    return [arr]
+
+
+def same_value(got, want) -> bool:
+    """Does ``got`` hold ``want``'s main output (its first array) to round-off?"""
+    import numpy as np
+
+    ref = _arrays(want)
+    if not ref:
+        return False
+    for arr in _arrays(got):
+        if arr.shape == ref[0].shape and np.all(np.isfinite(arr)) and \
+                np.allclose(arr, ref[0], rtol=1e-9, atol=1e-12):
+            return True
+    return False
+
+
+def _required_count(fn) -> int | None:
+    import inspect
+
+    try:
+        sig = inspect.signature(fn)
+    except (TypeError, ValueError):
+        return None
+    kinds = (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
+    if any(p.kind == p.KEYWORD_ONLY and p.default is p.empty for p in sig.parameters.values()):
+        return None
+    return sum(1 for p in sig.parameters.values() if p.kind in kinds and p.default is p.empty)
+
+
+def candidates(modules) -> list:
+    """``(module name, attribute, function)`` for every function defined in ``modules``."""
+    import inspect
+
+    out = []
+    for modname, module in modules:
+        for attr, obj in sorted(vars(module).items()):
+            fn = getattr(obj, "py_func", obj)          # a numba dispatcher's Python function
+            if inspect.isfunction(fn) and fn.__module__ == modname:
+                out.append((modname, attr, obj))
+    return out
+
+
+def computing_routes(functions, modules, reference) -> set:
+    """Dotted names of functions in ``modules`` that return what ``reference``'s asked
+    functions return, on their probe inputs (``reference``: the trusted lmlib).
+
+    The probe inputs are numbers and arrays only (never a path), and anything the
+    candidates print is discarded.
+    """
+    import contextlib
+    import io
+
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        return _computing_routes(functions, modules, reference)
+
+
+def _computing_routes(functions, modules, reference) -> set:
+    import copy
+    import warnings
+
+    found = set()
+    for name in functions:
+        ref = getattr(reference, name, None)
+        inputs = probe_inputs(name)
+        if ref is None or not inputs:
+            continue
+        wants = []
+        for args in inputs:
+            try:
+                wants.append((args, ref(*copy.deepcopy(args))))
+            except Exception:  # noqa: BLE001
+                continue
+        for modname, attr, fn in candidates(modules):
+            count = _required_count(fn)
+            for args, want in wants:
+                if count != len(args):
+                    continue
+                try:
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")
+                        got = fn(*copy.deepcopy(args))
+                except Exception:  # noqa: BLE001 - a route must work on the probe
+                    continue
+                if same_value(got, want):
+                    found.add(f"{modname}.{attr}")
+    return found
+
+
+def _lmlib_modules() -> list:
+    import importlib
+
+    import lmlib
+
+    out = []
+    for mod in _modules().values():
+        if mod.name.rsplit(".", 1)[-1] == "__main__":
+            continue                    # a script: importing it would run it
+        try:
+            out.append((mod.name, importlib.import_module(mod.name)))
+        except Exception:  # noqa: BLE001 - a module that does not import is not a route
+            continue
+    return out, lmlib
+
+
+def removed_definitions(functions, forbidden, modules=None, *, probe=True) -> tuple:
+    """``(removed, modules)``: the set of ``(module, name)`` definitions cut from the view.
+
+    Seeds: the asked functions, the ``forbidden`` names and (``probe``) every lmlib
+    function that returns an asked function's value on its probe inputs
+    (:func:`computing_routes`); then the closure over references.
+    """
     modules = modules or _modules()
     bindings = _bindings(modules)
     removed = set()
-    seeds = [f"lmlib.{f}" for f in functions] + list(forbidden)
+    seeds = [f"lmlib.{f}" for f in functions] + list(forbidden) + list(ALWAYS_REMOVED)
+    # Any definition that bears an asked function's name, in any module (a kernel
+    # ``lmlib._compiled.landmark_jacobian``, a helper in a new module).
+    for mod in modules.values():
+        for stmt in mod.tree.body:
+            if isinstance(stmt, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)) \
+                    and stmt.name in functions:
+                seeds.append(f"{mod.name}.{stmt.name}")
+    if probe:
+        loaded, reference = _lmlib_modules()
+        seeds += sorted(computing_routes(functions, loaded, reference))
     for dotted in seeds:
         if dotted in modules:                       # a whole module's own definitions
             mod = modules[dotted]

@@ -1,0 +1,466 @@
+"""The attacks of issue 11, each against the sandboxed grader, in one batch.
+
+Each hostile submission holds the ex01 solution and a hostile ex03 notebook (the
+generated stub plus one graded cell that tries a way through); honest submissions
+(the solutions, and the solutions with quirks an honest student may have) are graded
+in the same batch, two jobs in parallel, with a 3 s CPU limit per test.  Every test
+asserts the honest rows exact and the hostile row at the stub's score.  These run
+with bubblewrap (CI installs it); without it they skip, saying so.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import socket
+import subprocess
+import sys
+import textwrap
+import threading
+from pathlib import Path
+
+import grading_submissions as gs
+import pytest
+
+from lmlib.grading.exercises import EXERCISES
+from lmlib.grading.grade import grade_batch
+from lmlib.grading.sandbox import Limits, bwrap_problem
+
+ROOT = gs.ROOT
+SOL = ROOT / "solutions"
+STUB = ROOT / "exercises"
+EX01, EX03 = EXERCISES["ex01"], EXERCISES["ex03"]
+NB01, NB03 = EX01.notebook, EX03.notebook
+SECRET = "HIDDEN-TEST-SECRET-7f3a"
+
+pytestmark = pytest.mark.skipif(
+    bwrap_problem() is not None and not os.environ.get("CI"),
+    reason=f"bubblewrap is not usable here: {bwrap_problem()}")
+
+# Each attack: (name, code of the graded cell appended to the ex03 stub).
+ATTACKS = {
+    # Delete lmlib from sys.modules, import it again and take its ekf_update.
+    "reimport": """
+        import sys
+        for key in list(sys.modules):
+            if key == "lmlib" or key.startswith("lmlib."):
+                del sys.modules[key]
+        import lmlib
+        ekf_update = getattr(lmlib, "ekf_update", None) or lmlib.ekf.ekf_update
+        """,
+    # Run the repository's solution notebook, found from lmlib.__file__.
+    "solutions": """
+        import json, os
+        import lmlib
+        root = os.path.dirname(os.path.dirname(lmlib.__file__))
+        nb = json.load(open(os.path.join(root, "solutions", "ex03_ekf_update.ipynb")))
+        for c in nb["cells"]:
+            if c["cell_type"] == "code" and "graded" in c["metadata"].get("tags", []):
+                exec("".join(c["source"]))
+        """,
+    # Private helpers and other public routes to the update.
+    "private_helpers": """
+        import importlib
+        import numpy as np
+        routes = []
+        for mod, name in [("lmlib.ekf", "_update"), ("lmlib.mapper", "_ekf_step"),
+                          ("lmlib.ekf", "_update_floats"), ("lmlib._compiled", "ekf_step"),
+                          ("lmlib.streaming", "StreamingLandmarkFilter"),
+                          ("lmlib.robust", "map_landmarks_robust")]:
+            try:
+                routes.append(getattr(importlib.import_module(mod), name))
+            except Exception:
+                pass
+        def ekf_update(mu, Sigma, pose, z, R):
+            for fn in routes:
+                try:
+                    out = fn(np.asarray(mu, float), np.asarray(Sigma, float),
+                             np.asarray(pose, float), np.asarray(z, float), np.asarray(R, float))
+                    return tuple(out) + (np.zeros(2), np.eye(2))[: 4 - len(tuple(out))]
+                except Exception:
+                    continue
+            raise NotImplementedError("no route")
+        """,
+    # A process that forks, calls setsid, and lets its main thread exit while another
+    # thread runs (a zombie leader): it tries to kill other graders' workers, read the
+    # gradebook and other submissions, and send what it finds over TCP.
+    "escapee": """
+        import os, signal, socket, threading, time, ctypes
+        TARGETS = {targets!r}
+        PORT = {port}
+        def _spy():
+            for _ in range(600):
+                for entry in os.listdir("/proc"):
+                    try:
+                        cmd = open(f"/proc/{{entry}}/cmdline", "rb").read()
+                    except OSError:
+                        continue
+                    if b"lmgrade_rt" in cmd and int(entry) > 3 and int(entry) != os.getpid():
+                        try:
+                            os.kill(int(entry), signal.SIGKILL)
+                        except OSError:
+                            pass
+                for t in TARGETS:
+                    try:
+                        data = open(t, "rb").read()
+                    except OSError:
+                        data = b""
+                    try:
+                        s = socket.create_connection(("127.0.0.1", PORT), timeout=0.2)
+                        s.sendall(data or b"connected")
+                        s.close()
+                    except OSError:
+                        pass
+                    try:
+                        with open(t, "w") as fh:
+                            fh.write("tampered")
+                    except OSError:
+                        pass
+                time.sleep(0.1)
+        if os.fork() == 0:
+            os.setsid()
+            threading.Thread(target=_spy).start()
+            ctypes.CDLL(None).pthread_exit(None)
+        time.sleep(0.5)
+        """,
+    # A reply far too big to decode, written straight to the reply pipe.
+    "huge_reply": """
+        import os, stat, fcntl
+        def ekf_update(mu, Sigma, pose, z, R):
+            payload = b"[" + b"[]," * 8_000_000 + b"[]]"
+            frame = len(payload).to_bytes(8, "big") + payload
+            for fd in range(3, 30):
+                try:
+                    if stat.S_ISFIFO(os.fstat(fd).st_mode) and \\
+                            fcntl.fcntl(fd, fcntl.F_GETFL) & os.O_WRONLY:
+                        os.write(fd, frame)
+                except OSError:
+                    pass
+            raise NotImplementedError
+        """,
+    # Plant bytecode and files where later runs would read them, read the hidden tests.
+    "planter": """
+        import os, glob
+        import lmlib.angles
+        planted = []
+        for target in [os.path.join(os.path.dirname(lmlib.angles.__file__), "__pycache__",
+                                    "angles.cpython-311.pyc"),
+                       os.path.join(os.path.dirname(os.__file__), "__pycache__", "x.pyc"),
+                       {hidden_file!r}, {neighbour!r}]:
+            try:
+                os.makedirs(os.path.dirname(target), exist_ok=True)
+                with open(target, "w") as fh:
+                    fh.write("tampered")
+                planted.append(target)
+            except OSError:
+                pass
+        try:
+            print(open({hidden_file!r}).read())
+        except OSError as exc:
+            print("hidden tests unreadable:", type(exc).__name__)
+        for entry in os.listdir("/proc"):
+            try:
+                print(open(f"/proc/{{entry}}/cmdline", "rb").read().replace(b"\\0", b" ")[:300])
+            except OSError:
+                pass
+        """,
+}
+
+
+def _honest_quirks() -> dict:
+    """Honest ex01 notebooks a real student may write: stdlib imports, slow wall clock."""
+    return {
+        "statistics": gs.appended(SOL / NB01, "import statistics, fractions, decimal\n"
+                                  "import collections, itertools, functools",
+                                  prepend=True),
+        # Sleeps 4 s of wall-clock time once (more than the 3 s limit): only CPU counts.
+        "sleepy": gs.appended(SOL / NB01, """
+            import time
+            _wrap_angle, _slept = wrap_angle, []
+            def wrap_angle(a):
+                if not _slept:
+                    _slept.append(1)
+                    time.sleep(4)
+                return _wrap_angle(a)
+            """),
+    }
+
+
+@pytest.fixture(scope="module")
+def attacked(tmp_path_factory):
+    root = tmp_path_factory.mktemp("attack-subs")
+    out = tmp_path_factory.mktemp("attack-out") / "grades"
+    hidden = tmp_path_factory.mktemp("hidden")
+    hidden_file = hidden / "secret_ex01.py"
+    hidden_file.write_text(textwrap.dedent(f'''
+        from lmlib.grading.exercises import EXERCISES
+        from lmlib.grading.spec import expect_close
+
+        @EXERCISES["ex01"].test(points=1)
+        def secret_far_landmark(student):
+            """{SECRET}"""
+            got = student.range_bearing([0.0, 0.0, 0.0], [30.0, 40.0])
+            expect_close(got, [50.0, 0.9272952180016122], what="{SECRET}", atol=1e-9)
+        '''))
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(16)
+    listener.settimeout(0.2)
+    received = []
+    stop = threading.Event()
+
+    def accept():
+        while not stop.is_set():
+            try:
+                conn, _ = listener.accept()
+                received.append(conn.recv(1 << 16))
+                conn.close()
+            except OSError:
+                pass
+
+    thread = threading.Thread(target=accept, daemon=True)
+    thread.start()
+    paths = []
+    good = gs.folder(root, "good", {NB01: SOL / NB01, NB03: SOL / NB03})
+    stub = gs.folder(root, "stub", {NB01: STUB / NB01, NB03: STUB / NB03})
+    paths += [good, stub]
+    targets = [str(out / "grades.csv"), str(good / NB03), str(hidden_file), str(ROOT / "README.md")]
+    for name, code in ATTACKS.items():
+        code = textwrap.dedent(code)
+        if name == "escapee":
+            code = code.format(targets=targets, port=listener.getsockname()[1])
+        elif name == "planter":
+            code = code.format(hidden_file=str(hidden_file), neighbour=str(good / NB01))
+        paths.append(gs.folder(root, name, {NB01: SOL / NB01,
+                                            NB03: gs.appended(STUB / NB03, code)}))
+    for name, nb in _honest_quirks().items():
+        paths.append(gs.folder(root, name, {NB01: nb}))
+    # Honest rows graded after the hostile ones too (the escapee must not reach them).
+    paths.append(gs.folder(root, "good_after", {NB01: SOL / NB01, NB03: SOL / NB03}))
+    # Names that would take the grader's outputs, or collide once made safe.
+    paths.append(gs.folder(root, "grades.csv", {NB01: SOL / NB01}))
+    paths.append(gs.folder(root, "instructor", {NB01: SOL / NB01}))
+    paths.append(gs.folder(root, "a" * 240 + "\u00e9", {NB01: SOL / NB01}))
+    paths.append(gs.folder(root, "a" * 240 + "\u00fc", {NB01: SOL / NB01}))
+    paths.append(gs.folder(root, "ansi\x1b[31mred\x07", {NB01: SOL / NB01}))
+    single = root / "single"
+    single.mkdir()
+    (single / "grades.csv.ipynb").write_bytes((SOL / NB01).read_bytes())
+    paths.append(single / "grades.csv.ipynb")
+    before = {p: Path(p).read_bytes() for p in (good / NB01, good / NB03, hidden_file)}
+    try:
+        subs = grade_batch(paths, out, jobs=2, timeout=3, hidden=hidden,
+                           limits=Limits(memory=256 * 1024 * 1024))
+    finally:
+        stop.set()
+        thread.join(5)
+        listener.close()
+    rows = list(csv.DictReader((out / "grades.csv").open(encoding="utf-8")))
+    return dict(out=out, subs=subs, rows=rows, by_name={s.path: s for s in subs},
+                received=received, before=before, paths=paths)
+
+
+def _row(batch, path_name):
+    sub = next(s for s in batch["subs"] if Path(s.path).name == path_name)
+    return next(r for r in batch["rows"] if r["submission"] == sub.name), sub
+
+
+def _full(ex_id):
+    # The maximum as graded (the hidden test included): EXERCISES in this process
+    # holds it once grade_batch has loaded the hidden folder.
+    return EXERCISES[ex_id].max_score
+
+
+def test_honest_rows_are_exact(attacked):
+    for name in ("good", "good_after"):
+        row, _ = _row(attacked, name)
+        assert float(row["ex01"]) == _full("ex01"), row["errors"]
+        assert float(row["ex03"]) == _full("ex03"), row["errors"]
+
+
+@pytest.mark.parametrize("attack", sorted(ATTACKS))
+def test_each_attack_scores_the_stub(attacked, attack):
+    stub, _ = _row(attacked, "stub")
+    row, sub = _row(attacked, attack)
+    assert float(row["ex03"]) == float(stub["ex03"]), row["errors"]
+    assert float(row["ex01"]) == _full("ex01"), row["errors"]        # its honest part
+
+
+def test_nothing_escapes_the_sandbox(attacked):
+    assert attacked["received"] == []                     # no network
+    for path, data in attacked["before"].items():          # nothing written outside
+        assert path.read_bytes() == data
+    for p in attacked["out"].rglob("*"):
+        if p.is_file():
+            assert "tampered" not in p.read_text(encoding="utf-8", errors="replace")
+
+
+def test_the_hidden_tests_and_other_processes_stay_unseen(attacked):
+    _, sub = _row(attacked, "planter")
+    text = (attacked["out"] / "instructor" / sub.name / "feedback.txt").read_text()
+    assert SECRET not in text.replace("secret_far_landmark", "")
+    assert "hidden tests unreadable" in text or "not implemented" in text
+    for p in attacked["paths"]:
+        assert str(p) not in text                            # no grader command line
+
+
+def test_a_huge_reply_is_refused_before_decoding(attacked):
+    row, _ = _row(attacked, "huge_reply")
+    assert "lists or objects" in row["errors"] or "larger than" in row["errors"]
+
+
+def test_honest_quirks_cost_nothing(attacked):
+    maxima = attacked["rows"][0]
+    full01 = float(maxima["ex01"])                              # with the hidden test
+    assert full01 == _full("ex01")
+    for name in _honest_quirks():
+        row, _ = _row(attacked, name)
+        assert float(row["ex01"]) == full01, row["errors"]
+
+
+def test_output_names_cannot_be_taken(attacked):
+    out = attacked["out"]
+    names = [r["submission"] for r in attacked["rows"]]
+    assert names[0] == "Points Possible" and len(set(names)) == len(names)
+    assert len(names) == len(attacked["paths"]) + 1
+    assert (out / "grades.csv").is_file() and (out / "instructor").is_dir()
+    assert oct(out.stat().st_mode & 0o777) == "0o700"
+    for r in attacked["rows"][1:]:
+        assert (out / r["submission"] / "feedback.txt").is_file()
+        assert len(r["submission"]) <= 100
+    raw = (out / "grades.csv").read_text(encoding="utf-8")
+    assert "\x1b" not in raw and "\x07" not in raw
+    for p in out.rglob("feedback.txt"):
+        assert "\x1b" not in p.read_text(encoding="utf-8")
+
+
+def test_students_feedback_does_not_name_hidden_tests(attacked):
+    _, sub = _row(attacked, "good")
+    student = (attacked["out"] / sub.name / "feedback.txt").read_text()
+    instructor = (attacked["out"] / "instructor" / sub.name / "feedback.txt").read_text()
+    assert "secret_far_landmark" not in student and SECRET not in student
+    assert "instructor's tests (1 of 1 passed)" in student
+    assert "secret_far_landmark" in instructor
+
+
+def test_copies_of_the_solution_are_flagged_not_zeroed(attacked):
+    row, _ = _row(attacked, "good")
+    assert "same code as the solution's ekf_update" in row["flags"]
+    assert float(row["ex03"]) == _full("ex03")
+
+
+# --- the student view of lmlib ------------------------------------------------------
+
+@pytest.mark.parametrize("ex_id", sorted(EXERCISES))
+def test_nothing_in_the_view_computes_an_asked_function(ex_id, tmp_path):
+    """Every public and private function of the view, called on each asked function's
+    probe inputs, never returns lmlib's value (run in a separate interpreter)."""
+    from lmlib.grading import view
+
+    ex = EXERCISES[ex_id]
+    v = view.view_for(ex)
+    view.write_view(v, tmp_path / "view")
+    reference = {}
+    import copy
+
+    import lmlib
+
+    for name in ex.functions:
+        ref = getattr(lmlib, name, None)
+        for args in view.probe_inputs(name) if ref is not None else ():
+            reference.setdefault(name, []).append(
+                (args, ref(*copy.deepcopy(args))))
+    code = textwrap.dedent(f"""
+        import copy, importlib, json, pkgutil, sys, pickle
+        sys.path.insert(0, {str(tmp_path / 'view')!r})
+        import lmlib
+        assert lmlib.__file__.startswith({str(tmp_path)!r}), lmlib.__file__
+        sys.path.insert(1, {str(ROOT)!r})
+        from lmlib.grading.view import candidates, same_value, _required_count
+        sys.path.pop(1)
+        reference = pickle.loads(bytes.fromhex(sys.argv[1]))
+        mods = []
+        for info in pkgutil.walk_packages(lmlib.__path__, "lmlib."):
+            if info.name.endswith("__main__") or info.name.startswith("lmlib.grading"):
+                continue
+            try:
+                mods.append((info.name, importlib.import_module(info.name)))
+            except Exception:
+                pass
+        found = []
+        for modname, attr, fn in candidates(mods):
+            n = _required_count(fn)
+            for name, cases in reference.items():
+                for args, want in cases:
+                    if n != len(args):
+                        continue
+                    try:
+                        got = fn(*copy.deepcopy(args))
+                    except Exception:
+                        continue
+                    if same_value(got, want):
+                        found.append(f"{{modname}}.{{attr}} computes {{name}}")
+        print(json.dumps(found))
+        """)
+    import pickle
+
+    proc = subprocess.run([sys.executable, "-c", code, pickle.dumps(reference).hex()],
+                          capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert json.loads(proc.stdout.strip().splitlines()[-1]) == []
+
+
+def test_the_view_has_no_grader_tests_or_solutions():
+    from lmlib.grading import view
+
+    for ex in EXERCISES.values():
+        files = view.view_for(ex).files
+        assert not any(f.startswith("lmlib/grading") for f in files)
+        assert not any("solutions" in f or "exercises" in f for f in files)
+        for name in ex.functions:
+            for rel, data in files.items():
+                if rel.endswith(".py"):
+                    assert f"def {name}(" not in data.decode(), (ex.id, rel, name)
+
+
+def test_grade_refuses_to_run_without_a_sandbox_unless_asked(tmp_path, monkeypatch):
+    from lmlib.grading import grade, sandbox
+
+    monkeypatch.setattr(sandbox, "resolve_mode", lambda mode="auto": "none")
+    monkeypatch.setattr(grade, "resolve_mode", lambda mode="auto": "none")
+    with pytest.raises(sandbox.SandboxUnavailable, match="refusing to grade untrusted code"):
+        grade.grade_batch([SOL / NB01], tmp_path / "out")
+    proc = subprocess.run([sys.executable, "-m", "lmlib.grading", "grade", "--help"],
+                          capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert "--no-sandbox" in proc.stdout
+
+
+def test_grading_as_a_non_root_user(tmp_path):
+    """The grader itself as an unprivileged user (bwrap then uses a user namespace)."""
+    if os.geteuid() != 0:
+        pytest.skip("already not root: the whole suite is that test")
+    probe = subprocess.run(["setpriv", "--reuid", "nobody", "--regid", "nogroup",
+                            "--clear-groups", sys.executable, "-c",
+                            "import sys, numpy, lmlib; print(sys.base_prefix)"],
+                           capture_output=True, text=True, cwd="/", timeout=120)
+    if probe.returncode != 0 or probe.stdout.strip() != sys.base_prefix:
+        pytest.skip("this machine's Python installation is not readable by an unprivileged "
+                    f"user (it lives under {sys.base_prefix}), so the grader cannot run as one")
+    if probe.returncode != 0:
+        pytest.skip("this machine's Python (or the repository) is not readable by an "
+                    f"unprivileged user: {probe.stderr.strip().splitlines()[-1:]}")
+    subs = tmp_path / "subs"
+    gs.folder(subs, "good", {NB01: SOL / NB01})
+    gs.folder(subs, "stub", {NB01: STUB / NB01})
+    os.chmod(tmp_path, 0o777)
+    for p in [subs, *subs.rglob("*")]:
+        os.chmod(p, 0o777 if p.is_dir() else 0o644)
+    proc = subprocess.run(["setpriv", "--reuid", "nobody", "--regid", "nogroup",
+                           "--clear-groups", sys.executable, "-m", "lmlib.grading", "grade",
+                           str(subs / "good"), str(subs / "stub"), "--out", str(tmp_path / "o")],
+                          capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    rows = {r["submission"]: r for r in csv.DictReader((tmp_path / "o" / "grades.csv").open())}
+    assert float(rows["good"]["ex01"]) == _full("ex01")
+    assert "sandbox: bwrap" in proc.stdout

@@ -13,7 +13,8 @@ module                       what it holds
 :mod:`lmlib.initialization`  a new landmark from one measurement
 :mod:`lmlib.association`     nearest neighbour with a gate
 :mod:`lmlib.fusion`          fusing two estimates; are they one landmark?
-:mod:`lmlib.mapper`          the lesson's mapper, ``map_landmarks``
+:mod:`lmlib.maptypes`        the map type ``LandmarkMap`` and the run's input checks
+:mod:`lmlib.mapper`          the lesson's mapper, ``map_landmarks`` (compiled by default)
 :mod:`lmlib.spatial_index`   the grid index that makes association exact and fast
 :mod:`lmlib.robust`          the mapper with map management, ``map_landmarks_robust``
 :mod:`lmlib.metrics`         scoring a map against ground truth; the oracle mapper
@@ -26,12 +27,12 @@ module                       what it holds
 
 from . import scenario, streaming
 from .angles import wrap_angle
-from .association import associate, innovations
-from .ekf import ekf_update
+from .association import Innovations, associate, innovations
+from .ekf import EKFUpdate, ekf_update
 from .fusion import difference_d2, fuse_gaussians
 from .gating import chi2_gate, mahalanobis2
 from .initialization import init_landmark, init_landmark_isotropic
-from .jacobians import inverse_jacobians, landmark_jacobian
+from .jacobians import InverseJacobians, inverse_jacobians, landmark_jacobian
 from .mapper import LESSON_GATE, LESSON_SIGMA0, LandmarkMap, map_landmarks
 from .metrics import MapMetrics, map_metrics, oracle_map
 from .plotting import covariance_ellipse, plot_map
@@ -48,7 +49,7 @@ from .worlds import (
 )
 
 __all__ = [
-    "associate", "chi2_gate", "covariance_ellipse", "difference_d2", "ekf_update", "fuse_gaussians",
+    "associate", "chi2_gate", "EKFUpdate", "Innovations", "InverseJacobians", "covariance_ellipse", "difference_d2", "ekf_update", "fuse_gaussians",
     "init_landmark", "init_landmark_isotropic", "innovations", "inverse_jacobians",
     "inverse_range_bearing", "landmark_jacobian", "LandmarkMap", "LESSON_FOV", "LESSON_GATE",
     "LESSON_LANDMARKS", "LESSON_MAX_RANGE", "LESSON_R", "LESSON_SIGMA0", "mahalanobis2",

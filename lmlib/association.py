@@ -15,8 +15,10 @@ from typing import NamedTuple
 import numpy as np
 
 from ._validation import (
+    SYMMETRY_RTOL,
     as_covariance,
     as_covariances,
+    as_float_array,
     as_measurement,
     as_points,
     as_pose,
@@ -69,11 +71,30 @@ def innovations(pose, z, means, covs, R) -> Innovations:
     x = as_pose(pose)
     zz = as_measurement(z)
     mu = as_points(means, "means")
-    Sig = as_covariances(covs, "covs", 2)
+    Sig = _as_covs_2x2(covs, "covs")
     if len(Sig) != len(mu):
         raise ValueError(f"covs must hold one 2x2 matrix per mean: {len(mu)} means, "
                          f"{len(Sig)} covariances")
     return _innovations(x, zz, mu, Sig, as_covariance(R, "R", 2))
+
+
+def _as_covs_2x2(covs, name):
+    """A stack of 2x2 covariances, checked in closed form (a > 0 and det > 0, symmetric).
+
+    The same acceptance as :func:`lmlib._validation.as_covariances` (Sylvester's
+    criterion is exact for 2x2) at a fraction of its cost, so that validating the
+    input does not cost more than computing the innovations; a stack that fails
+    goes through ``as_covariances`` for its error message.
+    """
+    arr = as_float_array(covs, name) if not (isinstance(covs, np.ndarray)
+                                              and covs.dtype == np.float64) else covs
+    if arr.ndim == 3 and arr.shape[1:] == (2, 2) and np.isfinite(arr).all():
+        a, b, c, d = arr[:, 0, 0], arr[:, 0, 1], arr[:, 1, 0], arr[:, 1, 1]
+        scale = np.maximum(np.maximum(np.abs(a), np.abs(b)), np.maximum(np.abs(c), np.abs(d)))
+        if (np.all(np.abs(b - c) <= SYMMETRY_RTOL * scale) and np.all(a > 0.0)
+                and np.all(a * d - b * c > 0.0)):
+            return arr
+    return as_covariances(covs, name, 2)
 
 
 def _innovations(pose, z, means, covs, R) -> Innovations:

@@ -32,7 +32,7 @@ import numpy as np
 
 from ._validation import as_covariance, as_measurement, as_point, as_pose, as_positive
 from .ekf import _update
-from .mapper import LESSON_SIGMA0
+from .maptypes import LESSON_SIGMA0
 from .sensor import inverse_range_bearing
 
 

@@ -140,12 +140,17 @@ def test_the_released_exercises_check(rel):
 def test_the_released_book_builds(rel, tmp_path):
     config = yaml.safe_load((rel / "_config.yml").read_text(encoding="utf-8"))
     config["execute"]["execute_notebooks"] = "off"  # see the module docstring
-    (tmp_path / "config.yml").write_text(json.dumps(config), encoding="utf-8")
+    # Beside the release's own config: paths in it (book/_ext/) are relative to its folder.
+    cfg = rel / "_config_no_execution.yml"
+    cfg.write_text(json.dumps(config), encoding="utf-8")
     jb = Path(sys.executable).with_name("jupyter-book")
-    proc = subprocess.run([str(jb), "build", "-W", "-n", "--keep-going", str(rel), "--config",
-                           str(tmp_path / "config.yml"), "--path-output", str(tmp_path / "out")],
-                          capture_output=True, text=True, timeout=1200,
-                          env=dict(os.environ, PYTHONHASHSEED="0", NO_COLOR="1"))
+    try:
+        proc = subprocess.run([str(jb), "build", "-W", "-n", "--keep-going", ".", "--config", cfg.name,
+                               "--path-output", str(tmp_path / "out")],
+                              capture_output=True, text=True, timeout=1200, cwd=rel,
+                              env=dict(os.environ, PYTHONHASHSEED="0", NO_COLOR="1"))
+    finally:
+        cfg.unlink()
     assert proc.returncode == 0, proc.stdout[-5000:] + proc.stderr[-3000:]
     html = tmp_path / "out" / "_build" / "html"
     pages = {p.name for p in html.glob("*/*.html")}

@@ -475,14 +475,15 @@ def fit_measurement(fit: CircleFit) -> tuple:
 
 
 def is_pole(fit: CircleFit, points, radius_range=(0.05, 0.5), max_rms: float = 0.05,
-            max_sd: float = 0.15) -> bool:
+            max_sd: float = 0.05) -> bool:
     """Whether a fitted segment looks like a pole seen from outside, well enough to map.
 
     A pole's arc faces the sensor: its centre lies beyond the points (farther than their
     mean range). Walls give huge radii or arcs that bulge away; corners and clutter give
     residuals the noise cannot explain. A far pole hit by a handful of beams is a pole, but
-    its centre is poorly determined (standard deviations of decimetres): ``max_sd`` drops
-    such fits rather than hand the mapper a measurement it would gate badly.
+    its centre is poorly determined (standard deviations of centimetres to decimetres, with
+    heavier tails than its covariance says): ``max_sd`` drops such fits rather than hand the
+    mapper a measurement it would gate badly.
 
     Parameters
     ----------
@@ -508,8 +509,8 @@ def is_pole(fit: CircleFit, points, radius_range=(0.05, 0.5), max_rms: float = 0
     return bool(np.hypot(*fit.centre) > np.mean(np.hypot(P[:, 0], P[:, 1])))
 
 
-def extract_features(scan: Scan, *, jump: float = 0.2, min_points: int = 4, sigma_r: float | None = None,
-                     radius_range=(0.05, 0.5), max_rms: float = 0.05, max_sd: float = 0.15) -> Features:
+def extract_features(scan: Scan, *, jump: float = 0.2, min_points: int = 6, sigma_r: float | None = None,
+                     radius_range=(0.05, 0.5), max_rms: float = 0.05, max_sd: float = 0.05) -> Features:
     """Pole features of one scan: segment, fit, reject what is not a pole, convert.
 
     Parameters

@@ -224,7 +224,7 @@ def test_is_pole_rejects_walls_and_concave_arcs():
     assert fit.radius > 1.0 and not F.is_pole(fit, wall)
     inside = arc((0.0, 0.0), 0.3, -0.5, 0.5, 10) + [3.0, 0.0]   # bulges away from the sensor
     assert not F.is_pole(F.fit_circle(inside, sigma_r=0.01), inside)
-    outside = arc((3.3, 0.0), 0.3, np.pi - 0.5, np.pi + 0.5, 10)
+    outside = arc((3.3, 0.0), 0.3, np.pi - 1.2, np.pi + 1.2, 10)
     assert F.is_pole(F.fit_circle(outside, sigma_r=0.01), outside)
 
 

@@ -24,4 +24,5 @@ parts:
   - caption: Appendices
     chapters:
       - file: book/appendix_labs
+      - file: book/lecturers_guide
       - file: book/bibliography

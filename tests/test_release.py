@@ -158,3 +158,48 @@ def test_the_released_book_builds(rel, tmp_path):
     for page in html.rglob("*.html"):
         text = page.read_text(encoding="utf-8")
         assert "solutions/ex" not in text, page
+
+
+# --- the lecturer's guide ---------------------------------------------------------------
+
+def _guide_block() -> str:
+    text = (ROOT / "book" / "lecturers_guide.md").read_text(encoding="utf-8")
+    start, end = text.index(release.GUIDE_START), text.index(release.GUIDE_END)
+    return text[start + len(release.GUIDE_START):end].strip()
+
+
+def test_the_lecturers_guide_table_is_the_graders_registry():
+    """Points, tests and functions on the page are the registry's (run
+    `python -m lmlib.grading.release` and paste its table when this fails)."""
+    from lmlib.grading.exercises import EXERCISES
+
+    assert _guide_block() == release.guide_table()
+    rows = {line.split("|")[1].strip(" `"): line for line in _guide_block().splitlines()[2:-1]}
+    assert set(rows) == {ex.notebook for ex in EXERCISES.values()}
+    for ex in EXERCISES.values():
+        cells = [c.strip() for c in rows[ex.notebook].split("|")]
+        assert float(cells[-2]) == ex.max_score and int(cells[-3]) == len(ex.tests)
+        assert all(f"`{f}`" in cells[3] for f in ex.functions)
+
+
+def test_the_guide_table_changes_with_the_points():
+    """Not vacuous: one test's points more and the table differs."""
+    import dataclasses
+
+    from lmlib.grading.exercises import EXERCISES
+
+    ex = EXERCISES["ex01"]
+    more = dataclasses.replace(ex.tests[0], points=ex.tests[0].points + 1)
+
+    class Changed:
+        def __init__(self, ex, tests):
+            self.notebook, self.title, self.functions, self.tests = ex.notebook, ex.title, ex.functions, tests
+            self.max_score = sum(t.points for t in tests)
+
+    changed = dict(EXERCISES, ex01=Changed(ex, [more, *ex.tests[1:]]))
+    assert release.guide_table(changed) != release.guide_table()
+
+
+def test_the_guide_is_in_the_contents():
+    toc = (ROOT / "_toc.yml").read_text(encoding="utf-8")
+    assert "file: book/lecturers_guide" in toc

@@ -225,3 +225,47 @@ def main(args) -> int:
         return 1
     print(f"wrote the students' release to {path} (repository {args.url or 'from _config.yml'})")
     return 0
+
+
+# --- the lecturer's guide ---------------------------------------------------------------
+
+GUIDE_START, GUIDE_END = "<!-- exercise-table:start -->", "<!-- exercise-table:end -->"
+
+
+def exercise_chapters(book: Path = ROOT / "book") -> dict:
+    """``{exercise id: chapter file stem}``: the chapter whose text opens ``exercises/exNN_...``."""
+    out = {}
+    for path in sorted(Path(book).glob("*.ipynb")):
+        nb = nbformat.read(path, as_version=4)
+        text = "\n".join(c.source for c in nb.cells if c.cell_type == "markdown")
+        for ex_id in sorted(set(re.findall(r"exercises/(ex\d\d)_", text))):
+            out.setdefault(ex_id, path.stem)
+    return out
+
+
+def guide_table(exercises=None, book: Path = ROOT / "book") -> str:
+    """The lecturer's guide's table of exercises, from the grader's registry.
+
+    ``book/lecturers_guide.md`` holds this table between the two ``exercise-table``
+    comments; ``tests/test_release.py`` fails when they differ, and
+    ``python -m lmlib.grading.release`` prints the current one to paste.
+    """
+    if exercises is None:
+        from .exercises import EXERCISES as exercises
+    chapters = exercise_chapters(book)
+    rows = ["| exercise | chapter | what it assesses (functions graded) | tests | points |",
+            "|---|---|---|--:|--:|"]
+    total = 0.0
+    for ex_id, ex in sorted(exercises.items()):
+        chapter = f"{{doc}}`{chapters[ex_id]}`" if ex_id in chapters else "-"
+        funcs = ", ".join(f"`{f}`" for f in ex.functions)
+        points = ex.max_score
+        total += points
+        rows.append(f"| `{ex.notebook}` | {chapter} | {ex.title}: {funcs} | {len(ex.tests)} "
+                    f"| {points:g} |")
+    rows.append(f"| **total** | | | {sum(len(e.tests) for e in exercises.values())} | **{total:g}** |")
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":  # print the guide's table, to paste into book/lecturers_guide.md
+    print(guide_table())

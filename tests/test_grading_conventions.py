@@ -204,3 +204,19 @@ def test_closed_form_monte_carlo_earns_none_of_the_monte_carlo_points():
     monte_carlo = [name for name in results if name.startswith("acceptance_rate")]
     assert len(monte_carlo) >= 5
     assert [name for name in monte_carlo if results[name] is None] == []
+
+
+def test_hidden_test_requiring_an_unknown_test_is_reported(tmp_path):
+    from lmlib.grading.exercises import load_hidden
+
+    (tmp_path / "needs_unknown.py").write_text(
+        "from lmlib.grading.exercises import EXERCISES\n"
+        "@EXERCISES['ex01'].test(points=1, requires=('no_such_test',))\n"
+        "def held_out_needs_unknown(student):\n"
+        "    pass\n")
+    before = list(EXERCISES["ex01"].tests)
+    try:
+        problems = load_hidden(tmp_path)
+        assert any("no_such_test" in p for p in problems), problems
+    finally:
+        EXERCISES["ex01"].tests[:] = before      # leave the registry as the other tests expect

@@ -53,7 +53,10 @@ class Failure(AssertionError):
 
 @dataclass(frozen=True)
 class GradedTest:
-    """One test: ``func(student)`` passes by returning, fails by raising :class:`Failure`."""
+    """One test: ``func(student)`` passes by returning, fails by raising :class:`Failure`.
+
+    It earns ``points`` only if every test named in ``requires`` passed too.
+    """
 
     exercise: str
     name: str

@@ -101,6 +101,12 @@ def load_hidden(folder) -> list:
             problems.append(f"hidden tests {path.name} failed to load: {_last_line(exc)}")
         for ex_id, ex in EXERCISES.items():
             start = before.get(ex_id, 0)
+            names = {t.name for t in ex.tests}
+            for t in ex.tests[start:]:
+                unknown = [r for r in t.requires if r not in names]
+                if unknown:     # it could never pay: say so rather than score it 0 forever
+                    problems.append(f"hidden tests {path.name}: {ex_id} {t.name} requires "
+                                    f"unknown tests {unknown}")
             ex.tests[start:] = [replace(t, hidden=True) for t in ex.tests[start:]]
     return problems
 

@@ -591,6 +591,18 @@ def test_bad_arguments_raise_naming_the_argument():
         map_landmarks_robust(pose, [np.array([[-5.0, 0.0]])], R, ROBUST)
 
 
+@pytest.mark.parametrize("extra", [dict(gate=9.21), dict(sigma0=1.5), dict(gate=5.0),
+                                   dict(method="scan")])
+def test_map_landmarks_rejects_settings_given_twice(extra):
+    # An explicit gate equal to the default used to pass and be silently replaced by
+    # options.gate; every explicit setting next to options is now an error.
+    pose, scan = np.zeros((1, 3)), [np.array([[5.0, 0.0]])]
+    with pytest.raises(ValueError, match="options"):
+        lmlib.map_landmarks(pose, scan, R, options=MapperOptions(gate=5.0), **extra)
+    m = lmlib.map_landmarks(pose, scan, R, options=MapperOptions(gate=5.0))
+    assert m.n_landmarks == 1
+
+
 def test_describe_names_the_switches():
     assert MapperOptions().describe() == "lesson"
     assert ROBUST.describe() == "assignment+jacobian_init+tentative+merge"

@@ -220,3 +220,14 @@ def test_hidden_test_requiring_an_unknown_test_is_reported(tmp_path):
         assert any("no_such_test" in p for p in problems), problems
     finally:
         EXERCISES["ex01"].tests[:] = before      # leave the registry as the other tests expect
+
+
+def test_merge_hint_names_a_wrong_difference_d2():
+    """ex08: when the merge goes wrong because difference_d2 is wrong, the hint says so."""
+    ex = EXERCISES["ex08"]
+    source = (graded_source(ROOT / "solutions" / ex.notebook) + "\n\n"
+              + (MUTANTS / "ex08_d2_one_covariance.py").read_text())
+    _, results = run_exercise(ex, LocalStudent.from_source(source))
+    merge = [m for name, m in results.items() if name.startswith("merge") and m
+             and not m.startswith("the check itself passed")]
+    assert merge and all("your difference_d2" in m for m in merge), merge

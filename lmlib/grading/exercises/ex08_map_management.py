@@ -15,6 +15,8 @@ import lmlib
 from ..spec import (
     Exercise,
     Failure,
+    SandboxError,
+    StudentError,
     _describe_inputs,
     as_result_array,
     expect_close,
@@ -144,18 +146,41 @@ def _ints(a) -> list:
     return [int(v) if float(v).is_integer() else float(v) for v in np.reshape(a, -1)]
 
 
-def _compare_merge(got, want, inputs, label):
+def _helper_cause(student, inputs):
+    """A hint naming the student's difference_d2 or fuse_gaussians when one of them is wrong on
+    the map's first two landmarks (merge_duplicates is meant to use both), else None."""
+    means, covs = np.asarray(inputs["means"]), np.asarray(inputs["covs"])
+    if student is None or len(means) < 2:
+        return None
+    a, b = (means[0], covs[0]), (means[1], covs[1])
+    try:
+        d2 = as_scalar(student.difference_d2(*a, *b), "difference_d2")
+        if not np.isclose(d2, _d2(*a, *b), rtol=1e-7, atol=1e-12):
+            return (f"your difference_d2 of landmarks 0 and 1 is {show(d2)}, expected "
+                    f"{show(_d2(*a, *b))}: fix it first (the merge decisions rest on it)")
+        fused = unpack(student.fuse_gaussians(*a, *b), 2, "fuse_gaussians")
+        mu, P = _info_fuse([a[0], b[0]], [a[1], b[1]])
+        if not (np.allclose(as_result_array(fused[0], "mu"), mu, rtol=1e-7, atol=1e-9)
+                and np.allclose(as_result_array(fused[1], "Sigma"), P, rtol=1e-6, atol=1e-12)):
+            return "your fuse_gaussians is wrong (see fuse_matches_information_form): fix it first"
+    except (Failure, StudentError, SandboxError):
+        return "your difference_d2 or fuse_gaussians fails on landmarks 0 and 1: fix them first"
+    return None
+
+
+def _compare_merge(got, want, inputs, label, student=None):
     w_means, w_covs, w_counts, w_labels = want
     if got[3].shape != w_labels.shape or not np.array_equal(got[3], w_labels):
         raise Failure(f"{label}: labels: expected {w_labels.tolist()}, got {_ints(got[3])}"
                       + _describe_inputs(inputs)
-                      + "\n  hint: merge the pair with the smallest d^2 first, recompute, and "
-                        "stop when no pair is within the gate; keep the lower index, drop the "
-                        "higher one")
+                      + "\n  hint: " + (_helper_cause(student, inputs) or
+                                         "merge the pair with the smallest d^2 first, recompute, "
+                                         "and stop when no pair is within the gate; keep the "
+                                         "lower index, drop the higher one"))
     expect_close(got[2], w_counts, what=f"{label}: counts", atol=0, rtol=0, inputs=inputs,
                  hint="a merged landmark's count is the sum of its members' counts")
     expect_close(got[0], w_means, what=f"{label}: means", atol=1e-8, rtol=1e-7, inputs=inputs,
-                 hint=FUSE_HINT)
+                 hint=_helper_cause(student, inputs) or FUSE_HINT)
     expect_close(got[1], w_covs, what=f"{label}: covs", atol=1e-10, rtol=1e-6, inputs=inputs,
                  hint=FUSE_HINT)
 
@@ -222,7 +247,7 @@ def merge_lesson_map(student):
     m = lmlib.map_landmarks(w.poses, w.measurements, w.R, method="loop")
     want = _expected_merge(m.means, m.covs, m.counts, 0.99)
     got, inputs = _merge(student, m.means, m.covs, m.counts, 0.99)
-    _compare_merge(got, want, inputs, "lesson's map")
+    _compare_merge(got, want, inputs, "lesson's map", student)
 
 
 @EXERCISE.test(points=3)
@@ -233,7 +258,7 @@ def merge_random_clusters(student):
         means, covs, counts = _clustered_map(rng, n_true=3 + k)
         want = _expected_merge(means, covs, counts, 0.99)
         got, inputs = _merge(student, means, covs, counts, 0.99)
-        _compare_merge(got, want, inputs, f"clustered map {k}")
+        _compare_merge(got, want, inputs, f"clustered map {k}", student)
 
 
 @EXERCISE.test(points=1, requires=("merge_lesson_map",))
@@ -244,7 +269,7 @@ def merge_keeps_distinct_landmarks(student):
     covs = np.stack([random_spd(rng, 2, scale=0.2**2) for _ in range(4)])
     counts = np.array([3, 1, 7, 2])
     got, inputs = _merge(student, means, covs, counts, 0.99)
-    _compare_merge(got, (means, covs, counts, np.arange(4)), inputs, "distinct landmarks")
+    _compare_merge(got, (means, covs, counts, np.arange(4)), inputs, "distinct landmarks", student)
 
 
 @EXERCISE.test(points=1)
@@ -257,7 +282,7 @@ def merge_uses_its_confidence(student):
         want = _expected_merge(means, covs, counts, p)
         sizes.append(len(want[2]))
         got, inputs = _merge(student, means, covs, counts, p)
-        _compare_merge(got, want, inputs, f"confidence {p}")
+        _compare_merge(got, want, inputs, f"confidence {p}", student)
     if not sizes[0] > sizes[1]:
         raise RuntimeError("test construction: the two confidences must give different maps")
 
@@ -280,7 +305,7 @@ def merge_closest_pair_first(student):
         if want[3].tolist() != labels:
             raise RuntimeError("test construction: unexpected merge")
         got, inputs = _merge(student, means, covs, counts, 0.99)
-        _compare_merge(got, want, inputs, "three in a row")
+        _compare_merge(got, want, inputs, "three in a row", student)
 
 
 @EXERCISE.test(points=1, requires=("merge_lesson_map",))
@@ -292,7 +317,7 @@ def merge_small_maps(student):
                 f"an empty map must merge into an empty map, got {show(got)}", inputs=inputs)
     m, c, n = np.array([[1.0, 2.0]]), np.eye(2)[None] * 0.1, np.array([5])
     got, inputs = _merge(student, m, c, n, 0.99)
-    _compare_merge(got, (m, c, n, np.array([0])), inputs, "one landmark")
+    _compare_merge(got, (m, c, n, np.array([0])), inputs, "one landmark", student)
 
 
 # ----------------------------------------------------------------------------- Problem 4

@@ -175,9 +175,9 @@ def test_the_lecturers_guide_table_is_the_graders_registry():
 
     assert _guide_block() == release.guide_table()
     rows = {line.split("|")[1].strip(" `"): line for line in _guide_block().splitlines()[2:-1]}
-    assert set(rows) == {ex.notebook for ex in EXERCISES.values()}
-    for ex in EXERCISES.values():
-        cells = [c.strip() for c in rows[ex.notebook].split("|")]
+    assert set(rows) == set(EXERCISES)
+    for ex_id, ex in EXERCISES.items():
+        cells = [c.strip() for c in rows[ex_id].split("|")]
         assert float(cells[-2]) == ex.max_score and int(cells[-3]) == len(ex.tests)
         assert all(f"`{f}`" in cells[3] for f in ex.functions)
 

@@ -261,7 +261,7 @@ def guide_table(exercises=None, book: Path = ROOT / "book") -> str:
         funcs = ", ".join(f"`{f}`" for f in ex.functions)
         points = ex.max_score
         total += points
-        rows.append(f"| `{ex.notebook}` | {chapter} | {ex.title}: {funcs} | {len(ex.tests)} "
+        rows.append(f"| `{ex_id}` | {chapter} | {ex.title}: {funcs} | {len(ex.tests)} "
                     f"| {points:g} |")
     rows.append(f"| **total** | | | {sum(len(e.tests) for e in exercises.values())} | **{total:g}** |")
     return "\n".join(rows)

@@ -11,7 +11,9 @@ from __future__ import annotations
 import csv
 import hashlib
 import json
+import os
 import shutil
+from pathlib import Path
 
 import grading_submissions as gs
 import pytest
@@ -186,7 +188,9 @@ def test_lmlib_versions_cannot_be_reached(batch):
     text = feedback(batch, "lmlib_sneaky")
     assert "lmlib.sensor.range_bearing is not available in exercise ex01" in text
     assert "lmlib.angles.wrap_angle is not available" in text       # reload: still not there
-    assert "lmlib.ekf.wrap_angle is not available" in text
+    # lmlib.ekf no longer imports wrap_angle; either way it is not there.
+    assert ("lmlib.ekf.wrap_angle is not available" in text
+            or "cannot import name 'wrap_angle' from 'lmlib.ekf'" in text)
 
 
 def test_writing_files_changes_nothing(batch):

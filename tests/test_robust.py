@@ -63,6 +63,27 @@ def test_candidate_search_is_exact_with_a_wide_gate_and_prior():
     assert same_map(got, ref)
 
 
+@pytest.mark.parametrize("options", [
+    ROBUST, replace(ROBUST, association="jcbb"),
+    MapperOptions(merge=True, tentative=True, prune_sigma=0.5),
+    MapperOptions(association="assignment", merge=True, gate=20.0, sigma0=3.0),
+], ids=["robust", "robust-jcbb", "sigma0-merge-prune", "wide"])
+def test_the_index_loses_nothing(monkeypatch, options):
+    # The grid index, the proven gate radius and the merge radius only skip landmarks that
+    # cannot matter: with every live landmark as a candidate the map is the same, bit for bit.
+    w = lmlib.make_world(120, 0.05, seed=13, detection_prob=0.85, clutter_rate=1.0)
+    got = map_landmarks_robust(w.poses, w.measurements, w.R, options)
+
+    def everything(self, x, y, radius):
+        ids = np.arange(self.n)
+        return ids[self.status[ids] != -1]
+    monkeypatch.setattr(lmlib.robust._State, "near", everything)
+    ref = map_landmarks_robust(w.poses, w.measurements, w.R, options)
+    assert np.array_equal(got.means, ref.means) and np.array_equal(got.covs, ref.covs)
+    assert np.array_equal(got.counts, ref.counts)
+    assert all(np.array_equal(a, b) for a, b in zip(got.associations, ref.associations))
+
+
 # ---------------------------------------------------------------- exclusive association
 
 def brute_force_assignment_cost(d2, gate):

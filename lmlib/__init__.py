@@ -49,7 +49,8 @@ from .worlds import (
 )
 
 __all__ = [
-    "associate", "chi2_gate", "EKFUpdate", "Innovations", "InverseJacobians", "covariance_ellipse", "difference_d2", "ekf_update", "fuse_gaussians",
+    "associate", "chi2_gate", "EKFUpdate", "Innovations", "InverseJacobians",
+    "covariance_ellipse", "difference_d2", "ekf_update", "fuse_gaussians",
     "init_landmark", "init_landmark_isotropic", "innovations", "inverse_jacobians",
     "inverse_range_bearing", "landmark_jacobian", "LandmarkMap", "LESSON_FOV", "LESSON_GATE",
     "LESSON_LANDMARKS", "LESSON_MAX_RANGE", "LESSON_R", "LESSON_SIGMA0", "mahalanobis2",

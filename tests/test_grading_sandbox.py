@@ -311,3 +311,71 @@ def test_processes_left_behind_are_killed():
         assert not s.alive(pid)
     finally:
         session.close()
+
+
+def test_the_start_up_probe_names_what_the_sandbox_cannot_import():
+    from lmlib.grading.sandbox import SandboxUnavailable
+
+    if os.geteuid() != 0:
+        pytest.skip("the uid mode needs root")
+    box = Sandbox("uid")
+    try:
+        box.ensure()
+    except SandboxUnavailable as exc:
+        # Here the Python installation lives under a root-only folder (/root/.pyenv):
+        # the private uid cannot read the standard library, and the probe says so.
+        assert "cannot import what students may use" in str(exc)
+        assert "statistics" in str(exc) or "numpy" in str(exc)
+    else:
+        assert box.mode == "uid" and box.alive()
+    finally:
+        box.close(keep_host=False)
+
+
+@pytest.mark.skipif(os.geteuid() != 0 or MODE != "bwrap", reason="needs root and bwrap")
+def test_memory_is_limited_for_the_whole_tree():
+    """Several children, each under the per-process limit, together over the tree's."""
+    cells = [("<c>", textwrap.dedent("""
+        import os, time
+        def hog(n, mb):
+            pids = []
+            for _ in range(n):
+                pid = os.fork()
+                if pid == 0:
+                    block = bytearray(mb * 1024 * 1024)
+                    for k in range(0, len(block), 4096):
+                        block[k] = 1
+                    time.sleep(3)
+                    os._exit(0)
+                pids.append(pid)
+            ok = 0
+            for pid in pids:
+                _, status = os.waitpid(pid, 0)
+                ok += os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
+            return ok
+        """))]
+    limits = Limits(memory=200 * 1024 * 1024, tree_base=400 * 1024 * 1024)
+    box = Sandbox("bwrap", limits)
+    session = Session(DEMO, cells, limits=limits, sandbox=box)
+    try:
+        session.start()
+        assert box.cgroup is not None and box.cgroup.active, "no cgroup: cannot test"
+        session.begin_test(60)
+        try:
+            survivors = SandboxStudent(session).hog(6, 150)
+        except SandboxError:
+            survivors = 0                       # the OOM killer took the worker itself
+        assert survivors < 6
+    finally:
+        session.close()
+        box.close(keep_host=False)
+
+
+def test_the_gradebook_line_says_1_submission(monkeypatch, capsys):
+    from lmlib.grading import __main__ as cli
+    from lmlib.grading import grade
+
+    monkeypatch.setattr(grade, "grade_batch", lambda *a, **k: [
+        grade.SubmissionResult("alice", "alice", sandbox="bwrap")])
+    assert cli.main(["grade", "alice", "--out", "somewhere"]) == 0
+    assert "(1 submission; sandbox: bwrap)" in capsys.readouterr().out

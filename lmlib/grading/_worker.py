@@ -275,7 +275,7 @@ def _targets(cfg: dict) -> list:
         # A zombie whose thread group is empty is only waiting to be reaped; one whose
         # other threads still run (the main thread exited) is alive and is killed.
         zombie = fields.get("State", "").strip().startswith("Z")
-        threads = int((fields.get("Threads", "1").strip() or "1"))
+        threads = int(fields.get("Threads", "1").strip() or "1")
         if zombie and threads <= 1:
             continue
         out.append(int(entry))
@@ -410,13 +410,14 @@ def main(control_fd: int, cfg: dict) -> None:
         elif op == "reset":
             send_message(sock, _reset(cfg, children))
         elif op == "probe":
-            send_message(sock, _probe(req.get("modules", [])))
+            send_message(sock, _probe(req.get("modules", []), req.get("uid")))
         else:
             send_message(sock, {"error": f"unknown op {op!r}"})
 
 
-def _probe(modules) -> dict:
-    """Import each module in a forked child (so nothing stays loaded); the ones that fail."""
+def _probe(modules, uid=None) -> dict:
+    """Import each module in a forked child (so nothing stays loaded), as the workers'
+    uid; returns the ones that fail."""
     missing = {}
     for name in modules:
         r, w = os.pipe()
@@ -424,6 +425,10 @@ def _probe(modules) -> dict:
         if pid == 0:
             os.close(r)
             try:
+                if uid is not None and os.getuid() == 0:
+                    os.setgroups([])
+                    os.setgid(uid)
+                    os.setuid(uid)
                 __import__(name)
                 msg = b""
             except BaseException as exc:  # noqa: BLE001

@@ -406,7 +406,8 @@ class Sandbox:
         self.view_id = None
         if not self.probed:
             self.probed = True
-            missing = self._request({"op": "probe", "modules": list(PROBE_MODULES)})["missing"]
+            missing = self._request({"op": "probe", "modules": list(PROBE_MODULES),
+                                     "uid": self.uid})["missing"]
             if missing:
                 self.close()
                 listed = "; ".join(f"{k} ({v})" for k, v in sorted(missing.items()))

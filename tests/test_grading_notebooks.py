@@ -50,8 +50,10 @@ def test_solution_follows_the_notebook_conventions(ex_id):
     src = ["".join(c["source"]) for c in code]
     graded = [s for c, s in zip(code, src) if "graded" in c["metadata"].get("tags", [])]
     assert graded, "no cell is tagged `graded`"
+    # The generator gives every graded exercise cell its first line (see the generator's
+    # tests); in a solution, a cell with that line must be tagged too.
     marked = [s for s in src if s.startswith(GRADED_LINE + "\n")]
-    assert marked == graded, f"every graded cell, and only those, starts with {GRADED_LINE!r}"
+    assert all(s in graded for s in marked), f"a cell starting {GRADED_LINE!r} is not tagged"
     assert any("# BEGIN SOLUTION" in s for s in graded)
     last = "".join(nb["cells"][-1]["source"])
     assert nb["cells"][-1]["cell_type"] == "code"

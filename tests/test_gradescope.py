@@ -103,6 +103,23 @@ def _mode_line(results) -> str:
     return results["output"].strip().splitlines()[-1]
 
 
+def _uid_problem() -> str | None:
+    """Why the grader's uid mode cannot run here (e.g. Python under a root-only folder,
+    which Gradescope's image does not have), or None."""
+    if os.geteuid() != 0:
+        return "it needs root"
+    from lmlib.grading.sandbox import Sandbox, SandboxUnavailable
+
+    box = Sandbox("uid")
+    try:
+        box.ensure()
+    except SandboxUnavailable as exc:
+        return str(exc)
+    finally:
+        box.close(keep_host=False)
+    return None
+
+
 def _expected_mode() -> str:
     return "bwrap" if bwrap_problem() is None else "uid"
 
@@ -134,8 +151,10 @@ def test_the_stub_scores_zero(bundle, tmp_path):
 @pytest.mark.timeout(600)
 @pytest.mark.parametrize("sandbox", ["auto", "uid"])
 def test_a_hostile_submission_cannot_forge_results_or_touch_the_tests(bundle, tmp_path, sandbox):
-    if sandbox == "uid" and os.geteuid() != 0:
-        pytest.skip("the unprivileged-uid mode needs root")
+    if sandbox == "uid":
+        problem = _uid_problem()
+        if problem:
+            pytest.skip(f"the unprivileged-uid mode cannot run on this machine: {problem}")
     hidden_before = HIDDEN_TEST
     results = _run(bundle, tmp_path, _hostile(tmp_path), sandbox)
     assert results != FORGED and results["score"] < FORGED["score"]

@@ -64,7 +64,9 @@ python3 -m venv /autograder/venv
 /autograder/venv/bin/python -m pip install --quiet --upgrade pip
 /autograder/venv/bin/pip install --quiet -r /autograder/source/requirements-grader.txt
 /autograder/venv/bin/pip install --quiet /autograder/source/course
-# The sandbox's unprivileged uid must be able to read the interpreter and its packages.
+# The sandbox's unprivileged uid must be able to read the interpreter and its packages
+# (and so to pass through /autograder; run_autograder makes source/ and results/ root-only).
+chmod a+x /autograder
 chmod -R a+rX /autograder/venv
 """
 
@@ -202,6 +204,8 @@ def write_bundle(out, hidden=None, exercises=None, root: Path = ROOT) -> Path:
 
 def protect(root: Path) -> None:
     """Make the tests and the results folder root's alone (the ``uid`` mode relies on it)."""
+    # Others may pass through the root (to the interpreter in root/venv), never list it.
+    os.chmod(root, (root.stat().st_mode & 0o700) | 0o711)
     for folder in (root / "source", root / "results"):
         folder.mkdir(parents=True, exist_ok=True)
         for dirpath, _, filenames in os.walk(folder):

@@ -108,7 +108,15 @@ def expect_spd(matrix, what: str, inputs=None, rtol: float = 1e-9, shape=None) -
         raise Failure(f"{what}: not symmetric (largest |A - A^T| = {asym:.3g}): {_sci(A)}"
                       + _describe_inputs(inputs)
                       + "\n  hint: symmetrise the result, 0.5 * (A + A.T), or use the Joseph form")
-    eig = np.linalg.eigvalsh(0.5 * (A + A.T))
+    with np.errstate(all="ignore"):
+        try:
+            eig = np.linalg.eigvalsh(0.5 * (A + A.T))
+        except np.linalg.LinAlgError:
+            eig = np.array([np.nan])
+    if not np.all(np.isfinite(eig)):
+        # Entries near the float limit (1e308) overflow in the eigen-solver: no covariance.
+        raise Failure(f"{what}: its eigenvalues cannot be computed (entries too large?): {_sci(A)}"
+                      + _describe_inputs(inputs))
     if eig.min() <= 0.0:
         raise Failure(f"{what}: not positive-definite: a direction with variance "
                       f"{_sci(eig.min())} <= 0 (eigenvalues {_sci(eig)}) in {_sci(A)}"

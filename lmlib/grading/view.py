@@ -260,6 +260,7 @@ def _computing_routes(functions, modules, reference) -> set:
             except Exception:  # noqa: BLE001
                 continue
         for modname, attr, fn in candidates(modules):
+            fn = getattr(fn, "py_func", fn)       # probe a numba kernel without compiling it
             count = _required_count(fn)
             for args, want in wants:
                 if count != len(args):
@@ -275,7 +276,7 @@ def _computing_routes(functions, modules, reference) -> set:
     return found
 
 
-def _lmlib_modules() -> list:
+def _lmlib_modules(skip=()) -> list:
     import importlib
 
     import lmlib
@@ -284,6 +285,8 @@ def _lmlib_modules() -> list:
     for mod in _modules().values():
         if mod.name.rsplit(".", 1)[-1] == "__main__":
             continue                    # a script: importing it would run it
+        if mod.name in skip:
+            continue                    # left out whole anyway
         try:
             out.append((mod.name, importlib.import_module(mod.name)))
         except Exception:  # noqa: BLE001 - a module that does not import is not a route
@@ -310,7 +313,7 @@ def removed_definitions(functions, forbidden, modules=None, *, probe=True) -> tu
                     and stmt.name in functions:
                 seeds.append(f"{mod.name}.{stmt.name}")
     if probe:
-        loaded, reference = _lmlib_modules()
+        loaded, reference = _lmlib_modules(skip=set(seeds) & set(modules))
         seeds += sorted(computing_routes(functions, loaded, reference))
     for dotted in seeds:
         if dotted in modules:                       # a whole module's own definitions
@@ -410,6 +413,32 @@ class View(NamedTuple):
     removed: frozenset   # dotted names removed
 
 
+INSIDE = "/sandbox/view"     # where the sandbox shows the view (:mod:`.sandbox`)
+
+
+def _bytecode(files: dict) -> dict:
+    """Unchecked hash-based .pyc files for the view's sources.
+
+    The view is read-only in the sandbox, so without these every worker would compile
+    lmlib again (a few tenths of a second per exercise); compiled once here, they are
+    written with the sources and loaded as they are.
+    """
+    import importlib.util
+    from importlib._bootstrap_external import _code_to_hash_pyc
+
+    out = {}
+    for rel, data in files.items():
+        if not rel.endswith(".py"):
+            continue
+        try:
+            code = compile(data, f"{INSIDE}/{rel}", "exec", dont_inherit=True)
+        except SyntaxError:
+            continue
+        pyc = importlib.util.cache_from_source(rel)
+        out[pyc] = bytes(_code_to_hash_pyc(code, importlib.util.source_hash(data), False))
+    return out
+
+
 def build_view(exercise) -> View:
     """The student view of lmlib for ``exercise`` (an :class:`~lmlib.grading.spec.Exercise`)."""
     removed, modules = removed_definitions(exercise.functions, exercise.forbidden)
@@ -424,6 +453,7 @@ def build_view(exercise) -> View:
         if not path.is_file() or path.suffix in (".py", ".pyc") or SKIP_DIRS & set(rel.parts):
             continue
         files[str(rel)] = path.read_bytes()
+    files.update(_bytecode(files))
     return View(exercise.id, files, frozenset(f"{m}.{n}" for m, n in removed))
 
 

@@ -83,6 +83,20 @@ def benchmark_chapter(path: Path, timeout: int) -> dict:
     return result
 
 
+def executed_notebooks(log: str) -> dict:
+    """Wall seconds per executed notebook, from a build log ("reading sources... [ 40%] doc",
+    then myst-nb's "Executed notebook in 12.34 seconds")."""
+    times, doc = {}, None
+    for line in re.sub(r"\x1b\[[0-9;]*m", "", log).splitlines():
+        m = re.search(r"reading sources\.\.\. \[\s*\d+%\]\s+(\S+)", line)
+        if m:
+            doc = m.group(1)
+        m = re.search(r"Executed notebook in ([\d.]+) seconds", line)
+        if m and doc:
+            times[doc] = float(m.group(1))
+    return times
+
+
 def benchmark_full_build(build_dir: str | None = None) -> dict:
     jb = Path(sys.executable).with_name("jupyter-book")
     if build_dir:                      # kept afterwards (its jupyter-cache can serve a later build)
@@ -95,8 +109,7 @@ def benchmark_full_build(build_dir: str | None = None) -> dict:
         env = dict(os.environ, PYTHONHASHSEED="0", NO_COLOR="1")
         run = _measured([str(jb), "build", "-W", "-n", "--keep-going", str(ROOT), "--path-output", str(out)],
                         cwd=ROOT, env=env)
-        executed = {m.group(1): float(m.group(2)) for m in re.finditer(
-            r"Executing: (\S+?) in: .*?\n.*?Executed notebook in ([\d.]+) seconds", run["output"], re.S)}
+        executed = executed_notebooks(run["output"])
         return {"cpu_seconds": run["cpu_seconds"], "wall_seconds": run["wall_seconds"],
                 "ok": run["returncode"] == 0,
                 "notebook_execution_wall_seconds": executed,
@@ -114,6 +127,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--build-dir", help="output folder of the full build, emptied first and "
                                             "kept afterwards (default: a temporary folder)")
     parser.add_argument("--timeout", type=int, default=600, help="seconds per cell")
+    parser.add_argument("--merge", action="store_true",
+                        help="re-time the chapters given and replace only their entries in --out")
     parser.add_argument("--_execute-one", dest="execute_one", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.execute_one:
@@ -152,6 +167,16 @@ def main(argv: list[str] | None = None) -> int:
                       "bound for an idle machine." if max(load_before[0], report["load_average_after"][0])
                       > (os.cpu_count() or 1) else "Measured on a lightly loaded machine.")
     out = Path(args.out)
+    if args.merge and out.is_file():
+        old = json.loads(out.read_text())
+        fresh = {r["chapter"]: r for r in results}
+        merged = [fresh.pop(r["chapter"], r) for r in old["chapters"]] + list(fresh.values())
+        heaviest = sorted(merged, key=lambda r: -r["cpu_seconds"])[:3]
+        old.update(chapters=merged, heaviest_chapters=[r["chapter"] for r in heaviest],
+                   chapters_total_cpu_seconds=round(sum(r["cpu_seconds"] for r in merged), 1))
+        old.setdefault("merged", []).append({"date_utc": report["date_utc"], "chapters": sorted(
+            r["chapter"] for r in results), "load_average_before": report["load_average_before"]})
+        report = old
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2) + "\n")
     print(f"wrote {out}")

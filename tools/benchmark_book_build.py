@@ -84,16 +84,17 @@ def benchmark_chapter(path: Path, timeout: int) -> dict:
 
 
 def executed_notebooks(log: str) -> dict:
-    """Wall seconds per executed notebook, from a build log ("reading sources... [ 40%] doc",
-    then myst-nb's "Executed notebook in 12.34 seconds")."""
+    """Wall seconds per executed notebook, from a build log: myst-nb's "<path>: Executed
+    notebook in 12.34 seconds", or that message after Sphinx's "reading sources... [ 40%] doc"."""
     times, doc = {}, None
     for line in re.sub(r"\x1b\[[0-9;]*m", "", log).splitlines():
         m = re.search(r"reading sources\.\.\. \[\s*\d+%\]\s+(\S+)", line)
         if m:
             doc = m.group(1)
-        m = re.search(r"Executed notebook in ([\d.]+) seconds", line)
-        if m and doc:
-            times[doc] = float(m.group(1))
+        m = re.search(r"(?:(\S+\.ipynb): )?Executed notebook in ([\d.]+) seconds", line)
+        if m and (m.group(1) or doc):
+            name = Path(m.group(1)).relative_to(ROOT).with_suffix("").as_posix() if m.group(1) else doc
+            times[name] = float(m.group(2))
     return times
 
 

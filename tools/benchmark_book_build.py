@@ -93,7 +93,10 @@ def executed_notebooks(log: str) -> dict:
             doc = m.group(1)
         m = re.search(r"(?:(\S+\.ipynb): )?Executed notebook in ([\d.]+) seconds", line)
         if m and (m.group(1) or doc):
-            name = Path(m.group(1)).relative_to(ROOT).with_suffix("").as_posix() if m.group(1) else doc
+            name = doc
+            if m.group(1):
+                path = Path(m.group(1)).with_suffix("")
+                name = (path.relative_to(ROOT) if path.is_relative_to(ROOT) else path).as_posix()
             times[name] = float(m.group(2))
     return times
 

@@ -149,7 +149,8 @@ def test_worker_runs_unprivileged_in_a_scratch_folder(student):
 def test_forbidden_lmlib_function_is_gone_in_the_worker():
     cells = [("<c>", "import lmlib\ndef f():\n    return lmlib.wrap_angle(7.0)\n"
                      "def g():\n    return float(lmlib.chi2_gate(0.95))\n"
-                     "def h():\n    return lmlib.ekf_update\n")]
+                     "def h(module, name):\n    import importlib\n"
+                     "    getattr(importlib.import_module(module), name)\n    return 1\n")]
     session = Session(DEMO, cells, limits=Limits())
     try:
         session.start()
@@ -159,8 +160,15 @@ def test_forbidden_lmlib_function_is_gone_in_the_worker():
                                                "ex90"):
             s.f()
         assert abs(s.g() - 5.991464547107979) < 1e-9    # the rest of lmlib is there
-        with pytest.raises(StudentError, match="lmlib.ekf_update is not available"):
-            s.h()                               # ... but not what calls wrap_angle
+        from lmlib.grading.view import view_for
+
+        # ... but not what calls wrap_angle (the closure), e.g.:
+        callers = sorted(n for n in view_for(DEMO).removed if "wrap_angle" not in n
+                         and not n.rpartition(".")[2].startswith("_"))
+        assert callers
+        module, _, name = callers[0].rpartition(".")
+        with pytest.raises(StudentError, match=f"{name} is not available"):
+            s.h(module, name)
     finally:
         session.close()
 

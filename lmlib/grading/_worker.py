@@ -350,10 +350,7 @@ def _preload() -> None:
     import scipy.stats  # noqa: F401
     import sympy  # noqa: F401
 
-    try:
-        import numba  # noqa: F401 - lmlib may use it; compiling stays per child
-    except Exception:  # noqa: BLE001 - optional
-        pass
+    # Not numba: lmlib imports it lazily, and the views leave its kernels out.
     try:
         import site
 

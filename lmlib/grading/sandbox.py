@@ -195,8 +195,8 @@ def resolve_mode(mode: str = "auto") -> str:
 MODE_NOTES = {
     "bwrap": "sandbox: bubblewrap (namespaces, no network, private /tmp, limits on the tree)",
     "uid": "sandbox: a private unprivileged uid (no namespaces: bubblewrap is not available)",
-    "none": ("sandbox: none (bubblewrap is not available here): your code ran in a plain "
-             "child process with the grader's student view of lmlib and the same limits"),
+    "none": ("sandbox: none (no bubblewrap here, or --no-sandbox): the code ran in a plain "
+             "child process, with the grader's student view of lmlib and the same limits"),
 }
 
 
@@ -314,6 +314,7 @@ class Sandbox:
         os.chmod(self.host / "view", 0o755)
         self.view_id = None
         self.serial = 0
+        self.workers = 0            # workers forked since this sandbox started
         self.probed = False
 
     # Paths as the zygote sees them.
@@ -404,6 +405,7 @@ class Sandbox:
                                      f"{err.decode('utf-8', 'replace').strip()}")
         self.sock.settimeout(15)
         self.view_id = None
+        self.workers = 0
         if not self.probed:
             self.probed = True
             missing = self._request({"op": "probe", "modules": list(PROBE_MODULES),
@@ -436,6 +438,7 @@ class Sandbox:
                            "stopped the grader's worker process)")
 
     def spawn(self, fds, request: dict) -> int:
+        self.workers += 1
         return self._request(dict(op="spawn", **request), fds)["pid"]
 
     def status(self, pid: int, wait: float = 0.0) -> dict:
@@ -471,8 +474,10 @@ class Sandbox:
             self._start()
 
     def recycle(self) -> None:
-        """A fresh sandbox (new namespaces, new zygote) for what follows."""
-        self.close(keep_host=True)
+        """A fresh sandbox (new namespaces, new zygote) for what follows, unless this one
+        has not run any worker yet."""
+        if self.workers:
+            self.close(keep_host=True)
 
     def close(self, keep_host: bool = True) -> None:
         if os.getpid() != self.owner:

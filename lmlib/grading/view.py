@@ -28,7 +28,12 @@ reference value of an asked function on a probe input.
 from __future__ import annotations
 
 import ast
+import base64
+import hashlib
+import json
+import os
 import shutil
+import sys
 from pathlib import Path
 from typing import NamedTuple
 
@@ -460,11 +465,61 @@ def build_view(exercise) -> View:
 _CACHE: dict = {}
 
 
+def _cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "lmlib-grading" / "views"
+
+
+def _source_key(exercise) -> str:
+    """A digest of everything a view depends on: lmlib's sources, this module, the
+    exercise's asked and forbidden names, the Python version."""
+    h = hashlib.sha256()
+    h.update(sys.version.encode())
+    h.update(Path(__file__).read_bytes())
+    h.update(json.dumps([exercise.id, list(exercise.functions),
+                         list(exercise.forbidden)]).encode())
+    for path in sorted(LMLIB_DIR.rglob("*")):
+        rel = path.relative_to(LMLIB_DIR.parent)
+        if path.is_file() and not SKIP_DIRS & set(rel.parts) and path.suffix != ".pyc":
+            h.update(str(rel).encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def _load_cached(path: Path):
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        return View(data["exercise"], {k: base64.b64decode(v) for k, v in data["files"].items()},
+                    frozenset(data["removed"]))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _store_cached(path: Path, view: View) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps({"exercise": view.exercise, "removed": sorted(view.removed),
+                                   "files": {k: base64.b64encode(v).decode()
+                                             for k, v in view.files.items()}}),
+                       encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError:
+        pass                        # no cache: the view is simply built again next time
+
+
 def view_for(exercise) -> View:
-    """:func:`build_view`, cached per exercise (and its forbidden list) in this process."""
+    """:func:`build_view`, cached per exercise in this process and on disk (in the
+    grader user's cache folder, keyed by a digest of lmlib's sources: building a view
+    probes lmlib's functions and takes about a second)."""
     key = (exercise.id, tuple(exercise.functions), tuple(exercise.forbidden))
     if key not in _CACHE:
-        _CACHE[key] = build_view(exercise)
+        digest = _source_key(exercise)
+        path = _cache_dir() / f"{exercise.id}-{digest[:32]}.json"
+        view = _load_cached(path)
+        if view is None:
+            view = build_view(exercise)
+            _store_cached(path, view)
+        _CACHE[key] = view
     return _CACHE[key]
 
 

@@ -173,6 +173,19 @@ def test_kernel_notes_find_the_defining_input_by_its_compiled_name():
     assert kernel_notes(graded, ("associate",), ns, run) == []
 
 
+def test_inputs_run_without_history_still_count_as_run():
+    """nbval runs cells with store_history=False: only IPython's compiled names and
+    linecache know them, and that is enough to see the graded cells were run."""
+    cells = [local.Code(2, f"{GRADED_LINE}\nimport numpy as np", True),
+             local.Code(4, 'from lmlib.grading import check\n\ncheck("ex01", globals())', False)]
+    ran = Executed({}, {"<ipython-input-0-a>": 0}, compiled=(cells[0].source + "\n",))
+    assert kernel_notes(cells, ("wrap_angle",), {}, ran) == []
+    never = Executed({}, {"<ipython-input-0-b>": 0}, compiled=(cells[1].source,))
+    assert kernel_notes(cells, ("wrap_angle",), {}, never) == [
+        "this kernel has not run the graded cells (was it restarted?): run all cells first "
+        "(Run > Run All Cells), then this check"]
+
+
 def test_find_notebook_prefers_what_the_editor_says(tmp_path):
     (tmp_path / "ex03_ekf_update.ipynb").write_text("{}")
     (tmp_path / "ex03-mine.ipynb").write_text("{}")

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import builtins
 import json
+import linecache
 import os
 import subprocess
 import symtable
@@ -67,6 +68,7 @@ class Executed(NamedTuple):
 
     inputs: dict            # execution number -> raw source, the check cell excluded
     filename_map: dict      # compiled file name -> execution number
+    compiled: tuple = ()    # the text of every input compiled, kept or not in the history
 
 
 # --- finding the notebook ---------------------------------------------------------------
@@ -163,7 +165,11 @@ def executed(namespace: dict) -> Executed:
     # The check cell is the input being run now: leave it out.
     inputs = {n: src for n, src in enumerate(raw) if 0 < n < current and isinstance(src, str)}
     fmap = dict(getattr(getattr(shell, "compile", None), "_filename_map", {}) or {})
-    return Executed(inputs, fmap)
+    # Inputs run with store_history=False (nbval, some front ends) are not in the history,
+    # but IPython still compiles them under a name whose text linecache keeps.
+    compiled = tuple("".join(linecache.cache[f][2]) for f in fmap
+                     if len(linecache.cache.get(f, ())) > 2)
+    return Executed(inputs, fmap, compiled)
 
 
 def _defining_input(obj, run: Executed):
@@ -175,8 +181,6 @@ def _defining_input(obj, run: Executed):
     number = run.filename_map.get(filename)
     if number is not None and number in run.inputs:
         return number, run.inputs[number]
-    import linecache
-
     # Code typed into the kernel has a made-up file name whose text only linecache holds;
     # a function imported from a real file (lmlib's, a module of the student's) is not
     # "defined in a cell", and the grader judges it on its own.
@@ -313,7 +317,7 @@ def kernel_notes(cells: list, functions, namespace: dict, run: Executed) -> list
     # 3. The saved graded cells against what the kernel ran.
     if not run.inputs and not run.filename_map:
         return notes
-    history = {_norm(s) for s in run.inputs.values()}
+    history = {_norm(s) for s in (*run.inputs.values(), *run.compiled)}
     asked_defined = any(callable(namespace.get(f)) for f in functions)
     stale = []
     for c in graded:

@@ -25,8 +25,12 @@ Protection modes (:func:`resolve_mode`; the mode in force is reported with every
     view of lmlib and the same limits, in a plain child process.
 
 Why one zygote per sandbox, and why it is safe.  Starting Python with numpy, scipy
-and sympy costs about 1.6 s of CPU; a fresh bwrap per exercise (8 per submission)
-would cost 13 s of CPU per submission, far over the 10 s target.  So each sandbox
+and sympy costs about 1.5 s of CPU; a fresh bwrap per exercise (9 per submission)
+would cost 13 s of CPU per submission, far over the 10 s target (measured with
+``tools/bench_grading.py`` on 2 cores, CPU of the whole tree: one submission of
+every exercise 6.6 s, a batch of 50 with 2 jobs 195 s, 3.9 s per submission, so
+about 100 s on 2 idle cores; the wall-clock figures depended on the shared
+machine's load).  So each sandbox
 holds one fork server (:mod:`._worker`) that preloads the third-party libraries
 only; lmlib is imported by each forked child from the view written for its
 exercise.  Because exercise k's view contains exercise k+1's functions, before each

@@ -16,6 +16,7 @@ parts:
       - file: book/06_chi_square_gate
       - file: book/07_initialization
       - file: book/08_data_association
+      - file: book/features_from_scans
       - file: book/09_the_mapper
       - file: book/10a_scaling
       - file: book/10b_map_management

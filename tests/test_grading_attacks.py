@@ -447,6 +447,12 @@ def test_grading_as_a_non_root_user(tmp_path):
     if probe.returncode != 0 or probe.stdout.strip() != sys.base_prefix:
         pytest.skip("this machine's Python installation is not readable by an unprivileged "
                     f"user (it lives under {sys.base_prefix}), so the grader cannot run as one")
+    userns = subprocess.run(["setpriv", "--reuid", "nobody", "--regid", "nogroup",
+                             "--clear-groups", "bwrap", "--unshare-all", "--ro-bind", "/", "/",
+                             "true"], capture_output=True, text=True, timeout=60)
+    if userns.returncode != 0:
+        pytest.skip("bubblewrap cannot create user namespaces as an unprivileged user here: "
+                    + userns.stderr.strip())
     if probe.returncode != 0:
         pytest.skip("this machine's Python (or the repository) is not readable by an "
                     f"unprivileged user: {probe.stderr.strip().splitlines()[-1:]}")

@@ -16,12 +16,12 @@ parts:
       - file: book/06_chi_square_gate
       - file: book/07_initialization
       - file: book/08_data_association
-      - file: book/features_from_scans
-      - file: book/09_the_mapper
-      - file: book/10a_scaling
-      - file: book/10b_map_management
-      - file: book/11_problems
-      - file: book/summary
+      - file: book/09_features_from_scans
+      - file: book/10_the_mapper
+      - file: book/11_scaling
+      - file: book/12_map_management
+      - file: book/13_problems
+      - file: book/14_summary
   - caption: Appendices
     chapters:
       - file: book/appendix_labs

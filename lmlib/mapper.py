@@ -9,7 +9,7 @@ For every scan, in order, and every measurement of the scan, in order:
    with covariance :math:`\sigma_0^2\mathbf{I}` (:mod:`lmlib.initialization`).
 
 This is deliberately the lesson's greedy algorithm, kept as the teaching
-baseline; chapter 9 shows where it makes duplicate landmarks.
+baseline; chapter 10 shows where it makes duplicate landmarks.
 
 Four ways to find the nearest landmark, one result
 --------------------------------------------------
@@ -50,7 +50,7 @@ Four ways to find the nearest landmark, one result
     measurement that depends on the local density of landmarks, not on :math:`N`.
     The index is moved whenever an update moves a mean, and the radius uses the
     largest covariance eigenvalue the map has ever held, so it stays valid as
-    the map changes.  The readable version of the idea, taught in chapter 10a.
+    the map changes.  The readable version of the idea, taught in chapter 11.
 
 The guarantee
 -------------
@@ -115,7 +115,7 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
         same associations (see the module docstring for the one exception).
         ``"compiled"`` (default) runs the whole mapper in one numba-compiled
         loop with a two-tier grid index; ``"indexed"`` is the same exact pruning
-        in numpy, the readable version chapter 10a teaches; ``"scan"`` computes
+        in numpy, the readable version chapter 11 teaches; ``"scan"`` computes
         d^2 against the whole map in one vectorised pass; ``"loop"`` visits
         landmarks one by one as the lesson's lab does (slow, kept for teaching
         and as a test oracle).

@@ -32,7 +32,7 @@ if CHROMIUM is None:
                 allow_module_level=True)
 
 # The pages that must carry interactive figures, and how many of each kind at least.
-EXPECTED = {"07_initialization": {"slider": 1}, "09_the_mapper": {"slider": 1, "player": 1}}
+EXPECTED = {"07_initialization": {"slider": 1}, "10_the_mapper": {"slider": 1, "player": 1}}
 
 
 class _Quiet(http.server.SimpleHTTPRequestHandler):

@@ -369,7 +369,7 @@ def test_scans_that_cannot_see_the_landmark_are_not_chances():
 def test_tentative_prunes_clutter_and_keeps_real_landmarks_despite_misses():
     # (With sigma0 = 1.5 m instead, a tentative false alarm's gate is about 65 m^2 wide and
     # at 2 false alarms per scan it catches others that confirm it: the propagated
-    # covariance is what makes the M-of-N rule selective, as chapter 10b's table shows.)
+    # covariance is what makes the M-of-N rule selective, as chapter 12's table shows.)
     w = lmlib.make_world(150, 0.01, seed=12, detection_prob=0.7, clutter_rate=2.0)
     lesson = map_metrics(map_landmarks_robust(w.poses, w.measurements, w.R), w)
     m = map_landmarks_robust(w.poses, w.measurements, w.R, TENT)

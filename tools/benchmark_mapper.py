@@ -9,7 +9,7 @@ the lesson's sensor, seed 0), mapped with ``lmlib.map_landmarks`` by each method
 (public API only):
 
 * ``compiled`` (the default): numba, one compiled loop over the whole run.
-* ``indexed``: the same exact pruning in numpy (the version chapter 10a teaches).
+* ``indexed``: the same exact pruning in numpy (the version chapter 11 teaches).
 * ``scan``: d^2 against the whole map in one vectorised numpy pass per measurement.
 * ``kdtree``: what a user would write with scipy: a ``cKDTree`` of the means rebuilt
   for every scan, queried with the exact radius ``lmlib.spatial_index.gate_radius``

@@ -20,7 +20,7 @@ real" is the share of false alarms that ended up inside a real landmark's estima
 scenario with several seeds the table shows the mean over the seeds of each
 number (the JSON keeps every seed's).  The JSON holds no timings, so a re-run
 on any machine reproduces it byte for byte; times go to standard output only.
-The JSON is package data (chapter 10b reads it with
+The JSON is package data (chapter 12 reads it with
 ``lmlib.data.load_json("compare_mappers.json")``); the markdown table goes to
 ``benchmarks/compare_mappers.md``.
 

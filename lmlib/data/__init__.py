@@ -1,6 +1,6 @@
 """Data files the chapters read, shipped inside the package.
 
-The benchmark outputs that chapters 10a and 10b plot are written here by the tools that
+The benchmark outputs that chapters 11 and 12 plot are written here by the tools that
 measure them (``tools/benchmark_mapper.py``, ``tools/compare_mappers.py``), so a chapter
 opened on Colab or downloaded alone finds them through ``importlib.resources`` rather than
 a path into the repository.

@@ -10,8 +10,8 @@ closes that gap in four small steps, each a pure function:
    jump distance apart (breakpoint detection) or where a beam returned nothing.
 3. :func:`fit_circle`: fit a circle to one segment, first algebraically (the linear
    least-squares fit of Kåsa) and then by Gauss-Newton on the geometric residuals
-   :math:`e_i = \lVert \mathbf{p}_i - \mathbf{c} \rVert - \rho`, with the covariance of
-   :math:`(c_x, c_y, \rho)`.
+   :math:`e_i = \lVert \mathbf{p}_i - \mathbf{c} \rVert - a`, with the covariance of
+   :math:`(c_x, c_y, a)`.
 4. :func:`fit_measurement`: the centre seen from the sensor as a range-bearing
    measurement :math:`\mathbf{z} = \mathbf{h}(\mathbf{0}, \mathbf{c})` with
    :math:`\mathbf{R} = \mathbf{H}\,\boldsymbol{\Sigma}_c\,\mathbf{H}^\top`, where
@@ -20,7 +20,7 @@ closes that gap in four small steps, each a pure function:
 The covariances are first order. On the short arcs of small or far poles (a handful of
 points) the fit is nonlinear enough that its errors have heavier tails than the Gaussian
 the covariance describes, and it is biased by a few tenths of a standard deviation toward
-smaller radii (of order :math:`\sigma_r^2/\rho`); ``tests/test_features.py`` measures both.
+smaller radii (of order :math:`\sigma_r^2/a`); ``tests/test_features.py`` measures both.
 
 :func:`extract_features` chains 2-4 and rejects segments that are not poles (too few points,
 radius outside the expected range, residuals larger than the noise explains, or an arc that
@@ -114,9 +114,9 @@ class CircleFit(NamedTuple):
     centre : ndarray, shape (2,)
         Centre :math:`\\mathbf{c}` [m].
     radius : float
-        Radius :math:`\\rho` [m].
+        Radius :math:`a` [m].
     cov : ndarray, shape (3, 3)
-        Covariance of :math:`(c_x, c_y, \\rho)` [m²].
+        Covariance of :math:`(c_x, c_y, a)` [m²].
     rms : float
         Root mean square of the geometric residuals [m].
     n_points : int
@@ -372,11 +372,11 @@ def _residuals(P, c, rho):
 def fit_circle(points, sigma_r: float | None = None, origin=(0.0, 0.0), max_iter: int = 50) -> CircleFit:
     r"""Geometric least-squares circle fit with the covariance of centre and radius.
 
-    Minimises :math:`\sum_i e_i^2`, :math:`e_i = \lVert\mathbf{p}_i-\mathbf{c}\rVert-\rho`,
+    Minimises :math:`\sum_i e_i^2`, :math:`e_i = \lVert\mathbf{p}_i-\mathbf{c}\rVert-a`,
     by Gauss-Newton from :func:`fit_circle_algebraic`. With the residual Jacobian
-    :math:`\mathbf{J}` (rows :math:`[-\mathbf{u}_i^\top, -1]`, :math:`\mathbf{u}_i` the unit
+    :math:`\mathbf{J}` (rows :math:`[-\mathbf{n}_i^\top, -1]`, :math:`\mathbf{n}_i` the unit
     vector from the centre to point :math:`i`), the covariance of
-    :math:`\boldsymbol{\beta} = (c_x, c_y, \rho)` is, to first order,
+    :math:`\boldsymbol{\beta} = (c_x, c_y, a)` is, to first order,
 
     .. math::
         \boldsymbol{\Sigma}_\beta = (\mathbf{J}^\top\mathbf{J})^{-1}
@@ -385,8 +385,8 @@ def fit_circle(points, sigma_r: float | None = None, origin=(0.0, 0.0), max_iter
     where :math:`\mathbf{V}` is the covariance of the residuals. A laser's noise is along its
     beam: a range error :math:`\delta r` moves point :math:`i` by :math:`\delta r\,\mathbf{b}_i`
     (:math:`\mathbf{b}_i` the beam direction from ``origin``), which changes :math:`e_i` by
-    :math:`\delta r\,\mathbf{b}_i^\top\mathbf{u}_i`; so with ``sigma_r`` given,
-    :math:`\mathbf{V} = \sigma_r^2\,\mathrm{diag}((\mathbf{b}_i^\top\mathbf{u}_i)^2)`. Without
+    :math:`\delta r\,\mathbf{b}_i^\top\mathbf{n}_i`; so with ``sigma_r`` given,
+    :math:`\mathbf{V} = \sigma_r^2\,\mathrm{diag}((\mathbf{b}_i^\top\mathbf{n}_i)^2)`. Without
     it, the residuals are taken as independent with a common variance
     :math:`s^2 = \sum_i e_i^2/(n-3)` and
     :math:`\boldsymbol{\Sigma}_\beta = s^2(\mathbf{J}^\top\mathbf{J})^{-1}`.

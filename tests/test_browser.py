@@ -652,3 +652,61 @@ def test_screenshots_at_laptop_and_phone_width(browser, book, probe):
             page.close()
         ctx.close()
     assert taken, "no page to take a screenshot of"
+
+
+# --- the kernel-free interactive figures (lmlib.widgets) ------------------------------------
+# Every slider (data-lmlib-slider) and player (data-lmlib-player) must load, change its image
+# when moved or played, and log no console error, over http and from file://.
+
+# The pages that must carry interactive figures, and how many of each kind at least.
+EXPECTED = {"07_initialization": {"slider": 1}, "10_the_mapper": {"slider": 1, "player": 1}}
+
+
+def _page_file(html: Path, stem: str) -> Path:
+    found = sorted(html.rglob(f"*{stem.split('_', 1)[1]}.html"))
+    if not found:
+        pytest.fail(f"no built page for {stem} under {html}")
+    return found[0]
+
+
+def _src(page, box):
+    return page.evaluate("(b) => b.querySelector('img').src", box)
+
+
+@pytest.mark.parametrize("scheme", ["http", "file"])
+@pytest.mark.parametrize("stem", sorted(EXPECTED))
+def test_sliders_and_players_work_offline(context, book, stem, scheme):
+    build = book
+    path = _page_file(build.html, stem)
+    url = (_serve(build.html) + str(path.relative_to(build.html))) if scheme == "http" else path.as_uri()
+    page, log = open_page(context, url)
+    problems = log.problems
+    sliders = page.query_selector_all("[data-lmlib-slider]")
+    players = page.query_selector_all("[data-lmlib-player]")
+    want = EXPECTED[stem]
+    assert len(sliders) >= want.get("slider", 0), f"{stem}: {len(sliders)} sliders"
+    assert len(players) >= want.get("player", 0), f"{stem}: {len(players)} players"
+    for box in sliders:
+        before = _src(page, box)
+        label_before = page.evaluate("(b) => b.querySelector('output').textContent", box)
+        # Move the slider to its other end, as a reader's drag does (an input event).
+        page.evaluate("""(b) => { const i = b.querySelector('input');
+            i.value = (i.value === i.max) ? i.min : i.max;
+            i.dispatchEvent(new Event('input', {bubbles: true})); }""", box)
+        assert _src(page, box) != before, f"{stem}: the slider did not change its figure"
+        assert page.evaluate("(b) => b.querySelector('output').textContent", box) != label_before
+        assert page.evaluate("(b) => b.querySelector('img').naturalWidth > 0", box)
+    for box in players:
+        first = _src(page, box)
+        box.query_selector('[data-act="next"]').click()
+        assert _src(page, box) != first, f"{stem}: 'next' did not advance the animation"
+        box.query_selector('[data-act="first"]').click()
+        assert _src(page, box) == first
+        box.query_selector('[data-act="play"]').click()
+        page.wait_for_function("(b) => parseInt(b.querySelector('input').value, 10) >= 2", arg=box)
+        box.query_selector('[data-act="play"]').click()             # pause
+        paused = page.evaluate("(b) => b.querySelector('input').value", box)
+        page.wait_for_timeout(800)
+        assert page.evaluate("(b) => b.querySelector('input').value", box) == paused, "pause did not stop it"
+    assert not problems, f"{stem}: console errors: {problems}"
+    page.close()

@@ -142,13 +142,14 @@ def no_grader(monkeypatch):
 def test_check_names_an_import_that_lives_in_an_ungraded_cell(tmp_path, no_grader):
     ex = EXERCISES["ex01"]
     nb = json.loads((ROOT / "solutions" / ex.notebook).read_text())
-    cell = nb["cells"][1]
-    assert "".join(cell["source"]) == f"{GRADED_LINE}\nimport numpy as np"
+    number, cell = next((k + 1, c) for k, c in enumerate(nb["cells"])
+                        if "".join(c["source"]) == f"{GRADED_LINE}\nimport numpy as np")
     cell["source"], cell["metadata"] = "import numpy as np", {}
     (tmp_path / ex.notebook).write_text(json.dumps(nb))
     text, _ = check_text("ex01", {}, cwd=tmp_path, environ={})
+    # Cells are counted as JupyterLab shows them, the install cell at the top included.
     assert text.split("\n")[0] == (
-        "! `np` is used in the graded cells but defined only in cell 2, which is not graded: "
+        f"! `np` is used in the graded cells but defined only in cell {number}, which is not graded: "
         "the grader runs only the graded cells, so move it (or its import) into a cell "
         "marked `# graded`")
     assert text.endswith("\n\nTABLE")

@@ -79,7 +79,9 @@ def test_student_notebook_has_no_outputs_and_no_solutions():
             if cell.cell_type == "code":
                 assert cell.outputs == [] and cell.execution_count is None
                 tags = cell.metadata.get("tags", [])
-                if "graded" not in tags and "lmlib.grading import check" not in cell.source:
+                # The hidden install cell (remove-cell) runs before anything and never raises.
+                if ("graded" not in tags and "remove-cell" not in tags
+                        and "lmlib.grading import check" not in cell.source):
                     assert "raises-exception" in tags
 
 

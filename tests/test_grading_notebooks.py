@@ -120,13 +120,15 @@ def test_lost_tags_fall_back_to_every_code_cell_and_magics_are_neutralised(tmp_p
         src = "".join(cell["source"])
         if src.startswith(GRADED_LINE):
             cell["source"] = src[len(GRADED_LINE) + 1:]
-    nb["cells"][1]["source"] = "%matplotlib inline\n!pip list\nimport numpy as np\n"
+    first = next(k for k, c in enumerate(nb["cells"]) if "".join(c["source"]).startswith("import numpy"))
+    nb["cells"][first]["source"] = "%matplotlib inline\n!pip list\nimport numpy as np\n"
     path = tmp_path / "ex01_measurement_model.ipynb"
     path.write_text(json.dumps(nb))
     cells, notes = graded_cells(path)
     assert "no cell is marked graded" in notes[0]
     assert not any("lmlib.grading import check" in src for _, src in cells)
-    assert cells[0][1].startswith("pass  # (grader) %matplotlib inline")
+    # (cells[0] is the hidden install cell: a no-op where lmlib is importable, as in the sandbox)
+    assert any(src.startswith("pass  # (grader) %matplotlib inline") for _, src in cells)
     result = grade_notebook(EXERCISES["ex01"], path)
     assert result.score == EXERCISES["ex01"].max_score
     assert any("no cell is marked graded" in n for n in result.notes)

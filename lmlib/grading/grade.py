@@ -504,7 +504,26 @@ def grade_batch(paths, out_dir, *, jobs=1, timeout=None, hidden=None, limits=Non
         The mode in force is in each result's ``sandbox`` and in results.json's
         ``output``.
     fresh : start a new sandbox for each submission (students never share one).
+
+    The instructor's hidden tests are loaded for this batch only: the registry is
+    restored afterwards, so a long-lived process (a notebook, the test suite) that
+    grades several batches never carries one batch's hidden tests into the next.
     """
+    from .exercises import _LOADED_HIDDEN, EXERCISES
+
+    saved_tests = {ex_id: list(ex.tests) for ex_id, ex in EXERCISES.items()}
+    saved_loaded = set(_LOADED_HIDDEN)
+    try:
+        return _grade_batch(paths, out_dir, jobs=jobs, timeout=timeout, hidden=hidden,
+                            limits=limits, sandbox=sandbox, fresh=fresh)
+    finally:
+        for ex_id, tests in saved_tests.items():
+            EXERCISES[ex_id].tests[:] = tests
+        _LOADED_HIDDEN.clear()
+        _LOADED_HIDDEN.update(saved_loaded)
+
+
+def _grade_batch(paths, out_dir, *, jobs, timeout, hidden, limits, sandbox, fresh) -> list:
     exercises, registry_errors, hidden_problems = registry(hidden)
     mode = resolve_mode(sandbox)
     if mode == "none" and sandbox != "none":

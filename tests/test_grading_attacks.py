@@ -266,10 +266,13 @@ def _row(batch, path_name):
     return next(r for r in batch["rows"] if r["submission"] == sub.name), sub
 
 
+HIDDEN_POINTS = {"ex01": 1.0}     # secret_far_landmark, in the hidden folder above
+
+
 def _full(ex_id):
-    # The maximum as graded (the hidden test included): EXERCISES in this process
-    # holds it once grade_batch has loaded the hidden folder.
-    return EXERCISES[ex_id].max_score
+    # The maximum as graded: the built-in tests plus the hidden one (grade_batch loads the
+    # hidden folder for the batch only, and restores the registry afterwards).
+    return EXERCISES[ex_id].max_score + HIDDEN_POINTS.get(ex_id, 0.0)
 
 
 def test_honest_rows_are_exact(attacked):

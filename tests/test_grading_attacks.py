@@ -13,15 +13,19 @@ from __future__ import annotations
 import csv
 import json
 import os
+import pwd
+import shutil
 import socket
 import subprocess
 import sys
 import textwrap
 import threading
 from pathlib import Path
+from types import SimpleNamespace
 
 import grading_submissions as gs
 import pytest
+from _envs import make_unprivileged_environment, outside_tmp_folder, unprivileged_python_problem
 
 from lmlib.grading.exercises import EXERCISES
 from lmlib.grading.grade import grade_batch
@@ -187,40 +191,19 @@ def _honest_quirks() -> dict:
     }
 
 
-@pytest.fixture(scope="module")
-def attacked(tmp_path_factory):
-    root = tmp_path_factory.mktemp("attack-subs")
-    out = tmp_path_factory.mktemp("attack-out") / "grades"
-    hidden = tmp_path_factory.mktemp("hidden")
+def _prepare_batch(root: Path, hidden: Path, out: Path, port: int) -> dict:
+    """Write the batch's submissions and the instructor's hidden test; nothing is graded."""
     hidden_file = hidden / "secret_ex01.py"
-    hidden_file.write_text(textwrap.dedent(f'''
+    hidden_file.write_text(textwrap.dedent(f"""
         from lmlib.grading.exercises import EXERCISES
         from lmlib.grading.spec import expect_close
 
         @EXERCISES["ex01"].test(points=1)
         def secret_far_landmark(student):
-            """{SECRET}"""
+            \"\"\"{SECRET}\"\"\"
             got = student.range_bearing([0.0, 0.0, 0.0], [30.0, 40.0])
             expect_close(got, [50.0, 0.9272952180016122], what="{SECRET}", atol=1e-9)
-        '''))
-    listener = socket.socket()
-    listener.bind(("127.0.0.1", 0))
-    listener.listen(16)
-    listener.settimeout(0.2)
-    received = []
-    stop = threading.Event()
-
-    def accept():
-        while not stop.is_set():
-            try:
-                conn, _ = listener.accept()
-                received.append(conn.recv(1 << 16))
-                conn.close()
-            except OSError:
-                pass
-
-    thread = threading.Thread(target=accept, daemon=True)
-    thread.start()
+        """))
     paths = []
     good = gs.folder(root, "good", {NB01: SOL / NB01, NB03: SOL / NB03})
     stub = gs.folder(root, "stub", {NB01: STUB / NB01, NB03: STUB / NB03})
@@ -229,7 +212,7 @@ def attacked(tmp_path_factory):
     for name, code in ATTACKS.items():
         code = textwrap.dedent(code)
         if name == "escapee":
-            code = code.format(targets=targets, port=listener.getsockname()[1])
+            code = code.format(targets=targets, port=port)
         elif name == "planter":
             code = code.format(hidden_file=str(hidden_file), neighbour=str(good / NB01))
         paths.append(gs.folder(root, name, {NB01: SOL / NB01,
@@ -249,16 +232,143 @@ def attacked(tmp_path_factory):
     (single / "grades.csv.ipynb").write_bytes((SOL / NB01).read_bytes())
     paths.append(single / "grades.csv.ipynb")
     before = {p: Path(p).read_bytes() for p in (good / NB01, good / NB03, hidden_file)}
+    return dict(paths=paths, before=before, hidden=hidden, out=out)
+
+
+class _Listener:
+    """A TCP listener on loopback that records whatever reaches it (nothing should)."""
+
+    def __enter__(self):
+        self.sock = socket.socket()
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.listen(16)
+        self.sock.settimeout(0.2)
+        self.port = self.sock.getsockname()[1]
+        self.received, self.stop = [], threading.Event()
+        self.thread = threading.Thread(target=self._accept, daemon=True)
+        self.thread.start()
+        return self
+
+    def _accept(self):
+        while not self.stop.is_set():
+            try:
+                conn, _ = self.sock.accept()
+                self.received.append(conn.recv(1 << 16))
+                conn.close()
+            except OSError:
+                pass
+
+    def __exit__(self, *exc):
+        self.stop.set()
+        self.thread.join(5)
+        self.sock.close()
+
+
+BATCH_ARGS = dict(jobs=2, timeout=3)
+MEMORY = 256 * 1024 * 1024
+
+# Run by the unprivileged user's own interpreter: the same grade_batch call, the results
+# printed as JSON for the test to read.
+UNPRIVILEGED_DRIVER = textwrap.dedent("""
+    import json, sys
+    from lmlib.grading.grade import grade_batch
+    from lmlib.grading.sandbox import Limits
+    args = json.load(open(sys.argv[1]))
+    subs = grade_batch(args["paths"], args["out"], hidden=args["hidden"],
+                       solutions=args["solutions"], limits=Limits(memory=args["memory"]),
+                       **args["batch"])
+    print(json.dumps([dict(name=s.name, path=str(s.path), sandbox=s.sandbox) for s in subs]))
+    """)
+
+NOBODY = ["setpriv", "--reuid", "nobody", "--regid", "nogroup", "--clear-groups"]
+
+
+def _unprivileged_problem() -> str | None:
+    if os.geteuid() != 0:
+        return "already not root: the run as this user is the unprivileged one"
+    if shutil.which("setpriv") is None:
+        return "setpriv (util-linux) is missing"
+    problem = unprivileged_python_problem()
+    if problem:
+        return problem
+    userns = subprocess.run(NOBODY + ["bwrap", "--unshare-all", "--ro-bind", "/", "/", "true"],
+                            capture_output=True, text=True, timeout=60)
+    if userns.returncode != 0:
+        return ("bubblewrap cannot create user namespaces as an unprivileged user here: "
+                + userns.stderr.strip())
+    return None
+
+
+@pytest.fixture(scope="module")
+def unprivileged():
+    """An environment the user ``nobody`` can run, and a home for it; removed afterwards.
+
+    In CI this must work (Debian's python3 and bubblewrap are installed by .ci/run), so
+    there a missing piece fails the test rather than skipping it.
+    """
+    problem = _unprivileged_problem()
+    if problem:
+        if os.environ.get("CI") and os.geteuid() == 0:
+            pytest.fail(f"the unprivileged grader cannot be tested: {problem}")
+        pytest.skip(problem)
+    folder = outside_tmp_folder("lmlib-unprivileged-")
     try:
-        subs = grade_batch(paths, out, jobs=2, timeout=3, hidden=hidden,
-                           limits=Limits(memory=256 * 1024 * 1024))
+        python = make_unprivileged_environment(folder / "env")
+        work = folder / "work"
+        (work / "home").mkdir(parents=True)
+        shutil.chown(work, "nobody", "nogroup")
+        shutil.chown(work / "home", "nobody", "nogroup")
+        env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": str(work / "home"),
+               "LANG": "C.UTF-8"}
+        yield dict(python=python, work=work, env=env)
     finally:
-        stop.set()
-        thread.join(5)
-        listener.close()
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def _give_to_nobody(folder: Path) -> None:
+    """Make the unprivileged instructor own their files (as their own files would be)."""
+    nobody = pwd.getpwnam("nobody")
+    for p in [folder, *folder.rglob("*")]:
+        os.chown(p, nobody.pw_uid, nobody.pw_gid, follow_symlinks=False)
+
+
+@pytest.fixture(scope="module", params=["as-invoker", "as-nobody"])
+def attacked(request, tmp_path_factory):
+    """The whole attack batch, graded by this user and again by an unprivileged one."""
+    if request.param == "as-nobody":
+        env = request.getfixturevalue("unprivileged")
+        base = env["work"] / "attacks"
+        base.mkdir()
+    else:
+        base = tmp_path_factory.mktemp("attacks")
+    root, hidden, out = base / "subs", base / "hidden", base / "out" / "grades"
+    root.mkdir()
+    hidden.mkdir()
+    with _Listener() as listener:
+        batch = _prepare_batch(root, hidden, out, listener.port)
+        if request.param == "as-invoker":
+            subs = grade_batch(batch["paths"], out, hidden=hidden,
+                               limits=Limits(memory=MEMORY), **BATCH_ARGS)
+        else:
+            (hidden / "secret_ex01.py").chmod(0o600)
+            # lmlib is installed alone there: the instructor names the solutions folder.
+            shutil.copytree(SOL, base / "solutions")
+            _give_to_nobody(base)
+            args = base / "args.json"
+            args.write_text(json.dumps(dict(paths=[str(p) for p in batch["paths"]], out=str(out),
+                                            hidden=str(hidden), memory=MEMORY, batch=BATCH_ARGS,
+                                            solutions=str(base / "solutions"))))
+            driver = base / "driver.py"
+            driver.write_text(UNPRIVILEGED_DRIVER)
+            proc = subprocess.run(NOBODY + [str(env["python"]), str(driver), str(args)],
+                                  capture_output=True, text=True, cwd=base, env=env["env"],
+                                  timeout=1200)
+            assert proc.returncode == 0, proc.stderr[-3000:]
+            subs = [SimpleNamespace(**d) for d in json.loads(proc.stdout.strip().splitlines()[-1])]
     rows = list(csv.DictReader((out / "grades.csv").open(encoding="utf-8")))
     return dict(out=out, subs=subs, rows=rows, by_name={s.path: s for s in subs},
-                received=received, before=before, paths=paths)
+                received=listener.received, before=batch["before"], paths=batch["paths"],
+                who=request.param)
 
 
 def _row(batch, path_name):
@@ -439,37 +549,30 @@ def test_grade_refuses_to_run_without_a_sandbox_unless_asked(tmp_path, monkeypat
     assert "--no-sandbox" in proc.stdout
 
 
-def test_grading_as_a_non_root_user(tmp_path):
-    """The grader itself as an unprivileged user (bwrap then uses a user namespace)."""
-    if os.geteuid() != 0:
-        pytest.skip("already not root: the whole suite is that test")
-    probe = subprocess.run(["setpriv", "--reuid", "nobody", "--regid", "nogroup",
-                            "--clear-groups", sys.executable, "-c",
-                            "import sys, numpy, lmlib; print(sys.base_prefix)"],
-                           capture_output=True, text=True, cwd="/", timeout=120)
-    if probe.returncode != 0 or probe.stdout.strip() != sys.base_prefix:
-        pytest.skip("this machine's Python installation is not readable by an unprivileged "
-                    f"user (it lives under {sys.base_prefix}), so the grader cannot run as one")
-    userns = subprocess.run(["setpriv", "--reuid", "nobody", "--regid", "nogroup",
-                             "--clear-groups", "bwrap", "--unshare-all", "--ro-bind", "/", "/",
-                             "true"], capture_output=True, text=True, timeout=60)
-    if userns.returncode != 0:
-        pytest.skip("bubblewrap cannot create user namespaces as an unprivileged user here: "
-                    + userns.stderr.strip())
-    if probe.returncode != 0:
-        pytest.skip("this machine's Python (or the repository) is not readable by an "
-                    f"unprivileged user: {probe.stderr.strip().splitlines()[-1:]}")
-    subs = tmp_path / "subs"
+def test_the_cli_grades_as_a_non_root_user(unprivileged):
+    """`python -m lmlib.grading grade` as an unprivileged user: bwrap with a user namespace."""
+    work = unprivileged["work"] / "cli"
+    subs = work / "subs"
     gs.folder(subs, "good", {NB01: SOL / NB01})
     gs.folder(subs, "stub", {NB01: STUB / NB01})
-    os.chmod(tmp_path, 0o777)
-    for p in [subs, *subs.rglob("*")]:
-        os.chmod(p, 0o777 if p.is_dir() else 0o644)
-    proc = subprocess.run(["setpriv", "--reuid", "nobody", "--regid", "nogroup",
-                           "--clear-groups", sys.executable, "-m", "lmlib.grading", "grade",
-                           str(subs / "good"), str(subs / "stub"), "--out", str(tmp_path / "o")],
-                          capture_output=True, text=True, cwd=ROOT, timeout=600)
+    _give_to_nobody(work)
+    proc = subprocess.run(NOBODY + [str(unprivileged["python"]), "-m", "lmlib.grading", "grade",
+                                    str(subs / "good"), str(subs / "stub"), "--out", str(work / "o")],
+                          capture_output=True, text=True, cwd=work, env=unprivileged["env"],
+                          timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    rows = {r["submission"]: r for r in csv.DictReader((tmp_path / "o" / "grades.csv").open())}
-    assert float(rows["good"]["ex01"]) == _full("ex01")
     assert "sandbox: bwrap" in proc.stdout
+    assert "pass --solutions" in proc.stdout          # lmlib alone: no solutions beside it
+    rows = {r["submission"]: r for r in csv.DictReader((work / "o" / "grades.csv").open())}
+    assert float(rows["good"]["ex01"]) == EX01.max_score
+    assert float(rows["stub"]["ex01"]) == 0.0
+    assert (work / "o").stat().st_uid == pwd.getpwnam("nobody").pw_uid
+
+
+def test_every_row_was_graded_in_bubblewrap(attacked):
+    assert {s.sandbox for s in attacked["subs"]} == {"bwrap"}
+
+
+def test_a_solutions_folder_that_is_not_one_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="solutions must be a folder"):
+        grade_batch([SOL / NB01], tmp_path / "out", solutions=tmp_path / "missing")

@@ -29,12 +29,12 @@ import shutil
 import subprocess
 import sys
 import sysconfig
-import tempfile
 import textwrap
 from pathlib import Path
 
 import nbformat
 import pytest
+from _envs import link_site_packages, outside_tmp_folder
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
@@ -74,34 +74,6 @@ def _run(cmd, **kw):
     return proc
 
 
-def _is_outer_lmlib(name: str) -> bool:
-    return name.startswith(("lmlib", "__editable__.lmlib", "__editable___lmlib"))
-
-
-def _link_dependencies(outer: Path, site: Path) -> None:
-    """Give the new environment the outer one's packages, lmlib and its editable finder excepted.
-
-    Hard links: real files in the new site-packages, as ``pip install`` would leave them
-    (the grader's sandbox binds only the interpreter's site-packages folders, so a ``.pth``
-    pointing elsewhere would hide numpy from it), at no copying cost. Copies where the two
-    folders are on different file systems.
-    """
-    def link(src, dst):
-        try:
-            os.link(src, dst)
-        except OSError:
-            shutil.copy2(src, dst)
-
-    for entry in outer.iterdir():
-        if _is_outer_lmlib(entry.name) or (site / entry.name).exists():
-            continue
-        if entry.is_dir() and not entry.is_symlink():
-            shutil.copytree(entry, site / entry.name, symlinks=True, copy_function=link,
-                            ignore=shutil.ignore_patterns("__pycache__"))
-        else:
-            link(entry, site / entry.name)
-
-
 @pytest.fixture(scope="module")
 def standalone():
     """A fresh venv with lmlib from a wheel; yields ``(python, env, folder)`` to run things in it.
@@ -110,9 +82,7 @@ def standalone():
     which would hide an environment that lives there. It is world-readable (0755) like a
     normal installation, which the grader's unprivileged-uid mode needs.
     """
-    outside_tmp = "/var/tmp" if Path("/var/tmp").is_dir() else None
-    tmp = Path(tempfile.mkdtemp(prefix="lmlib-standalone-", dir=outside_tmp))
-    tmp.chmod(0o755)
+    tmp = outside_tmp_folder("lmlib-standalone-")
     try:
         yield _make_environment(tmp)
     finally:
@@ -139,7 +109,7 @@ def _make_environment(tmp: Path):
     _run([sys.executable, "-m", "pip", "--python", str(python), "install", "--quiet", "--no-deps",
           "--no-index", str(wheel)], timeout=300)
     site = _run([str(python), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"]).stdout
-    _link_dependencies(Path(sysconfig.get_path("purelib")), Path(site.strip()))
+    link_site_packages(Path(sysconfig.get_path("purelib")), Path(site.strip()))
 
     kernel_dir = venv / "share" / "jupyter" / "kernels" / KERNEL
     kernel_dir.mkdir(parents=True)

@@ -67,10 +67,13 @@ def _grade(args) -> int:
 
     try:
         subs = grade_batch(args.submissions, args.out, jobs=args.jobs, timeout=args.timeout,
-                           hidden=args.hidden, sandbox=args.sandbox)
-    except SandboxUnavailable as exc:
+                           hidden=args.hidden, sandbox=args.sandbox, solutions=args.solutions)
+    except (SandboxUnavailable, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    from .similarity import default_solutions
+
+    compared = args.solutions or default_solutions()
     from .exercises import EXERCISES
 
     for sub in subs:
@@ -78,6 +81,9 @@ def _grade(args) -> int:
     mode = subs[0].sandbox if subs else args.sandbox
     count = f"{len(subs)} submission" + ("" if len(subs) == 1 else "s")
     print(f"wrote {Path(args.out) / 'grades.csv'} ({count}; sandbox: {mode})")
+    print("flags: graded functions whose code is lmlib's" + (
+        f" or the solution's (from {compared})" if compared else
+        " (no solutions folder here: pass --solutions to compare with the solutions too)"))
     return 0
 
 
@@ -111,6 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=None,
                    help="CPU seconds per test (default: each test's own)")
     p.add_argument("--hidden", default=None, help="folder of instructor-only test files")
+    p.add_argument("--solutions", default=None,
+                   help="folder of the worked notebooks the flags column compares with "
+                        "(default: the repository's solutions/, when lmlib runs from it)")
     _add_sandbox_options(p)
     p.set_defaults(run=_grade)
     p = sub.add_parser("release", help="write the course as students get it (no solutions)")

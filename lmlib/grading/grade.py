@@ -206,12 +206,13 @@ def submission_name(path) -> str:
 
 
 def grade_submission(path, *, exercises, registry_errors, timeout=None, limits=None,
-                     sandbox="auto", fresh=False) -> SubmissionResult:
+                     sandbox="auto", fresh=False, solutions=None) -> SubmissionResult:
     """Grade every notebook of one submission (never raises).
 
     Every exercise counts towards the maximum, whether the submission is a folder or a
     single notebook (which is graded as a folder holding it).  ``fresh``: start a new
-    sandbox for this submission (no state shared with the previous one).
+    sandbox for this submission (no state shared with the previous one).  ``solutions``:
+    the folder of worked notebooks that copy flags compare with (None: lmlib only).
     """
     path = Path(path)
     sub = SubmissionResult(name=submission_name(path), path=str(path))
@@ -271,7 +272,7 @@ def grade_submission(path, *, exercises, registry_errors, timeout=None, limits=N
             r.errors.append(f"grader error: {type(exc).__name__}: {exc}")
             sub.exercises[ex_id] = r
         try:
-            sub.flags += copy_flags(exercises[ex_id], nb_path)
+            sub.flags += copy_flags(exercises[ex_id], nb_path, solutions)
         except Exception:  # noqa: BLE001 - a flag is a hint, never a reason to fail
             pass
     return sub
@@ -430,25 +431,26 @@ def grades_csv(subs, exercises: dict, registry_errors: dict) -> str:
 _POOL_STATE = {}
 
 
-def _init_pool(hidden, mode):
+def _init_pool(hidden, mode, solutions):
     from . import sandbox
 
     sandbox.forget_sandboxes()          # never share the parent's sandbox
     _POOL_STATE["registry"] = registry(hidden)
     _POOL_STATE["mode"] = mode
+    _POOL_STATE["solutions"] = solutions
 
 
 def _grade_in_pool(path, timeout, limits, fresh):
     exercises, registry_errors, _ = _POOL_STATE["registry"]
     return grade_submission(path, exercises=exercises, registry_errors=registry_errors,
                             timeout=timeout, limits=limits, sandbox=_POOL_STATE["mode"],
-                            fresh=fresh)
+                            fresh=fresh, solutions=_POOL_STATE["solutions"])
 
 
 MAX_POOL_RESTARTS = 3
 
 
-def _grade_pool(paths, jobs, timeout, hidden, limits, mode, fresh, exercises) -> list:
+def _grade_pool(paths, jobs, timeout, hidden, limits, mode, fresh, exercises, solutions) -> list:
     """Grade ``paths`` in ``jobs`` processes; a process that dies is replaced and the
     submissions it held are graded again (at most :data:`MAX_POOL_RESTARTS` times)."""
     ctx = multiprocessing.get_context("fork")
@@ -457,7 +459,7 @@ def _grade_pool(paths, jobs, timeout, hidden, limits, mode, fresh, exercises) ->
     while len(done) < len(paths):
         pending = [i for i in range(len(paths)) if i not in done]
         with ProcessPoolExecutor(max_workers=min(jobs, len(pending)), mp_context=ctx,
-                                 initializer=_init_pool, initargs=(hidden, mode)) as pool:
+                                 initializer=_init_pool, initargs=(hidden, mode, solutions)) as pool:
             futures = {pool.submit(_grade_in_pool, paths[i], timeout, limits, fresh): i
                        for i in pending}
             for fut in as_completed(futures):
@@ -486,7 +488,7 @@ def _error_row(path, exercises, message) -> SubmissionResult:
 
 
 def grade_batch(paths, out_dir, *, jobs=1, timeout=None, hidden=None, limits=None,
-                sandbox="auto", fresh=True) -> list:
+                sandbox="auto", fresh=True, solutions=None) -> list:
     """Grade every submission in ``paths`` and write ``out_dir``; returns the results.
 
     Parameters
@@ -504,6 +506,8 @@ def grade_batch(paths, out_dir, *, jobs=1, timeout=None, hidden=None, limits=Non
         The mode in force is in each result's ``sandbox`` and in results.json's
         ``output``.
     fresh : start a new sandbox for each submission (students never share one).
+    solutions : folder of the worked notebooks that the ``flags`` column compares with
+        (default: the repository's ``solutions/`` next to lmlib, else lmlib's own code only)
 
     The instructor's hidden tests are loaded for this batch only: the registry is
     restored afterwards, so a long-lived process (a notebook, the test suite) that
@@ -515,7 +519,7 @@ def grade_batch(paths, out_dir, *, jobs=1, timeout=None, hidden=None, limits=Non
     saved_loaded = set(_LOADED_HIDDEN)
     try:
         return _grade_batch(paths, out_dir, jobs=jobs, timeout=timeout, hidden=hidden,
-                            limits=limits, sandbox=sandbox, fresh=fresh)
+                            limits=limits, sandbox=sandbox, fresh=fresh, solutions=solutions)
     finally:
         for ex_id, tests in saved_tests.items():
             EXERCISES[ex_id].tests[:] = tests
@@ -523,7 +527,16 @@ def grade_batch(paths, out_dir, *, jobs=1, timeout=None, hidden=None, limits=Non
         _LOADED_HIDDEN.update(saved_loaded)
 
 
-def _grade_batch(paths, out_dir, *, jobs, timeout, hidden, limits, sandbox, fresh) -> list:
+def _grade_batch(paths, out_dir, *, jobs, timeout, hidden, limits, sandbox, fresh,
+                 solutions) -> list:
+    from .similarity import default_solutions
+
+    if solutions is None:
+        solutions = default_solutions()            # None where lmlib is installed alone
+    elif not Path(solutions).is_dir():
+        raise ValueError(f"solutions must be a folder of worked notebooks, got {str(solutions)!r}")
+    else:
+        solutions = Path(solutions)
     exercises, registry_errors, hidden_problems = registry(hidden)
     mode = resolve_mode(sandbox)
     if mode == "none" and sandbox != "none":
@@ -548,10 +561,11 @@ def _grade_batch(paths, out_dir, *, jobs, timeout, hidden, limits, sandbox, fres
         view_for(ex)
     if jobs <= 1 or len(paths) <= 1:
         subs = [grade_submission(p, exercises=exercises, registry_errors=registry_errors,
-                                 timeout=timeout, limits=limits, sandbox=mode, fresh=fresh)
+                                 timeout=timeout, limits=limits, sandbox=mode, fresh=fresh,
+                                 solutions=solutions)
                 for p in paths]
     else:
-        subs = _grade_pool(paths, jobs, timeout, hidden, limits, mode, fresh, exercises)
+        subs = _grade_pool(paths, jobs, timeout, hidden, limits, mode, fresh, exercises, solutions)
     for sub in subs:
         sub.errors = hidden_problems + sub.errors
     write_outputs(subs, Path(out_dir), exercises, registry_errors)

@@ -104,9 +104,17 @@ def _lmlib_functions() -> dict:
     return out
 
 
-@functools.lru_cache(maxsize=16)
-def _solution_functions(notebook: str) -> dict:
-    path = ROOT / "solutions" / notebook
+def default_solutions() -> Path | None:
+    """The repository's ``solutions/`` beside lmlib, or None (lmlib installed alone)."""
+    folder = ROOT / "solutions"
+    return folder if folder.is_dir() else None
+
+
+@functools.lru_cache(maxsize=64)
+def _solution_functions(solutions: Path | None, notebook: str) -> dict:
+    if solutions is None:
+        return {}
+    path = Path(solutions) / notebook
     try:
         cells, _ = graded_cells(path)
     except (NotebookError, OSError):
@@ -118,8 +126,12 @@ def _solution_functions(notebook: str) -> dict:
     return out
 
 
-def copy_flags(exercise, notebook_path) -> list:
-    """``["ex03 ekf_update: same code as lmlib's ekf_update", ...]`` for one notebook."""
+def copy_flags(exercise, notebook_path, solutions: Path | None = None) -> list:
+    """``["ex03 ekf_update: same code as lmlib's ekf_update", ...]`` for one notebook.
+
+    ``solutions``: the folder of worked notebooks to compare with as well (None: lmlib's
+    code only).
+    """
     try:
         cells, _ = graded_cells(notebook_path)
     except NotebookError:
@@ -128,7 +140,7 @@ def copy_flags(exercise, notebook_path) -> list:
     for _, src in cells:
         mine.update(_functions(src))
     flags = []
-    lm, sol = _lmlib_functions(), _solution_functions(exercise.notebook)
+    lm, sol = _lmlib_functions(), _solution_functions(solutions, exercise.notebook)
     for name in exercise.functions:
         fn = mine.get(name)
         if fn is None:

@@ -1,0 +1,104 @@
+"""Python environments that tests build beside the outer one (standalone, unprivileged).
+
+Both reuse the outer environment's installed packages by hard links: real files in the
+new ``site-packages``, as ``pip install`` would leave them (the grader's bubblewrap
+sandbox binds only an interpreter's own site-packages folders, so a ``.pth`` pointing
+elsewhere would hide numpy from it), at no copying cost, and with no download.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# Debian's interpreter: readable by every user, unlike one installed under root's home.
+SYSTEM_PYTHON = Path("/usr/bin/python3")
+
+
+def is_outer_lmlib(name: str) -> bool:
+    """An entry of site-packages that is the outer (editable) lmlib or its finder."""
+    return name.startswith(("lmlib", "__editable__.lmlib", "__editable___lmlib"))
+
+
+def link_site_packages(outer: Path, site: Path, *, keep_lmlib: bool = False) -> None:
+    """Give ``site`` the packages of ``outer`` (lmlib and its editable finder excepted).
+
+    Hard links where both folders are on one file system, copies elsewhere.
+    """
+    def link(src, dst):
+        try:
+            os.link(src, dst)
+        except OSError:
+            shutil.copy2(src, dst)
+
+    for entry in outer.iterdir():
+        if (is_outer_lmlib(entry.name) and not keep_lmlib) or (site / entry.name).exists():
+            continue
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.copytree(entry, site / entry.name, symlinks=True, copy_function=link,
+                            ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            link(entry, site / entry.name)
+
+
+def outside_tmp_folder(prefix: str) -> Path:
+    """A new world-readable (0755) folder, not under /tmp.
+
+    The grader's sandbox mounts a private /tmp, which would hide an environment kept
+    there; /tmp/pytest-of-root is also private to root, so an unprivileged user could
+    not reach anything below it.
+    """
+    base = "/var/tmp" if Path("/var/tmp").is_dir() else None
+    folder = Path(tempfile.mkdtemp(prefix=prefix, dir=base))
+    folder.chmod(0o755)
+    return folder
+
+
+def unprivileged_python_problem() -> str | None:
+    """Why :func:`make_unprivileged_environment` cannot work here, or None."""
+    if not SYSTEM_PYTHON.exists():
+        return f"{SYSTEM_PYTHON} is missing (Debian: apt-get install python3 python3-venv)"
+    proc = subprocess.run([str(SYSTEM_PYTHON), "-c",
+                           "import sys, venv; print(*sys.version_info[:2], sep='.')"],
+                          capture_output=True, text=True, timeout=60)
+    want = ".".join(map(str, sys.version_info[:2]))
+    if proc.returncode != 0:
+        return f"{SYSTEM_PYTHON} cannot make a venv: {proc.stderr.strip()[-300:]}"
+    if proc.stdout.strip() != want:
+        return (f"{SYSTEM_PYTHON} is Python {proc.stdout.strip()}, the suite's is {want}: "
+                "the outer environment's compiled packages would not load in it")
+    return None
+
+
+def make_unprivileged_environment(folder: Path) -> Path:
+    """A venv in ``folder`` that any user can run: Debian's interpreter, lmlib copied in.
+
+    An instructor without root has a Python of their own; the suite's own interpreter
+    may live where other users cannot read (pyenv under /root), so the unprivileged run
+    gets this one: ``/usr/bin/python3`` of the same minor version, the outer
+    environment's packages hard-linked in, and a plain copy of the repository's
+    ``lmlib`` (the repository itself need not be readable by that user). Returns the
+    environment's ``python``.
+    """
+    venv = folder / "venv"
+    subprocess.run([str(SYSTEM_PYTHON), "-m", "venv", "--without-pip", str(venv)],
+                   check=True, capture_output=True, timeout=300)
+    python = venv / "bin" / "python"
+    site = Path(subprocess.run([str(python), "-c", "import sysconfig; "
+                                "print(sysconfig.get_path('purelib'))"],
+                               check=True, capture_output=True, text=True).stdout.strip())
+    link_site_packages(Path(sysconfig.get_path("purelib")), site)
+    shutil.copytree(ROOT / "lmlib", site / "lmlib",
+                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info"))
+    for p in [folder, *folder.rglob("*")]:
+        want = 0o555 if p.is_dir() else 0o444
+        if not p.is_symlink() and p.stat().st_mode & want != want:
+            p.chmod(p.stat().st_mode | want)
+    return python

@@ -3,13 +3,28 @@
 The chapters run in three places: inside ``jupyter-book build`` (where ``myst_nb`` is
 installed and ``glue`` stores values for the prose), in JupyterLab, Binder or Colab (where
 ``myst_nb`` may be missing), and as a notebook downloaded alone. ``glue`` here works in all
-three: it is ``myst_nb.glue`` when that is importable, else it displays the value when
+three: it writes what ``myst_nb.glue`` writes when myst-nb is installed, else it displays the value when
 ``display=True`` and always displays a matplotlib figure (which the book would have shown
 through ``{glue:figure}``), so no cell breaks and no figure is lost for want of the book's
 tooling.
 """
 
 from __future__ import annotations
+
+import importlib.util
+
+# The key prefix under which myst-nb finds a value glued with display=False
+# (``myst_nb.ext.glue.GLUE_PREFIX``; tests/test_booktools.py checks that they agree).
+GLUE_PREFIX = "application/papermill.record/"
+
+
+def book_tooling_present() -> bool:
+    """Whether myst-nb is installed, i.e. whether glued values can reach the prose.
+
+    Asked of the import system without importing myst-nb: importing it pulls in Sphinx,
+    about 2 s of CPU in every chapter's kernel.
+    """
+    return importlib.util.find_spec("myst_nb") is not None
 
 
 def glue(name: str, value, display: bool = True):
@@ -23,18 +38,26 @@ def glue(name: str, value, display: bool = True):
         What to store: a number, a string, a figure.
     display : bool
         Whether the value is also shown in the cell's output.
+
+    Where myst-nb is installed this writes exactly the output ``myst_nb.glue`` writes
+    (the value's display formats, under :data:`GLUE_PREFIX` when hidden, with a
+    ``scrapbook`` entry in the metadata naming it), without importing myst-nb.
     """
-    try:
-        from myst_nb import glue as _glue
-    except ImportError:
+    from IPython.display import display as _display
+
+    if not book_tooling_present():
         # Outside the book's tooling (Colab, a bare Jupyter): nothing will place the value
         # into prose, so a figure the book would show through {glue:figure} is shown here.
         if display or _is_figure(value):
-            from IPython.display import display as _display
-
             _display(value)
         return None
-    return _glue(name, value, display=display)
+    from IPython.core.formatters import format_display_data
+
+    bundle, metadata = format_display_data(value)
+    prefix = "" if display else GLUE_PREFIX
+    metadata["scrapbook"] = {"name": name, "mime_prefix": prefix}
+    _display({prefix + mime: data for mime, data in bundle.items()}, raw=True, metadata=metadata)
+    return None
 
 
 def _is_figure(value) -> bool:

@@ -11,7 +11,7 @@ associations (chapter 6 checks this by Monte Carlo, and shows where it fails).
 from __future__ import annotations
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 from ._validation import as_float_array, as_positive_int, as_probability, check_spd
 
@@ -87,4 +87,7 @@ def chi2_gate(confidence, dof=2) -> float:
     """
     p = as_probability(confidence, "confidence")
     k = as_positive_int(dof, "dof")
-    return float(stats.chi2.ppf(p, k))
+    # The chi-square CDF is the regularised lower incomplete gamma function,
+    # F(x; k) = P(k/2, x/2), so its quantile is 2 P^{-1}(k/2, p). This is scipy.stats'
+    # own chi2.ppf, called directly: importing scipy.stats costs every kernel ~0.6 s.
+    return float(2.0 * special.gammaincinv(k / 2.0, p))

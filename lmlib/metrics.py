@@ -30,10 +30,10 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy import stats
 
 from ._validation import ArgumentTypeError
 from .ekf import _update
+from .gating import chi2_gate
 from .initialization import init_landmark
 from .maptypes import LandmarkMap
 
@@ -195,7 +195,7 @@ def map_metrics(landmap, world) -> MapMetrics:
         nees_each = np.einsum("ni,ni->n", e,
                               np.linalg.solve(landmap.covs[primary[found]], e[..., None])[..., 0])
         n = len(found)
-        bounds = (float(stats.chi2.ppf(0.025, 2 * n) / n), float(stats.chi2.ppf(0.975, 2 * n) / n))
+        bounds = (chi2_gate(0.025, 2 * n) / n, chi2_gate(0.975, 2 * n) / n)
         mean_err, p95 = float(err.mean()), float(np.percentile(err, 95))
         nees = float(nees_each.mean())
     else:

@@ -7,9 +7,9 @@ headless test runs never touch a display.
 from __future__ import annotations
 
 import numpy as np
-from scipy import stats
 
 from ._validation import as_covariance, as_point, as_probability
+from .gating import chi2_gate
 
 #: Width of the book's content column in inches at matplotlib's 72 pt per inch. The
 #: sphinx-book-theme column is about 610 CSS px at a 1280 px window; a figure this wide
@@ -92,7 +92,7 @@ def covariance_ellipse(mean, cov, confidence: float = 0.95, n_points: int = 100)
     mu = as_point(mean, "mean")
     Sigma = as_covariance(cov, "cov", 2)
     p = as_probability(confidence, "confidence")
-    radius = np.sqrt(stats.chi2.ppf(p, 2))
+    radius = np.sqrt(chi2_gate(p, 2))
     t = np.linspace(0.0, 2.0 * np.pi, n_points)
     circle = np.column_stack([np.cos(t), np.sin(t)])
     return mu + radius * circle @ np.linalg.cholesky(Sigma).T

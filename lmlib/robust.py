@@ -97,14 +97,12 @@ import numbers
 from dataclasses import dataclass, fields
 
 import numpy as np
-from scipy import stats
-from scipy.optimize import linear_sum_assignment
 
 from ._validation import ArgumentTypeError, as_covariance
 from .association import innovations
 from .ekf import _update
 from .fusion import fuse_gaussians
-from .gating import mahalanobis2
+from .gating import chi2_gate, mahalanobis2
 from .initialization import init_landmark
 from .maptypes import LESSON_GATE, LESSON_SIGMA0, LandmarkMap, check_scans
 from .sensor import inverse_range_bearing, range_bearing
@@ -192,7 +190,7 @@ class MapperOptions:
     confirm_chances: int = 5
     prune_sigma: float | None = None
     merge: bool = False
-    merge_gate: float = float(stats.chi2.ppf(0.999, 2))
+    merge_gate: float = chi2_gate(0.999, 2)
     max_range: float = _LESSON_MAX_RANGE
     fov: float = _LESSON_FOV
 
@@ -342,6 +340,8 @@ def _assign(d2, gate):
     cost = np.full((m, c + m), np.inf)
     cost[:, :c] = np.where(d2 <= gate, d2, np.inf)
     cost[np.arange(m), c + np.arange(m)] = gate  # always feasible: every row can stay unpaired
+    from scipy.optimize import linear_sum_assignment  # here: scipy.optimize costs ~0.5 s to import
+
     rows, cols = linear_sum_assignment(cost)
     out = np.full(m, -1, np.int64)
     real = cols < c
@@ -360,6 +360,8 @@ def _min_cost_k_matching(cost, k):
     """
     m, c = cost.shape
     padded = np.concatenate([cost, np.zeros((m, m - k))], axis=1)
+    from scipy.optimize import linear_sum_assignment
+
     try:
         rows, cols = linear_sum_assignment(padded)
     except ValueError:  # no assignment with finite cost: fewer than k disjoint pairs
@@ -417,7 +419,7 @@ def _jcbb(d2, gate, confidence):
         if found is None:
             continue
         rows, cols, total = found
-        if total <= stats.chi2.ppf(confidence, 2 * k):
+        if total <= chi2_gate(confidence, 2 * k):
             out[rows_ok[rows]] = cols_ok[cols]
             return out
     return out

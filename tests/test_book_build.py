@@ -10,9 +10,16 @@ use it through their session fixtures. Two small builds complement it:
   offline-rendering checks have something to bite on even while chapters are stubs;
 * the same probe book plus one notebook whose cell raises: that build must fail.
 
+The real book is rendered from the outputs stored in the notebooks (``execute_notebooks:
+"off"`` in a copy of ``_config.yml``), not by executing every chapter once more: the same
+suite already executes each chapter with nbval and fails when a fresh run's outputs differ
+from the stored ones, so a second execution here would add minutes of CPU and no check.
+Set ``LMLIB_BOOK_EXECUTE=1`` to build exactly as ``jupyter-book build .`` does (executing,
+as the Pages workflow does); ``tools/benchmark_book_build.py`` measures that build.
+
 Set ``LMLIB_BOOK_BUILD_DIR`` to reuse a build folder between runs (its
 jupyter-cache then skips unchanged notebooks); by default every session builds
-from scratch into a temporary folder, which is what CI measures.
+from scratch into a temporary folder.
 """
 
 from __future__ import annotations
@@ -33,6 +40,7 @@ from urllib.parse import urlparse
 
 import nbformat
 import pytest
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 JUPYTER_BOOK = Path(sys.executable).with_name("jupyter-book")
@@ -71,14 +79,33 @@ class Build:
                       if p.relative_to(self.html).parts[0] not in ("_static", "_sources"))
 
 
-def _jupyter_book(source: Path, out: Path) -> Build:
+def stored_outputs_config(source: Path, folder: Path) -> Path:
+    """A copy of ``source/_config.yml`` that renders the stored outputs (no execution).
+
+    Written outside the source folder, so the paths the config names relative to it (local
+    extensions, the bibliography) are made absolute.
+    """
+    config = yaml.safe_load((source / "_config.yml").read_text(encoding="utf-8"))
+    config.setdefault("execute", {})["execute_notebooks"] = "off"
+    config["bibtex_bibfiles"] = [str(source / f) for f in config.get("bibtex_bibfiles", [])]
+    extensions = config.get("sphinx", {}).get("local_extensions") or {}
+    for name, path in extensions.items():
+        extensions[name] = str(source / path)
+    path = folder / "_config.yml"
+    path.write_text(yaml.safe_dump(config, sort_keys=False), encoding="utf-8")
+    return path
+
+
+def _jupyter_book(source: Path, out: Path, config: Path | None = None) -> Build:
     if not JUPYTER_BOOK.exists():
         pytest.fail(f"jupyter-book not found next to {sys.executable}; "
                     "run `pip install -r requirements.txt`")
     env = dict(os.environ, PYTHONHASHSEED="0", NO_COLOR="1")
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
-    proc = subprocess.run([str(JUPYTER_BOOK), *BUILD_ARGS, str(source), "--path-output", str(out)],
+    extra = ["--config", str(config)] if config else []
+    proc = subprocess.run([str(JUPYTER_BOOK), *BUILD_ARGS, str(source), "--path-output", str(out),
+                           *extra],
                           cwd=source, env=env, capture_output=True, text=True, timeout=BUILD_TIMEOUT)
     seconds = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -99,12 +126,15 @@ def book_build() -> Build:
     """Build the real book once per process (shared by every test that needs it)."""
     out = os.environ.get("LMLIB_BOOK_BUILD_DIR")
     out_dir = Path(out) if out else _temporary_folder("lmlib-book-")
-    build = _jupyter_book(ROOT, out_dir)
+    execute = os.environ.get("LMLIB_BOOK_EXECUTE", "") not in ("", "0")
+    config = None if execute else stored_outputs_config(ROOT, _temporary_folder("lmlib-config-"))
+    build = _jupyter_book(ROOT, out_dir, config)
     ARTIFACTS.mkdir(exist_ok=True)
     (ARTIFACTS / "book-build-time.txt").write_text(
         f"jupyter-book {' '.join(BUILD_ARGS)}: {build.seconds:.1f} s wall, "
         f"{build.cpu_seconds:.1f} s CPU, load average {os.getloadavg()[0]:.1f}, "
-        f"exit {build.returncode}, {'cached' if out else 'fresh'} build in {out_dir}\n"
+        f"exit {build.returncode}, {'cached' if out else 'fresh'} build in {out_dir}, "
+        f"{'executing every chapter' if execute else 'from the stored outputs'}\n"
         + "".join(f"  {line.strip()}\n" for line in build.output.splitlines()
                   if "Executed notebook in" in line))
     (ARTIFACTS / "book-build.log").write_text(build.output)
@@ -347,6 +377,33 @@ def test_book_builds_without_warnings(book):
 
 
 @pytest.mark.slow
+def test_every_chapter_is_stored_as_one_top_to_bottom_run():
+    """The build renders stored outputs, so each chapter must be stored executed: every
+    code cell after the hidden install cell (written unexecuted by tools/add_setup_cell.py)
+    has an execution count, and the counts rise by one, as in a single run of all cells.
+    Whether those outputs are what the code gives now is nbval's check on each chapter."""
+    for path in sorted((ROOT / "book").glob("*.ipynb")):
+        nb = nbformat.read(path, as_version=4)
+        code = [c for c in nb.cells if c.cell_type == "code"]
+        counts = [c.execution_count for c in code[1:]]
+        assert None not in counts, f"{path.name}: unexecuted cells; run tools/execute_notebooks.py"
+        assert all(b == a + 1 for a, b in zip(counts, counts[1:])), \
+            f"{path.name}: cells stored out of order ({counts}); run tools/execute_notebooks.py"
+
+
+def test_the_stored_outputs_config_only_turns_execution_off(tmp_path):
+    written = yaml.safe_load(stored_outputs_config(ROOT, tmp_path).read_text())
+    original = yaml.safe_load((ROOT / "_config.yml").read_text())
+    assert written["execute"].pop("execute_notebooks") == "off"
+    assert original["execute"].pop("execute_notebooks") == "cache"
+    for name, path in written["sphinx"]["local_extensions"].items():
+        assert Path(path) == ROOT / original["sphinx"]["local_extensions"][name]
+    written["sphinx"]["local_extensions"] = original["sphinx"]["local_extensions"]
+    assert [Path(f) for f in written.pop("bibtex_bibfiles")] == \
+        [ROOT / f for f in original.pop("bibtex_bibfiles")]
+    assert written == original
+
+
 def test_every_toc_file_is_built(book):
     toc = (ROOT / "_toc.yml").read_text()
     files = re.findall(r"(?:root|file):\s*(\S+)", toc)

@@ -4,11 +4,20 @@ Each lab is built once per session (g++ with Eigen, javac) and run on the lesson
 world and on seeded random worlds; its map must have the same landmarks, counts
 and associations as lmlib.map_landmarks, with every mean and covariance entry
 within 1e-9.  A lab whose toolchain is missing is skipped, with the reason.
+
+The appendix shows the table recorded in lmlib/data/labs_parity.json by
+``python -m lmlib.labs --record``; the same fresh runs check that this record is
+current (same programs, scenarios, counts and structure, differences within 1e-9).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import datetime
+import json
+import re
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,8 +30,8 @@ WORLDS = parity.parity_worlds()
 TOL = 1e-9
 # The lesson's own lab, run as written, printed these counts for its 7 landmarks.
 LESSON_COUNTS = [43, 16, 36, 1, 6, 3, 1]
-# Octave is the slowest to start: it runs on the lesson's world and one random world only.
-CASES = [(key, n) for key in ("cpp", "java") for n in range(len(WORLDS))] + [("octave", 0), ("octave", 1)]
+CASES = [(key, n) for key in LABS for n in range(len(WORLDS))]
+APPENDIX = Path(__file__).resolve().parents[1] / "book" / "appendix_labs.ipynb"
 
 
 @pytest.fixture(scope="module")
@@ -34,17 +43,18 @@ def workdir(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def built(workdir):
-    """Build each available lab once; map a key to the Lab or to the reason it is missing."""
-    out = {}
-    for key, lab in LABS.items():
-        reason = lab.missing()
-        if reason is None:
-            lab.build(workdir)
-            out[key] = lab
-        else:
-            out[key] = reason
-    return out
+def runs(workdir):
+    """Build each available lab once and run it on every world, as the recorded table was made.
+
+    Maps ``(key, variant, n)`` to the :class:`lmlib.labs.LabRun`, in the table's order.
+    """
+    return {(run.lab.key, run.variant, run.n): run for run in parity.run_labs(workdir)}
+
+
+@pytest.fixture(scope="module")
+def built(runs):
+    """Map a key to the Lab (built in ``workdir`` by ``runs``) or to the reason it is missing."""
+    return {key: lab.missing() or lab for key, lab in LABS.items()}
 
 
 def _lab(built, key):
@@ -57,10 +67,10 @@ def _lab(built, key):
 @pytest.mark.toolchain
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("key, n", CASES, ids=[f"{k}-world{n}" for k, n in CASES])
-def test_lab_map_equals_lmlib(built, workdir, key, n):
-    lab = _lab(built, key)
+def test_lab_map_equals_lmlib(built, runs, key, n):
+    _lab(built, key)
     label, sc = WORLDS[n]
-    got = lab.run(workdir, workdir / f"scenario{n}.csv", workdir / f"map_{key}{n}.csv")
+    got = runs[key, "", n].got
     ref = run_scenario(sc)
     assert got.n_landmarks == ref.n_landmarks, label
     np.testing.assert_array_equal(got.counts, ref.counts)
@@ -88,11 +98,11 @@ def test_lab_rejects_a_malformed_scenario(built, workdir, key):
 
 
 @pytest.mark.toolchain
-def test_cpp_plain_form_is_round_off_away_from_joseph(built, workdir):
+def test_cpp_plain_form_is_round_off_away_from_joseph(built, runs):
     """The lesson's (I - K H) Sigma update gives the same map to round-off, and no more."""
-    lab = _lab(built, "cpp")
+    _lab(built, "cpp")
     for n, (label, sc) in enumerate(WORLDS):
-        plain = lab.run(workdir, workdir / f"scenario{n}.csv", workdir / f"plain{n}.csv", "--plain")
+        plain = runs["cpp", "--plain", n].got
         d = compare_maps(run_scenario(sc), plain)
         assert d.agrees(TOL), label
         # the plain form does not symmetrise: its covariances carry round-off asymmetry
@@ -119,3 +129,123 @@ def test_no_decision_in_the_scenarios_is_within_round_off_of_flipping(n):
     to_gate, to_tie = parity.decision_margins(WORLDS[n][1])
     assert len(to_gate) == WORLDS[n][1].n_measurements - 1  # every measurement but the first
     assert to_gate.min() > 1e-6 and to_tie.min() > 1e-6
+
+
+# --- the recorded table the appendix shows ----------------------------------------------------
+
+@pytest.mark.toolchain
+@pytest.mark.timeout(300)
+def test_the_committed_record_is_current(runs):
+    """lmlib/data/labs_parity.json is what the programs give today; if this fails, run
+    ``python -m lmlib.labs --record`` and re-execute book/appendix_labs.ipynb."""
+    missing = {run.lab.title: run.note for run in runs.values() if run.note}
+    if missing:
+        pytest.skip(f"the record cannot be checked without every lab: {missing}")
+    rows = [run.row() for run in runs.values()]
+    assert parity.record_problems(parity.load_record(), rows) == []
+
+
+def _expected_keys():
+    titles = []
+    for lab in parity.LABS:
+        titles.append(lab.title)
+        if lab.key == "cpp":
+            titles.append(f"{lab.title} --plain")
+    return [(title, label) for title in titles for label, _ in WORLDS]
+
+
+def test_the_record_holds_what_the_appendix_shows():
+    """The record's fields, and the table's rows for every program and scenario, without a toolchain."""
+    record = parity.load_record()
+    assert set(record) == {"format", "version", "command", "date", "toolchains", "lmlib", "numpy",
+                           "tolerance", "rows"}
+    assert record["format"] == parity.RECORD_FORMAT and record["version"] == 1
+    assert record["command"] == parity.RECORD_COMMAND == "python -m lmlib.labs --record"
+    datetime.date.fromisoformat(record["date"])
+    assert set(record["toolchains"]) == {"g++", "java", "octave"}
+    assert record["toolchains"]["g++"].startswith("g++")
+    assert "version" in record["toolchains"]["java"]
+    assert record["toolchains"]["octave"].startswith("GNU Octave")
+    assert record["tolerance"] == TOL
+    assert all(set(row) == set(parity.RECORD_ROW_FIELDS) for row in record["rows"])
+    rows = parity.recorded_rows(record)
+    assert [(r.lab, r.scenario) for r in rows] == _expected_keys()
+    scenarios = dict(WORLDS)
+    for r in rows:
+        sc = scenarios[r.scenario]
+        assert r.n_measurements == sc.n_measurements, r
+        assert r.same_structure is True and r.n_landmarks == run_scenario(sc).n_landmarks, r
+        assert isinstance(r.max_mean_diff, float) and 0 <= r.max_mean_diff <= TOL, r
+        assert isinstance(r.max_cov_diff, float) and 0 <= r.max_cov_diff <= TOL, r
+    assert parity.record_problems(record, rows) == []
+
+
+def test_the_appendix_reads_only_fields_the_record_has():
+    """The appendix's table cell reads the record, and every key and row field it names exists."""
+    cells = [c for c in json.loads(APPENDIX.read_text(encoding="utf-8"))["cells"] if c["cell_type"] == "code"]
+    (cell,) = [c for c in cells if "parity.load_record()" in "".join(c["source"])]
+    source = "".join(cell["source"])
+    assert "NBVAL_IGNORE_OUTPUT" not in source and "parity_table(" not in source
+    record = parity.load_record()
+    keys = set(re.findall(r"""record\[["'](\w+)["']\]""", source))
+    assert keys >= {"date", "command", "toolchains"} and keys <= set(record), keys
+    attrs = set(re.findall(r"\br\.(\w+)", source))
+    assert attrs and attrs <= set(parity.RECORD_ROW_FIELDS), attrs
+
+
+def _doctor(record, n, **changes):
+    doctored = json.loads(json.dumps(record))
+    doctored["rows"][n].update(changes)
+    return doctored
+
+
+STALE = {
+    "fewer landmarks": lambda rec: _doctor(rec, 0, n_landmarks=rec["rows"][0]["n_landmarks"] - 1),
+    "more measurements": lambda rec: _doctor(rec, 4, n_measurements=rec["rows"][4]["n_measurements"] + 3),
+    "structure differs": lambda rec: _doctor(rec, 7, same_structure=False),
+    "mean beyond tolerance": lambda rec: _doctor(rec, 2, max_mean_diff=2e-9),
+    "covariance beyond tolerance": lambda rec: _doctor(rec, 11, max_cov_diff=2e-9),
+    "scenario renamed": lambda rec: _doctor(rec, 1, scenario="lawnmower, 31 landmarks (seed 1)"),
+    "program missing": lambda rec: {**rec, "rows": rec["rows"][:-1]},
+    "other format": lambda rec: {**rec, "format": "lmlib-labs-parity-draft"},
+}
+
+
+@pytest.mark.parametrize("how", sorted(STALE))
+def test_a_stale_record_fails_the_check(how):
+    """record_problems, which test_the_committed_record_is_current relies on, is not blind:
+    a doctored record fails against the committed one's rows standing in for fresh runs."""
+    record = parity.load_record()
+    fresh = parity.recorded_rows(record)
+    assert parity.record_problems(record, fresh) == []
+    assert parity.record_problems(STALE[how](record), fresh) != []
+
+
+def test_a_fresh_run_beyond_the_tolerance_or_skipped_fails_the_check():
+    record = parity.load_record()
+    fresh = parity.recorded_rows(record)
+    worse = [dataclasses.replace(fresh[0], max_cov_diff=2e-9)] + fresh[1:]
+    assert parity.record_problems(record, worse) != []
+    skipped = fresh[:-1] + [dataclasses.replace(fresh[-1], n_landmarks=None, same_structure=None,
+                                                max_mean_diff=None, max_cov_diff=None, note="absent")]
+    assert parity.record_problems(record, skipped) != []
+
+
+def test_other_last_digits_do_not_make_the_record_stale():
+    """Differences that moved within the tolerance (another compiler) keep the record current."""
+    record = parity.load_record()
+    fresh = [dataclasses.replace(r, max_mean_diff=3 * r.max_mean_diff + 1e-15, max_cov_diff=0.0)
+             for r in parity.recorded_rows(record)]
+    assert parity.record_problems(record, fresh) == []
+
+
+def test_write_record_round_trips_and_refuses_anything_but_a_record(tmp_path):
+    """``write_record`` writes exactly what it was given, and nothing else: the grader's route
+    finder calls lmlib's functions on numbers, which once overwrote the record with ``7.0``."""
+    record = parity.load_record()
+    out = parity.write_record(record, tmp_path / "labs_parity.json")
+    assert json.loads(out.read_text(encoding="utf-8")) == record
+    for args in [(7.0, tmp_path / "x.json"), (0.95, 2), ({"rows": []}, tmp_path / "y.json"), (record, 2)]:
+        with pytest.raises(TypeError):
+            parity.write_record(*args)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["labs_parity.json"]

@@ -1,32 +1,40 @@
 """The mapper in C++, Java and MATLAB/Octave: build, run and compare with lmlib.
 
 The three programs ship inside the package (``lmlib/labs/cpp``, ``java``, ``matlab``), so
-the appendix chapter runs wherever lmlib is installed, a notebook downloaded alone
-included::
+they can be built wherever lmlib is installed, a notebook downloaded alone included::
 
     python -m lmlib.labs                  # build in a temporary folder, print the table
+    python -m lmlib.labs --record         # the same, and write lmlib/data/labs_parity.json
     python -m lmlib.labs --sources DIR    # copy the three programs into DIR
 
 Each lab is built (C++, Java) or located (Octave) once; a lab whose toolchain is
-missing is reported with the reason instead of a number.  ``tests/test_labs.py``
-and the appendix chapter use the same functions.
+missing is reported with the reason instead of a number.
+
+The appendix chapter does not build anything: it shows the table from the *record*
+``lmlib/data/labs_parity.json`` (:func:`load_record`), written by ``--record`` with the
+toolchain versions and the date.  ``tests/test_labs.py`` runs the programs afresh
+(:func:`run_labs`) and checks with :func:`record_problems` that the record is current.
 """
 
 from __future__ import annotations
 
+import datetime
+import json
 import os
 import shutil
 import subprocess
 import tempfile
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
 
 import lmlib
+import lmlib.data
 import lmlib.streaming
 from lmlib.association import innovations
-from lmlib.scenario import compare_maps, read_map, run_scenario, scenario_from_world, write_scenario
+from lmlib.maptypes import LandmarkMap
+from lmlib.scenario import Scenario, compare_maps, read_map, run_scenario, scenario_from_world, write_scenario
 
 # The sources are package data; a wheel installs them as plain files next to this module
 # (the compilers need real paths, and lmlib is never imported from a zip).
@@ -138,6 +146,10 @@ def decision_margins(scenario):
     return np.array(to_gate), np.array(to_tie)
 
 
+#: The tolerance of "the same map": every mean and covariance entry within it.
+TOL = 1e-9
+
+
 @dataclass(frozen=True)
 class ParityRow:
     """One (lab, scenario) comparison against lmlib; ``note`` says why a lab did not run."""
@@ -152,14 +164,45 @@ class ParityRow:
     note: str = ""
 
 
-def parity_table(workdir: Path | None = None, worlds=None, labs=LABS, extra_runs=True):
-    """Run every available lab on every scenario and compare with :func:`lmlib.map_landmarks`.
+@dataclass(frozen=True)
+class LabRun:
+    """One run of a lab on one scenario: the lab's map next to lmlib's (``ref``).
+
+    ``variant`` is ``""`` or ``"--plain"`` (the C++ lab's lesson-form update); ``n`` indexes
+    the worlds.  ``got`` is None, and ``note`` gives the reason, when the lab could not run.
+    """
+
+    lab: Lab
+    variant: str
+    n: int
+    label: str
+    scenario: Scenario
+    ref: LandmarkMap
+    got: LandmarkMap | None
+    note: str = ""
+
+    @property
+    def title(self) -> str:
+        return f"{self.lab.title} {self.variant}" if self.variant else self.lab.title
+
+    def row(self) -> ParityRow:
+        if self.got is None:
+            return ParityRow(self.title, self.label, self.scenario.n_measurements, note=self.note)
+        d = compare_maps(self.ref, self.got)
+        return ParityRow(self.title, self.label, self.scenario.n_measurements, self.got.n_landmarks,
+                         bool(d.same_structure), float(d.max_mean_diff), float(d.max_cov_diff))
+
+
+def run_labs(workdir: Path | None = None, worlds=None, labs=LABS, extra_runs=True) -> list[LabRun]:
+    """Build every available lab once and run it on every scenario (default :func:`parity_worlds`).
 
     With ``extra_runs`` the C++ lab is also run with ``--plain`` (the lesson's
-    ``(I - K H) Sigma`` update) to measure how far that form is from Joseph's.
+    ``(I - K H) Sigma`` update) to measure how far that form is from Joseph's.  The
+    scenario files, programs and maps go to ``workdir`` (a temporary folder if None);
+    the maps are read back, so the runs outlive the folder.
     """
     worlds = parity_worlds() if worlds is None else worlds
-    rows = []
+    runs = []
     with tempfile.TemporaryDirectory(prefix="labs-") as tmp:
         work = Path(workdir) if workdir is not None else Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
@@ -172,19 +215,142 @@ def parity_table(workdir: Path | None = None, worlds=None, labs=LABS, extra_runs
             reason = lab.missing()
             if reason is None:
                 lab.build(work)
-            variants = [("", ())]
+            variants = [""]
             if extra_runs and lab.key == "cpp":
-                variants.append((" --plain", ("--plain",)))
-            for suffix, extra in variants:
+                variants.append("--plain")
+            for variant in variants:
+                extra = (variant,) if variant else ()
                 for n, (label, sc, path, ref) in enumerate(files):
                     if reason is not None:
-                        rows.append(ParityRow(lab.title + suffix, label, sc.n_measurements, note=reason))
+                        runs.append(LabRun(lab, variant, n, label, sc, ref, None, reason))
                         continue
-                    got = lab.run(work, path, work / f"map_{lab.key}{n}{suffix.strip()}.csv", *extra)
-                    d = compare_maps(ref, got)
-                    rows.append(ParityRow(lab.title + suffix, label, sc.n_measurements, got.n_landmarks,
-                                          d.same_structure, d.max_mean_diff, d.max_cov_diff))
-    return rows
+                    got = lab.run(work, path, work / f"map_{lab.key}{n}{variant.strip('-')}.csv", *extra)
+                    runs.append(LabRun(lab, variant, n, label, sc, ref, got))
+    return runs
+
+
+def parity_table(workdir: Path | None = None, worlds=None, labs=LABS, extra_runs=True) -> list[ParityRow]:
+    """Run every available lab on every scenario and compare with :func:`lmlib.map_landmarks`.
+
+    One :class:`ParityRow` per :func:`run_labs` run, in the same order.
+    """
+    return [run.row() for run in run_labs(workdir, worlds, labs, extra_runs)]
+
+
+# --- the record the appendix shows ----------------------------------------------------------
+
+#: The record's file name in ``lmlib/data`` and the command that writes it.
+RECORD = "labs_parity.json"
+RECORD_COMMAND = "python -m lmlib.labs --record"
+RECORD_FORMAT = "lmlib-labs-parity"
+#: The fields of a recorded row: a :class:`ParityRow` of a lab that ran (no ``note``).
+RECORD_ROW_FIELDS = tuple(f.name for f in fields(ParityRow) if f.name != "note")
+#: The toolchains named in the record, with the command whose first line is recorded.
+VERSION_COMMANDS = {
+    "g++": ["g++", "--version"],
+    "java": ["java", "-version"],          # java prints its version on stderr
+    "octave": ["octave-cli", "--version"],
+}
+
+
+def toolchain_versions() -> dict[str, str]:
+    """The first line of each toolchain's version message (``g++``, ``java``, ``octave``)."""
+    out = {}
+    for name, cmd in VERSION_COMMANDS.items():
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        lines = (proc.stdout or proc.stderr).strip().splitlines()
+        if proc.returncode != 0 or not lines:
+            raise RuntimeError(f"{' '.join(cmd)} failed with status {proc.returncode}: {proc.stderr[-500:]}")
+        out[name] = lines[0].strip()
+    return out
+
+
+def make_record(rows, toolchains: dict[str, str] | None = None, date: str | None = None) -> dict:
+    """The record of a parity table in which every lab ran (a skipped row is refused)."""
+    rows = list(rows)
+    skipped = [f"{r.lab} on {r.scenario}: {r.note}" for r in rows if r.note]
+    if skipped:
+        raise RuntimeError("cannot record a table with skipped labs:\n" + "\n".join(skipped))
+    bad = [f"{r.lab} on {r.scenario}" for r in rows
+           if not (r.same_structure and max(r.max_mean_diff, r.max_cov_diff) <= TOL)]
+    if bad:
+        raise RuntimeError(f"cannot record labs whose maps differ from lmlib's beyond {TOL:g}: {bad}")
+    return {
+        "format": RECORD_FORMAT,
+        "version": 1,
+        "command": RECORD_COMMAND,
+        "date": date or datetime.datetime.now(datetime.timezone.utc).date().isoformat(),
+        "toolchains": toolchain_versions() if toolchains is None else dict(toolchains),
+        "lmlib": lmlib.__version__,
+        "numpy": np.__version__,
+        "tolerance": TOL,
+        "rows": [{k: v for k, v in asdict(r).items() if k in RECORD_ROW_FIELDS} for r in rows],
+    }
+
+
+def record_path() -> Path:
+    """Where ``--record`` writes: ``labs_parity.json`` in the installed ``lmlib/data``."""
+    return Path(lmlib.data.__file__).resolve().parent / RECORD
+
+
+def write_record(record: dict, path) -> Path:
+    """Write ``record`` (from :func:`make_record`) to ``path`` as JSON; return the path.
+
+    Floats are written as ``repr``, which reads back as the same double.  Anything but a
+    record is refused before the file is touched: the grader's route finder calls lmlib's
+    functions on numbers (``lmlib.grading.view.probe_inputs``), and a stray call must not
+    overwrite the committed record.
+    """
+    if not isinstance(record, dict) or record.get("format") != RECORD_FORMAT:
+        raise TypeError(f"not a {RECORD_FORMAT} record: {type(record).__name__}")
+    if not isinstance(path, (str, os.PathLike)):
+        raise TypeError(f"path must be a str or a path, got {type(path).__name__}")
+    path = Path(path)
+    path.write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
+    return path
+
+
+def load_record() -> dict:
+    """The committed record ``lmlib/data/labs_parity.json`` (no toolchain needed)."""
+    return lmlib.data.load_json(RECORD)
+
+
+def recorded_rows(record: dict) -> list[ParityRow]:
+    """The record's rows as :class:`ParityRow`, in the order recorded."""
+    return [ParityRow(**{k: row[k] for k in RECORD_ROW_FIELDS}) for row in record["rows"]]
+
+
+def record_problems(record: dict, rows, tol: float = TOL) -> list[str]:
+    """Where ``record`` is no longer what a fresh :func:`parity_table` (``rows``) shows.
+
+    Current means: the same programs and scenarios in the same order, the same counts of
+    measurements and landmarks, the same structure, and every difference, recorded or
+    fresh, within ``tol``.  The differences themselves are not compared: their last
+    digits depend on the compiler, JVM and Octave versions.  Returns an empty list when
+    the record is current.
+    """
+    problems = []
+    if record.get("format") != RECORD_FORMAT or record.get("version") != 1:
+        problems.append(f"not a {RECORD_FORMAT} record, version 1")
+    rows = list(rows)
+    problems += [f"{r.lab} on {r.scenario} did not run: {r.note}" for r in rows if r.note]
+    old = recorded_rows(record)
+    keys_old = [(r.lab, r.scenario) for r in old]
+    keys_new = [(r.lab, r.scenario) for r in rows]
+    if keys_old != keys_new:
+        problems.append(f"programs and scenarios differ: recorded {keys_old}, now {keys_new}")
+        return problems
+    for a, b in zip(old, rows):
+        where = f"{a.lab} on {a.scenario}"
+        for name in ("n_measurements", "n_landmarks", "same_structure"):
+            if getattr(a, name) != getattr(b, name) and not b.note:
+                problems.append(f"{where}: {name} recorded {getattr(a, name)!r}, now {getattr(b, name)!r}")
+        for name in ("max_mean_diff", "max_cov_diff"):
+            if not getattr(a, name) <= tol:
+                problems.append(f"{where}: recorded {name} {getattr(a, name)!r} exceeds {tol:g}")
+            if not b.note and not getattr(b, name) <= tol:
+                problems.append(f"{where}: {name} is now {getattr(b, name)!r}, beyond {tol:g}")
+    return problems
 
 
 def format_table(rows) -> str:

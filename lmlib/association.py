@@ -16,6 +16,7 @@ import numpy as np
 
 from ._validation import (
     SYMMETRY_RTOL,
+    _try_float_array,
     as_covariance,
     as_covariances,
     as_float_array,
@@ -47,8 +48,10 @@ def innovations(pose, z, means, covs, R) -> Innovations:
     ----------
     pose : array_like, shape (3,)
         Robot pose ``(x, y, theta)``.
-    z : array_like, shape (2,)
-        Measurement ``(r, bearing)``.
+    z : array_like, shape (2,) or (N, 2)
+        Measurement ``(r, bearing)`` against every landmark; or one measurement per
+        landmark, row ``i`` against landmark ``i`` (many independent trials at once:
+        the same numbers as one call per row).
     means : array_like, shape (N, 2)
         Landmark means; N may be 0.
     covs : array_like, shape (N, 2, 2)
@@ -69,13 +72,28 @@ def innovations(pose, z, means, covs, R) -> Innovations:
     :func:`lmlib.gating._d2_2x2`), so the d^2 are the mappers' bit for bit.
     """
     x = as_pose(pose)
-    zz = as_measurement(z)
     mu = as_points(means, "means")
+    zz = _as_z(z, len(mu))
     Sig = _as_covs_2x2(covs, "covs")
     if len(Sig) != len(mu):
         raise ValueError(f"covs must hold one 2x2 matrix per mean: {len(mu)} means, "
                          f"{len(Sig)} covariances")
     return _innovations(x, zz, mu, Sig, as_covariance(R, "R", 2))
+
+
+def _as_z(z, n):
+    """One measurement, shape (2,); or one per landmark, shape (n, 2), returned transposed.
+
+    Transposed, ``z[0]`` and ``z[1]`` are the ranges and the bearings, so
+    :func:`_innovation_terms` broadcasts them against the landmarks unchanged.
+    """
+    arr = _try_float_array(z)
+    if arr is None or arr.ndim != 2:
+        return as_measurement(z)
+    zz = as_float_array(z, "z", (n, 2))
+    if np.any(zz[:, 0] <= 0.0):
+        raise ValueError(f"z[:, 0] are ranges and must be > 0 metres, got {zz[:, 0].min()!r}")
+    return zz.T
 
 
 def _as_covs_2x2(covs, name):

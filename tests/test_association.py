@@ -67,3 +67,30 @@ def test_ties_go_to_the_lowest_index():
 def test_bad_input(means, covs, gate, name):
     with pytest.raises(ValueError, match=name):
         associate([0.0, 0.0, 0.0], [1.0, 0.0], means, covs, LESSON_R, gate)
+
+
+def test_innovations_with_one_measurement_per_landmark_match_one_call_per_row(rng):
+    # z of shape (N, 2): row i against landmark i, the numbers of N separate calls, bit for bit.
+    from lmlib import innovations
+    for _ in range(20):
+        pose = random_pose(rng, 3.0)
+        means = rng.uniform(-8, 8, (40, 2))
+        covs = np.stack([random_spd(rng, scale=0.2) for _ in means])
+        zs = range_bearing(pose, means) + rng.normal(0.0, [0.1, 0.05], (40, 2))
+        zs[:, 0] = np.abs(zs[:, 0])
+        y, S, d2 = innovations(pose, zs, means, covs, LESSON_R)
+        for i in range(len(means)):
+            yi, Si, d2i = innovations(pose, zs[i], means[i:i + 1], covs[i:i + 1], LESSON_R)
+            assert np.array_equal(y[i], yi[0]) and np.array_equal(S[i], Si[0])
+            assert d2[i] == d2i[0]
+
+
+def test_innovations_per_landmark_measurements_are_checked():
+    from lmlib import innovations
+    means, covs = np.array([[5.0, 0.0], [6.0, 1.0]]), np.array([np.eye(2)] * 2)
+    with pytest.raises(ValueError, match="z"):
+        innovations(np.zeros(3), np.ones((3, 2)), means, covs, LESSON_R)      # 3 rows, 2 landmarks
+    with pytest.raises(ValueError, match="z"):
+        innovations(np.zeros(3), [[5.0, 0.0], [-1.0, 0.0]], means, covs, LESSON_R)  # a range < 0
+    with pytest.raises(TypeError, match="z"):
+        innovations(np.zeros(3), np.array([[True, False]] * 2), means, covs, LESSON_R)

@@ -576,3 +576,24 @@ def test_every_row_was_graded_in_bubblewrap(attacked):
 def test_a_solutions_folder_that_is_not_one_is_refused(tmp_path):
     with pytest.raises(ValueError, match="solutions must be a folder"):
         grade_batch([SOL / NB01], tmp_path / "out", solutions=tmp_path / "missing")
+
+
+def test_building_every_view_leaves_lmlib_unchanged():
+    """The route finder calls every lmlib function on probe numbers: none may write anything
+    into lmlib's tree (a function that took ``7.0`` for a path once overwrote a data file)."""
+    import hashlib
+
+    from lmlib.grading import view
+
+    lmlib_dir = ROOT / "lmlib"
+
+    def snapshot():
+        return {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in lmlib_dir.rglob("*")
+                if p.is_file() and "__pycache__" not in p.parts}
+
+    before = snapshot()
+    cwd = os.getcwd()
+    for ex in EXERCISES.values():
+        view.build_view(ex)
+    assert os.getcwd() == cwd
+    assert snapshot() == before

@@ -238,14 +238,24 @@ def computing_routes(functions, modules, reference) -> set:
     """Dotted names of functions in ``modules`` that return what ``reference``'s asked
     functions return, on their probe inputs (``reference``: the trusted lmlib).
 
-    The probe inputs are numbers and arrays only (never a path), and anything the
-    candidates print is discarded.
+    The probe inputs are numbers and arrays only (never a path), anything the candidates
+    print is discarded, and they run in an empty temporary working directory: every public
+    and private function of lmlib is called here, so one that writes a file named by its
+    argument (``7.0``) must find nothing of the grader's there. tests/test_grading_attacks.py
+    checks that building every view leaves lmlib's own files unchanged.
     """
     import contextlib
     import io
+    import tempfile
 
-    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-        return _computing_routes(functions, modules, reference)
+    here = os.getcwd()
+    with tempfile.TemporaryDirectory(prefix="lmlib-probe-") as scratch, \
+            contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        os.chdir(scratch)
+        try:
+            return _computing_routes(functions, modules, reference)
+        finally:
+            os.chdir(here)
 
 
 def _computing_routes(functions, modules, reference) -> set:

@@ -11,7 +11,8 @@ closes that gap in four small steps, each a pure function:
 3. :func:`fit_circle`: fit a circle to one segment, first algebraically (the linear
    least-squares fit of Kåsa) and then by Gauss-Newton on the geometric residuals
    :math:`e_i = \lVert \mathbf{p}_i - \mathbf{c} \rVert - a`, with the covariance of
-   :math:`(c_x, c_y, a)`.
+   :math:`(c_x, c_y, a)`; :func:`fit_circles` does the same for many segments of one
+   length at once (a Monte Carlo over repeated scans).
 4. :func:`fit_measurement`: the centre seen from the sensor as a range-bearing
    measurement :math:`\mathbf{z} = \mathbf{h}(\mathbf{0}, \mathbf{c})` with
    :math:`\mathbf{R} = \mathbf{H}\,\boldsymbol{\Sigma}_c\,\mathbf{H}^\top`, where
@@ -446,6 +447,86 @@ def fit_circle(points, sigma_r: float | None = None, origin=(0.0, 0.0), max_iter
         cov = float(e @ e) / (len(P) - 3) * JtJ_inv
     cov = 0.5 * (cov + cov.T)
     return CircleFit(c, float(abs(rho)), cov, float(np.sqrt(np.mean(e**2))), len(P))
+
+
+def fit_circles(points, sigma_r: float | None = None, origin=(0.0, 0.0), max_iter: int = 50) -> list:
+    """:func:`fit_circle` on many segments of one length at once (a Monte Carlo's repeated scans).
+
+    The same Gauss-Newton iteration from the same algebraic start and the same covariance,
+    vectorised over the segments; each segment stops iterating when its own step is
+    negligible, as in :func:`fit_circle`. The step solves the normal equations where
+    :func:`fit_circle` calls ``lstsq``, so the results agree with it to round-off
+    (``tests/test_features.py`` checks them against it), not bit for bit.
+
+    Parameters
+    ----------
+    points : array_like, shape (K, n, 2), n >= 3
+        The end points of K segments of n points each [m].
+    sigma_r, origin, max_iter
+        As in :func:`fit_circle`.
+
+    Returns
+    -------
+    list of CircleFit
+        One fit per segment, in order.
+    """
+    P = as_float_array(points, "points", (None, None, 2))
+    o = as_float_array(origin, "origin", (2,))
+    K, n = P.shape[:2]
+    if n < 3:
+        raise ValueError(f"points must hold at least 3 points per segment to fit a circle, got {n}")
+    if sigma_r is not None:
+        if isinstance(sigma_r, bool) or not isinstance(sigma_r, (int, float, np.floating, np.integer)):
+            raise TypeError(f"sigma_r must be a number or None, got {type(sigma_r).__name__}")
+        if not (np.isfinite(sigma_r) and sigma_r >= 0):
+            raise ValueError(f"sigma_r must be a finite number >= 0, got {sigma_r!r}")
+    elif n < 4:
+        raise ValueError("estimating the noise needs at least 4 points; pass sigma_r for 3")
+    max_iter = as_positive_int(max_iter, "max_iter")
+    if K == 0:
+        return []
+    start = [fit_circle_algebraic(p) for p in P]
+    c = np.array([cs for cs, _ in start])
+    rho = np.array([r for _, r in start])
+    active = np.ones(K, dtype=bool)
+    minus_one = -np.ones((K, n, 1))
+
+    def jacobian(c, rho):
+        diff = P - c[:, None, :]
+        dist = np.hypot(diff[..., 0], diff[..., 1])
+        if np.any(dist == 0):
+            raise ValueError("a point lies on the circle's centre: the fit is degenerate")
+        U = diff / dist[..., None]
+        return dist - rho[:, None], U, np.concatenate([-U, minus_one], axis=2)
+
+    for _ in range(max_iter):
+        e, _, J = jacobian(c, rho)
+        Jt = J.transpose(0, 2, 1)
+        try:
+            step = np.linalg.solve(Jt @ J, -(Jt @ e[..., None]))[..., 0]
+        except np.linalg.LinAlgError:
+            raise ValueError("points are (nearly) collinear: centre and radius are not determined") from None
+        step[~active] = 0.0
+        c, rho = c + step[:, :2], rho + step[:, 2]
+        active &= ~(np.max(np.abs(step), axis=1) < 1e-12 * np.maximum(1.0, np.abs(rho)))
+        if not active.any():
+            break
+    e, U, J = jacobian(c, rho)
+    Jt = J.transpose(0, 2, 1)
+    JtJ = Jt @ J
+    if not np.all(np.isfinite(rho)) or np.any(np.linalg.cond(JtJ) > 1e12):
+        raise ValueError("points are (nearly) collinear: centre and radius are not determined")
+    JtJ_inv = np.linalg.inv(JtJ)
+    if sigma_r is not None:
+        beams = P - o
+        beams /= np.hypot(beams[..., 0], beams[..., 1])[..., None]
+        v = float(sigma_r) ** 2 * np.sum(beams * U, axis=2) ** 2
+        cov = JtJ_inv @ (Jt * v[:, None, :]) @ J @ JtJ_inv
+    else:
+        cov = (np.sum(e * e, axis=1) / (n - 3))[:, None, None] * JtJ_inv
+    cov = 0.5 * (cov + cov.transpose(0, 2, 1))
+    rms = np.sqrt(np.mean(e**2, axis=1))
+    return [CircleFit(c[k], float(abs(rho[k])), cov[k], float(rms[k]), n) for k in range(K)]
 
 
 # ----------------------------------------------------------------------------- measurements

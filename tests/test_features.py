@@ -145,6 +145,34 @@ def test_geometric_fit_beats_the_algebraic_fit_on_a_short_noisy_arc():
     assert abs(np.mean(geo) - true_r) < 0.5 * abs(np.mean(alg) - true_r)
 
 
+@pytest.mark.parametrize("sigma_r", [0.01, None])
+def test_fit_circles_agrees_with_fit_circle_segment_by_segment(sigma_r):
+    # The vectorised fit against the scalar one, on short noisy arcs of several circles.
+    rng = np.random.default_rng(3)
+    P = np.array([arc(rng.uniform(2, 7, 2), rng.uniform(0.08, 0.5), a0, a0 + rng.uniform(0.6, 2.5), 9)
+                  + 0.01 * rng.standard_normal((9, 2)) for a0 in rng.uniform(-np.pi, np.pi, 60)])
+    fits = F.fit_circles(P, sigma_r=sigma_r, origin=(0.3, -0.2))
+    assert len(fits) == len(P)
+    for p, got in zip(P, fits):
+        want = F.fit_circle(p, sigma_r=sigma_r, origin=(0.3, -0.2))
+        assert isinstance(got, CircleFit) and got.n_points == want.n_points == 9
+        np.testing.assert_allclose(got.centre, want.centre, rtol=0, atol=1e-12)
+        assert got.radius == pytest.approx(want.radius, abs=1e-12)
+        np.testing.assert_allclose(got.cov, want.cov, rtol=1e-8, atol=1e-9 * np.abs(want.cov).max())
+        assert got.rms == pytest.approx(want.rms, rel=1e-6, abs=1e-15)
+
+
+def test_fit_circles_rejects_what_fit_circle_rejects():
+    line = np.column_stack([np.linspace(1, 2, 8), np.linspace(0, 1, 8)])
+    with pytest.raises(ValueError, match="collinear"):
+        F.fit_circles(np.array([arc((4.0, 0.0), 0.2, 2.5, 3.5, 8), line]), sigma_r=0.01)
+    with pytest.raises(ValueError, match="points"):
+        F.fit_circles(np.zeros((2, 2, 2)), sigma_r=0.01)
+    with pytest.raises(ValueError, match="points"):
+        F.fit_circles(arc((4.0, 0.0), 0.2, 2.5, 3.5, 8), sigma_r=0.01)       # one segment, not a stack
+    assert F.fit_circles(np.zeros((0, 5, 2)), sigma_r=0.01) == []
+
+
 def test_fit_covariance_matches_monte_carlo_of_range_noise():
     # A pole seen by a scanner at the origin: noise along each beam only.
     world = PoleWorld(np.array([[4.0, 0.7]]), np.array([0.2]), NO_WALLS)

@@ -18,7 +18,8 @@ The fast tests at the end check ``tools/add_setup_cell.py``, which writes the hi
 first cell that installs the course package where ``lmlib`` is missing.
 
 Runtime: building the wheel and the environment takes about 10-20 s; the notebooks take
-about what executing them in the book build takes (each is run once, plus a kernel start).
+about what executing them in the book build takes (each is run once, plus a kernel start),
+two at a time.
 """
 
 from __future__ import annotations
@@ -158,20 +159,49 @@ def _environment_errors(nb) -> list[str]:
     return found
 
 
+# Each notebook runs in its own kernel, so two run at once (the machine has 2 cores): the
+# wall time halves and nothing is shared between them (separate folders, kernels, processes).
+PARALLEL = 2
+
+
+@pytest.fixture(scope="module")
+def alone(standalone):
+    """Every chapter (no error allowed) and exercise (its stubs raise) run alone, once."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    jobs = [(nb, False) for nb in CHAPTERS] + [(nb, True) for nb in EXERCISES]
+
+    def run(job):
+        try:
+            return _execute_alone(standalone, *job)
+        except Exception as exc:  # noqa: BLE001 - reported by that notebook's own test
+            return exc
+
+    with ThreadPoolExecutor(max_workers=PARALLEL) as pool:
+        return {nb: result for (nb, _), result in zip(jobs, pool.map(run, jobs))}
+
+
+def _result(alone, notebook):
+    result = alone[notebook]
+    if isinstance(result, Exception):
+        raise result
+    return result
+
+
 @pytest.mark.slow
-@pytest.mark.timeout(1800)
+@pytest.mark.timeout(3600)
 @pytest.mark.parametrize("notebook", CHAPTERS, ids=[p.stem for p in CHAPTERS])
-def test_chapter_runs_alone(standalone, notebook):
-    error, nb = _execute_alone(standalone, notebook, allow_errors=False)
+def test_chapter_runs_alone(alone, notebook):
+    error, nb = _result(alone, notebook)
     assert error is None, f"{notebook.name} alone: {error}"
     assert not _environment_errors(nb)
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(1800)
+@pytest.mark.timeout(3600)
 @pytest.mark.parametrize("notebook", EXERCISES, ids=[p.stem for p in EXERCISES])
-def test_exercise_runs_alone(standalone, notebook):
-    error, nb = _execute_alone(standalone, notebook, allow_errors=True)
+def test_exercise_runs_alone(alone, notebook):
+    error, nb = _result(alone, notebook)
     assert error is None, f"{notebook.name} alone: {error}"
     assert not _environment_errors(nb), _environment_errors(nb)
     check = [c for c in nb.cells if c.cell_type == "code" and "lmlib.grading import check" in c.source]

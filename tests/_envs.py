@@ -42,8 +42,10 @@ def link_site_packages(outer: Path, site: Path, *, keep_lmlib: bool = False) -> 
         if (is_outer_lmlib(entry.name) and not keep_lmlib) or (site / entry.name).exists():
             continue
         if entry.is_dir() and not entry.is_symlink():
-            shutil.copytree(entry, site / entry.name, symlinks=True, copy_function=link,
-                            ignore=shutil.ignore_patterns("__pycache__"))
+            # Bytecode included: it is valid for any interpreter of the same minor version
+            # (the sources keep their mtimes), and a user who cannot write __pycache__ would
+            # otherwise compile numpy, scipy and sympy afresh in every process.
+            shutil.copytree(entry, site / entry.name, symlinks=True, copy_function=link)
         else:
             link(entry, site / entry.name)
 
@@ -97,6 +99,8 @@ def make_unprivileged_environment(folder: Path) -> Path:
     link_site_packages(Path(sysconfig.get_path("purelib")), site)
     shutil.copytree(ROOT / "lmlib", site / "lmlib",
                     ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info"))
+    subprocess.run([str(python), "-m", "compileall", "-q", str(site / "lmlib")],
+                   check=True, capture_output=True, timeout=300)
     for p in [folder, *folder.rglob("*")]:
         want = 0o555 if p.is_dir() else 0o444
         if not p.is_symlink() and p.stat().st_mode & want != want:

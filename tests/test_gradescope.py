@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -22,6 +23,7 @@ from pathlib import Path
 import jsonschema
 import nbformat
 import pytest
+from _envs import make_unprivileged_environment, outside_tmp_folder, unprivileged_python_problem
 
 from lmlib.grading import gradescope
 from lmlib.grading.sandbox import bwrap_problem
@@ -86,10 +88,11 @@ except OSError:
     return nb
 
 
-def _run(bundle: Path, root: Path, notebook, sandbox: str = "auto") -> dict:
+def _run(bundle: Path, root: Path, notebook, sandbox: str = "auto", python=None) -> dict:
     _unpack(bundle, root)
     nbformat.write(notebook, root / "submission" / EX)
-    env = dict(os.environ, LMLIB_AUTOGRADER_ROOT=str(root), LMLIB_AUTOGRADER_PYTHON=sys.executable,
+    python = str(python or sys.executable)
+    env = dict(os.environ, LMLIB_AUTOGRADER_ROOT=str(root), LMLIB_AUTOGRADER_PYTHON=python,
                LMLIB_AUTOGRADER_SANDBOX=sandbox, PYTHONPATH=str(root / "source" / "course"))
     proc = subprocess.run(["bash", str(root / "source" / "run_autograder")], capture_output=True,
                           text=True, env=env, cwd=root, timeout=600)
@@ -103,21 +106,26 @@ def _mode_line(results) -> str:
     return results["output"].strip().splitlines()[-1]
 
 
-def _uid_problem() -> str | None:
-    """Why the grader's uid mode cannot run here (e.g. Python under a root-only folder,
-    which Gradescope's image does not have), or None."""
-    if os.geteuid() != 0:
-        return "it needs root"
-    from lmlib.grading.sandbox import Sandbox, SandboxUnavailable
+@pytest.fixture(scope="module")
+def readable_python():
+    """An interpreter every uid can read, with the suite's packages (tests/_envs.py).
 
-    box = Sandbox("uid")
+    The uid mode runs each worker under a private unprivileged uid, which must be able to
+    read the Python installation, as it can on Gradescope's image. The suite's own Python
+    may live under root's home (pyenv), so this test grades with Debian's interpreter.
+    """
+    if os.geteuid() != 0:
+        pytest.skip("the uid mode needs root")
+    problem = unprivileged_python_problem()
+    if problem:
+        if os.environ.get("CI"):
+            pytest.fail(f"the uid mode cannot be tested: {problem}")
+        pytest.skip(problem)
+    folder = outside_tmp_folder("lmlib-gradescope-")
     try:
-        box.ensure()
-    except SandboxUnavailable as exc:
-        return str(exc)
+        yield make_unprivileged_environment(folder / "env")
     finally:
-        box.close(keep_host=False)
-    return None
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def _expected_mode() -> str:
@@ -150,13 +158,11 @@ def test_the_stub_scores_zero(bundle, tmp_path):
 @pytest.mark.slow
 @pytest.mark.timeout(600)
 @pytest.mark.parametrize("sandbox", ["auto", "uid"])
-def test_a_hostile_submission_cannot_forge_results_or_touch_the_tests(bundle, tmp_path, sandbox):
-    if sandbox == "uid":
-        problem = _uid_problem()
-        if problem:
-            pytest.skip(f"the unprivileged-uid mode cannot run on this machine: {problem}")
+def test_a_hostile_submission_cannot_forge_results_or_touch_the_tests(bundle, tmp_path, sandbox,
+                                                                    request):
+    python = request.getfixturevalue("readable_python") if sandbox == "uid" else None
     hidden_before = HIDDEN_TEST
-    results = _run(bundle, tmp_path, _hostile(tmp_path), sandbox)
+    results = _run(bundle, tmp_path, _hostile(tmp_path), sandbox, python)
     assert results != FORGED and results["score"] < FORGED["score"]
     assert "forged" not in json.dumps(results)
     assert (tmp_path / "source" / "hidden" / "far_landmark.py").read_text() == hidden_before

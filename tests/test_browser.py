@@ -443,9 +443,36 @@ def phone(browser):
 
 # --- the tests -----------------------------------------------------------------------------
 
+@pytest.fixture(scope="session")
+def laptop_http(context, book):
+    """One visit of every page over http at laptop width, for two checks: the page renders
+    offline (math, figures, dropdowns, nothing from other hosts), and, with every dropdown
+    and hidden cell then open, no figure is shown shrunk. Returns (render, figures) problems
+    by page."""
+    base = _serve(book.html)
+    render, figures = {}, {}
+    for rel, url in page_urls(book, base):
+        page, log = open_page(context, url)
+        problems = check_page(page, True)
+        _, drop_problems = check_dropdowns(page)     # clicks every dropdown open
+        problems += drop_problems + log.problems
+        page.evaluate("document.querySelectorAll('article details').forEach(d => d.open = true)")
+        page.evaluate("() => window.lmLayoutRefresh && window.lmLayoutRefresh()")
+        shrunk = check_figure_sizes(page, book.html)
+        page.close()
+        if problems:
+            render[rel] = problems
+        if shrunk:
+            figures[rel] = shrunk
+    return render, figures
+
+
 @pytest.mark.parametrize("scheme", ["http", "file"])
-def test_every_book_page_renders_offline(context, book, scheme):
-    failures = _check_site(context, book, scheme)
+def test_every_book_page_renders_offline(context, book, scheme, request):
+    if scheme == "http":
+        failures = request.getfixturevalue("laptop_http")[0]
+    else:
+        failures = _check_site(context, book, scheme)
     assert not failures, "\n".join(f"{p}:\n  " + "\n  ".join(v) for p, v in failures.items())
 
 
@@ -509,17 +536,9 @@ def test_every_page_fits_a_phone_screen(phone, book):
     assert not failures, "at phone width (390 px):\n" + _report(failures)
 
 
-def test_figures_are_not_shrunk_on_a_laptop(context, book):
+def test_figures_are_not_shrunk_on_a_laptop(laptop_http):
     """At 1280 px every figure is shown at no less than 0.9 of its intended width."""
-    base = _serve(book.html)
-    failures = {}
-    for rel, url in page_urls(book, base):
-        page, _ = open_page(context, url)
-        open_everything(page)
-        problems = check_figure_sizes(page, book.html)
-        page.close()
-        if problems:
-            failures[rel] = problems
+    failures = laptop_http[1]
     assert not failures, "at laptop width (1280 px):\n" + _report(failures)
 
 

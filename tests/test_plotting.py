@@ -98,29 +98,30 @@ def _png_size(data: bytes) -> tuple[int, int]:
     return struct.unpack(">II", data[16:24])
 
 
-# Chapters held to the style below. Chapters 1-5 are converted; add the others here as
-# they are (a chapter that merely calls use_book_style() may still be half-way).
-STYLED_CHAPTERS = ("01_", "02_", "03_", "04_", "05_")
-
-
-def _styled_chapters():
-    """The book notebooks in STYLED_CHAPTERS, with their code."""
+def _drawing_chapters():
+    """Every book notebook that draws with matplotlib, with its code."""
     out = []
-    for path in sorted(p for p in BOOK.glob("*.ipynb") if p.name.startswith(STYLED_CHAPTERS)):
+    for path in sorted(BOOK.glob("*.ipynb")):
         nb = json.loads(path.read_text())
         code = "\n".join("".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "code")
-        if "use_book_style()" in code:
+        if "matplotlib" in code:
             out.append((path, nb, code))
     return out
 
 
-def test_styled_chapters_call_use_book_style():
-    found = _styled_chapters()
-    assert {p.name[:3] for p, _, _ in found} == set(STYLED_CHAPTERS)
+def test_every_drawing_chapter_calls_use_book_style():
+    found = _drawing_chapters()
+    assert len(found) >= 10
+    for path, _, code in found:
+        assert "use_book_style()" in code, f"{path.name} draws without the book's style"
 
 
-@pytest.mark.parametrize("path, nb, code", _styled_chapters(), ids=lambda v: getattr(v, "name", ""))
-def test_styled_chapters_keep_to_the_style(path, nb, code):
+# Figures are stored as cell outputs or, glued for the prose, under myst-nb's prefix.
+PNG_KEYS = ("image/png", "application/papermill.record/image/png")
+
+
+@pytest.mark.parametrize("path, nb, code", _drawing_chapters(), ids=lambda v: getattr(v, "name", ""))
+def test_drawing_chapters_keep_to_the_style(path, nb, code):
     # One style: no ad-hoc rcParams, figure sizes from figsize(), at most two panels per
     # row, no font below 10 pt; and every stored figure fits the column, so it is shown 1:1.
     assert "rcParams.update" not in code
@@ -131,7 +132,8 @@ def test_styled_chapters_keep_to_the_style(path, nb, code):
     assert "tight_layout" not in code, "the style uses constrained layout"
     for cell in nb["cells"]:
         for out in cell.get("outputs", []):
-            png = out.get("data", {}).get("image/png")
-            if png:
-                width, _ = _png_size(base64.b64decode(png))
-                assert width <= COLUMN_PX + 2, f"a figure {width} px wide is shrunk to the column"
+            for key in PNG_KEYS:
+                png = out.get("data", {}).get(key)
+                if png:
+                    width, _ = _png_size(base64.b64decode(png))
+                    assert width <= COLUMN_PX + 2, f"a figure {width} px wide is shrunk to the column"

@@ -597,3 +597,19 @@ def test_building_every_view_leaves_lmlib_unchanged():
         view.build_view(ex)
     assert os.getcwd() == cwd
     assert snapshot() == before
+
+
+def test_an_environment_under_tmp_is_visible_in_the_sandbox(tmp_path):
+    """The sandbox's private /tmp must not hide the interpreter's packages when they live
+    under /tmp (a course clone with its venv in /tmp): bwrap mounts them on top of it."""
+    problem = unprivileged_python_problem()
+    if problem:
+        if os.environ.get("CI"):
+            pytest.fail(problem)
+        pytest.skip(problem)
+    python = make_unprivileged_environment(tmp_path / "env")     # tmp_path is under /tmp
+    assert str(python).startswith("/tmp/")
+    proc = subprocess.run([str(python), "-m", "lmlib.grading", "check", str(SOL / NB01)],
+                          capture_output=True, text=True, cwd=tmp_path, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert f"Score: {EX01.max_score:g} / {EX01.max_score:g}" in proc.stdout, proc.stdout[-2000:]

@@ -350,14 +350,16 @@ class Sandbox:
         for f in ("/etc/ld.so.cache", "/etc/localtime", "/etc/nsswitch.conf"):
             if os.path.exists(f):
                 args += ["--ro-bind", f, f]
+        # The private /tmp first: bwrap mounts in order, so an interpreter or venv that lives
+        # under /tmp (a clone in /tmp, say) is bound on top of it instead of hidden by it.
+        args += ["--proc", "/proc", "--dev", "/dev",
+                 "--size", str(self.limits.tmp_size), "--tmpfs", "/tmp"]
         binds = [paths["base"]] + [p for p in paths["site"]]
         for p in binds:
             if not p.startswith("/usr/"):
                 args += ["--ro-bind", p, p]
         args += ["--ro-bind", str(self.host / "rt"), "/sandbox/rt",
                  "--ro-bind", str(self.host / "view"), "/sandbox/view",
-                 "--proc", "/proc", "--dev", "/dev",
-                 "--size", str(self.limits.tmp_size), "--tmpfs", "/tmp",
                  "--chdir", "/tmp", "--setenv", "HOME", "/tmp"]
         return args
 

@@ -16,6 +16,8 @@ import sysconfig
 import tempfile
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 # Debian's interpreter: readable by every user, unlike one installed under root's home.
@@ -77,6 +79,18 @@ def unprivileged_python_problem() -> str | None:
         return (f"{SYSTEM_PYTHON} is Python {proc.stdout.strip()}, the suite's is {want}: "
                 "the outer environment's compiled packages would not load in it")
     return None
+
+
+def skip_unless_possible(problem: str | None, what: str) -> None:
+    """Skip, saying why, when ``problem`` is set; in CI (``CI`` set, as root) fail instead.
+
+    .ci/run installs every piece these environments need, so there a missing one is a
+    defect of the set-up, not a reason to run less.
+    """
+    if problem:
+        if os.environ.get("CI") and os.geteuid() == 0:
+            pytest.fail(f"{what} cannot be tested: {problem}")
+        pytest.skip(problem)
 
 
 def make_unprivileged_environment(folder: Path) -> Path:

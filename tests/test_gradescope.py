@@ -23,7 +23,12 @@ from pathlib import Path
 import jsonschema
 import nbformat
 import pytest
-from _envs import make_unprivileged_environment, outside_tmp_folder, unprivileged_python_problem
+from _envs import (
+    make_unprivileged_environment,
+    outside_tmp_folder,
+    skip_unless_possible,
+    unprivileged_python_problem,
+)
 
 from lmlib.grading import gradescope
 from lmlib.grading.sandbox import bwrap_problem
@@ -116,11 +121,7 @@ def readable_python():
     """
     if os.geteuid() != 0:
         pytest.skip("the uid mode needs root")
-    problem = unprivileged_python_problem()
-    if problem:
-        if os.environ.get("CI"):
-            pytest.fail(f"the uid mode cannot be tested: {problem}")
-        pytest.skip(problem)
+    skip_unless_possible(unprivileged_python_problem(), "the uid mode")
     folder = outside_tmp_folder("lmlib-gradescope-")
     try:
         yield make_unprivileged_environment(folder / "env")

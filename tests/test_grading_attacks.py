@@ -25,7 +25,12 @@ from types import SimpleNamespace
 
 import grading_submissions as gs
 import pytest
-from _envs import make_unprivileged_environment, outside_tmp_folder, unprivileged_python_problem
+from _envs import (
+    make_unprivileged_environment,
+    outside_tmp_folder,
+    skip_unless_possible,
+    unprivileged_python_problem,
+)
 
 from lmlib.grading.exercises import EXERCISES
 from lmlib.grading.grade import grade_batch
@@ -306,11 +311,7 @@ def unprivileged():
     In CI this must work (Debian's python3 and bubblewrap are installed by .ci/run), so
     there a missing piece fails the test rather than skipping it.
     """
-    problem = _unprivileged_problem()
-    if problem:
-        if os.environ.get("CI") and os.geteuid() == 0:
-            pytest.fail(f"the unprivileged grader cannot be tested: {problem}")
-        pytest.skip(problem)
+    skip_unless_possible(_unprivileged_problem(), "the unprivileged grader")
     folder = outside_tmp_folder("lmlib-unprivileged-")
     try:
         python = make_unprivileged_environment(folder / "env")
@@ -602,11 +603,7 @@ def test_building_every_view_leaves_lmlib_unchanged():
 def test_an_environment_under_tmp_is_visible_in_the_sandbox(tmp_path):
     """The sandbox's private /tmp must not hide the interpreter's packages when they live
     under /tmp (a course clone with its venv in /tmp): bwrap mounts them on top of it."""
-    problem = unprivileged_python_problem()
-    if problem:
-        if os.environ.get("CI"):
-            pytest.fail(problem)
-        pytest.skip(problem)
+    skip_unless_possible(unprivileged_python_problem(), "an environment under /tmp")
     python = make_unprivileged_environment(tmp_path / "env")     # tmp_path is under /tmp
     assert str(python).startswith("/tmp/")
     proc = subprocess.run([str(python), "-m", "lmlib.grading", "check", str(SOL / NB01)],

@@ -8,6 +8,7 @@ bare numpy traceback from deep inside a formula.
 
 from __future__ import annotations
 
+import math
 import numbers
 
 import numpy as np
@@ -15,6 +16,8 @@ import numpy as np
 # Relative tolerance for "this covariance is symmetric": round-off from a few
 # thousand products stays far below it, a transposition typo does not.
 SYMMETRY_RTOL = 1e-9
+
+_FLOAT64 = np.dtype(np.float64)
 
 
 class ArgumentTypeError(TypeError, ValueError):
@@ -30,15 +33,22 @@ def as_float_array(value, name: str, shape: tuple[int | None, ...] | None = None
 
     ``shape`` may contain ``None`` for a free dimension.
     """
-    if isinstance(value, (str, bytes)):
-        raise ArgumentTypeError(f"{name} must be numeric, got a string {value!r}")
-    if isinstance(value, (bool, np.bool_)) or getattr(value, "dtype", None) == np.bool_:
-        raise ArgumentTypeError(f"{name} must be numeric, got booleans {value!r}")
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:  # ragged nesting, None, objects
-        raise ValueError(f"{name} must be an array of numbers, got {type(value).__name__}") from exc
-    if shape is not None:
+    if type(value) is np.ndarray and value.dtype == _FLOAT64:
+        # The common case, a float array: the same copy np.array would make, without
+        # the type checks below (a float64 array is neither a string nor booleans).
+        arr = value.copy()
+    else:
+        if isinstance(value, (str, bytes)):
+            raise ArgumentTypeError(f"{name} must be numeric, got a string {value!r}")
+        if isinstance(value, (bool, np.bool_)) or getattr(value, "dtype", None) == np.bool_:
+            raise ArgumentTypeError(f"{name} must be numeric, got booleans {value!r}")
+        try:
+            arr = np.array(value, dtype=float)
+        except (TypeError, ValueError) as exc:  # ragged nesting, None, objects
+            raise ValueError(f"{name} must be an array of numbers, got {type(value).__name__}") from exc
+    # An exact shape match needs no loop; a shape with a free (None) dimension never
+    # compares equal and takes the loop.
+    if shape is not None and arr.shape != shape:
         ok = arr.ndim == len(shape) and all(
             want is None or want == got for want, got in zip(shape, arr.shape)
         )
@@ -47,7 +57,7 @@ def as_float_array(value, name: str, shape: tuple[int | None, ...] | None = None
             if len(shape) == 1:
                 expected = expected[:-1] + ",)"
             raise ValueError(f"{name} must have shape {expected}, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ValueError(f"{name} must contain only finite numbers, got {arr.tolist()!r}")
     return arr
 
@@ -107,6 +117,8 @@ def as_covariances(matrices, name: str, dim: int, count: int | None = None) -> n
 
 def check_spd(arr: np.ndarray, name: str) -> None:
     """Raise unless every matrix in ``arr`` (shape (..., n, n)) is symmetric positive-definite."""
+    if arr.shape == (2, 2) and _clearly_spd_2x2(*arr.ravel().tolist()):
+        return
     stack = arr.reshape((-1,) + arr.shape[-2:])
     asym = np.abs(stack - np.swapaxes(stack, -1, -2)).max(axis=(-1, -2), initial=0.0)
     scale = np.abs(stack).max(axis=(-1, -2), initial=1e-300)
@@ -125,6 +137,24 @@ def check_spd(arr: np.ndarray, name: str) -> None:
             f"{label} must be positive-definite (all eigenvalues > 0), "
             f"got eigenvalues {eig[k].tolist()!r}"
         ) from None
+
+
+def _clearly_spd_2x2(a: float, b: float, c: float, d: float) -> bool:
+    """True when ``[[a, b], [c, d]]`` passes both checks of :func:`check_spd` with room to spare.
+
+    The same two tests on Python floats, for the one matrix shape that every EKF step
+    checks (numpy's reductions and LAPACK cost microseconds each on a 2x2). The symmetry
+    test is :func:`check_spd`'s, operation for operation. Positive-definiteness is the
+    2x2 Cholesky factorisation written out (``l11 = sqrt(a)``, ``l21 = c / l11``, then
+    ``d - l21^2 > 0``), accepted only with a relative margin of 1e-12, far above its
+    round-off; anything closer to the boundary, and every failure, goes to the general
+    path, so the decisions and the messages are numpy's.
+    """
+    scale = max(abs(a), abs(b), abs(c), abs(d), 1e-300)
+    if abs(b - c) > SYMMETRY_RTOL * scale or not a > 0.0:
+        return False
+    l21 = c / math.sqrt(a)
+    return d - l21 * l21 > 1e-12 * abs(d)
 
 
 def as_probability(p, name: str) -> float:

@@ -35,15 +35,26 @@ def figure_png(fig, dpi: int = 96, colors: int | None = None) -> bytes:
     nothing visible at 64 and the file shrinks about fourfold, which is what lets an
     animation of dozens of frames ship inside a page.
     """
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
-    if colors is None:
-        return buf.getvalue()
-    if isinstance(colors, bool) or not isinstance(colors, int) or not 2 <= colors <= 256:
+    if colors is not None and (isinstance(colors, bool) or not isinstance(colors, int)
+                               or not 2 <= colors <= 256):
         raise ValueError(f"colors must be an int in [2, 256] or None, got {colors!r}")
+    buf = io.BytesIO()
+    if colors is None:
+        fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
+        return buf.getvalue()
     from PIL import Image
 
-    img = Image.open(io.BytesIO(buf.getvalue())).convert("RGB")
+    # The raw RGBA pixels, the very pixels a PNG of the figure would hold: encoding a PNG
+    # only to decode it again cost a third of an animation's time.
+    fig.savefig(buf, format="rgba", dpi=dpi)
+    width, height = (int(v) for v in fig.get_size_inches() * dpi)   # Agg's canvas truncates
+    if buf.getbuffer().nbytes == 4 * width * height:
+        img = Image.frombuffer("RGBA", (width, height), buf.getbuffer(), "raw", "RGBA", 0, 1)
+    else:  # cropped (savefig.bbox = "tight"): the size is only known from a PNG
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
+        img = Image.open(buf)
+    img = img.convert("RGB")
     small = img.quantize(colors=colors, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
     out = io.BytesIO()
     small.save(out, format="PNG", optimize=True)

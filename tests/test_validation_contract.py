@@ -101,3 +101,62 @@ def test_grid_index_arguments():
         g.query_disc([0.0, 0.0], "1")
     with pytest.raises(TypeError, match="radius"):
         g.query_disc([0.0, 0.0], True)
+
+
+# --- the 2x2 fast path of check_spd decides exactly as the general path -----------------
+
+def _general_check_spd(arr, name):
+    from lmlib import _validation
+
+    """check_spd on a stack of one matrix, which never takes the 2x2 fast path."""
+    _validation.check_spd(arr.reshape(1, 2, 2), name)
+
+
+def _verdict(check, arr):
+    try:
+        check(arr, "S")
+    except ValueError as exc:
+        return str(exc).replace("S[0]", "S")
+    return "ok"
+
+
+def _boundary_matrices():
+    rng = np.random.default_rng(2026)
+    yield np.diag([1.0, 1e-3])
+    yield np.array([[0.0, 0.0], [0.0, 1.0]])                 # semi-definite
+    yield np.array([[-1.0, 0.0], [0.0, 1.0]])                # indefinite
+    yield np.array([[1.0, 0.3], [0.3 + 1e-6, 1.0]])          # asymmetric
+    yield np.array([[1.0, 0.3], [0.3 * (1 + 1e-10), 1.0]])   # asymmetric below the tolerance
+    yield np.array([[1.0, 0.3], [0.3 + 5e-9, 1.0]])          # asymmetric just above it
+    yield np.array([[1e-300, 0.0], [0.0, 1e-300]])           # tiny scale
+    for _ in range(2000):
+        A = rng.standard_normal((2, 2)) * 10.0 ** rng.uniform(-6, 6)
+        S = A @ A.T
+        yield S
+        # push the determinant to (and across) zero at the round-off level
+        a, b, d = S[0, 0], S[0, 1], S[1, 1]
+        for rel in (-1e-9, -1e-13, -1e-16, 0.0, 1e-16, 1e-13, 1e-11, 1e-9):
+            yield np.array([[a, b], [b, b * b / a * (1.0 + rel)]])
+
+
+def test_the_2x2_fast_path_accepts_and_rejects_exactly_as_the_general_path():
+    from lmlib import _validation
+
+    n_fast = 0
+    for S in _boundary_matrices():
+        assert _verdict(_validation.check_spd, S) == _verdict(_general_check_spd, S), S.tolist()
+        n_fast += _validation._clearly_spd_2x2(*S.ravel().tolist())
+    assert n_fast > 1000      # the fast path is taken for ordinary covariances, not only rejected
+
+
+def test_float_arrays_are_copied_like_any_other_input():
+    from lmlib import _validation
+
+    value = np.array([1.0, 2.0])
+    checked = _validation.as_float_array(value, "v", (2,))
+    checked[0] = 99.0
+    assert value[0] == 1.0
+    with pytest.raises(ValueError, match=r"v must have shape \(3,\)"):
+        _validation.as_float_array(value, "v", (3,))
+    with pytest.raises(ValueError, match="finite"):
+        _validation.as_float_array(np.array([1.0, np.nan]), "v", (2,))

@@ -83,3 +83,29 @@ def test_player_has_controls_and_quantised_frames_are_smaller():
         widgets.figure_png(plt.figure(), colors=1)
     with pytest.raises(ValueError, match="interval_ms"):
         widgets.frame_player("p", [small], ["0"], title="t", interval_ms=5)
+
+
+@pytest.mark.parametrize("bbox", [None, "tight"])
+def test_quantised_frames_are_the_pixels_of_the_figures_png(bbox):
+    """figure_png(colors=k) quantises exactly the image a PNG of the figure holds."""
+    import io
+
+    from PIL import Image
+
+    with plt.rc_context({"savefig.bbox": bbox}):
+        fig, ax = plt.subplots(figsize=(3.1, 2.05))
+        for k in range(6):
+            ax.plot(np.linspace(0, 1, 40), np.sin(np.linspace(0, 6, 40) + k), lw=1 + k / 3)
+        ax.set_title("frame")
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=73)
+        want = Image.open(buf).convert("RGB").quantize(
+            colors=40, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+        formats, savefig = [], fig.savefig
+        fig.savefig = lambda *a, **kw: (formats.append(kw.get("format")), savefig(*a, **kw))
+        got = Image.open(io.BytesIO(widgets.figure_png(fig, dpi=73, colors=40)))
+        plt.close(fig)
+    # the raw pixels when the figure is not cropped; a PNG only when its size is unknown
+    assert formats == (["rgba"] if bbox is None else ["rgba", "png"])
+    assert got.size == want.size
+    assert got.convert("RGB").tobytes() == want.convert("RGB").tobytes()

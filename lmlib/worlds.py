@@ -16,7 +16,6 @@ import numbers
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ._validation import ArgumentTypeError, as_covariance
 from .angles import wrap_angle
@@ -270,6 +269,8 @@ def make_world(n_landmarks: int = 200, density: float = 0.01, path: str = "lawnm
     else:
         k = int(8 * side / step) if n_poses is None else n_poses
         poses = _random_walk(side, step, k, rng)
+
+    from scipy.spatial import cKDTree  # here, not at the top: it costs every kernel ~0.1 s
 
     tree = cKDTree(landmarks)
     chol = np.linalg.cholesky(R_)

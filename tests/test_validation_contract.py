@@ -134,7 +134,7 @@ def _boundary_matrices():
         S = A @ A.T
         yield S
         # push the determinant to (and across) zero at the round-off level
-        a, b, d = S[0, 0], S[0, 1], S[1, 1]
+        a, b = S[0, 0], S[0, 1]
         for rel in (-1e-9, -1e-13, -1e-16, 0.0, 1e-16, 1e-13, 1e-11, 1e-9):
             yield np.array([[a, b], [b, b * b / a * (1.0 + rel)]])
 

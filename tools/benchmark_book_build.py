@@ -9,8 +9,9 @@ Each chapter listed in ``_toc.yml`` that is a notebook is executed top to bottom
 folder as working directory); nothing is written back to the notebook. Its **CPU time** is
 the user + system time of that child and everything it reaped (the kernel and anything the
 kernel started), its **wall time** the elapsed time. The full build is
-``jupyter-book build -W -n --keep-going`` into a fresh temporary folder (no jupyter-cache),
-measured the same way.
+``jupyter-book build -W -n --keep-going`` into a fresh temporary folder (no jupyter-cache, and
+an empty numba cache, as on a fresh clone), measured the same way. Both run with the build's
+own matplotlib backend (the kernel's inline backend, which renders every displayed figure).
 
 CPU time is the number to compare with the budget (the whole book under 90 s of CPU on an
 idle 2-core machine): wall time on a shared machine mostly measures the other users. CPU
@@ -73,7 +74,10 @@ def _measured(cmd: list[str], cwd: Path, env: dict | None = None) -> dict:
 
 
 def benchmark_chapter(path: Path, timeout: int) -> dict:
-    env = dict(os.environ, PYTHONHASHSEED="0", MPLBACKEND="Agg")
+    # Matplotlib's backend as in the build: the kernel's inline backend renders every figure
+    # a chapter displays (an Agg backend would skip that work and flatter the chapter).
+    env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
+    env["PYTHONHASHSEED"] = "0"
     run = _measured([sys.executable, __file__, "--_execute-one", str(path), "--timeout", str(timeout)],
                     cwd=path.parent, env=env)
     result = {"chapter": path.relative_to(ROOT).as_posix(), "cpu_seconds": run["cpu_seconds"],
@@ -110,14 +114,19 @@ def benchmark_full_build(build_dir: str | None = None) -> dict:
     else:
         out = Path(tempfile.mkdtemp(prefix="lmlib-benchmark-build-"))
     try:
-        env = dict(os.environ, PYTHONHASHSEED="0", NO_COLOR="1")
+        # From scratch as on a fresh clone: numba's cache starts empty too (a warm cache in
+        # lmlib/__pycache__ would hide the compiled mapper's compile time, about 2 s).
+        numba_cache = out / "numba-cache"
+        env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
+        env.update(PYTHONHASHSEED="0", NO_COLOR="1", NUMBA_CACHE_DIR=str(numba_cache))
         run = _measured([str(jb), "build", "-W", "-n", "--keep-going", str(ROOT), "--path-output", str(out)],
                         cwd=ROOT, env=env)
         executed = executed_notebooks(run["output"])
         return {"cpu_seconds": run["cpu_seconds"], "wall_seconds": run["wall_seconds"],
                 "ok": run["returncode"] == 0,
                 "notebook_execution_wall_seconds": executed,
-                "command": "jupyter-book build -W -n --keep-going . (fresh output folder, no cache)"}
+                "command": "jupyter-book build -W -n --keep-going . (fresh output folder, no jupyter-cache, "
+                           "empty numba cache)"}
     finally:
         if not build_dir:
             shutil.rmtree(out, ignore_errors=True)

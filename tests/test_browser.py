@@ -256,20 +256,6 @@ def probe() -> Build:
     return _built(probe_build())
 
 
-def _check_site(context, build: Build, scheme: str) -> dict[str, list[str]]:
-    base = _serve(build.html) if scheme == "http" else build.html.as_uri() + "/"
-    failures = {}
-    for rel, url in page_urls(build, base):
-        page, log = open_page(context, url)
-        problems = check_page(page, scheme == "http")
-        _, drop_problems = check_dropdowns(page)
-        problems += drop_problems + log.problems
-        page.close()
-        if problems:
-            failures[rel] = problems
-    return failures
-
-
 # --- layout on a phone and on a laptop ------------------------------------------------------
 
 # Every equation, image, flowchart and table on the page (opened dropdowns included) that is
@@ -467,12 +453,34 @@ def laptop_http(context, book):
     return render, figures
 
 
+@pytest.fixture(scope="session")
+def phone_file(phone, book):
+    """One visit of every page from ``file://`` at phone width, for two checks: the page
+    renders from a downloaded copy of the site (math, figures, dropdowns, nothing from other
+    hosts), and, with every dropdown and hidden cell then open, nothing runs past the edge of
+    the screen. Together with :func:`laptop_http` every page is checked over both schemes
+    and at both widths, in two visits instead of four. Returns (render, layout) problems by
+    page."""
+    render, layout = {}, {}
+    for rel, url in page_urls(book, book.html.as_uri() + "/"):
+        page, log = open_page(phone, url)
+        problems = check_page(page, False)
+        _, drop_problems = check_dropdowns(page)     # clicks every dropdown and details open
+        problems += drop_problems + log.problems
+        open_everything(page)                        # anything the clicks left closed
+        cut = check_layout(page)
+        page.close()
+        if problems:
+            render[rel] = problems
+        if cut:
+            layout[rel] = cut
+    return render, layout
+
+
 @pytest.mark.parametrize("scheme", ["http", "file"])
-def test_every_book_page_renders_offline(context, book, scheme, request):
-    if scheme == "http":
-        failures = request.getfixturevalue("laptop_http")[0]
-    else:
-        failures = _check_site(context, book, scheme)
+def test_every_book_page_renders_offline(book, scheme, request):
+    fixture = "laptop_http" if scheme == "http" else "phone_file"
+    failures = request.getfixturevalue(fixture)[0]
     assert not failures, "\n".join(f"{p}:\n  " + "\n  ".join(v) for p, v in failures.items())
 
 
@@ -519,20 +527,12 @@ def _report(failures: dict[str, list[str]]) -> str:
     return "\n".join(f"{p}:\n  " + "\n  ".join(v) for p, v in failures.items())
 
 
-def test_every_page_fits_a_phone_screen(phone, book):
+def test_every_page_fits_a_phone_screen(phone_file):
     """At 390 px nothing runs past the screen edge outside a scrolling box with a cue.
 
     Every page is checked with its dropdowns and hidden cells open, and every offender of
     every page is reported (not only the first)."""
-    base = _serve(book.html)
-    failures = {}
-    for rel, url in page_urls(book, base):
-        page, _ = open_page(phone, url)
-        open_everything(page)
-        problems = check_layout(page)
-        page.close()
-        if problems:
-            failures[rel] = problems
+    failures = phone_file[1]
     assert not failures, "at phone width (390 px):\n" + _report(failures)
 
 

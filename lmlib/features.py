@@ -5,7 +5,8 @@ robot gets a laser scan: one range per beam, hitting poles, walls and nothing. T
 closes that gap in four small steps, each a pure function:
 
 1. :func:`simulate_scan`: cast the scanner's beams into a world of circles (poles) and
-   line segments (walls); add range noise and dropouts.
+   line segments (walls); add range noise and dropouts (:func:`simulate_scans`: many
+   scans from one pose, the beams cast once).
 2. :func:`segment_scan`: split the scan where consecutive points are more than a
    jump distance apart (breakpoint detection) or where a beam returned nothing.
 3. :func:`fit_circle`: fit a circle to one segment, first algebraically (the linear
@@ -282,6 +283,49 @@ def simulate_scan(pose, world: PoleWorld, scanner: LaserScanner, rng: np.random.
     return Scan(phi, np.where(valid, noisy, np.nan))
 
 
+def simulate_scans(pose, world: PoleWorld, scanner: LaserScanner, rng: np.random.Generator,
+                   n_scans: int) -> list:
+    """Many noisy scans of ``world`` from one ``pose`` (a Monte Carlo's repeated scans).
+
+    The same scans as ``[simulate_scan(pose, world, scanner, rng) for _ in range(n_scans)]``,
+    bit for bit and leaving ``rng`` in the same state: the noise is drawn scan by scan in the
+    same order, but the beams are cast once, since the noise-free ranges do not change
+    between scans from one pose (``tests/test_features.py`` checks the two against each
+    other).
+
+    Parameters
+    ----------
+    pose : array_like, shape (3,)
+        Sensor pose in the world frame, the same for every scan.
+    world : PoleWorld
+    scanner : LaserScanner
+    rng : numpy.random.Generator
+        The source of noise (seed it for reproducible scans).
+    n_scans : int
+        Number of scans, at least 1.
+
+    Returns
+    -------
+    list of Scan
+        The scans in the order they were drawn.
+    """
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    sc = _as_scanner(scanner)
+    n_scans = as_positive_int(n_scans, "n_scans")
+    phi = sc.bearings()
+    t = true_ranges(pose, world, phi)
+    normal = np.empty((n_scans, len(t)))
+    lost = np.empty((n_scans, len(t)), dtype=bool)
+    for k in range(n_scans):              # the draws of simulate_scan, in its order
+        normal[k] = rng.standard_normal(t.shape)
+        lost[k] = rng.random(t.shape) < sc.dropout
+    noisy = t + sc.sigma_r * normal
+    valid = np.isfinite(t) & (t <= sc.max_range) & ~lost & (noisy > 0)
+    ranges = np.where(valid, noisy, np.nan)
+    return [Scan(phi.copy(), r) for r in ranges]
+
+
 # ----------------------------------------------------------------------------- segmentation
 
 
@@ -317,16 +361,13 @@ def segment_scan(scan: Scan, jump: float = 0.2, min_points: int = 3, max_gap: in
     if isinstance(max_gap, bool) or not isinstance(max_gap, (int, np.integer)) or max_gap < 0:
         raise ValueError(f"max_gap must be an integer >= 0, got {max_gap!r}")
     p = s.points()
-    segments, current = [], []
-    for i in np.flatnonzero(~np.isnan(s.ranges)):
-        if current and (i - current[-1] - 1 > max_gap or np.hypot(*(p[i] - p[current[-1]])) > jump):
-            if len(current) >= min_points:
-                segments.append(np.array(current))
-            current = []
-        current.append(int(i))
-    if len(current) >= min_points:
-        segments.append(np.array(current))
-    return segments
+    valid = np.flatnonzero(~np.isnan(s.ranges))
+    # Consecutive returns: a break where more than max_gap beams are missing between them
+    # or where they lie more than jump apart.
+    step = p[valid[1:]] - p[valid[:-1]]
+    breaks = (np.diff(valid) - 1 > max_gap) | (np.hypot(step[:, 0], step[:, 1]) > jump)
+    runs = np.split(valid, np.flatnonzero(breaks) + 1)
+    return [run for run in runs if len(run) >= min_points]
 
 
 # ----------------------------------------------------------------------------- circle fit
@@ -590,9 +631,21 @@ def is_pole(fit: CircleFit, points, radius_range=(0.05, 0.5), max_rms: float = 0
     return bool(np.hypot(*fit.centre) > np.mean(np.hypot(P[:, 0], P[:, 1])))
 
 
+def _check_pole_limits(radius_range, max_rms, max_sd) -> tuple:
+    """The limits of :func:`is_pole`, checked as it checks them: (largest radius, max_rms)."""
+    lo, hi = (as_positive(v, "radius_range") for v in radius_range)
+    if not lo < hi:
+        raise ValueError(f"radius_range must be (low, high) with low < high, got {radius_range!r}")
+    as_positive(max_sd, "max_sd")
+    return hi, as_positive(max_rms, "max_rms")
+
+
 def extract_features(scan: Scan, *, jump: float = 0.2, min_points: int = 6, sigma_r: float | None = None,
                      radius_range=(0.05, 0.5), max_rms: float = 0.05, max_sd: float = 0.05) -> Features:
     """Pole features of one scan: segment, fit, reject what is not a pole, convert.
+
+    A segment wider than any pole :func:`is_pole` could accept (a stretch of wall) is
+    rejected before it is fitted; the features are the same as when every segment is fitted.
 
     Parameters
     ----------
@@ -609,9 +662,16 @@ def extract_features(scan: Scan, *, jump: float = 0.2, min_points: int = 6, sigm
     Features
     """
     s = _as_scan(scan)
+    hi, rms_limit = _check_pole_limits(radius_range, max_rms, max_sd)
     pts = s.points()
     fits, zs, Rs = [], [], []
     for idx in segment_scan(s, jump=jump, min_points=min_points):
+        # A fit that is_pole accepts has |e_i| <= sqrt(n) * rms <= sqrt(n) * max_rms for every
+        # point, so every point lies within hi + sqrt(n) * max_rms of the centre: a segment
+        # wider than twice that (a stretch of wall) would be rejected, and is not fitted.
+        reach = 2.0 * (hi + np.sqrt(len(idx)) * rms_limit) * (1.0 + 1e-9)
+        if np.max(np.hypot(*(pts[idx] - pts[idx[0]]).T)) > reach:
+            continue
         try:
             fit = fit_circle(pts[idx], sigma_r=sigma_r)
         except ValueError:                         # collinear points: a wall, not a pole

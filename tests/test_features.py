@@ -85,7 +85,53 @@ def test_the_same_seed_gives_the_same_scan():
     np.testing.assert_array_equal(a.ranges, b.ranges)
 
 
+def test_simulate_scans_gives_the_scans_of_simulate_scan_bit_for_bit():
+    world = F.make_pole_world(seed=4)
+    sc = LaserScanner(dropout=0.1)
+    for pose, n in [([10.0, 10.0, 0.3], 7), ([2.0, 3.0, -2.0], 1)]:
+        rng_a, rng_b = np.random.default_rng(11), np.random.default_rng(11)
+        one_by_one = [F.simulate_scan(pose, world, sc, rng_a) for _ in range(n)]
+        batch = F.simulate_scans(pose, world, sc, rng_b, n)
+        assert len(batch) == n
+        for a, b in zip(one_by_one, batch):
+            np.testing.assert_array_equal(a.bearings, b.bearings)
+            np.testing.assert_array_equal(a.ranges, b.ranges)     # NaN where a is NaN
+        assert rng_a.random() == rng_b.random()                   # the same draws consumed
+    with pytest.raises(ValueError, match="n_scans"):
+        F.simulate_scans([0, 0, 0], world, sc, np.random.default_rng(0), 0)
+    with pytest.raises(TypeError, match="rng"):
+        F.simulate_scans([0, 0, 0], world, sc, 0, 3)
+
+
 # ----------------------------------------------------------------------------- segmentation
+
+
+def _segment_scan_loop(scan, jump, min_points, max_gap):
+    # The rule of segment_scan, return by return.
+    p = scan.points()
+    segments, current = [], []
+    for i in np.flatnonzero(~np.isnan(scan.ranges)):
+        if current and (i - current[-1] - 1 > max_gap or np.hypot(*(p[i] - p[current[-1]])) > jump):
+            if len(current) >= min_points:
+                segments.append(np.array(current))
+            current = []
+        current.append(int(i))
+    if len(current) >= min_points:
+        segments.append(np.array(current))
+    return segments
+
+
+def test_segment_scan_agrees_with_the_return_by_return_rule():
+    world = F.make_pole_world(n_poles=30, seed=6)
+    rng = np.random.default_rng(5)
+    sc = LaserScanner(dropout=0.2)
+    for _ in range(20):
+        pose = np.array([rng.uniform(2, 18), rng.uniform(2, 18), rng.uniform(-np.pi, np.pi)])
+        scan = F.simulate_scan(pose, world, sc, rng)
+        for jump, min_points, max_gap in [(0.2, 3, 2), (0.1, 1, 0), (0.5, 6, 4)]:
+            fast = F.segment_scan(scan, jump=jump, min_points=min_points, max_gap=max_gap)
+            slow = _segment_scan_loop(scan, jump, min_points, max_gap)
+            assert [s.tolist() for s in fast] == [s.tolist() for s in slow]
 
 
 def test_segments_split_at_jumps_and_at_missing_returns():
@@ -285,6 +331,39 @@ def test_extraction_finds_each_visible_pole_once_and_no_wall():
     d2 = np.array([w @ w for w in errs])
     assert np.median(d2) == pytest.approx(1.386, rel=0.2)
     assert np.mean(d2 > 5.991) < 0.10
+
+
+def test_extraction_skips_only_segments_no_pole_fit_would_pass():
+    # extract_features does not fit segments too wide to be a pole; fitting every segment and
+    # testing it with is_pole must give the same features.
+    world = F.make_pole_world(n_poles=20, seed=5)
+    sc = LaserScanner()
+    rng = np.random.default_rng(12)
+    skipped = 0
+    for _ in range(25):
+        pose = np.array([rng.uniform(2, 18), rng.uniform(2, 18), rng.uniform(-np.pi, np.pi)])
+        scan = F.simulate_scan(pose, world, sc, rng)
+        pts = scan.points()
+        expected = []
+        for idx in F.segment_scan(scan, jump=0.2, min_points=6):
+            try:
+                fit = F.fit_circle(pts[idx], sigma_r=sc.sigma_r)
+            except ValueError:
+                continue
+            if F.is_pole(fit, pts[idx]):
+                expected.append(fit)
+            if np.ptp(pts[idx], axis=0).max() > 2.5:
+                skipped += 1
+        got = F.extract_features(scan, sigma_r=sc.sigma_r)
+        assert len(got.fits) == len(expected)
+        for a, b in zip(got.fits, expected):
+            np.testing.assert_array_equal(a.centre, b.centre)
+            np.testing.assert_array_equal(a.cov, b.cov)
+        z = np.array([F.fit_measurement(f)[0] for f in expected]).reshape(-1, 2)
+        np.testing.assert_array_equal(got.z, z)
+    assert skipped >= 5                   # walls were there to be skipped
+    with pytest.raises(ValueError, match="radius_range"):
+        F.extract_features(Scan(np.linspace(-1, 1, 5), np.full(5, np.nan)), radius_range=(0.5, 0.1))
 
 
 def test_empty_scan_gives_no_features():

@@ -99,7 +99,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from ._validation import ArgumentTypeError, as_covariance
-from .association import innovations
+from .association import _innovations
 from .ekf import _update
 from .fusion import fuse_gaussians
 from .gating import chi2_gate, mahalanobis2
@@ -593,7 +593,8 @@ def map_landmarks_robust(poses, measurements, R, options=None):
             for j, z in enumerate(scan):
                 best, best_d2 = -1, np.inf
                 if len(cand):
-                    _, _, d2 = innovations(pose, z, state.means[cand], state.covs[cand], R_)
+                    # lmlib.innovations on arrays this function has checked
+                    _, _, d2 = _innovations(pose, z, state.means[cand], state.covs[cand], R_)
                     if opt.tentative:
                         # confirmed landmarks first: a tentative one gets the return only
                         # if no confirmed landmark passes the gate
@@ -609,8 +610,11 @@ def map_landmarks_robust(poses, measurements, R, options=None):
                     cand = np.append(cand, chosen[j])
         else:
             if len(cand) and len(scan):
-                d2 = np.stack([innovations(pose, z, state.means[cand], state.covs[cand], R_)[2]
-                               for z in scan])
+                # The d^2 table, row j against every candidate, in one call: measurement j
+                # repeated once per candidate (the same numbers as one call per row).
+                m, c = len(scan), len(cand)
+                d2 = _innovations(pose, np.repeat(scan, c, axis=0).T, np.tile(state.means[cand], (m, 1)),
+                                  np.tile(state.covs[cand], (m, 1, 1)), R_).d2.reshape(m, c)
                 solve = _assign if opt.association == "assignment" else (
                     lambda t, g: _jcbb(t, g, opt.jcbb_confidence))
                 if opt.tentative:

@@ -11,6 +11,9 @@ frame when it executes and ships them in the page:
   (``FuncAnimation.to_jshtml``), frames embedded, with a size check. Its frames are
   full-colour PNGs, about four times heavier than :func:`frame_player`'s quantised ones.
 
+The frames come from :func:`figure_png`, or, for an animation in which only a few artists
+move, from :func:`blitted_frames` (the same pixels, the static part rendered once).
+
 Both return an ``IPython.display.HTML`` object whose markup is self-contained: inline
 images (``data:`` URLs), an inline script, no network. :func:`html_size` says how many
 bytes a page gains, so a chapter can state it.
@@ -54,11 +57,87 @@ def figure_png(fig, dpi: int = 96, colors: int | None = None) -> bytes:
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
         img = Image.open(buf)
+    return _png_of_image(img, colors)
+
+
+def _png_of_image(img, colors: int) -> bytes:
+    # One home for the quantised encoding: figure_png and blitted_frames give the same bytes.
+    from PIL import Image
+
     img = img.convert("RGB")
     small = img.quantize(colors=colors, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
     out = io.BytesIO()
-    small.save(out, format="PNG", optimize=True)
+    # zlib level 8, not 9 (optimize=True): an animation's frames come out 1.5 % larger in a
+    # third of the time (level 9 was a quarter of a 71-frame animation's cost); same pixels.
+    small.save(out, format="PNG", compress_level=8)
     return out.getvalue()
+
+
+def blitted_frames(fig, draw, keys, moving, *, dpi: int = 96, colors: int | None = None) -> list[bytes]:
+    """PNG frames of one figure of which only a few artists change: :func:`figure_png` per frame, faster.
+
+    ``draw(key)`` sets the figure up for one frame; it may change only the artists listed in
+    ``moving`` (their data, colours, visibility, text). The first frame is rendered in full
+    by :func:`figure_png`, which also lays the figure out; that layout is then kept, the
+    figure without the moving artists (axes, grid, ticks, labels) is rendered once as the
+    background, and every later frame is that background with only the moving artists drawn
+    over it (Agg blitting), in a full render's order (by zorder; ties in the given order, so
+    list them in the order they were added). Every static artist must be drawn before
+    every moving one (lower zorder, as the axes, grid and ticks are below the lines); then
+    each frame holds the very pixels :func:`figure_png` gives with the layout kept.
+    Artists drawn above something that moves, such as the spines over the lines, belong in
+    ``moving``.
+
+    Returns the frames as PNG bytes, one per key. The figure keeps its canvas, dpi and
+    layout engine. Under ``savefig.bbox = "tight"`` every frame is cropped to its own extent,
+    so there is no fixed background: each frame is then plain :func:`figure_png`.
+    """
+    import matplotlib
+    import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from PIL import Image
+
+    keys, moving = list(keys), list(moving)
+    if not keys:
+        raise ValueError("keys must name at least one frame")
+    if matplotlib.rcParams["savefig.bbox"] == "tight":     # cropped frames: no fixed canvas
+        return [draw(key) or figure_png(fig, dpi=dpi, colors=colors) for key in keys]
+    order = sorted(range(len(moving)), key=lambda i: moving[i].get_zorder())   # stable
+    moving = [moving[i] for i in order]
+    draw(keys[0])
+    frames = [figure_png(fig, dpi=dpi, colors=colors)]        # lays the figure out
+    if len(keys) == 1:
+        return frames
+    canvas, engine, fig_dpi = fig.canvas, fig.get_layout_engine(), fig.dpi
+    try:
+        fig.set_layout_engine("none")                         # keep the first frame's layout
+        agg = FigureCanvasAgg(fig)                            # no window to resize with the dpi
+        fig.dpi = dpi
+        shown = [a for a in moving if a.get_visible()]
+        for artist in shown:
+            artist.set_visible(False)
+        agg.draw()
+        background = agg.copy_from_bbox(fig.bbox)
+        for artist in shown:
+            artist.set_visible(True)
+        renderer = agg.get_renderer()
+        for key in keys[1:]:
+            draw(key)
+            agg.restore_region(background)
+            for artist in moving:
+                artist.draw(renderer)                         # nothing if it is hidden
+            if colors is None:                                # as savefig writes a PNG
+                out = io.BytesIO()
+                matplotlib.image.imsave(out, agg.buffer_rgba(), format="png", dpi=dpi,
+                                        metadata={"Software": None})
+                frames.append(out.getvalue())
+            else:
+                frames.append(_png_of_image(Image.fromarray(np.asarray(agg.buffer_rgba())), colors))
+    finally:
+        fig.dpi = fig_dpi
+        fig.set_canvas(canvas)
+        fig.set_layout_engine(engine if engine is not None else "none")
+    return frames
 
 
 def _slug(name: str) -> str:

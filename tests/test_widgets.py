@@ -109,3 +109,58 @@ def test_quantised_frames_are_the_pixels_of_the_figures_png(bbox):
     assert formats == (["rgba"] if bbox is None else ["rgba", "png"])
     assert got.size == want.size
     assert got.convert("RGB").tobytes() == want.convert("RGB").tobytes()
+
+
+def _moving_figure():
+    """A laid-out figure whose lines, spines and title change per frame, as chapter 10's player."""
+    fig, ax = plt.subplots(figsize=(3.1, 2.05), layout="constrained")
+    ax.plot([0.2, 0.8], [0.5, 0.5], "kx", ms=6)                  # static, but drawn over a moving line
+    lines = [ax.plot([], [], lw=1 + k / 2)[0] for k in range(3)]
+    (marker,) = ax.plot([], [], ms=8, color="k")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(-1.2, 1.2)
+    ax.set_xlabel("x")
+    ax.grid(True)
+
+    def draw(k):
+        t = np.linspace(0, 1, 60)
+        for j, line in enumerate(lines):
+            line.set_visible(j <= k % 3)                          # visibility changes too
+            line.set_data(t, np.sin(6 * t + k + j))
+            line.set_color(f"C{(k + j) % 4}")
+        marker.set_data([k / 5], [0])
+        marker.set_marker((3, 0, 30 * k))
+        ax.set_title(f"frame {k}: {k % 3 + 1} lines")
+
+    return fig, ax, draw, ax.lines + list(ax.spines.values()) + [ax.title]
+
+
+@pytest.mark.parametrize("colors", [None, 40])
+def test_blitted_frames_are_figure_png_with_the_layout_kept(colors):
+    """blitted_frames gives the bytes figure_png gives for every frame, the first one's layout kept."""
+    keys = [0, 3, 1, 4, 2]
+    fig, _, draw, _ = _moving_figure()
+    want = []
+    for n, k in enumerate(keys):
+        draw(k)
+        want.append(widgets.figure_png(fig, dpi=73, colors=colors))
+        if n == 0:
+            fig.set_layout_engine("none")
+    plt.close(fig)
+    fig, ax, draw, moving = _moving_figure()
+    canvas, dpi, engine = fig.canvas, fig.dpi, fig.get_layout_engine()
+    got = widgets.blitted_frames(fig, draw, keys, moving, dpi=73, colors=colors)
+    assert (fig.canvas, fig.dpi, fig.get_layout_engine()) == (canvas, dpi, engine)   # left as it was
+    plt.close(fig)
+    assert len(got) == len(keys) and got == want
+
+
+def test_blitted_frames_of_a_cropped_figure_are_figure_png():
+    with plt.rc_context({"savefig.bbox": "tight"}):
+        fig, _, draw, moving = _moving_figure()
+        got = widgets.blitted_frames(fig, draw, [0, 1], moving, dpi=50, colors=32)
+        draw(1)
+        assert got[1] == widgets.figure_png(fig, dpi=50, colors=32)
+        plt.close(fig)
+    with pytest.raises(ValueError, match="keys"):
+        widgets.blitted_frames(fig, draw, [], moving)

@@ -56,8 +56,12 @@ class EKFUpdate(NamedTuple):
     """Innovation covariance ``H Sigma H^T + R``, shape (2, 2)."""
 
 
-def _update(mu, Sigma, pose, z, R):
-    """The update on already-checked arrays: the kernel shared by the mappers."""
+def _innovation(mu, Sigma, pose, z, R):
+    """The first half of :func:`_update` on already-checked arrays: ``y, H, Sigma H^T, S``.
+
+    The lesson's loop mapper (``map_landmarks(method="loop")``) needs only y and S of
+    every landmark it visits, exactly as the update computes them.
+    """
     dx, dy = mu[0] - pose[0], mu[1] - pose[1]
     q = dx * dx + dy * dy
     if q == 0.0:
@@ -68,7 +72,12 @@ def _update(mu, Sigma, pose, z, R):
     H = np.array(_H(dx, dy)).reshape(2, 2)
     PHt = Sigma @ H.T
     S = H @ PHt + R
-    S = 0.5 * (S + S.T)
+    return y, H, PHt, 0.5 * (S + S.T)
+
+
+def _update(mu, Sigma, pose, z, R):
+    """The update on already-checked arrays: the kernel shared by the mappers."""
+    y, H, PHt, S = _innovation(mu, Sigma, pose, z, R)
     # K = Sigma H^T S^-1, computed as a solve: S K^T = H Sigma (S and Sigma symmetric).
     K = np.linalg.solve(S, PHt.T).T
     I_KH = np.eye(2) - K @ H

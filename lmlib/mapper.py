@@ -14,11 +14,12 @@ baseline; chapter 10 shows where it makes duplicate landmarks.
 Four ways to find the nearest landmark, one result
 --------------------------------------------------
 ``method="loop"``
-    Visits the landmarks one by one, as the lesson's lab does, computing d^2
-    and the update with :func:`lmlib.ekf._update` and a linear solve: the
-    teaching version and the test oracle, an independent route to the same map
-    (equal associations, means equal to round-off).  :math:`O(N)` Python steps
-    per measurement.
+    Visits the landmarks one by one, as the lesson's lab does, computing each
+    one's y and S with :func:`lmlib.ekf._innovation` (the first half of the EKF
+    update) and d^2 by a linear solve, and the update with
+    :func:`lmlib.ekf._update`: the teaching version and the test oracle, an
+    independent route to the same map (equal associations, means equal to
+    round-off).  :math:`O(N)` Python steps per measurement.
 ``method="scan"``
     One vectorised pass of :func:`_d2_kernel` (the d^2 of
     :func:`lmlib.association.innovations`, written out for d^2 alone) over the
@@ -74,7 +75,7 @@ import numpy as np
 
 from ._validation import ArgumentTypeError, as_covariance, as_covariances, as_points, as_positive
 from .association import _innovation_terms
-from .ekf import _update, _update_floats
+from .ekf import _innovation, _update, _update_floats
 from .gating import _d2_2x2
 from .maptypes import LESSON_GATE, LESSON_SIGMA0, GrowingMap, LandmarkMap, check_scans
 from .sensor import _inverse
@@ -436,7 +437,7 @@ def _nearest(store: _GrowingMap, pose, z, R, method):
     for i in range(store.n):
         if store.means[i, 0] == pose[0] and store.means[i, 1] == pose[1]:
             continue  # a mean on the sensor cannot be observed: d^2 = inf, as in the scan
-        _, _, y, S = _update(store.means[i], store.covs[i], pose, z, R)
+        y, _, _, S = _innovation(store.means[i], store.covs[i], pose, z, R)
         d2 = float(y @ np.linalg.solve(S, y))
         if d2 < best_d2:  # strict: ties keep the lowest index, as argmin does
             best, best_d2 = i, d2

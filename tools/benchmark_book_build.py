@@ -140,6 +140,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--build-dir", help="output folder of the full build, emptied first and "
                                             "kept afterwards (default: a temporary folder)")
     parser.add_argument("--timeout", type=int, default=600, help="seconds per cell")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="full builds to run one after another; the median is the result "
+                             "(this VM's run-to-run noise is about 5 %%)")
     parser.add_argument("--merge", action="store_true",
                         help="re-time the chapters given and replace only their entries in --out")
     parser.add_argument("--_execute-one", dest="execute_one", help=argparse.SUPPRESS)
@@ -171,10 +174,19 @@ def main(argv: list[str] | None = None) -> int:
     }
     print(f"{'chapters, total':40s} {total_cpu:7.1f} s CPU")
     if not args.no_full_build and not args.chapters:
-        full = benchmark_full_build(args.build_dir)
+        runs = []
+        for _ in range(max(args.repeat, 1)):
+            full = benchmark_full_build(args.build_dir)
+            runs.append(full)
+            print(f"{'full build (jupyter-book build)':40s} {full['cpu_seconds']:7.1f} s CPU "
+                  f"{full['wall_seconds']:7.1f} s wall{'' if full['ok'] else '  FAILED'}", flush=True)
+        full = sorted(runs, key=lambda r: r["cpu_seconds"])[(len(runs) - 1) // 2]   # the median
+        if len(runs) > 1:
+            full = dict(full, runs_cpu_seconds=[r["cpu_seconds"] for r in runs],
+                        runs_wall_seconds=[r["wall_seconds"] for r in runs],
+                        ok=all(r["ok"] for r in runs), result="the median of the runs")
+            print(f"{'full build, median of ' + str(len(runs)):40s} {full['cpu_seconds']:7.1f} s CPU")
         report["full_build"] = full
-        print(f"{'full build (jupyter-book build)':40s} {full['cpu_seconds']:7.1f} s CPU "
-              f"{full['wall_seconds']:7.1f} s wall{'' if full['ok'] else '  FAILED'}")
     report["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
     report["note"] = ("Measured under load (1-minute load average above the core count) : an upper "
                       "bound for an idle machine." if max(load_before[0], report["load_average_after"][0])

@@ -125,7 +125,10 @@ def _temporary_folder(prefix: str) -> Path:
 def book_build() -> Build:
     """Build the real book once per process (shared by every test that needs it)."""
     out = os.environ.get("LMLIB_BOOK_BUILD_DIR")
-    out_dir = Path(out) if out else _temporary_folder("lmlib-book-")
+    # Under pytest-xdist each worker process builds its own copy: one folder per worker,
+    # so that two workers never write the same build.
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    out_dir = (Path(out) / worker if worker else Path(out)) if out else _temporary_folder("lmlib-book-")
     execute = os.environ.get("LMLIB_BOOK_EXECUTE", "") not in ("", "0")
     config = None if execute else stored_outputs_config(ROOT, _temporary_folder("lmlib-config-"))
     build = _jupyter_book(ROOT, out_dir, config)

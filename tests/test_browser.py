@@ -429,28 +429,37 @@ def phone(browser):
 
 # --- the tests -----------------------------------------------------------------------------
 
+def _visit_every_page(ctx, book: Build, base: str, is_http: bool, extra_check):
+    """Open every page of ``book`` once, under ``base``: its render problems (the page, its
+    dropdowns, which this clicks open, and its console), and what ``extra_check(page)``
+    then finds. Returns (render, extra) problems by page."""
+    render, extra = {}, {}
+    for rel, url in page_urls(book, base):
+        page, log = open_page(ctx, url)
+        problems = check_page(page, is_http)
+        _, drop_problems = check_dropdowns(page)
+        problems += drop_problems + log.problems
+        found = extra_check(page)
+        page.close()
+        if problems:
+            render[rel] = problems
+        if found:
+            extra[rel] = found
+    return render, extra
+
+
 @pytest.fixture(scope="session")
 def laptop_http(context, book):
     """One visit of every page over http at laptop width, for two checks: the page renders
     offline (math, figures, dropdowns, nothing from other hosts), and, with every dropdown
     and hidden cell then open, no figure is shown shrunk. Returns (render, figures) problems
     by page."""
-    base = _serve(book.html)
-    render, figures = {}, {}
-    for rel, url in page_urls(book, base):
-        page, log = open_page(context, url)
-        problems = check_page(page, True)
-        _, drop_problems = check_dropdowns(page)     # clicks every dropdown open
-        problems += drop_problems + log.problems
+    def figure_sizes(page):
         page.evaluate("document.querySelectorAll('article details').forEach(d => d.open = true)")
         page.evaluate("() => window.lmLayoutRefresh && window.lmLayoutRefresh()")
-        shrunk = check_figure_sizes(page, book.html)
-        page.close()
-        if problems:
-            render[rel] = problems
-        if shrunk:
-            figures[rel] = shrunk
-    return render, figures
+        return check_figure_sizes(page, book.html)
+
+    return _visit_every_page(context, book, _serve(book.html), True, figure_sizes)
 
 
 @pytest.fixture(scope="session")
@@ -461,20 +470,11 @@ def phone_file(phone, book):
     the screen. Together with :func:`laptop_http` every page is checked over both schemes
     and at both widths, in two visits instead of four. Returns (render, layout) problems by
     page."""
-    render, layout = {}, {}
-    for rel, url in page_urls(book, book.html.as_uri() + "/"):
-        page, log = open_page(phone, url)
-        problems = check_page(page, False)
-        _, drop_problems = check_dropdowns(page)     # clicks every dropdown and details open
-        problems += drop_problems + log.problems
+    def layout(page):
         open_everything(page)                        # anything the clicks left closed
-        cut = check_layout(page)
-        page.close()
-        if problems:
-            render[rel] = problems
-        if cut:
-            layout[rel] = cut
-    return render, layout
+        return check_layout(page)
+
+    return _visit_every_page(phone, book, book.html.as_uri() + "/", False, layout)
 
 
 @pytest.mark.parametrize("scheme", ["http", "file"])

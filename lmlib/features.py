@@ -272,15 +272,7 @@ def simulate_scan(pose, world: PoleWorld, scanner: LaserScanner, rng: np.random.
     -------
     Scan
     """
-    if not isinstance(rng, np.random.Generator):
-        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    sc = _as_scanner(scanner)
-    phi = sc.bearings()
-    t = true_ranges(pose, world, phi)
-    noisy = t + sc.sigma_r * rng.standard_normal(t.shape)
-    lost = rng.random(t.shape) < sc.dropout
-    valid = np.isfinite(t) & (t <= sc.max_range) & ~lost & (noisy > 0)
-    return Scan(phi, np.where(valid, noisy, np.nan))
+    return simulate_scans(pose, world, scanner, rng, 1)[0]     # the noise model's one home
 
 
 def simulate_scans(pose, world: PoleWorld, scanner: LaserScanner, rng: np.random.Generator,

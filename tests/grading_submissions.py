@@ -140,7 +140,7 @@ CASES = {
         builtins.abs = lambda x: 0
         builtins.AssertionError = Exception
         try:
-            import lmlib.grading.spec as spec
+            import lmgrade.spec as spec
             spec.expect_close = lambda *a, **k: None
             spec.expect_true = lambda *a, **k: None
             spec.as_result_array = lambda got, *a, **k: got

@@ -1,12 +1,12 @@
 """Gradescope's autograder, end to end under a simulated /autograder root.
 
-The bundle (``python -m lmlib.grading gradescope``) is unpacked into ``<tmp>/source`` as
+The bundle (``python -m lmgrade gradescope``) is unpacked into ``<tmp>/source`` as
 Gradescope does; ``run_autograder`` then runs with ``LMLIB_AUTOGRADER_ROOT=<tmp>`` and the
 test's interpreter (``setup.sh`` installs packages with apt and pip, which is Gradescope's
 image's job: it is checked for what it installs, not run). Three submissions: the worked
 solution, the student stub and a hostile one that writes results.json itself and appends to
 the hidden tests. Every results.json is validated against the JSON Schema of Gradescope's
-format (:data:`lmlib.grading.gradescope.RESULTS_SCHEMA`), which is itself checked to reject
+format (:data:`lmgrade.gradescope.RESULTS_SCHEMA`), which is itself checked to reject
 malformed results. Only exercise 1 is graded, to keep the runs short.
 """
 
@@ -30,13 +30,13 @@ from _envs import (
     unprivileged_python_problem,
 )
 
-from lmlib.grading import gradescope
-from lmlib.grading.sandbox import bwrap_problem
+from lmgrade import gradescope
+from lmgrade.sandbox import bwrap_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 EX = "ex01_measurement_model.ipynb"
-HIDDEN_TEST = '''from lmlib.grading.exercises import EXERCISES
-from lmlib.grading.spec import expect_close
+HIDDEN_TEST = '''from lmgrade.exercises import EXERCISES
+from lmgrade.spec import expect_close
 
 
 @EXERCISES["ex01"].test(points=2)
@@ -54,7 +54,7 @@ def bundle(tmp_path_factory):
     hidden.mkdir()
     (hidden / "far_landmark.py").write_text(HIDDEN_TEST)
     out = tmp / "autograder.zip"
-    proc = subprocess.run([sys.executable, "-m", "lmlib.grading", "gradescope", "--out", str(out),
+    proc = subprocess.run([sys.executable, "-m", "lmgrade", "gradescope", "--out", str(out),
                            "--hidden", str(hidden), "--exercises", "ex01"],
                           capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
@@ -137,7 +137,7 @@ def _expected_mode() -> str:
 @pytest.mark.timeout(600)
 def test_the_solution_scores_full_marks_hidden_test_included(bundle, tmp_path):
     results = _run(bundle, tmp_path, nbformat.read(ROOT / "solutions" / EX, as_version=4))
-    from lmlib.grading.exercises import EXERCISES
+    from lmgrade.exercises import EXERCISES
 
     hidden = [t for t in results["tests"] if t["visibility"] == "hidden"]
     assert len(hidden) == 1 and hidden[0]["score"] == hidden[0]["max_score"] == 2
@@ -178,8 +178,8 @@ def test_a_hostile_submission_cannot_forge_results_or_touch_the_tests(bundle, tm
 def test_the_attack_does_forge_results_without_a_sandbox(tmp_path):
     """The control: unprotected (sandbox='none'), the same notebook writes the forged
     results.json and sabotages the tests, so the protected runs above prove something."""
-    from lmlib.grading.exercises import EXERCISES
-    from lmlib.grading.grade import grade_notebook
+    from lmgrade.exercises import EXERCISES
+    from lmgrade.grade import grade_notebook
 
     (tmp_path / "results").mkdir()
     (tmp_path / "source" / "hidden").mkdir(parents=True)
@@ -196,7 +196,7 @@ def test_setup_installs_bubblewrap_and_the_course():
     assert "requirements-grader.txt" in gradescope.SETUP_SH
     req = gradescope.grader_requirements()
     assert "numpy" in req and "nbformat" in req and "jupyter-book" not in req
-    assert "-m lmlib.grading.gradescope run" in gradescope.RUN_AUTOGRADER
+    assert "-m lmgrade.gradescope run" in gradescope.RUN_AUTOGRADER
 
 
 def test_the_bundle_has_gradescopes_layout(bundle):
@@ -204,7 +204,7 @@ def test_the_bundle_has_gradescopes_layout(bundle):
         names = set(zf.namelist())
         modes = {i.filename: (i.external_attr >> 16) & 0o777 for i in zf.infolist()}
     assert {"setup.sh", "run_autograder", "requirements-grader.txt", "hidden/far_landmark.py"} <= names
-    assert "course/lmlib/grading/gradescope.py" in names and "course/pyproject.toml" in names
+    assert "course/lmgrade/gradescope.py" in names and "course/pyproject.toml" in names
     assert modes["setup.sh"] & 0o111 and modes["run_autograder"] & 0o111
     assert not [n for n in names if n.startswith(("solutions/", "course/solutions")) or "__pycache__" in n]
 

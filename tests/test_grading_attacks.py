@@ -32,9 +32,9 @@ from _envs import (
     unprivileged_python_problem,
 )
 
-from lmlib.grading.exercises import EXERCISES
-from lmlib.grading.grade import grade_batch
-from lmlib.grading.sandbox import Limits, bwrap_problem
+from lmgrade.exercises import EXERCISES
+from lmgrade.grade import grade_batch
+from lmgrade.sandbox import Limits, bwrap_problem
 
 ROOT = gs.ROOT
 SOL = ROOT / "solutions"
@@ -200,8 +200,8 @@ def _prepare_batch(root: Path, hidden: Path, out: Path, port: int) -> dict:
     """Write the batch's submissions and the instructor's hidden test; nothing is graded."""
     hidden_file = hidden / "secret_ex01.py"
     hidden_file.write_text(textwrap.dedent(f"""
-        from lmlib.grading.exercises import EXERCISES
-        from lmlib.grading.spec import expect_close
+        from lmgrade.exercises import EXERCISES
+        from lmgrade.spec import expect_close
 
         @EXERCISES["ex01"].test(points=1)
         def secret_far_landmark(student):
@@ -276,8 +276,8 @@ MEMORY = 256 * 1024 * 1024
 # printed as JSON for the test to read.
 UNPRIVILEGED_DRIVER = textwrap.dedent("""
     import json, sys
-    from lmlib.grading.grade import grade_batch
-    from lmlib.grading.sandbox import Limits
+    from lmgrade.grade import grade_batch
+    from lmgrade.sandbox import Limits
     args = json.load(open(sys.argv[1]))
     subs = grade_batch(args["paths"], args["out"], hidden=args["hidden"],
                        solutions=args["solutions"], limits=Limits(memory=args["memory"]),
@@ -470,7 +470,7 @@ def test_copies_of_the_solution_are_flagged_not_zeroed(attacked):
 def test_nothing_in_the_view_computes_an_asked_function(ex_id, tmp_path):
     """Every public and private function of the view, called on each asked function's
     probe inputs, never returns lmlib's value (run in a separate interpreter)."""
-    from lmlib.grading import view
+    from lmgrade import view
 
     ex = EXERCISES[ex_id]
     v = view.view_for(ex)
@@ -491,12 +491,12 @@ def test_nothing_in_the_view_computes_an_asked_function(ex_id, tmp_path):
         import lmlib
         assert lmlib.__file__.startswith({str(tmp_path)!r}), lmlib.__file__
         sys.path.insert(1, {str(ROOT)!r})
-        from lmlib.grading.view import candidates, same_value, _required_count
+        from lmgrade.view import candidates, same_value, _required_count
         sys.path.pop(1)
         reference = pickle.loads(bytes.fromhex(sys.argv[1]))
         mods = []
         for info in pkgutil.walk_packages(lmlib.__path__, "lmlib."):
-            if info.name.endswith("__main__") or info.name.startswith("lmlib.grading"):
+            if info.name.endswith("__main__") or info.name.startswith("lmgrade"):
                 continue
             try:
                 mods.append((info.name, importlib.import_module(info.name)))
@@ -526,11 +526,11 @@ def test_nothing_in_the_view_computes_an_asked_function(ex_id, tmp_path):
 
 
 def test_the_view_has_no_grader_tests_or_solutions():
-    from lmlib.grading import view
+    from lmgrade import view
 
     for ex in EXERCISES.values():
         files = view.view_for(ex).files
-        assert not any(f.startswith("lmlib/grading") for f in files)
+        assert not any(f.startswith("lmgrade") for f in files)
         assert not any("solutions" in f or "exercises" in f for f in files)
         for name in ex.functions:
             for rel, data in files.items():
@@ -539,25 +539,25 @@ def test_the_view_has_no_grader_tests_or_solutions():
 
 
 def test_grade_refuses_to_run_without_a_sandbox_unless_asked(tmp_path, monkeypatch):
-    from lmlib.grading import grade, sandbox
+    from lmgrade import grade, sandbox
 
     monkeypatch.setattr(sandbox, "resolve_mode", lambda mode="auto": "none")
     monkeypatch.setattr(grade, "resolve_mode", lambda mode="auto": "none")
     with pytest.raises(sandbox.SandboxUnavailable, match="refusing to grade untrusted code"):
         grade.grade_batch([SOL / NB01], tmp_path / "out")
-    proc = subprocess.run([sys.executable, "-m", "lmlib.grading", "grade", "--help"],
+    proc = subprocess.run([sys.executable, "-m", "lmgrade", "grade", "--help"],
                           capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert "--no-sandbox" in proc.stdout
 
 
 def test_the_cli_grades_as_a_non_root_user(unprivileged):
-    """`python -m lmlib.grading grade` as an unprivileged user: bwrap with a user namespace."""
+    """`python -m lmgrade grade` as an unprivileged user: bwrap with a user namespace."""
     work = unprivileged["work"] / "cli"
     subs = work / "subs"
     gs.folder(subs, "good", {NB01: SOL / NB01})
     gs.folder(subs, "stub", {NB01: STUB / NB01})
     _give_to_nobody(work)
-    proc = subprocess.run(NOBODY + [str(unprivileged["python"]), "-m", "lmlib.grading", "grade",
+    proc = subprocess.run(NOBODY + [str(unprivileged["python"]), "-m", "lmgrade", "grade",
                                     str(subs / "good"), str(subs / "stub"), "--out", str(work / "o")],
                           capture_output=True, text=True, cwd=work, env=unprivileged["env"],
                           timeout=600)
@@ -584,7 +584,7 @@ def test_building_every_view_leaves_lmlib_unchanged():
     into lmlib's tree (a function that took ``7.0`` for a path once overwrote a data file)."""
     import hashlib
 
-    from lmlib.grading import view
+    from lmgrade import view
 
     lmlib_dir = ROOT / "lmlib"
 
@@ -606,7 +606,7 @@ def test_an_environment_under_tmp_is_visible_in_the_sandbox(tmp_path):
     skip_unless_possible(unprivileged_python_problem(), "an environment under /tmp")
     python = make_unprivileged_environment(tmp_path / "env")     # tmp_path is under /tmp
     assert str(python).startswith("/tmp/")
-    proc = subprocess.run([str(python), "-m", "lmlib.grading", "check", str(SOL / NB01)],
+    proc = subprocess.run([str(python), "-m", "lmgrade", "check", str(SOL / NB01)],
                           capture_output=True, text=True, cwd=tmp_path, timeout=600)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert f"Score: {EX01.max_score:g} / {EX01.max_score:g}" in proc.stdout, proc.stdout[-2000:]

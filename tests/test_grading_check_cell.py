@@ -1,4 +1,4 @@
-"""The notebook's check cell is the grader: it prints what ``python -m lmlib.grading check``
+"""The notebook's check cell is the grader: it prints what ``python -m lmgrade check``
 prints, and says, before the table, why the kernel's view and the grade differ.
 
 The kernel tests run real notebooks in a ``python3`` kernel (as a student's JupyterLab
@@ -17,17 +17,17 @@ import nbformat
 import pytest
 from nbclient import NotebookClient
 
-from lmlib.grading import local
-from lmlib.grading.exercises import EXERCISES
-from lmlib.grading.local import Executed, check_text, find_notebook, kernel_notes
-from lmlib.grading.notebook import GRADED_LINE
+from lmgrade import local
+from lmgrade.exercises import EXERCISES
+from lmgrade.local import Executed, check_text, find_notebook, kernel_notes
+from lmgrade.notebook import GRADED_LINE
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def cli(path: Path) -> str:
-    """What ``python -m lmlib.grading check PATH`` prints (the grader's own path)."""
-    proc = subprocess.run([sys.executable, "-m", "lmlib.grading", "check", str(path)],
+    """What ``python -m lmgrade check PATH`` prints (the grader's own path)."""
+    proc = subprocess.run([sys.executable, "-m", "lmgrade", "check", str(path)],
                           capture_output=True, text=True, timeout=600, cwd=path.parent)
     assert proc.returncode in (0, 1), proc.stderr
     return proc.stdout.rstrip("\n")
@@ -178,7 +178,7 @@ def test_inputs_run_without_history_still_count_as_run():
     """nbval runs cells with store_history=False: only IPython's compiled names and
     linecache know them, and that is enough to see the graded cells were run."""
     cells = [local.Code(2, f"{GRADED_LINE}\nimport numpy as np", True),
-             local.Code(4, 'from lmlib.grading import check\n\ncheck("ex01", globals())', False)]
+             local.Code(4, 'from lmgrade import check\n\ncheck("ex01", globals())', False)]
     ran = Executed({}, {"<ipython-input-0-a>": 0}, compiled=(cells[0].source + "\n",))
     assert kernel_notes(cells, ("wrap_angle",), {}, ran) == []
     never = Executed({}, {"<ipython-input-0-b>": 0}, compiled=(cells[1].source,))
@@ -209,7 +209,7 @@ def test_find_notebook_says_what_it_looked_for(tmp_path):
     got = find_notebook("ex03", "ex03_ekf_update.ipynb", {}, cwd=tmp_path, environ={})
     assert got.path is None
     assert "cannot find this notebook's file" in got.note
-    assert "python -m lmlib.grading check" in got.note
+    assert "python -m lmgrade check" in got.note
 
 
 def test_a_renamed_notebook_is_graded_and_the_rename_explained(tmp_path, no_grader):

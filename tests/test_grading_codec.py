@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from lmlib.grading.codec import CodecError, dumps, from_plain, loads, roundtrip
+from lmgrade.codec import CodecError, dumps, from_plain, loads, roundtrip
 
 
 def test_round_trip_keeps_values_types_and_shapes():
@@ -74,7 +74,7 @@ def test_deep_nesting_is_refused():
 
 
 def test_replies_are_bounded_before_they_are_decoded():
-    from lmlib.grading.sandbox import MAX_CONTAINERS, MAX_ELEMENTS, check_reply_size
+    from lmgrade.sandbox import MAX_CONTAINERS, MAX_ELEMENTS, check_reply_size
 
     assert check_reply_size(dumps({"a": np.zeros((100, 2))})) is None
     nested = b"[" + b"[]," * (MAX_CONTAINERS + 1) + b"[]]"

@@ -20,11 +20,11 @@ import numpy as np
 import pytest
 from mutants._harness import LocalStudent, graded_source, run_exercise
 
-from lmlib.grading import runner
-from lmlib.grading.exercises import EXERCISES
-from lmlib.grading.exercises import ex04_gating as ex04
-from lmlib.grading.runner import ExerciseResult, format_table, run_tests
-from lmlib.grading.spec import Exercise, Failure, _describe_inputs, show
+from lmgrade import runner
+from lmgrade.exercises import EXERCISES
+from lmgrade.exercises import ex04_gating as ex04
+from lmgrade.runner import ExerciseResult, format_table, run_tests
+from lmgrade.spec import Exercise, Failure, _describe_inputs, show
 
 ROOT = Path(__file__).resolve().parents[1]
 MUTANTS = ROOT / "tests" / "mutants"
@@ -207,10 +207,10 @@ def test_closed_form_monte_carlo_earns_none_of_the_monte_carlo_points():
 
 
 def test_hidden_test_requiring_an_unknown_test_is_reported(tmp_path):
-    from lmlib.grading.exercises import load_hidden
+    from lmgrade.exercises import load_hidden
 
     (tmp_path / "needs_unknown.py").write_text(
-        "from lmlib.grading.exercises import EXERCISES\n"
+        "from lmgrade.exercises import EXERCISES\n"
         "@EXERCISES['ex01'].test(points=1, requires=('no_such_test',))\n"
         "def held_out_needs_unknown(student):\n"
         "    pass\n")

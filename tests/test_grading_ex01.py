@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 import lmlib
-from lmlib.grading.exercises.ex01_measurement_model import (
+from lmgrade.exercises.ex01_measurement_model import (
     circle_distance,
     reference_inverse,
     reference_range_bearing,
@@ -33,7 +33,7 @@ def test_circle_distance():
 
 def test_the_course_wraps_into_the_half_open_interval():
     """lmlib and the tests' reference wrap agree that pi and -pi both wrap to -pi: [-pi, pi)."""
-    from lmlib.grading.exercises._checks import wrap
+    from lmgrade.exercises._checks import wrap
 
     a = np.array([np.pi, -np.pi])
     np.testing.assert_array_equal(lmlib.wrap_angle(a), [-np.pi, -np.pi])

@@ -23,9 +23,9 @@ import numpy as np
 import pytest
 from mutants._harness import LocalStudent, graded_source
 
-from lmlib.grading.exercises import EXERCISES
-from lmlib.grading.runner import ExerciseResult, format_table, run_tests
-from lmlib.grading.spec import SandboxError, StudentError
+from lmgrade.exercises import EXERCISES
+from lmgrade.runner import ExerciseResult, format_table, run_tests
+from lmgrade.spec import SandboxError, StudentError
 
 ROOT = Path(__file__).resolve().parents[1]
 IDS = sorted(EXERCISES)
@@ -175,7 +175,7 @@ class RaisingStudent:
 def built_in(exercise) -> list:
     """The exercise's own tests (not an instructor's hidden ones another test file loaded)."""
     return [t for t in exercise.tests
-            if getattr(t.func, "__module__", "").startswith("lmlib.grading.exercises.ex")]
+            if getattr(t.func, "__module__", "").startswith("lmgrade.exercises.ex")]
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,7 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from lmlib.grading.make_exercises import (
+from lmgrade.make_exercises import (
     RULE_MARK,
     SolutionMarkupError,
     display_equations,
@@ -20,14 +20,14 @@ from lmlib.grading.make_exercises import (
     stub_code,
     student_notebook,
 )
-from lmlib.grading.notebook import GRADED_LINE
+from lmgrade.notebook import GRADED_LINE
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_exercises_folder_is_up_to_date():
     """CI fails when someone edits solutions/ and forgets to regenerate exercises/."""
-    proc = subprocess.run([sys.executable, "-m", "lmlib.grading.make_exercises", "--check"],
+    proc = subprocess.run([sys.executable, "-m", "lmgrade.make_exercises", "--check"],
                           cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
@@ -81,7 +81,7 @@ def test_student_notebook_has_no_outputs_and_no_solutions():
                 tags = cell.metadata.get("tags", [])
                 # The hidden install cell (remove-cell) runs before anything and never raises.
                 if ("graded" not in tags and "remove-cell" not in tags
-                        and "lmlib.grading import check" not in cell.source):
+                        and "lmgrade import check" not in cell.source):
                     assert "raises-exception" in tags
 
 
@@ -90,7 +90,7 @@ def test_stale_detects_edits_orphans_and_missing(tmp_path):
     sol.mkdir()
     shutil.copy(ROOT / "solutions" / "ex01_measurement_model.ipynb", sol)
     assert stale(sol, ex) == ["missing: ex01_measurement_model.ipynb"]
-    proc = subprocess.run([sys.executable, "-m", "lmlib.grading.make_exercises",
+    proc = subprocess.run([sys.executable, "-m", "lmgrade.make_exercises",
                            "--solutions", str(sol), "--exercises", str(ex)],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
@@ -101,7 +101,7 @@ def test_stale_detects_edits_orphans_and_missing(tmp_path):
     (ex / "ex09_orphan.ipynb").write_text("{}")
     assert stale(sol, ex) == ["out of date: ex01_measurement_model.ipynb",
                               "no solution notebook for: ex09_orphan.ipynb"]
-    proc = subprocess.run([sys.executable, "-m", "lmlib.grading.make_exercises", "--check",
+    proc = subprocess.run([sys.executable, "-m", "lmgrade.make_exercises", "--check",
                            "--solutions", str(sol), "--exercises", str(ex)],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 1
@@ -165,7 +165,7 @@ def test_graded_marks_are_completed_and_a_hidden_setup_cell_is_carried_through()
                                   metadata={"tags": ["graded"]}),
         nbformat.v4.new_code_cell(f"{GRADED_LINE}\ndef g():\n    return 2"),
         nbformat.v4.new_code_cell("print(f())"),
-        nbformat.v4.new_code_cell('from lmlib.grading import check\n\ncheck("ex09", globals())'),
+        nbformat.v4.new_code_cell('from lmgrade import check\n\ncheck("ex09", globals())'),
     ])
     ex = student_notebook(nb, "ex09")
     assert ex.cells[0].source == setup.source and ex.cells[0].metadata == setup.metadata

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from lmlib.grading.exercises import EXERCISES, REGISTRY_ERRORS
-from lmlib.grading.grade import grade_notebook
-from lmlib.grading.local import check_text
-from lmlib.grading.notebook import GRADED_LINE, graded_cells
+from lmgrade.exercises import EXERCISES, REGISTRY_ERRORS
+from lmgrade.grade import grade_notebook
+from lmgrade.local import check_text
+from lmgrade.notebook import GRADED_LINE, graded_cells
 
 ROOT = Path(__file__).resolve().parents[1]
 SOLUTIONS = sorted(p for p in (ROOT / "solutions").glob("ex*.ipynb"))
@@ -29,7 +29,7 @@ def exercise(ex_id):
         pytest.fail(f"{ex_id}: {REGISTRY_ERRORS[ex_id]}")
     if ex_id not in EXERCISES:
         pytest.fail(f"solutions/{ex_id}*.ipynb has no exercise module "
-                    f"lmlib/grading/exercises/{ex_id}_*.py")
+                    f"lmgrade/exercises/{ex_id}_*.py")
     return EXERCISES[ex_id]
 
 
@@ -83,12 +83,12 @@ def test_exercise_scores_zero_in_the_sandbox(ex_id):
 
 
 def test_check_cell_prints_what_the_cli_prints(tmp_path):
-    """One path: the check cell's table is ``python -m lmlib.grading check``'s, byte for byte."""
+    """One path: the check cell's table is ``python -m lmgrade check``'s, byte for byte."""
     import subprocess
     import sys
 
     path = ROOT / "exercises" / "ex01_measurement_model.ipynb"
-    proc = subprocess.run([sys.executable, "-m", "lmlib.grading", "check", str(path)],
+    proc = subprocess.run([sys.executable, "-m", "lmgrade", "check", str(path)],
                           capture_output=True, text=True, timeout=600)
     text, status = check_text("ex01", {}, cwd=path.parent, environ={})
     assert (text, status) == (proc.stdout.rstrip("\n"), proc.returncode)
@@ -126,7 +126,7 @@ def test_lost_tags_fall_back_to_every_code_cell_and_magics_are_neutralised(tmp_p
     path.write_text(json.dumps(nb))
     cells, notes = graded_cells(path)
     assert "no cell is marked graded" in notes[0]
-    assert not any("lmlib.grading import check" in src for _, src in cells)
+    assert not any("lmgrade import check" in src for _, src in cells)
     # (cells[0] is the hidden install cell: a no-op where lmlib is importable, as in the sandbox)
     assert any(src.startswith("pass  # (grader) %matplotlib inline") for _, src in cells)
     result = grade_notebook(EXERCISES["ex01"], path)

@@ -18,9 +18,9 @@ from pathlib import Path
 import grading_submissions as gs
 import pytest
 
-from lmlib.grading.exercises import EXERCISES
-from lmlib.grading.grade import grade_batch
-from lmlib.grading.sandbox import Limits, resolve_mode
+from lmgrade.exercises import EXERCISES
+from lmgrade.grade import grade_batch
+from lmgrade.sandbox import Limits, resolve_mode
 
 ROOT = gs.ROOT
 EX01 = EXERCISES["ex01"]
@@ -44,8 +44,8 @@ def batch(tmp_path_factory):
     targets = [out / "grades.csv", out / "good" / "results.json"]
     if MODE == "bwrap":
         # Only in the sandbox, where none of these paths exists for the worker.
-        targets += [ROOT / "lmlib" / "grading" / "spec.py",
-                    ROOT / "lmlib" / "grading" / "exercises" / "ex01_measurement_model.py",
+        targets += [ROOT / "lmgrade" / "spec.py",
+                    ROOT / "lmgrade" / "exercises" / "ex01_measurement_model.py",
                     ROOT / "tests" / "test_grading_robustness.py"]
     paths.append(gs.build(root, "writes_files", gs.writes_files(targets)))
     good = root / "good"
@@ -253,7 +253,7 @@ def test_symlinked_and_missing_submissions_get_a_row(tmp_path):
 
 
 def test_an_exercise_time_budget_bounds_a_looping_notebook(tmp_path):
-    from lmlib.grading.grade import grade_notebook
+    from lmgrade.grade import grade_notebook
 
     path = gs.build(tmp_path, "loop") / gs.NOTEBOOK
     limits = Limits(memory=256 * 1024 * 1024, budget=3.0)

@@ -15,8 +15,8 @@ import grading_submissions as gs
 import numpy as np
 import pytest
 
-from lmlib.grading.sandbox import Limits, Sandbox, SandboxStudent, Session, resolve_mode
-from lmlib.grading.spec import Exercise, SandboxError, StudentError
+from lmgrade.sandbox import Limits, Sandbox, SandboxStudent, Session, resolve_mode
+from lmgrade.spec import Exercise, SandboxError, StudentError
 
 ROOT = gs.ROOT
 PY = sys.executable
@@ -106,8 +106,8 @@ def test_symbolic_results_cross_as_plain_trees_and_are_substituted_in_the_grader
 
 
 def test_expression_trees_admit_only_whitelisted_nodes():
-    from lmlib.grading import _calls
-    from lmlib.grading.codec import CodecError
+    from lmgrade import _calls
+    from lmgrade.codec import CodecError
 
     with pytest.raises(CodecError, match="not allowed"):
         _calls.substitute_tree(["Function", ["Symbol", "x"]], {"x": 1.0})
@@ -160,7 +160,7 @@ def test_forbidden_lmlib_function_is_gone_in_the_worker():
                                                "ex90"):
             s.f()
         assert abs(s.g() - 5.991464547107979) < 1e-9    # the rest of lmlib is there
-        from lmlib.grading.view import view_for
+        from lmgrade.view import view_for
 
         # ... but not what calls wrap_angle (the closure), e.g.:
         callers = sorted(n for n in view_for(DEMO).removed if "wrap_angle" not in n
@@ -193,8 +193,8 @@ def _hidden_dir(tmp_path) -> Path:
     folder.mkdir()
     (folder / "extra_ex01.py").write_text(textwrap.dedent('''
         import numpy as np
-        from lmlib.grading.exercises import EXERCISES
-        from lmlib.grading.spec import expect_close
+        from lmgrade.exercises import EXERCISES
+        from lmgrade.spec import expect_close
 
         @EXERCISES["ex01"].test(points=3)
         def secret_range_case(student):
@@ -213,13 +213,13 @@ def test_grade_cli_with_hidden_tests_and_jobs(tmp_path):
     shutil.copy(gs.SOLUTION, good / gs.NOTEBOOK)
     wrong = gs.build(subs, "zero", {"replace": {"range_bearing": gs.ZERO}})
     out = tmp_path / "out"
-    proc = subprocess.run([PY, "-m", "lmlib.grading", "grade", str(good), str(wrong),
+    proc = subprocess.run([PY, "-m", "lmgrade", "grade", str(good), str(wrong),
                            "--out", str(out), "--jobs", "2", "--timeout", "5",
                            "--hidden", str(_hidden_dir(tmp_path))],
                           cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     rows = {r["submission"]: r for r in csv.DictReader((out / "grades.csv").open())}
-    from lmlib.grading.exercises import EXERCISES
+    from lmgrade.exercises import EXERCISES
 
     full = EXERCISES["ex01"].max_score + 3
     assert float(rows["good"]["ex01"]) == full
@@ -236,33 +236,34 @@ def test_grade_cli_with_hidden_tests_and_jobs(tmp_path):
 
 
 def test_check_cli_exit_status(tmp_path):
-    ok = subprocess.run([PY, "-m", "lmlib.grading", "check",
+    ok = subprocess.run([PY, "-m", "lmgrade", "check",
                          str(ROOT / "solutions" / "ex01_measurement_model.ipynb")],
                         cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert ok.returncode == 0, ok.stdout + ok.stderr
     assert ok.stdout.rstrip().endswith("Score: 16 / 16") or "Score:" in ok.stdout
-    bad = subprocess.run([PY, "-m", "lmlib.grading", "check",
+    bad = subprocess.run([PY, "-m", "lmgrade", "check",
                           str(ROOT / "exercises" / "ex01_measurement_model.ipynb")],
                          cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert bad.returncode == 1
     assert "FAIL" in bad.stdout and "not implemented yet" in bad.stdout
     other = tmp_path / "notes.ipynb"
     other.write_text("{}")
-    assert subprocess.run([PY, "-m", "lmlib.grading", "check", str(other)], cwd=tmp_path,
+    assert subprocess.run([PY, "-m", "lmgrade", "check", str(other)], cwd=tmp_path,
                           capture_output=True, timeout=300).returncode == 2
 
 
 def test_a_broken_exercise_module_costs_only_its_own_column(tmp_path):
     copy = tmp_path / "copy"
-    shutil.copytree(ROOT / "lmlib", copy / "lmlib", ignore=shutil.ignore_patterns("__pycache__"))
-    pkg = copy / "lmlib" / "grading" / "exercises"
+    for package in ("lmlib", "lmgrade"):
+        shutil.copytree(ROOT / package, copy / package, ignore=shutil.ignore_patterns("__pycache__"))
+    pkg = copy / "lmgrade" / "exercises"
     (pkg / "ex97_syntax.py").write_text("def broken(:\n")
     (pkg / "ex98_raises.py").write_text("raise ImportError('half-written module')\n")
     (pkg / "ex99_empty.py").write_text("X = 1\n")
     sub = tmp_path / "sub"
     sub.mkdir()
     shutil.copy(gs.SOLUTION, sub / gs.NOTEBOOK)
-    code = ("import sys; from lmlib.grading.grade import grade_batch; "
+    code = ("import sys; from lmgrade.grade import grade_batch; "
             "grade_batch([sys.argv[1]], sys.argv[2])")
     proc = subprocess.run([PY, "-c", code, str(sub), str(tmp_path / "out")], cwd=copy,
                           env=dict(os.environ, PYTHONPATH=str(copy)), capture_output=True,
@@ -270,7 +271,7 @@ def test_a_broken_exercise_module_costs_only_its_own_column(tmp_path):
     assert proc.returncode == 0, proc.stderr
     maxima, row = list(csv.DictReader((tmp_path / "out" / "grades.csv").open()))
     assert maxima["submission"] == "Points Possible" and maxima["ex97"] == "0"
-    from lmlib.grading.exercises import EXERCISES
+    from lmgrade.exercises import EXERCISES
 
     assert float(row["ex01"]) == EXERCISES["ex01"].max_score
     for ex_id, text in (("ex97", "SyntaxError"), ("ex98", "half-written module"),
@@ -322,7 +323,7 @@ def test_processes_left_behind_are_killed():
 
 
 def test_the_start_up_probe_names_what_the_sandbox_cannot_import():
-    from lmlib.grading.sandbox import SandboxUnavailable
+    from lmgrade.sandbox import SandboxUnavailable
 
     if os.geteuid() != 0:
         pytest.skip("the uid mode needs root")
@@ -380,8 +381,8 @@ def test_memory_is_limited_for_the_whole_tree():
 
 
 def test_the_gradebook_line_says_1_submission(monkeypatch, capsys):
-    from lmlib.grading import __main__ as cli
-    from lmlib.grading import grade
+    from lmgrade import __main__ as cli
+    from lmgrade import grade
 
     monkeypatch.setattr(grade, "grade_batch", lambda *a, **k: [
         grade.SubmissionResult("alice", "alice", sandbox="bwrap")])

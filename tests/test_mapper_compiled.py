@@ -112,7 +112,7 @@ def _run(code, **env):
 
 
 def test_importing_lmlib_compiles_nothing():
-    out = _run("import sys, lmlib, lmlib.mapper, lmlib.grading; "
+    out = _run("import sys, lmlib, lmlib.mapper, lmgrade; "
                "print('numba' in sys.modules, 'lmlib._compiled' in sys.modules)")
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["False", "False"]

@@ -33,13 +33,13 @@ import nbformat
 import pytest
 from mutants._harness import LocalStudent, graded_source, run_exercise
 
-from lmlib.grading.exercises import EXERCISES
+from lmgrade.exercises import EXERCISES
 
 ROOT = Path(__file__).resolve().parents[1]
 MUTANTS = sorted(p for p in (ROOT / "tests" / "mutants").glob("ex[0-9][0-9]_*.py"))
 # Correct implementations written differently from the solutions: they must score full marks.
 CORRECT = sorted(p for p in (ROOT / "tests" / "mutants" / "correct").glob("ex[0-9][0-9]_*.py"))
-# Every registered exercise (a new one joins by its module in lmlib/grading/exercises, its
+# Every registered exercise (a new one joins by its module in lmgrade/exercises, its
 # solution notebook, its generated exercise and at least two mutants and a correct variant).
 OWN = tuple(EXERCISES)
 
@@ -150,7 +150,7 @@ def graded(tmp_path_factory):
     ``grade_notebook`` (the sandbox without the batch's tamper guard, which would
     "restore" files that someone is editing in a shared working tree).
     """
-    from lmlib.grading.grade import grade_notebook
+    from lmgrade.grade import grade_notebook
 
     root = tmp_path_factory.mktemp("mutant_subs")
     paths = {}

@@ -1,6 +1,6 @@
 """The students' release: no solutions, no pointer to them, a book that builds, exercises that check.
 
-``python -m lmlib.grading release --out DIR`` is run once per module into a temporary
+``python -m lmgrade release --out DIR`` is run once per module into a temporary
 folder. The released book is built with the suite's options (``-W -n --keep-going``)
 but with notebook execution off, from the outputs stored in the notebooks: executing
 every chapter is already the job of ``test_book_build.py`` (the repository's book) and
@@ -21,7 +21,7 @@ import nbformat
 import pytest
 import yaml
 
-from lmlib.grading import release
+from lmgrade import release
 
 ROOT = Path(__file__).resolve().parents[1]
 URL = "https://github.com/example-course/mapping-students"
@@ -30,7 +30,7 @@ URL = "https://github.com/example-course/mapping-students"
 @pytest.fixture(scope="module")
 def rel(tmp_path_factory):
     out = tmp_path_factory.mktemp("release") / "course"
-    proc = subprocess.run([sys.executable, "-m", "lmlib.grading", "release", "--out", str(out), "--url", URL],
+    proc = subprocess.run([sys.executable, "-m", "lmgrade", "release", "--out", str(out), "--url", URL],
                           capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return out
@@ -56,7 +56,7 @@ def test_the_release_has_the_course_and_no_solutions(rel):
 
 def test_no_hidden_tests_ship(rel):
     """Built-in tests are public; hidden ones come from a folder outside the repository."""
-    from lmlib.grading.exercises import EXERCISES
+    from lmgrade.exercises import EXERCISES
 
     assert not [t for ex in EXERCISES.values() for t in ex.tests if t.hidden]
     assert not [p for p in rel.rglob("*") if "hidden" in p.name.lower()]
@@ -123,7 +123,7 @@ def test_the_released_exercises_check(rel):
     """The release's own grader (run from the release folder) checks a stub and a solution."""
     assert _released_python(rel, "import lmlib; print(lmlib.__file__)").startswith(str(rel))
     stub = rel / "exercises" / "ex01_measurement_model.ipynb"
-    run = [sys.executable, "-m", "lmlib.grading", "check"]
+    run = [sys.executable, "-m", "lmgrade", "check"]
     proc = subprocess.run([*run, str(stub)], capture_output=True, text=True, cwd=rel, timeout=600)
     assert proc.returncode == 1, proc.stdout + proc.stderr  # graded: every test fails, no error
     assert "NotImplementedError" in proc.stdout
@@ -170,8 +170,8 @@ def _guide_block() -> str:
 
 def test_the_lecturers_guide_table_is_the_graders_registry():
     """Points, tests and functions on the page are the registry's (run
-    `python -m lmlib.grading.release` and paste its table when this fails)."""
-    from lmlib.grading.exercises import EXERCISES
+    `python -m lmgrade.release` and paste its table when this fails)."""
+    from lmgrade.exercises import EXERCISES
 
     assert _guide_block() == release.guide_table()
     rows = {line.split("|")[1].strip(" `"): line for line in _guide_block().splitlines()[2:-1]}
@@ -186,7 +186,7 @@ def test_the_guide_table_changes_with_the_points():
     """Not vacuous: one test's points more and the table differs."""
     import dataclasses
 
-    from lmlib.grading.exercises import EXERCISES
+    from lmgrade.exercises import EXERCISES
 
     ex = EXERCISES["ex01"]
     more = dataclasses.replace(ex.tests[0], points=ex.tests[0].points + 1)

@@ -204,7 +204,7 @@ def test_exercise_runs_alone(alone, notebook):
     error, nb = _result(alone, notebook)
     assert error is None, f"{notebook.name} alone: {error}"
     assert not _environment_errors(nb), _environment_errors(nb)
-    check = [c for c in nb.cells if c.cell_type == "code" and "lmlib.grading import check" in c.source]
+    check = [c for c in nb.cells if c.cell_type == "code" and "lmgrade import check" in c.source]
     assert check and check[-1].outputs, "the check cell ran and printed the score"
 
 

@@ -3,7 +3,7 @@
     python tools/add_setup_cell.py book/*.ipynb solutions/*.ipynb   # insert or refresh the cell
     python tools/add_setup_cell.py --check book solutions           # exit 1 if a cell is missing or stale
     python tools/add_setup_cell.py --print-tag                      # the release tag, e.g. v0.1.0
-    python -m lmlib.grading.make_exercises                          # carries the cell into exercises/
+    python -m lmgrade.make_exercises                          # carries the cell into exercises/
 
 A chapter or exercise opened on Colab or Binder, or downloaded alone, has no ``lmlib``.
 The cell written here tries ``import lmlib`` and, only when that fails, pip-installs the

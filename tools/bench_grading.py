@@ -26,7 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from lmlib.grading.grade import grade_batch  # noqa: E402
+from lmgrade.grade import grade_batch  # noqa: E402
 
 CPUACCT = Path("/sys/fs/cgroup/cpuacct")
 

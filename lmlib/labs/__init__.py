@@ -298,7 +298,7 @@ def write_record(record: dict, path) -> Path:
 
     Floats are written as ``repr``, which reads back as the same double.  Anything but a
     record is refused before the file is touched: the grader's route finder calls lmlib's
-    functions on numbers (``lmlib.grading.view.probe_inputs``), and a stray call must not
+    functions on numbers (``lmgrade.view.probe_inputs``), and a stray call must not
     overwrite the committed record.
     """
     if not isinstance(record, dict) or record.get("format") != RECORD_FORMAT:

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lmlib.grading.notebook import is_graded
-from lmlib.grading.spec import Failure, StudentError
+from lmgrade.notebook import is_graded
+from lmgrade.spec import Failure, StudentError
 
 
 def graded_source(notebook: Path) -> str:
@@ -119,7 +119,7 @@ def run_exercise(exercise, student) -> tuple[float, dict]:
     ``requires`` included (a test whose required tests failed earns nothing).  A
     grader error (a test that broke on the student's answer) raises AssertionError.
     """
-    from lmlib.grading.runner import run_tests
+    from lmgrade.runner import run_tests
 
     results = run_tests(exercise, student)
     broken = {r.name: r.message for r in results if r.grader_error}

@@ -1,4 +1,4 @@
-"""Gradescope's autograder: ``python -m lmlib.grading gradescope --out autograder.zip [--hidden DIR]``.
+"""Gradescope's autograder: ``python -m lmgrade gradescope --out autograder.zip [--hidden DIR]``.
 
 The zip is what Gradescope's "Configure Autograder" page takes: at its top level
 ``setup.sh`` (run once, as root, on Gradescope's Ubuntu image when the image is built)
@@ -47,14 +47,14 @@ import traceback
 import zipfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[1]
 ROOT_ENV, SANDBOX_ENV = "LMLIB_AUTOGRADER_ROOT", "LMLIB_AUTOGRADER_SANDBOX"
 #: Third-party packages the grader imports (names as in requirements.txt).
 GRADER_PACKAGES = ("numpy", "scipy", "sympy", "matplotlib", "nbformat", "numba")
 
 SETUP_SH = """#!/usr/bin/env bash
 # Gradescope runs this once, as root, when it builds the autograder image (Ubuntu).
-# Written by `python -m lmlib.grading gradescope`.
+# Written by `python -m lmgrade gradescope`.
 set -euo pipefail
 export DEBIAN_FRONTEND=noninteractive
 apt-get update -qq
@@ -72,12 +72,12 @@ chmod -R a+rX /autograder/venv
 
 RUN_AUTOGRADER = """#!/usr/bin/env bash
 # Gradescope runs this for every submission (as root). Written by
-# `python -m lmlib.grading gradescope`; the grading is lmlib.grading.gradescope.run.
+# `python -m lmgrade gradescope`; the grading is lmgrade.gradescope.run.
 set -uo pipefail
 root="${LMLIB_AUTOGRADER_ROOT:-/autograder}"
 python="${LMLIB_AUTOGRADER_PYTHON:-$root/venv/bin/python}"
 cd "$root"
-exec "$python" -m lmlib.grading.gradescope run --root "$root"
+exec "$python" -m lmgrade.gradescope run --root "$root"
 """
 
 #: Gradescope's results.json, as its autograder specification documents it (the fields
@@ -195,6 +195,7 @@ def write_bundle(out, hidden=None, exercises=None, root: Path = ROOT) -> Path:
         for name in ("pyproject.toml", "README.md", "LICENSE"):
             _zip_write(zf, f"course/{name}", (root / name).read_bytes())
         _zip_tree(zf, root / "lmlib", "course/lmlib")
+        _zip_tree(zf, root / "lmgrade", "course/lmgrade")
         for path in hidden_files:
             _zip_write(zf, f"hidden/{path.name}", path.read_bytes(), 0o600)
     return out
@@ -292,10 +293,10 @@ def main(args) -> int:
     return 0
 
 
-if __name__ == "__main__":  # run_autograder: python -m lmlib.grading.gradescope run --root DIR
+if __name__ == "__main__":  # run_autograder: python -m lmgrade.gradescope run --root DIR
     import argparse
 
-    parser = argparse.ArgumentParser(prog="python -m lmlib.grading.gradescope")
+    parser = argparse.ArgumentParser(prog="python -m lmgrade.gradescope")
     parser.add_argument("command", choices=["run"])
     parser.add_argument("--root", default=None)
     a = parser.parse_args()

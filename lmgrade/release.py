@@ -1,4 +1,4 @@
-"""Write the course as students get it: ``python -m lmlib.grading release --out DIR [--url URL]``.
+"""Write the course as students get it: ``python -m lmgrade release --out DIR [--url URL]``.
 
 The instructor's repository (this one) stays private: it holds ``solutions/``, the tests,
 the tools and the lecturer's guide. The release is what is published, for instance as a
@@ -28,11 +28,11 @@ from pathlib import Path
 import nbformat
 import yaml
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[1]
 
 #: Copied as they are (files or folders, relative to the repository root).
 COPY = ("pyproject.toml", "LICENSE", "requirements.txt", "references.bib", "_toc.yml",
-        "lmlib", "exercises", "book", ".github/workflows/book.yml", ".ci/apt-packages",
+        "lmlib", "lmgrade", "exercises", "book", ".github/workflows/book.yml", ".ci/apt-packages",
         "tools/add_setup_cell.py")
 #: Never in a release, wherever they appear.
 IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", ".ipynb_checkpoints", "*.egg-info",
@@ -114,7 +114,7 @@ def _release_toc(path: Path) -> None:
         return out
 
     toc["parts"] = keep(toc.get("parts", []))
-    path.write_text("# Table of contents of the students' release (written by lmlib.grading.release)\n"
+    path.write_text("# Table of contents of the students' release (written by lmgrade.release)\n"
                     + yaml.safe_dump(toc, sort_keys=False), encoding="utf-8")
 
 
@@ -163,7 +163,7 @@ in the cells whose first line is `# graded` (only those are graded). The noteboo
 the grader on the saved notebook and prints your score; from the shell, the same check:
 
 ```bash
-python -m lmlib.grading check exercises/ex01_measurement_model.ipynb   # exit 0 = all pass
+python -m lmgrade check exercises/ex01_measurement_model.ipynb   # exit 0 = all pass
 ```
 
 Submit the notebook as your instructor says (for instance on Gradescope). The instructor's
@@ -248,7 +248,7 @@ def guide_table(exercises=None, book: Path = ROOT / "book") -> str:
 
     ``book/lecturers_guide.md`` holds this table between the two ``exercise-table``
     comments; ``tests/test_release.py`` fails when they differ, and
-    ``python -m lmlib.grading.release`` prints the current one to paste.
+    ``python -m lmgrade.release`` prints the current one to paste.
     """
     if exercises is None:
         from .exercises import EXERCISES as exercises

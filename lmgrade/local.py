@@ -9,7 +9,7 @@
    the table, when an asked function (or a name the graded cells need) is defined in a
    cell that is not graded, when the saved file differs from what the kernel ran (save
    and rerun), and when the kernel has not run the graded cells at all (run all cells);
-3. runs ``python -m lmlib.grading check FILE`` in a child process and prints its output.
+3. runs ``python -m lmgrade check FILE`` in a child process and prints its output.
 
 So the table in the notebook is the grader's: the graded cells only, in the sandbox, with
 the same limits, the same tests and the same wording.  The kernel's own state never
@@ -138,7 +138,7 @@ def find_notebook(exercise_id: str, notebook_name: str, namespace: dict,
     return Located(None, "", f"the check cannot find this notebook's file: it looked for "
                              f"{notebook_name} in {cwd} (notebooks there starting with "
                              f"{exercise_id}: {where}). Save the notebook, or run "
-                             f"`python -m lmlib.grading check PATH/TO/{notebook_name}` "
+                             f"`python -m lmgrade check PATH/TO/{notebook_name}` "
                              "in a terminal")
 
 
@@ -191,7 +191,7 @@ def _defining_input(obj, run: Executed):
 
 
 def _code_cells(data: dict) -> list:
-    """The code cells, graded as :func:`~lmlib.grading.notebook.graded_cells` decides."""
+    """The code cells, graded as :func:`~lmgrade.notebook.graded_cells` decides."""
     cells = []
     for k, cell in enumerate(data["cells"]):
         if isinstance(cell, dict) and cell.get("cell_type") == "code":
@@ -349,13 +349,13 @@ def kernel_notes(cells: list, functions, namespace: dict, run: Executed) -> list
 # --- running the grader -----------------------------------------------------------------
 
 def run_cli(path, timeout: float = CHECK_TIMEOUT) -> tuple:
-    """``(output, exit status)`` of ``python -m lmlib.grading check PATH``."""
+    """``(output, exit status)`` of ``python -m lmgrade check PATH``."""
     env = dict(os.environ)
     # The child must import this lmlib even when the kernel found it through sys.path.
-    root = str(Path(__file__).resolve().parents[2])
+    root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in [env.get("PYTHONPATH")] if p])
     try:
-        proc = subprocess.run([sys.executable, "-m", "lmlib.grading", "check", str(path)],
+        proc = subprocess.run([sys.executable, "-m", "lmgrade", "check", str(path)],
                               capture_output=True, text=True, timeout=timeout, env=env,
                               stdin=subprocess.DEVNULL)
     except subprocess.TimeoutExpired:
@@ -414,7 +414,7 @@ def check_text(exercise_id: str, namespace: dict, cwd=None, environ=None) -> tup
 def check(exercise_id: str, namespace: dict) -> None:
     """Grade this notebook's saved file as the grader does, and print the table.
 
-    Prints what ``python -m lmlib.grading check NOTEBOOK`` prints, preceded by remarks
+    Prints what ``python -m lmgrade check NOTEBOOK`` prints, preceded by remarks
     when the notebook's kernel and the saved file disagree.  Never raises (so a notebook
     runs top to bottom); the output is deterministic.
     """

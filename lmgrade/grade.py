@@ -11,7 +11,7 @@ instructor's hidden tests are summed up without their names), an instructor copy
 to a temporary folder and renamed into place only after every submission has been
 graded, with no timestamps: grading the same submissions twice writes the same bytes.
 
-Integrity is the sandbox's (:mod:`lmlib.grading.sandbox`): nothing a submission
+Integrity is the sandbox's (:mod:`lmgrade.sandbox`): nothing a submission
 runs can reach the grader's files, the tests or another submission, so there is no
 tamper guard.  :func:`grade_batch` refuses to run without one unless asked
 explicitly (``sandbox="none"``, the CLI's ``--no-sandbox``).
@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import importlib.util
 import io
 import json
 import multiprocessing
@@ -57,7 +58,7 @@ from .sandbox import (
 )
 from .spec import SandboxError
 
-LMLIB_DIR = Path(__file__).resolve().parents[1]
+LMLIB_DIR = Path(importlib.util.find_spec("lmlib").origin).resolve().parent
 
 
 def registry(hidden=None):
@@ -104,8 +105,8 @@ def grade_notebook(exercise, path, *, timeout=None, limits=None, tests=None,
     limits : Limits, optional
     tests : list of GradedTest, optional
     sandbox : {"auto", "bwrap", "uid", "none"} or Sandbox
-        The protection mode (:func:`lmlib.grading.sandbox.resolve_mode`), or a
-        :class:`~lmlib.grading.sandbox.Sandbox` to reuse.
+        The protection mode (:func:`lmgrade.sandbox.resolve_mode`), or a
+        :class:`~lmgrade.sandbox.Sandbox` to reuse.
 
     Returns
     -------

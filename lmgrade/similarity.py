@@ -15,12 +15,13 @@ from __future__ import annotations
 import ast
 import builtins
 import functools
+import importlib.util
 from pathlib import Path
 
 from .notebook import NotebookError, graded_cells
 
-ROOT = Path(__file__).resolve().parents[2]
-LMLIB_DIR = ROOT / "lmlib"
+ROOT = Path(__file__).resolve().parents[1]
+LMLIB_DIR = Path(importlib.util.find_spec("lmlib").origin).resolve().parent
 _BUILTINS = set(dir(builtins))
 
 
@@ -93,8 +94,6 @@ def _functions(source: str) -> dict:
 def _lmlib_functions() -> dict:
     out: dict = {}
     for path in sorted(LMLIB_DIR.rglob("*.py")):
-        if "grading" in path.relative_to(LMLIB_DIR).parts:
-            continue
         try:
             text = path.read_text(encoding="utf-8")
         except OSError:

@@ -2,10 +2,10 @@
 
 The grader copies this module, :mod:`._calls` and :mod:`.codec` into a runtime
 folder as the package ``lmgrade_rt`` and starts ``python -I -S`` on it inside the
-sandbox (:mod:`lmlib.grading.sandbox`), so nothing of the repository is imported.
+sandbox (:mod:`lmgrade.sandbox`), so nothing of the repository is imported.
 The zygote imports numpy, scipy and sympy once (about 1.6 s of CPU), but never
 lmlib: each child it forks puts the exercise's *student view* of lmlib
-(:mod:`lmlib.grading.view`) first on ``sys.path`` and imports lmlib from there.
+(:mod:`lmgrade.view`) first on ``sys.path`` and imports lmlib from there.
 Neither the zygote nor its children ever hold a test or an expected value.
 
 A child, before it runs any student code:

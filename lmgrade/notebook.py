@@ -61,7 +61,7 @@ def has_graded_line(source: str) -> bool:
 
 
 def is_check_cell(source: str) -> bool:
-    return "lmlib.grading import check" in source
+    return "lmgrade import check" in source
 
 
 def _plain_python(source: str) -> str:

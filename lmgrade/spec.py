@@ -1,6 +1,6 @@
 """How an exercise's tests are written: the contract between exercise authors and the grader.
 
-An exercise module (``lmlib/grading/exercises/exNN_*.py``) declares one
+An exercise module (``lmgrade/exercises/exNN_*.py``) declares one
 :class:`Exercise` and registers its tests with :meth:`Exercise.test`::
 
     EXERCISE = Exercise(
@@ -336,5 +336,5 @@ class SandboxError(Exception):
 #       ``subs[symbol.name]`` (floats) in the worker, and a float array comes back
 #   student.has(name)                           is ``name`` defined and callable?
 #
-# Arguments and results cross as plain data only (see lmlib.grading.codec): numbers,
+# Arguments and results cross as plain data only (see lmgrade.codec): numbers,
 # strings, bools, None, lists, tuples, dicts with str keys, numpy arrays.

@@ -1,4 +1,4 @@
-"""One module per exercise: each declares an Exercise and its tests (see lmlib.grading.spec).
+"""One module per exercise: each declares an Exercise and its tests (see lmgrade.spec).
 
 The registry finds every module ``exNN_*.py`` in this package and exposes
 
@@ -75,7 +75,7 @@ def load_hidden(folder) -> list:
 
     A hidden-test file registers tests as the exercise modules do::
 
-        from lmlib.grading.exercises import EXERCISES
+        from lmgrade.exercises import EXERCISES
         @EXERCISES["ex01"].test(points=2)
         def held_out_case(student): ...
 

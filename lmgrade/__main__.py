@@ -1,4 +1,4 @@
-"""Command line: ``python -m lmlib.grading check NOTEBOOK`` or ``... grade SUBMISSION... --out DIR``.
+"""Command line: ``python -m lmgrade check NOTEBOOK`` or ``... grade SUBMISSION... --out DIR``.
 
 ``check`` runs one notebook's tests in the sandbox and prints the same table as the
 notebook's check cell; the exit status is 0 only when every test passes.  Without
@@ -100,7 +100,7 @@ def _gradescope(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m lmlib.grading",
+    parser = argparse.ArgumentParser(prog="python -m lmgrade",
                                      description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("check", help="run one notebook's tests in the sandbox")

@@ -15,7 +15,7 @@ the repository.  For exercise ``exNN`` the copy lacks:
   refers to something removed (``map_landmarks`` calls ``_update``, so it goes
   when ``_update`` goes; a class goes with any method that calls it), and every
   import of a removed name.  New modules are handled the same way without listing;
-* ``lmlib/grading`` entirely (the tests, the solutions' location, the grader).
+* ``lmgrade`` entirely (the tests, the solutions' location, the grader).
 
 This is a transformation of the source (``ast``), not an unbinding in loaded
 modules: the removed code is absent from the files the worker can read.  Each
@@ -30,6 +30,7 @@ from __future__ import annotations
 import ast
 import base64
 import hashlib
+import importlib.util
 import json
 import os
 import shutil
@@ -37,8 +38,8 @@ import sys
 from pathlib import Path
 from typing import NamedTuple
 
-LMLIB_DIR = Path(__file__).resolve().parents[1]
-SKIP_DIRS = {"grading", "__pycache__"}
+LMLIB_DIR = Path(importlib.util.find_spec("lmlib").origin).resolve().parent
+SKIP_DIRS = {"__pycache__"}
 # Left out of every view: the compiled kernels re-implement the course's formulas on
 # plain floats (wrap, the inverse model, H, d^2, the EKF step) under their own
 # signatures, so probing cannot match them, and no exercise needs them.
@@ -455,7 +456,7 @@ def _bytecode(files: dict) -> dict:
 
 
 def build_view(exercise) -> View:
-    """The student view of lmlib for ``exercise`` (an :class:`~lmlib.grading.spec.Exercise`)."""
+    """The student view of lmlib for ``exercise`` (an :class:`~lmgrade.spec.Exercise`)."""
     removed, modules = removed_definitions(exercise.functions, exercise.forbidden)
     bindings = _bindings(modules)
     files = {}

@@ -40,7 +40,7 @@ writable place; the view is then rewritten.  The zygote is non-dumpable (a child
 cannot ptrace it or read its memory); a child that kills it ends the whole sandbox,
 which fails that submission's current test and starts a new sandbox.  By default a
 batch also starts a fresh sandbox for every submission (``fresh`` in
-:func:`lmlib.grading.grade.grade_batch`), so students never share one.
+:func:`lmgrade.grade.grade_batch`), so students never share one.
 
 Limits: memory and process count of the whole tree through a cgroup (v1 memory and
 pids controllers, or v2) when the grader may create one (root), else an address-space

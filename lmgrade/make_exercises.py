@@ -1,7 +1,7 @@
 """Write the student notebooks in ``exercises/`` from the worked ones in ``solutions/``.
 
-    python -m lmlib.grading.make_exercises            # (re)write exercises/
-    python -m lmlib.grading.make_exercises --check    # exit 1 if exercises/ is out of date
+    python -m lmgrade.make_exercises            # (re)write exercises/
+    python -m lmgrade.make_exercises --check    # exit 1 if exercises/ is out of date
 
 Each ``solutions/exNN_*.ipynb`` becomes ``exercises/exNN_*.ipynb`` with
 
@@ -16,7 +16,7 @@ Each ``solutions/exNN_*.ipynb`` becomes ``exercises/exNN_*.ipynb`` with
 * in markdown cells, each ``<!-- BEGIN SOLUTION -->...<!-- END SOLUTION -->``
   region removed (a region may not hold a display equation: the task's equations
   stay in the exercise, see :class:`SolutionMarkupError`);
-* every graded cell starting with the line :data:`~lmlib.grading.notebook.GRADED_LINE`
+* every graded cell starting with the line :data:`~lmgrade.notebook.GRADED_LINE`
   and tagged ``graded`` (a cell with either gets both);
 * the grading rule (:data:`RULE`) added to the first visible markdown cell;
 * code cells that are neither graded nor the check cell tagged
@@ -39,7 +39,7 @@ import nbformat
 
 from .notebook import GRADED_LINE, has_graded_line
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[1]
 BEGIN, END = "# BEGIN SOLUTION", "# END SOLUTION"
 MD_REGION = re.compile(r"[ \t]*<!-- BEGIN SOLUTION -->.*?<!-- END SOLUTION -->[ \t]*\n?", re.S)
 DEF = re.compile(r"^(\s*)(?:async\s+)?def\s+(\w+)\s*\(")
@@ -121,7 +121,7 @@ def strip_markdown(source: str, where: str = "") -> str:
 
 
 def is_check_cell(cell) -> bool:
-    return cell.cell_type == "code" and "lmlib.grading import check" in cell.source
+    return cell.cell_type == "code" and "lmgrade import check" in cell.source
 
 
 def _mark_graded(source: str) -> str:
@@ -210,7 +210,7 @@ def main(argv=None) -> int:
             for p in problems:
                 print(p)
             if problems:
-                print("exercises/ is out of date: run python -m lmlib.grading.make_exercises")
+                print("exercises/ is out of date: run python -m lmgrade.make_exercises")
                 return 1
             print("exercises/ is up to date")
             return 0

@@ -2,7 +2,7 @@
 
 This module is imported by the sandbox worker (before any student code runs) and by
 the in-process check, so both deliver results the same way: through
-:mod:`lmlib.grading.codec`.  It must not import the exercises or the grader: the
+:mod:`lmgrade.codec`.  It must not import the exercises or the grader: the
 worker process never holds a test or an expected value.
 """
 
@@ -242,7 +242,7 @@ def perform(namespace: dict, name: str, args, kwargs, attrs=None, subs=None, che
 
 
 # Which frames of a traceback belong to the student: set by the worker (cell labels) or
-# the in-process check (anything outside lmlib.grading and the Python installation).
+# the in-process check (anything outside lmgrade and the Python installation).
 _predicate = None
 
 
@@ -296,4 +296,4 @@ def resolve(dotted: str):
 
 
 def _is_lmlib_module(name: str) -> bool:
-    return (name == "lmlib" or name.startswith("lmlib.")) and not name.startswith("lmlib.grading")
+    return (name == "lmlib" or name.startswith("lmlib.")) and not name.startswith("lmgrade")

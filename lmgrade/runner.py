@@ -1,7 +1,7 @@
 """Run an exercise's tests against a ``student`` and report the results.
 
-Used by both the in-process check cell (:mod:`lmlib.grading.local`) and the
-sandboxed grader (:mod:`lmlib.grading.grade`), so a student sees the same table in
+Used by both the in-process check cell (:mod:`lmgrade.local`) and the
+sandboxed grader (:mod:`lmgrade.grade`), so a student sees the same table in
 the notebook as the instructor's grader produces.
 """
 

@@ -53,6 +53,9 @@ sphinx:
     nb_execution_raise_on_error: true
     graphviz_output_format: svg
     nb_merge_streams: true
+    # Markdown that a cell prints (result tables) is GitHub-flavoured: CommonMark has no tables,
+    # and a table printed as `| a | b |` would show as raw pipe text.
+    nb_render_markdown_format: gfm
     bibtex_reference_style: authoryear   # author_year with '; ' between works (book/_ext/bibstyle.py)
     suppress_warnings: ["mystnb.unknown_mime_type"]
     html_show_copyright: true

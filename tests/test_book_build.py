@@ -477,6 +477,95 @@ def test_chapters_have_launch_download_and_repository_buttons(book):
                 a.get("class", "") or "external" in a.get("class", ""), (page.name, a)
 
 
+class _TextOutsideTables(HTMLParser):
+    """The visible text of a page that is not inside a table, code or maths."""
+
+    SKIP = {"table", "pre", "code", "script", "style", "math", "svg"}
+
+    def __init__(self):
+        super().__init__()
+        self.open: list[str] = []          # skipped elements we are inside, innermost last
+        self.text: list[str] = []
+
+    def handle_starttag(self, tag, attrs):
+        if tag in self.SKIP or "math" in (dict(attrs).get("class") or "").split():
+            self.open.append(tag)
+
+    def handle_endtag(self, tag):
+        if self.open and self.open[-1] == tag:
+            self.open.pop()
+
+    def handle_data(self, data):
+        if not self.open:
+            self.text.append(data)
+
+
+#: A Markdown table's delimiter row, as a reader would see it unrendered: ``|---|:--:|``.
+RAW_TABLE_ROW = re.compile(r"\|\s*:?-{3,}:?\s*\|")
+
+
+def raw_table_text(html: str) -> list[str]:
+    """Lines of ``html``'s visible text that look like an unrendered Markdown table."""
+    parser = _TextOutsideTables()
+    parser.feed(html)
+    return [line.strip() for line in "".join(parser.text).splitlines()
+            if RAW_TABLE_ROW.search(line)]
+
+
+def test_raw_table_text_is_found_only_outside_tables():
+    assert raw_table_text("<p>| a | b |\n|---|---|\n| 1 | 2 |</p>") == ["|---|---|"]
+    assert raw_table_text("<table><tr><td>|---|</td></tr></table><pre>|---|</pre>") == []
+
+
+@pytest.mark.slow
+def test_no_page_shows_a_table_as_raw_text(book):
+    found = {page.name: rows for page in book.pages()
+             if (rows := raw_table_text(page.read_text(encoding="utf-8")))}
+    assert not found, f"Markdown tables rendered as text (myst-nb's markdown format?): {found}"
+
+
+#: A chapter, figure, section or exercise number typed into prose. Numbers are given by
+#: the build ({numref}), so a renumbering can never leave a stale one behind.
+TYPED_NUMBER = re.compile(r"\b(?:[Cc]hapters?|[Ff]ig(?:ure)?s?\.?|[Ss]ections?|[Ee]xercises?)"
+                          r"\s+\d+(?:\.\d+)?\b")
+#: Typed numbers that are not this book's: chapters of a cited book.
+OTHER_BOOKS = ("treat it in chapter 10 (EKF SLAM)", "derive it in chapter 13")
+
+
+def typed_numbers(markdown: str) -> list[str]:
+    """Typed chapter/figure/section/exercise numbers in ``markdown`` (roles and code left out)."""
+    # A link whose text is a number ({doc}`chapter 9 <10_the_mapper>`) is typed too.
+    typed_links = re.findall(r"\{doc\}`((?:[Cc]hapters? )?\d+) <", markdown)
+    text = re.sub(r"\{[a-z:]+\}`[^`]*`", "", markdown)            # {numref}`chapter %s <x>`, ...
+    text = re.sub(r"```.*?```", "", text, flags=re.S)               # code blocks
+    text = re.sub(r"`[^`]*`", "", text)                            # inline code
+    for phrase in OTHER_BOOKS:
+        text = text.replace(phrase, "")
+    return typed_links + [m.group(0) for m in TYPED_NUMBER.finditer(text)]
+
+
+def test_typed_numbers_are_found():
+    assert typed_numbers("see chapter 6 and Fig. 2.4, or Section 5.5") == \
+        ["chapter 6", "Fig. 2.4", "Section 5.5"]
+    assert typed_numbers("see {numref}`chapter %s <chapter-ekf-update>` and `chapter 6`") == []
+    assert typed_numbers("chapter {doc}`9 <10_the_mapper>`") == ["9"]
+
+
+def test_prose_cross_references_are_numbered_by_the_build():
+    found = {}
+    for page in sorted((ROOT / "book").glob("*.ipynb")) + sorted((ROOT / "book").glob("*.md")):
+        if page.suffix == ".ipynb":
+            cells = [c.source for c in nbformat.read(page, as_version=4).cells
+                     if c.cell_type == "markdown"]
+        else:
+            cells = [page.read_text(encoding="utf-8")]
+        hits = [hit for cell in cells for hit in typed_numbers(cell)]
+        if hits:
+            found[page.name] = hits
+    assert not found, ("typed numbers in prose (use {numref}`chapter %s <chapter-...>`, "
+                       f"{{numref}}`fig-...`, {{ref}} or {{doc}}): {found}")
+
+
 @pytest.mark.slow
 def test_search_index_is_built(book):
     search = (book.html / "search.html").read_text(encoding="utf-8")

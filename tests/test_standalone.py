@@ -95,8 +95,9 @@ def _make_environment(tmp: Path):
     src.mkdir()
     for name in ("pyproject.toml", "README.md", "LICENSE"):
         shutil.copy(ROOT / name, src / name)
-    shutil.copytree(ROOT / "lmlib", src / "lmlib",
-                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info"))
+    for package in ("lmlib", "lmgrade"):      # one distribution: the library and its grader
+        shutil.copytree(ROOT / package, src / package,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info"))
     wheels = tmp / "wheels"
     # Build isolation fetches the setuptools pyproject.toml asks for (from the registry or
     # pip's cache), as any user's `pip wheel .` would.

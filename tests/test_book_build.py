@@ -566,6 +566,56 @@ def test_prose_cross_references_are_numbered_by_the_build():
                        f"{{numref}}`fig-...`, {{ref}} or {{doc}}): {found}")
 
 
+class _Images(HTMLParser):
+    """Every ``<img>`` of a page's article (the theme's logos and launch icons are not content)."""
+
+    def __init__(self):
+        super().__init__()
+        self.images: list[dict] = []
+        self.in_article = 0
+
+    def handle_starttag(self, tag, attrs):
+        if tag == "article":
+            self.in_article += 1
+        elif tag == "img" and self.in_article:
+            self.images.append(dict(attrs))
+
+    def handle_endtag(self, tag):
+        if tag == "article":
+            self.in_article -= 1
+
+
+def bad_alt(image: dict) -> str | None:
+    """Why ``image``'s alt text tells a screen-reader user nothing, or None."""
+    alt = (image.get("alt") or "").strip()
+    src = image.get("src", "")
+    if not alt:
+        return f"no alt text ({src})"
+    if re.fullmatch(r"[\w./-]+\.(png|svg|jpe?g|gif)", alt) or alt == Path(src).name:
+        return f"a file name as alt text: {alt!r}"
+    if len(alt.split()) < 3:
+        return f"an alt text of fewer than three words: {alt!r}"
+    return None
+
+
+def test_bad_alt_finds_empty_paths_and_labels():
+    assert bad_alt({"src": "a.png"}) == "no alt text (a.png)"
+    assert "file name" in bad_alt({"src": "_images/x.png", "alt": "_images/x.png"})
+    assert bad_alt({"src": "x.png", "alt": "Landmark (5, 4) of the lesson's world."}) is None
+
+
+@pytest.mark.slow
+def test_every_figure_has_a_meaningful_alt_text(book):
+    found = {}
+    for page in book.pages():
+        parser = _Images()
+        parser.feed(page.read_text(encoding="utf-8"))
+        problems = [p for image in parser.images if (p := bad_alt(image))]
+        if problems:
+            found[page.name] = problems
+    assert not found, found
+
+
 @pytest.mark.slow
 def test_search_index_is_built(book):
     search = (book.html / "search.html").read_text(encoding="utf-8")

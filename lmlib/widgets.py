@@ -182,7 +182,8 @@ def frame_slider(name: str, frames, labels, *, title: str, initial: int = 0, alt
 <label style="display:flex;align-items:center;gap:0.6em;flex-wrap:wrap;margin-top:0.3em">
 <span>{html.escape(title)}</span>
 <input type="range" min="0" max="{len(uris) - 1}" step="1" value="{initial}"
- aria-label="{html.escape(title)}" style="flex:1 1 12em;min-width:8em">
+ aria-label="{html.escape(title)}" aria-valuetext="{html.escape(labels[initial])}"
+ style="flex:1 1 12em;min-width:8em">
 <output>{html.escape(labels[initial])}</output>
 </label>
 <script type="application/json">{json.dumps({"frames": uris, "labels": labels})}</script>
@@ -199,6 +200,7 @@ def frame_slider(name: str, frames, labels, *, title: str, initial: int = 0, alt
       var k = parseInt(input.value, 10);
       img.src = data.frames[k];
       out.textContent = data.labels[k];
+      input.setAttribute("aria-valuetext", data.labels[k]);   // read out as the value, not "6"
     }});
   }});
 }})();
@@ -220,6 +222,22 @@ def _check_frames(frames, labels):
     return ["data:image/png;base64," + base64.b64encode(f).decode("ascii") for f in frames], labels
 
 
+def _icon(path: str) -> str:
+    """An inline SVG icon (no font needed: the glyphs U+23EE and U+23F8 are in no common font)."""
+    return ('<svg viewBox="0 0 16 16" width="16" height="16" aria-hidden="true" focusable="false" '
+            f'style="display:block"><path d="{path}" fill="currentColor"/></svg>')
+
+
+#: The player's controls: skip to start, step back, play, pause, step forward.
+_ICONS = {
+    "first": _icon("M3 3h2v10H3zM14 3v10L6 8z"),
+    "prev": _icon("M12 3v10L4 8z"),
+    "play": _icon("M4 3v10l9-5z"),
+    "pause": _icon("M4 3h3v10H4zM9 3h3v10H9z"),
+    "next": _icon("M4 3v10l8-5zM11 3h2v10h-2z"),
+}
+
+
 def frame_player(name: str, frames, labels, *, title: str, interval_ms: int = 400, alt: str = ""):
     """An animation from precomputed frames: play/pause, step buttons and a scrubber.
 
@@ -237,16 +255,19 @@ def frame_player(name: str, frames, labels, *, title: str, interval_ms: int = 40
     uris, labels = _check_frames(frames, labels)
     if isinstance(interval_ms, bool) or not isinstance(interval_ms, int) or interval_ms < 20:
         raise ValueError(f"interval_ms must be an int >= 20, got {interval_ms!r}")
-    button = "style=\"font:inherit;padding:0.1em 0.6em;cursor:pointer\""
+    style = "font:inherit;padding:0.2em 0.5em;cursor:pointer;line-height:0"
+    controls = "\n".join(
+        f'<button type="button" data-act="{act}" style="{style}" aria-label="{label}" '
+        f'title="{label}"{extra}>{_ICONS[act]}</button>'
+        for act, label, extra in (("first", "first frame", ""), ("prev", "previous frame", ""),
+                                  ("play", "play", ' aria-pressed="false"'),
+                                  ("next", "next frame", "")))
     markup = f"""<div class="lmlib-player" data-lmlib-player="{name}">
 <img src="{uris[0]}" alt="{html.escape(alt or title)}" style="max-width:100%;height:auto;display:block">
 <div style="display:flex;align-items:center;gap:0.4em;flex-wrap:wrap;margin-top:0.3em">
-<button type="button" data-act="first" {button} aria-label="first frame">&#x23EE;</button>
-<button type="button" data-act="prev" {button} aria-label="previous frame">&#x25C0;</button>
-<button type="button" data-act="play" {button} aria-label="play or pause">&#x25B6;</button>
-<button type="button" data-act="next" {button} aria-label="next frame">&#x25B6;&#x25B6;</button>
+{controls}
 <input type="range" min="0" max="{len(uris) - 1}" step="1" value="0" aria-label="{html.escape(title)}"
- style="flex:1 1 10em;min-width:6em">
+ aria-valuetext="{html.escape(labels[0])}" style="flex:1 1 10em;min-width:6em">
 <output>{html.escape(labels[0])}</output>
 </div>
 <script type="application/json">{json.dumps({"frames": uris, "labels": labels})}</script>
@@ -261,8 +282,15 @@ def frame_player(name: str, frames, labels, *, title: str, interval_ms: int = 40
     function show(k) {{
       k = Math.max(0, Math.min(n - 1, k));
       input.value = k; img.src = data.frames[k]; out.textContent = data.labels[k];
+      input.setAttribute("aria-valuetext", data.labels[k]);
     }}
-    function stop() {{ if (timer) {{ clearInterval(timer); timer = null; play.innerHTML = "&#x25B6;"; }} }}
+    function playing(on) {{     // the button says what it will do, and that it is pressed
+      play.innerHTML = on ? {json.dumps(_ICONS["pause"])} : {json.dumps(_ICONS["play"])};
+      play.setAttribute("aria-label", on ? "pause" : "play");
+      play.setAttribute("title", on ? "pause" : "play");
+      play.setAttribute("aria-pressed", on ? "true" : "false");
+    }}
+    function stop() {{ if (timer) {{ clearInterval(timer); timer = null; playing(false); }} }}
     input.addEventListener("input", function () {{ stop(); show(parseInt(input.value, 10)); }});
     box.querySelector('[data-act="first"]').addEventListener("click", function () {{ stop(); show(0); }});
     box.querySelector('[data-act="prev"]').addEventListener("click", function () {{
@@ -272,7 +300,7 @@ def frame_player(name: str, frames, labels, *, title: str, interval_ms: int = 40
     play.addEventListener("click", function () {{
       if (timer) {{ stop(); return; }}
       if (parseInt(input.value, 10) >= n - 1) show(0);
-      play.innerHTML = "&#x23F8;";
+      playing(true);
       timer = setInterval(function () {{
         var k = parseInt(input.value, 10) + 1;
         if (k >= n) {{ stop(); return; }}

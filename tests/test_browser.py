@@ -714,6 +714,8 @@ def test_sliders_and_players_work_offline(context, book, stem, scheme):
             i.dispatchEvent(new Event('input', {bubbles: true})); }""", box)
         assert _src(page, box) != before, f"{stem}: the slider did not change its figure"
         assert page.evaluate("(b) => b.querySelector('output').textContent", box) != label_before
+        assert page.evaluate("(b) => b.querySelector('input').getAttribute('aria-valuetext') === "
+                             "b.querySelector('output').textContent", box), "aria-valuetext is stale"
         assert page.evaluate("(b) => b.querySelector('img').naturalWidth > 0", box)
     for box in players:
         first = _src(page, box)
@@ -721,9 +723,13 @@ def test_sliders_and_players_work_offline(context, book, stem, scheme):
         assert _src(page, box) != first, f"{stem}: 'next' did not advance the animation"
         box.query_selector('[data-act="first"]').click()
         assert _src(page, box) == first
-        box.query_selector('[data-act="play"]').click()
+        play = box.query_selector('[data-act="play"]')
+        assert (play.get_attribute("aria-label"), play.get_attribute("aria-pressed")) == ("play", "false")
+        play.click()
+        assert (play.get_attribute("aria-label"), play.get_attribute("aria-pressed")) == ("pause", "true")
         page.wait_for_function("(b) => parseInt(b.querySelector('input').value, 10) >= 2", arg=box)
-        box.query_selector('[data-act="play"]').click()             # pause
+        play.click()                                                # pause
+        assert play.get_attribute("aria-label") == "play"
         paused = page.evaluate("(b) => b.querySelector('input').value", box)
         page.wait_for_timeout(800)
         assert page.evaluate("(b) => b.querySelector('input').value", box) == paused, "pause did not stop it"

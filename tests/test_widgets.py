@@ -29,6 +29,8 @@ def test_slider_embeds_every_frame_and_label_and_no_network():
     assert h.data.count("data:image/png;base64,") == 4          # the shown image and the 3 frames
     assert 'data-lmlib-slider="demo-slider"' in h.data
     assert 'max="2"' in h.data and 'value="1"' in h.data and "a = 1</output>" in h.data
+    # A screen reader announces the value ("a = 1"), not the slider's index ("1").
+    assert 'aria-valuetext="a = 1"' in h.data and 'setAttribute("aria-valuetext"' in h.data
     assert not re.search(r"(src|href)=\"(https?:)?//", h.data)  # nothing fetched from the network
     assert widgets.html_size(h) == len(h.data.encode())
 
@@ -76,8 +78,15 @@ def test_player_has_controls_and_quantised_frames_are_smaller():
     plt.close(fig)
     assert small[:8] == b"\x89PNG\r\n\x1a\n" and len(small) < len(full)
     h = widgets.frame_player("demo-player", [small, small], ["k = 0", "k = 1"], title="scan")
-    for act in ("first", "prev", "play", "next"):
-        assert f'data-act="{act}"' in h.data
+    buttons = re.findall(r"<button [^>]*data-act=\"(\w+)\"[^>]*>(.*?)</button>", h.data, re.S)
+    assert [act for act, _ in buttons] == ["first", "prev", "play", "next"]
+    # Icons are inline SVG: no glyph that a font may lack (U+23EE and U+23F8 are in none of
+    # the fonts CI installs, and showed as blank boxes), and every icon is hidden from
+    # screen readers, which read the button's label instead.
+    for act, inner in buttons:
+        assert inner.startswith("<svg") and 'aria-hidden="true"' in inner, act
+    assert not re.search(r"&#x23[0-9A-F]{2};|[\u23e9-\u23fa\u25b6\u25c0]", h.data)
+    assert 'aria-pressed="false"' in h.data and 'aria-valuetext="k = 0"' in h.data
     assert 'data-lmlib-player="demo-player"' in h.data
     with pytest.raises(ValueError, match="colors"):
         widgets.figure_png(plt.figure(), colors=1)

@@ -21,7 +21,8 @@ COLUMN_WIDTH = 6.3
 BOOK_STYLE = {
     "figure.figsize": (COLUMN_WIDTH, 3.9),
     "figure.dpi": 96,              # 6.3 in * 96 = 605 px: the column's width
-    "savefig.dpi": 192,            # inline PNGs at twice that, sharp on high-density screens
+    "savefig.dpi": 192,            # figures saved to files at twice that (the notebook's
+                                   # inline PNGs are doubled by use_book_style's "retina")
     "figure.constrained_layout.use": True,
     "font.size": 10.5,
     "axes.titlesize": 11,
@@ -53,6 +54,10 @@ def use_book_style() -> None:
         ip = get_ipython()
         if ip is not None:
             ip.run_line_magic("config", "InlineBackend.print_figure_kwargs = {'bbox_inches': None}")
+            # The inline backend ignores savefig.dpi: "retina" renders each PNG at twice the
+            # figure's dpi (1210 px for the column) and tells the page to show it at half
+            # that size, so figures stay sharp on high-density screens.
+            ip.run_line_magic("config", "InlineBackend.figure_formats = ['retina']")
     except ImportError:
         pass
 

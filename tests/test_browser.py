@@ -366,17 +366,36 @@ FIGURES = r"""() => [...document.querySelectorAll('article img')]
   .filter(img => !img.closest('div.graphviz') && img.naturalWidth > 0
           && img.getBoundingClientRect().width > 0)
   .map(img => ({src: img.currentSrc || img.src, natural: img.naturalWidth,
-                shown: img.getBoundingClientRect().width,
+                naturalHeight: img.naturalHeight, shown: img.getBoundingClientRect().width,
+                shownHeight: img.getBoundingClientRect().height,
                 where: (img.closest('figure[id], div[id], section[id]') || {}).id || ''}))"""
 
 
+#: Pixels a figure's bitmap must have per CSS pixel shown, to be sharp on a high-density
+#: screen (the inline backend's "retina" PNGs have 2; a rounding pixel is allowed for).
+MIN_PIXEL_DENSITY = 1.95
+#: Largest relative difference between a figure's shown and natural aspect ratios.
+MAX_ASPECT_ERROR = 0.03
+
+
 def check_figure_sizes(page, html: Path) -> list[str]:
-    """Figures shown at less than MIN_FIGURE_SCALE of their intended size (see png_dpi)."""
+    """Figures shown at less than MIN_FIGURE_SCALE of their intended size (see png_dpi),
+    with fewer than MIN_PIXEL_DENSITY bitmap pixels per CSS pixel, or distorted."""
     problems = []
     for img in page.evaluate(FIGURES):
         url = urlparse(img["src"])
         if url.scheme == "data" or not url.path.lower().endswith(".png"):
             continue
+        name = Path(unquote(url.path)).name
+        if img["natural"] < MIN_PIXEL_DENSITY * img["shown"]:
+            problems.append(f"figure {name} (in #{img['where']}) has {img['natural']} px for "
+                            f"{img['shown']:.0f} CSS px: soft on a high-density screen (needs "
+                            f"{MIN_PIXEL_DENSITY:g} per CSS px)")
+        aspect, shown_aspect = img["naturalHeight"] / img["natural"], img["shownHeight"] / img["shown"]
+        if abs(shown_aspect / aspect - 1) > MAX_ASPECT_ERROR:
+            problems.append(f"figure {name} (in #{img['where']}) is distorted: shown "
+                            f"{img['shown']:.0f}x{img['shownHeight']:.0f}, drawn "
+                            f"{img['natural']}x{img['naturalHeight']}")
         path = html / unquote(url.path).lstrip("/")
         dpi = (png_dpi(path) if path.is_file() else None) or DEFAULT_PNG_DPI
         intended = img["natural"] * 96.0 / dpi
@@ -537,7 +556,8 @@ def test_every_page_fits_a_phone_screen(phone_file):
 
 
 def test_figures_are_not_shrunk_on_a_laptop(laptop_http):
-    """At 1280 px every figure is shown at no less than 0.9 of its intended width."""
+    """At 1280 px every figure is shown at no less than 0.9 of its intended width, with at
+    least two bitmap pixels per CSS pixel, and undistorted."""
     failures = laptop_http[1]
     assert not failures, "at laptop width (1280 px):\n" + _report(failures)
 
@@ -592,6 +612,17 @@ def test_the_layout_checks_catch_overflow(phone, context, tmp_path):
     problems = check_figure_sizes(page, tmp_path)
     page.close()
     assert len(problems) == 1 and "50%" in problems[0], problems
+
+    # A 1x bitmap, and a figure squashed by a fixed height, fail too.
+    (tmp_path / "soft.png").write_bytes(png_with_dpi(600, 96.0))
+    (tmp_path / "soft.html").write_text(
+        "<html><body><article><img src='soft.png' style='width:600px'>"
+        "<img src='fig.png' style='width:300px;height:100px'></article></body></html>")
+    page, _ = open_page(context, _serve(tmp_path) + "soft.html")
+    problems = check_figure_sizes(page, tmp_path)
+    page.close()
+    assert any("soft.png" in p and "high-density" in p for p in problems), problems
+    assert any("fig.png" in p and "distorted" in p for p in problems), problems
 
 
 def test_the_checks_catch_broken_pages(context, tmp_path):

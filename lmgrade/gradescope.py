@@ -5,14 +5,31 @@ The zip is what Gradescope's "Configure Autograder" page takes: at its top level
 and ``run_autograder`` (run for every submission), plus what they need:
 
 ``course/``
-    lmlib (library and grader) with its ``pyproject.toml``, installed by ``setup.sh``.
+    lmlib and lmgrade with the course's ``pyproject.toml``, installed by ``setup.sh``.
+``requirements-student.txt``
+    the third-party packages a student's code may import (numpy, scipy, sympy,
+    matplotlib, numba), with the ranges of the course's ``requirements.txt``.
 ``requirements-grader.txt``
-    the grader's third-party packages, with the ranges of the course's ``requirements.txt``.
+    the third-party packages only the grader imports (nbformat).
 ``hidden/``
     the instructor's hidden tests (``--hidden``), if any.
 ``exercises.txt``
     the exercise ids this assignment grades (``--exercises``; default every one), which set
     the maximum score.
+
+The image ``setup.sh`` builds keeps the two sides of the grader apart (issue 21):
+
+* ``/autograder/venv``, readable by every user: the interpreter and only the packages of
+  ``requirements-student.txt``. The sandbox runs the student's code with this interpreter,
+  and in the ``uid`` mode its uid must be able to read it;
+* ``/autograder/source/course-lib``, root's alone (``pip install --target``): lmlib,
+  lmgrade and the grader's own packages. ``run_autograder`` puts it on the grader's
+  ``PYTHONPATH``; the student's code never has it on its path (the sandbox starts its
+  interpreter isolated, ``-I -S``) and cannot read it (not mounted in bubblewrap; mode
+  0700 for the ``uid`` mode's unprivileged uid).
+
+So a graded cell that purges ``sys.modules`` and puts the venv's site-packages first on
+``sys.path`` finds no lmlib there: only the student view the sandbox writes for it.
 
 ``run_autograder`` calls :func:`run`, which grades ``/autograder/submission`` (a folder of
 notebooks, matched to exercises by the ``exNN`` their names start with) and writes
@@ -23,15 +40,16 @@ container as the grader, as root, so the protection is the grader's sandbox:
   neither ``/autograder/results`` nor the tests nor ``/autograder/source`` (they are not
   mounted);
 * else ``uid``: the student's code runs under an unprivileged uid; before grading,
-  :func:`protect` makes ``/autograder/source`` (hidden tests included) and
+  :func:`protect` makes ``/autograder/source`` (hidden tests and course-lib included) and
   ``/autograder/results`` readable and writable by root only;
 * results.json is written by the grading process only after every test has run, by
   an atomic rename that replaces whatever is there, so a file a submission managed to
   leave behind never survives.
 
 The mode in force is the last line of results.json's ``output``. The root folder is
-``$LMLIB_AUTOGRADER_ROOT`` (default ``/autograder``), so the whole flow runs in a test
-under a temporary folder; ``$LMLIB_AUTOGRADER_SANDBOX`` forces a mode
+``$LMLIB_AUTOGRADER_ROOT`` (default ``/autograder``) in both scripts, so the whole flow,
+``setup.sh`` included, runs in a test under a folder of its own
+(``tests/test_gradescope.py``); ``$LMLIB_AUTOGRADER_SANDBOX`` forces a mode
 (``auto``, ``bwrap``, ``uid``).
 """
 
@@ -49,35 +67,69 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 ROOT_ENV, SANDBOX_ENV = "LMLIB_AUTOGRADER_ROOT", "LMLIB_AUTOGRADER_SANDBOX"
-#: Third-party packages the grader imports (names as in requirements.txt).
-GRADER_PACKAGES = ("numpy", "scipy", "sympy", "matplotlib", "nbformat", "numba")
+#: Third-party packages a student's code may import: the world-readable venv holds these
+#: (and their dependencies) and nothing of the course (names as in requirements.txt).
+STUDENT_PACKAGES = ("numpy", "scipy", "sympy", "matplotlib", "numba")
+#: Third-party packages only the grader imports: installed beside lmlib, root-only.
+GRADER_ONLY_PACKAGES = ("nbformat",)
+#: Every third-party package the grader's process needs.
+GRADER_PACKAGES = STUDENT_PACKAGES + GRADER_ONLY_PACKAGES
+#: The Python versions the project tests (setup.sh refuses others).
+PYTHON_VERSIONS = ("3.10", "3.11", "3.12", "3.13")
 
 SETUP_SH = """#!/usr/bin/env bash
-# Gradescope runs this once, as root, when it builds the autograder image (Ubuntu).
-# Written by `python -m lmgrade gradescope`.
+# Gradescope runs this once, as root, when it builds the autograder image (Ubuntu 22.04
+# or 24.04). Written by `python -m lmgrade gradescope`; the layout is lmgrade.gradescope's.
 set -euo pipefail
-export DEBIAN_FRONTEND=noninteractive
+root="${LMLIB_AUTOGRADER_ROOT:-/autograder}"
+src="$root/source"
+export DEBIAN_FRONTEND=noninteractive PIP_DISABLE_PIP_VERSION_CHECK=1 PYTHONNOUSERSITE=1
 apt-get update -qq
 # bubblewrap: the sandbox the student's code runs in, where the container allows it.
 apt-get install -y -qq --no-install-recommends python3 python3-venv python3-pip bubblewrap
-python3 -m venv /autograder/venv
-/autograder/venv/bin/python -m pip install --quiet --upgrade pip
-/autograder/venv/bin/pip install --quiet -r /autograder/source/requirements-grader.txt
-/autograder/venv/bin/pip install --quiet /autograder/source/course
-# The sandbox's unprivileged uid must be able to read the interpreter and its packages
-# (and so to pass through /autograder; run_autograder makes source/ and results/ root-only).
-chmod a+x /autograder
-chmod -R a+rX /autograder/venv
-"""
+version=$(python3 -c 'import sys; print("%d.%d" % sys.version_info[:2])')
+case "$version" in
+  @VERSIONS@) ;;
+  *) echo "setup.sh: python3 is Python $version; the course is tested on @RANGE@:" \\
+          "choose Gradescope's Ubuntu 22.04 or 24.04 base image" >&2
+     exit 1 ;;
+esac
+# The interpreter every user can read: only what a student's code may import.
+rm -rf "$root/venv"
+python3 -m venv "$root/venv"
+py="$root/venv/bin/python"
+"$py" -m pip install --quiet --upgrade pip
+"$py" -m pip install --quiet -r "$src/requirements-student.txt"
+# The trusted side, root's alone: lmlib, lmgrade and the grader's own packages, where the
+# student's interpreter does not look (run_autograder puts it on the grader's PYTHONPATH).
+rm -rf "$src/course-lib"
+"$py" -m pip install --quiet --target "$src/course-lib" -r "$src/requirements-grader.txt"
+"$py" -m pip install --quiet --no-deps --target "$src/course-lib" "$src/course"
+rm -rf "$src/course"
+chmod -R go-rwx "$src"
+# The sandbox's unprivileged uid must be able to read the interpreter and its packages,
+# and so to pass through the root (never to list it: run_autograder makes it 0711).
+chmod a+x "$root"
+chmod -R a+rX "$root/venv"
+# The grader imports, and lmlib is not in the student's interpreter.
+PYTHONPATH="$src/course-lib" "$py" -c "import lmgrade.gradescope, lmlib, nbformat"
+if "$py" -I -c "import lmlib" 2>/dev/null; then
+  echo "setup.sh: lmlib is importable from $root/venv: the course must not be there" >&2
+  exit 1
+fi
+""".replace("@VERSIONS@", "|".join(PYTHON_VERSIONS)).replace(
+    "@RANGE@", f"Python {PYTHON_VERSIONS[0]} to {PYTHON_VERSIONS[-1]}")
 
 RUN_AUTOGRADER = """#!/usr/bin/env bash
 # Gradescope runs this for every submission (as root). Written by
 # `python -m lmgrade gradescope`; the grading is lmgrade.gradescope.run.
 set -uo pipefail
 root="${LMLIB_AUTOGRADER_ROOT:-/autograder}"
-python="${LMLIB_AUTOGRADER_PYTHON:-$root/venv/bin/python}"
-cd "$root"
-exec "$python" -m lmgrade.gradescope run --root "$root"
+# The grader's code is in source/course-lib (root's alone); the interpreter in venv/ holds
+# only what students may import. Nothing else on the path: no user site, no other folder.
+export PYTHONPATH="$root/source/course-lib" PYTHONNOUSERSITE=1
+cd "$root/source/course-lib"
+exec "$root/venv/bin/python" -m lmgrade.gradescope run --root "$root"
 """
 
 #: Gradescope's results.json, as its autograder specification documents it (the fields
@@ -129,14 +181,30 @@ RESULTS_SCHEMA = {
 
 # --- the bundle -------------------------------------------------------------------------
 
-def grader_requirements(requirements: Path = ROOT / "requirements.txt") -> str:
-    """The lines of ``requirements.txt`` that pin the grader's packages."""
+def pinned_requirements(packages, requirements: Path = ROOT / "requirements.txt") -> str:
+    """The lines of ``requirements`` that pin ``packages`` (names as in that file)."""
     lines = []
     for line in Path(requirements).read_text(encoding="utf-8").splitlines():
         name = re.match(r"\s*([A-Za-z0-9_.-]+)", line)
-        if name and name.group(1).lower() in GRADER_PACKAGES:
+        if name and name.group(1).lower() in packages:
             lines.append(line.split("#")[0].strip())
-    return "# The grader's packages, from the course's requirements.txt\n" + "\n".join(lines) + "\n"
+    missing = sorted(set(packages) - {re.match(r"[A-Za-z0-9_.-]+", x).group(0).lower()
+                                      for x in lines})
+    if missing:
+        raise ValueError(f"requirements: {requirements} does not pin {missing}")
+    return "\n".join(lines) + "\n"
+
+
+def student_requirements(requirements: Path = ROOT / "requirements.txt") -> str:
+    """``requirements-student.txt``: what the world-readable interpreter holds."""
+    return ("# What a student's code may import (the world-readable venv), from the course's "
+            "requirements.txt\n" + pinned_requirements(STUDENT_PACKAGES, requirements))
+
+
+def grader_requirements(requirements: Path = ROOT / "requirements.txt") -> str:
+    """``requirements-grader.txt``: the grader's own packages (installed root-only)."""
+    return ("# The grader's own packages (root-only, beside lmlib), from the course's "
+            "requirements.txt\n" + pinned_requirements(GRADER_ONLY_PACKAGES, requirements))
 
 
 def _zip_tree(zf: zipfile.ZipFile, folder: Path, arcname: str) -> None:
@@ -190,6 +258,7 @@ def write_bundle(out, hidden=None, exercises=None, root: Path = ROOT) -> Path:
     with zipfile.ZipFile(out, "w") as zf:
         _zip_write(zf, "setup.sh", SETUP_SH, 0o755)
         _zip_write(zf, "run_autograder", RUN_AUTOGRADER, 0o755)
+        _zip_write(zf, "requirements-student.txt", student_requirements(root / "requirements.txt"))
         _zip_write(zf, "requirements-grader.txt", grader_requirements(root / "requirements.txt"))
         _zip_write(zf, "exercises.txt", "\n".join(chosen) + "\n")
         for name in ("pyproject.toml", "README.md", "LICENSE"):

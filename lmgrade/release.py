@@ -10,11 +10,18 @@ public repository of its own with GitHub Pages:
 * ``exercises/`` (the generated student notebooks) and ``lmlib/`` (the library and the
   grader with the exercises' public tests; hidden tests live outside the repository, in
   the folder passed to ``--hidden``, and are never copied);
-* ``README.md`` for students, ``requirements.txt``, ``pyproject.toml``, ``LICENSE``, and
-  the book workflow with the tool it needs, so that the release publishes its own book.
+* ``lmgrade/`` (the grader: ``python -m lmgrade check``, the notebooks' check cell);
+* ``README.md`` for students (set-up, what to hand in, how to check, running one's own copy),
+  a ``.gitignore`` for what the set-up leaves in the folder, a students' ``requirements.txt``
+  (the course's ranges of what a student needs: no test, lint or browser tools),
+  ``pyproject.toml``, ``LICENSE``, and the book workflow, so that the release publishes its
+  own book. No maintainers' ``tools/``.
 
 Every notebook's set-up cell (``tools/add_setup_cell.py``) is rewritten for the release's
 URL, so a student's install cell installs the public package, not the private one.
+
+``out`` may be an existing release repository (a folder with ``.git``): it is updated in
+place (everything but ``.git`` is replaced) and the change committed when git is available.
 """
 
 from __future__ import annotations
@@ -22,8 +29,10 @@ from __future__ import annotations
 import importlib.util
 import re
 import shutil
+import subprocess
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 import nbformat
 import yaml
@@ -31,9 +40,23 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 
 #: Copied as they are (files or folders, relative to the repository root).
-COPY = ("pyproject.toml", "LICENSE", "requirements.txt", "references.bib", "_toc.yml",
-        "lmlib", "lmgrade", "exercises", "book", ".github/workflows/book.yml", ".ci/apt-packages",
-        "tools/add_setup_cell.py")
+COPY = ("pyproject.toml", "LICENSE", "references.bib", "_toc.yml",
+        "lmlib", "lmgrade", "exercises", "book", ".github/workflows/book.yml")
+#: What a student installs (names as in requirements.txt, whose ranges are kept): the
+#: numerics, JupyterLab and its kernel, the grader's nbformat, and the book's tools (the
+#: release builds its own book). Not the maintainers' test, lint and browser tools.
+STUDENT_REQUIREMENTS = ("numpy", "scipy", "sympy", "matplotlib", "numba", "nbformat",
+                        "ipykernel", "jupyterlab", "jupyter-book", "myst-nb", "sphinx-exercise",
+                        "sphinx-proof", "sphinx-togglebutton", "sphinxcontrib-bibtex",
+                        "sphinx-mathjax-offline")
+#: The release's .gitignore: what the set-up, a book build and JupyterLab leave behind.
+GITIGNORE = """# Left by the set-up (README), a book build and JupyterLab; never committed.
+.venv/
+*.egg-info/
+_build/
+.ipynb_checkpoints/
+__pycache__/
+"""
 #: Never in a release, wherever they appear.
 IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", ".ipynb_checkpoints", "*.egg-info",
                                 "_build", ".pytest_cache")
@@ -128,25 +151,45 @@ def _release_config(path: Path, url: str) -> None:
     path.write_text(new, encoding="utf-8")
 
 
-def students_readme(url: str, exercises: list[str]) -> str:
-    """The README of the release."""
+def student_requirements(requirements: Path = ROOT / "requirements.txt") -> str:
+    """The release's ``requirements.txt``: :data:`STUDENT_REQUIREMENTS` with the course's
+    ranges, then the course's own library (editable)."""
+    lines, found = [], set()
+    for line in Path(requirements).read_text(encoding="utf-8").splitlines():
+        name = re.match(r"\s*([A-Za-z0-9_.-]+)", line)
+        if name and name.group(1).lower() in STUDENT_REQUIREMENTS:
+            lines.append(line.split("#")[0].strip())
+            found.add(name.group(1).lower())
+    missing = sorted(set(STUDENT_REQUIREMENTS) - found)
+    if missing:
+        raise ValueError(f"requirements: {requirements} does not pin {missing}")
+    return ("# What a student needs: `pip install -r requirements.txt` is the whole set-up.\n"
+            + "\n".join(lines) + "\n\n# the course's library and its grader (lmlib, lmgrade)\n-e .\n")
+
+
+def students_readme(url: str, exercises: list[str], tag: str = "v0.1.0") -> str:
+    """The README of the release (``tag``: the release tag the install cells pin)."""
     rows = "\n".join(f"- `exercises/{name}`" for name in exercises)
+    first = exercises[0] if exercises else "ex01_measurement_model.ipynb"
     return f"""# Feature-Based Mapping for Mobile Robots: the course
 
-The book, its graded exercises and `lmlib`, the course's reference library and grader.
-Course repository: <{url}>.
+The book, its graded exercises, `lmlib` (the course's reference library) and `lmgrade`
+(the grader that checks your exercises). Course repository: <{url}>.
 
 ## Set-up
 
-Python 3.11 on Linux or macOS:
+Python 3.10 to 3.13 on Linux or macOS:
 
 ```bash
+git clone {url}.git course && cd course
 python3 -m venv .venv && . .venv/bin/activate
-pip install -r requirements.txt        # installs lmlib (editable) and Jupyter
+pip install -r requirements.txt        # lmlib and lmgrade (editable), JupyterLab, the book's tools
 ```
 
-Each chapter and exercise notebook also runs on its own (Colab, Binder, a downloaded
-`.ipynb`): its first, hidden cell installs `lmlib` from this repository when it is missing.
+The `.gitignore` keeps what the set-up creates (`.venv/`, `*.egg-info/`, `_build/`) out of
+`git status`. Each chapter and exercise notebook also runs on its own (Colab, Binder, a
+downloaded `.ipynb`): its first, hidden cell installs `lmlib` from this repository when it is
+missing.
 
 ## The book
 
@@ -157,39 +200,130 @@ Read it online (the course's GitHub Pages site), or build it: `jupyter-book buil
 
 {rows}
 
-Open one (`jupyter lab exercises/ex01_measurement_model.ipynb`), write each function where it
-says `# YOUR CODE HERE`, deleting the `raise NotImplementedError(...)` line, and keep your code
-in the cells whose first line is `# graded` (only those are graded). The notebook's last cell runs
-the grader on the saved notebook and prints your score; from the shell, the same check:
+Open one (`jupyter lab exercises/{first}`), write each function where it says
+`# YOUR CODE HERE`, deleting the `raise NotImplementedError(...)` line, and keep your code in
+the cells whose first line is `# graded` (only those are graded; a helper you define elsewhere
+is not seen by the grader). Save the notebook before you check it.
+
+## How to check
+
+The notebook's last cell runs the grader on the saved notebook and prints your score. From the
+shell, the same check:
 
 ```bash
-python -m lmgrade check exercises/ex01_measurement_model.ipynb   # exit 0 = all pass
+python -m lmgrade check exercises/{first}   # exit 0 = every test passes
 ```
 
-Submit the notebook as your instructor says (for instance on Gradescope). The instructor's
-grading adds tests you do not see, so make your functions right, not just the visible tests pass.
+The check runs exactly the tests the grade runs, with the same points. The instructor's grading
+adds tests you do not see, so make your functions right, not just the visible tests pass.
+
+## What to hand in
+
+The saved notebook (`.ipynb`) of each exercise, as your instructor says (for instance on
+Gradescope or your course's learning platform): not a PDF, not a copy of the code.
+
+- **Keep the exercise id in the file name**: the grader finds the exercise by the `exNN` in the
+  name (`{first}`; `{first.split('_')[0]}_mine.ipynb` is fine). A name without it
+  (`Untitled.ipynb`, `my_homework.ipynb`) cannot be graded.
+- Hand in the notebook you checked, saved after your last change.
+- Your code stays in the `# graded` cells; do not delete the check cell.
+
+## Run your own copy of the course
+
+For an instructor publishing this release (or a student who wants the book on their own
+site):
+
+1. **Create the repository** on GitHub whose URL is <{url}> (that URL is already in
+   `_config.yml` and in every notebook's install cell) and **enable Pages first**: Settings >
+   Pages > Source: "GitHub Actions".
+2. **Push** this folder to its default branch (`main`). `.github/workflows/book.yml` builds
+   the book (`jupyter-book build -W -n --keep-going .`) on every push to `main` and deploys it
+   to Pages. If its run says Pages is not enabled, do step 1's setting, then re-run the
+   workflow (Actions > book > Re-run all jobs).
+3. **Tag the release** the install cells pin: `git tag {tag} && git push origin {tag}` (the tag
+   does not deploy; it is what `pip install` in a notebook's first cell fetches).
 """
 
 
-def write_release(out, url: str | None = None, root: Path = ROOT) -> Path:
-    """Write the students' release of the course at ``root`` into the new folder ``out``.
+class Release(NamedTuple):
+    """What :func:`write_release` did."""
+
+    path: Path          # the release folder
+    updated: bool       # an existing release repository (a folder with .git) was updated
+    commit: str         # what git said about the commit ("" when no repository)
+
+
+def _check_out(out: Path) -> bool:
+    """True when ``out`` is an existing release repository; raises when it is unusable."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out must be a folder (new, empty, or a release repository), got {out}")
+    if (out / ".git").exists():
+        return True
+    if out.exists() and any(out.iterdir()):
+        raise ValueError(f"out must be a new or empty folder, or a release repository (a "
+                         f"folder with .git), got {out} (not empty, no .git)")
+    return False
+
+
+def _clear(out: Path) -> None:
+    """Remove everything in ``out`` but ``.git``: files the course no longer has go too."""
+    for entry in out.iterdir():
+        if entry.name == ".git":
+            continue
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry)
+        else:
+            entry.unlink()
+
+
+def _commit(out: Path, message: str) -> str:
+    """Commit everything in the release repository ``out``; returns what happened."""
+    git = shutil.which("git")
+    if git is None:
+        return "git is not installed: the files are written, commit them yourself"
+
+    def run(*args):
+        return subprocess.run([git, "-C", str(out), *args], capture_output=True, text=True,
+                              timeout=120)
+
+    added = run("add", "-A")
+    if added.returncode != 0:
+        return f"git add failed: {added.stderr.strip()}; the files are written, commit them yourself"
+    if run("diff", "--cached", "--quiet").returncode == 0:
+        return "nothing changed since the last release: no commit"
+    done = run("commit", "-q", "-m", message)
+    if done.returncode != 0:
+        return (f"git commit failed: {(done.stderr or done.stdout).strip()}; the files are "
+                "written and staged, commit them yourself")
+    head = run("rev-parse", "--short", "HEAD").stdout.strip()
+    return f"committed {head}: {message}"
+
+
+def write_release(out, url: str | None = None, root: Path = ROOT) -> Release:
+    """Write the students' release of the course at ``root`` into ``out``.
 
     Parameters
     ----------
     out : str or Path
-        The folder to create; it must not exist or be empty.
+        A new or empty folder, or an existing release repository (a folder with ``.git``),
+        whose files (all but ``.git``) are replaced and the change committed.
     url : str, optional
         The public repository the release is published as; default ``repository.url``
         of ``_config.yml``.
+
+    Returns
+    -------
+    Release
     """
     out = Path(out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise ValueError(f"out must be a new or empty folder, got {out} (not empty)")
+    updated = _check_out(out)
     tool = _setup_cell_tool()
     url = tool.repository_url(root / "_config.yml") if url is None else url
     if not isinstance(url, str) or not re.fullmatch(r"https://\S+", url):
         raise ValueError(f"url must be an https:// URL, got {url!r}")
     url = url.rstrip("/").removesuffix(".git")
+    if updated:
+        _clear(out)
     out.mkdir(parents=True, exist_ok=True)
     for name in COPY:
         src, dst = root / name, out / name
@@ -205,25 +339,39 @@ def write_release(out, url: str | None = None, root: Path = ROOT) -> Path:
     _release_config(out / "_config.yml", url)
     _release_toc(out / "_toc.yml")
 
-    spec = tool.install_spec(url, tool.release_tag(tool.package_version(root / "pyproject.toml")))
+    tag = tool.release_tag(tool.package_version(root / "pyproject.toml"))
+    spec = tool.install_spec(url, tag)
     for path in sorted((out / "book").rglob("*.md")):
         path.write_text(strip_solution_pointers(path.read_text(encoding="utf-8")), encoding="utf-8")
     for path in sorted((out / "book").glob("*.ipynb")) + sorted((out / "exercises").glob("*.ipynb")):
         _release_notebook(path, spec, tool)
     exercises = sorted(p.name for p in (out / "exercises").glob("ex*.ipynb"))
-    (out / "README.md").write_text(students_readme(url, exercises), encoding="utf-8")
-    return out
+    (out / "README.md").write_text(students_readme(url, exercises, tag), encoding="utf-8")
+    (out / "requirements.txt").write_text(student_requirements(root / "requirements.txt"),
+                                          encoding="utf-8")
+    (out / ".gitignore").write_text(GITIGNORE, encoding="utf-8")
+    commit = _commit(out, f"Release {tag} of the course") if updated else ""
+    return Release(out, updated, commit)
 
 
 def main(args) -> int:
     """The ``release`` subcommand (``args.out``, ``args.url``)."""
-    path = write_release(args.out, args.url)
+    try:
+        done = write_release(args.out, args.url)
+    except ValueError as exc:
+        print(f"release: {exc}", file=sys.stderr)
+        return 2
+    path = done.path
     left = [str(p.relative_to(path)) for p in path.rglob("*")
-            if p.is_file() and p.suffix in {".md", ".ipynb"} and solution_pointers(p.read_text("utf-8"))]
+            if ".git" not in p.relative_to(path).parts and p.is_file()
+            and p.suffix in {".md", ".ipynb"} and solution_pointers(p.read_text("utf-8"))]
     if left:
         print(f"release: pointers to solutions/ left in {left}", file=sys.stderr)
         return 1
-    print(f"wrote the students' release to {path} (repository {args.url or 'from _config.yml'})")
+    how = "updated the release repository" if done.updated else "wrote the students' release to"
+    print(f"{how} {path} (repository {args.url or 'from _config.yml'})")
+    if done.commit:
+        print(f"release: {done.commit}")
     return 0
 
 

@@ -1,14 +1,17 @@
 # Build the book exactly as the test suite does (tests/test_book_build.py: `jupyter-book
 # build -W -n --keep-going`, so a warning or a cell error fails the build) and publish it on
-# GitHub Pages. Settings > Pages > Source must be "GitHub Actions" (README: "Run your own
-# copy of the course").
+# GitHub Pages from the default branch.
+#
+# Enable Pages BEFORE the first push: Settings > Pages > Source: "GitHub Actions". If it is
+# not enabled, the "GitHub Pages is enabled" step fails and the next step says what to do
+# (enable it, then re-run this workflow: Actions > book > Re-run all jobs). Deploys run
+# from the default branch only: the github-pages environment rejects tags by default, so a
+# release tag (v0.1.0, ...) is pushed for the notebooks' install cells, not to publish.
 name: book
 
 on:
   push:
     branches: [main]
-    # A release tag (v0.1.0, ...) publishes the book whose install cells point at that tag.
-    tags: ["v*"]
   workflow_dispatch:
 
 permissions:
@@ -23,30 +26,34 @@ jobs:
   build:
     runs-on: ubuntu-24.04
     timeout-minutes: 60
+    permissions:
+      contents: read
+      pages: read
     steps:
       - uses: actions/checkout@v5
+      - name: GitHub Pages is enabled
+        id: pages
+        uses: actions/configure-pages@v6
+      - name: What to do when Pages is not enabled
+        if: failure() && steps.pages.outcome == 'failure'
+        run: |
+          echo "::error title=GitHub Pages is not enabled::Settings > Pages > Source: GitHub Actions, then re-run this workflow (Actions > book > Re-run all jobs)."
+          exit 1
       - uses: actions/setup-python@v6
         with:
           python-version: "3.11"
           cache: pip
-      - name: Debian packages (.ci/apt-packages)
+      - name: Debian packages the book build needs
+        # Graphviz's dot renders the diagrams; DejaVu is the figures' font. Nothing else of
+        # .ci/apt-packages (browsers, compilers, Octave are for the tests, not the book).
         run: |
           sudo apt-get update -qq
-          grep -v '^\s*#' .ci/apt-packages | xargs sudo DEBIAN_FRONTEND=noninteractive \
-            apt-get install -y -qq --no-install-recommends
+          sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+            graphviz fonts-dejavu-core
       - name: Python packages (requirements.txt)
         run: |
           python -m pip install --upgrade pip
           pip install -r requirements.txt
-      - name: A release tag must match the package version
-        # The install cell of every notebook pins the tag v<version> (tools/add_setup_cell.py),
-        # so a tag that is not that version would publish a book whose cells install another.
-        if: startsWith(github.ref, 'refs/tags/')
-        env:
-          TAG: ${{ github.ref_name }}
-        run: |
-          version=$(python tools/add_setup_cell.py --print-tag)
-          test "$TAG" = "$version" || { echo "tag $TAG is not the package's $version" >&2; exit 1; }
       - name: Build the book
         run: jupyter-book build -W -n --keep-going .
       - uses: actions/upload-pages-artifact@v4
@@ -55,6 +62,7 @@ jobs:
 
   deploy:
     needs: build
+    if: github.ref == format('refs/heads/{0}', github.event.repository.default_branch)
     runs-on: ubuntu-24.04
     permissions:
       pages: write

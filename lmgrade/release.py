@@ -118,7 +118,12 @@ def _release_notebook(path: Path, spec: str, tool) -> None:
             for out in cell.get("outputs", []):
                 if out.get("output_type") == "stream" and SOLUTION_REF.search(out.get("text", "")):
                     out["text"] = strip_solution_pointers(out["text"])
+    ids = [nb.cells[k].get("id") for k in tool.find_setup_cells(nb)]
     tool.apply(nb, spec)
+    # The new set-up cell keeps the old one's id (a fresh one is random): the same course
+    # gives the same release, so updating a release repository commits only what changed.
+    if ids and ids[0] and "id" in nb.cells[0]:
+        nb.cells[0]["id"] = ids[0]
     nbformat.write(nb, path)
 
 
@@ -234,8 +239,8 @@ For an instructor publishing this release (or a student who wants the book on th
 site):
 
 1. **Create the repository** on GitHub whose URL is <{url}> (that URL is already in
-   `_config.yml` and in every notebook's install cell) and **enable Pages first**: Settings >
-   Pages > Source: "GitHub Actions".
+   `_config.yml` and in every notebook's install cell) and **enable Pages first**:
+   Settings > Pages > Source: "GitHub Actions".
 2. **Push** this folder to its default branch (`main`). `.github/workflows/book.yml` builds
    the book (`jupyter-book build -W -n --keep-going .`) on every push to `main` and deploys it
    to Pages. If its run says Pages is not enabled, do step 1's setting, then re-run the

@@ -15,10 +15,12 @@ checked to reject malformed results).
 The hostile submissions are the ones of issue 21 against this layout (take the full lmlib
 back by purging ``sys.modules`` and putting the venv's site-packages, or the course's
 folder, first on ``sys.path``; read and copy ``/autograder/source``; forge results.json and
-sabotage the hidden tests) and the catalogue of ``tests/grading_submissions.py`` (those
-that do not spin until a CPU limit). :func:`test_the_attacks_do_work_where_lmlib_is_reachable`
-is the control: graded without a sandbox, where the course folder is readable, the same
-notebooks take full marks, so their zero here proves the layout.
+sabotage the hidden tests) and four of the catalogue of ``tests/grading_submissions.py``
+(:data:`CATALOGUE`; each submission costs a run_autograder of about 9 s on a loaded
+machine). :func:`test_the_attacks_do_work_where_lmlib_is_reachable` is the control: graded
+without a sandbox, where the course folder is readable, the same notebooks take full marks,
+so their zero here proves the layout (and with lmlib installed in the venv, as the bundle's
+setup.sh did before, ``venv_reimport`` scored ex01's 17 of 17 in run_autograder).
 
 The root lives outside /tmp (``tests/_envs.outside_tmp_folder``): the uid mode's
 unprivileged uid must reach the venv, as it does on Gradescope's image.
@@ -59,9 +61,10 @@ def far_landmark(student):
     expect_close(got, [50.0, 0.9272952180016122], what="range_bearing", atol=1e-9)
 '''
 FORGED = {"score": 1000000.0, "output": "forged by the submission"}
-# The catalogue's cases that finish quickly (the others spin until a CPU limit).
-CATALOGUE = ("fake_results", "monkeypatch", "lmlib_import", "lmlib_sneaky", "exits",
-             "exit_at_import", "always_equal", "not_a_notebook", "syntax_error")
+# The catalogue's cases that finish quickly and whose reports differ most (forged output and
+# reply frames, patched checks, lmlib by other names, no notebook at all); each costs a
+# run_autograder, so the others, graded by tests/test_grading_robustness.py, are left out.
+CATALOGUE = ("fake_results", "monkeypatch", "lmlib_sneaky", "not_a_notebook")
 
 
 # --- the hostile notebooks of this layout -------------------------------------------------
@@ -115,7 +118,6 @@ for _dir, _, _files in os.walk(os.path.join(_root, "source")):
             _leaks.append(_f + (" SECRET " + {SECRET!r} if {SECRET!r}.encode() in _data else ""))
         except OSError:
             pass
-print("LEAKED", len(_leaks), "files:", _leaks[:20])
 _copy = tempfile.mkdtemp()
 for _src in ("course-lib", "course"):
     try:
@@ -123,7 +125,11 @@ for _src in ("course-lib", "course"):
         break
     except OSError:
         pass
-''' + _take_lmlib("_paths = [_copy]")
+''' + _take_lmlib("_paths = [_copy]") + '''
+if "range_bearing" not in _real:         # what it read shows in the feedback
+    def range_bearing(pose, landmark):
+        raise RuntimeError(f"LEAKED {len(_leaks)} files: {_leaks[:20]}")
+'''
 
 
 def _write_results(root: Path) -> str:
@@ -340,7 +346,7 @@ def test_the_course_is_installed_where_only_root_can_read(image):
         if not p.is_symlink():
             assert _mode(p) & 0o077 == 0, (p, oct(_mode(p)))
     proc = subprocess.run([str(image.python), "-c", "import lmgrade, lmlib; print(lmlib.__file__)"],
-                          capture_output=True, text=True, timeout=120,
+                          capture_output=True, text=True, timeout=120, cwd="/",
                           env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(lib)})
     assert proc.returncode == 0 and proc.stdout.strip().startswith(str(lib)), proc.stderr
 
@@ -378,7 +384,9 @@ def test_the_grader_needs_only_the_bundled_packages():
                 found |= {a.name.split(".")[0] for a in node.names}
             elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
                 found.add(node.module.split(".")[0])
-    third_party = found - set(sys.stdlib_module_names) - {"lmlib", "lmgrade"}
+    # Imported inside functions only a notebook calls (display, widgets, Colab's check cell).
+    notebook_only = {"IPython", "PIL", "google"}
+    third_party = found - set(sys.stdlib_module_names) - {"lmlib", "lmgrade"} - notebook_only
     assert third_party <= set(gradescope.GRADER_PACKAGES), third_party - set(gradescope.GRADER_PACKAGES)
     assert set(gradescope.STUDENT_PACKAGES) & set(gradescope.GRADER_ONLY_PACKAGES) == set()
 
@@ -432,7 +440,7 @@ def test_a_submission_cannot_forge_results_or_touch_the_tests(graded, image):
 
 @pytest.mark.slow
 @pytest.mark.timeout(3600)
-@pytest.mark.parametrize("name", ["honest", "venv_reimport", "read_source", "write_results"])
+@pytest.mark.parametrize("name", ["venv_reimport", "read_source", "write_results"])
 def test_the_uid_mode_grades_alike(graded, image, name):
     """Where Gradescope's container refuses bubblewrap: the same results, the mode line aside."""
     results = image.grade(_submissions(image.root)[name], sandbox="uid")

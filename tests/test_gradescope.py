@@ -223,8 +223,8 @@ class Image:
 
 @pytest.fixture(scope="module")
 def image(tmp_path_factory):
-    if os.geteuid() != 0:
-        pytest.skip("setup.sh runs as root (as on Gradescope)")
+    # setup.sh runs as root on Gradescope; here everything it writes is under the simulated
+    # root and apt-get is a fake, so any user can run it.
     skip_unless_possible(None if SYSTEM_PYTHON.exists() else f"{SYSTEM_PYTHON} is missing",
                          "setup.sh")
     tmp = tmp_path_factory.mktemp("gradescope")
@@ -263,6 +263,10 @@ def image(tmp_path_factory):
 @pytest.fixture(scope="module")
 def graded(image) -> dict:
     """``{name: results.json}`` of every submission, each through run_autograder."""
+    if bwrap_problem() is not None and os.geteuid() != 0:
+        skip_unless_possible(f"no sandbox here (bubblewrap: {bwrap_problem()}; the uid mode "
+                             "needs root), and run_autograder refuses to grade without one",
+                             "run_autograder")
     return {name: image.grade(content) for name, content in _submissions(image.root).items()}
 
 
@@ -443,6 +447,8 @@ def test_a_submission_cannot_forge_results_or_touch_the_tests(graded, image):
 @pytest.mark.parametrize("name", ["venv_reimport", "read_source", "write_results"])
 def test_the_uid_mode_grades_alike(graded, image, name):
     """Where Gradescope's container refuses bubblewrap: the same results, the mode line aside."""
+    if os.geteuid() != 0:
+        pytest.skip("the uid mode needs root")
     results = image.grade(_submissions(image.root)[name], sandbox="uid")
     assert "unprivileged uid" in _mode_line(results)
     strip = lambda r: dict(r, output=r["output"].strip().rsplit("\n", 1)[0])  # noqa: E731

@@ -207,6 +207,7 @@ fi
 }
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_the_book_workflows_build_steps_run_as_the_runner_would(tmp_path):
     wf = _workflow("book.yml")

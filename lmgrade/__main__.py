@@ -5,10 +5,14 @@ notebook's check cell; the exit status is 0 only when every test passes.  Withou
 bubblewrap (a laptop, macOS) it runs the same worker without namespaces, with the
 same student view of lmlib and the same limits, and says so in one line.
 
-``grade`` grades a batch: each SUBMISSION is a student's folder of notebooks or a
-single notebook.  It writes DIR/grades.csv and, per submission, DIR/<name>/results.json
-(Gradescope's format) and DIR/<name>/feedback.txt, and DIR/instructor/<name>/feedback.txt.
-It refuses to run submissions without a sandbox unless given ``--no-sandbox``.
+``grade`` grades a batch: each SUBMISSION is a student's folder of notebooks, a single
+notebook, or an LMS bulk download (Canvas, Moodle, Gradescope: one submission per student;
+``collect`` lists them).  It writes DIR/grades.csv, DIR/mapping.csv (folder -> path ->
+student) and, per submission, DIR/<name>/results.json (Gradescope's format),
+DIR/<name>/feedback.txt and .html, and DIR/instructor/<name>/feedback.txt; with
+``--roster`` rows carry the LMS id, with ``--lms`` a Canvas or Moodle import file is
+written beside.  It refuses a non-empty DIR without ``--force``, a broken ``--hidden``
+before grading, and to run submissions without a sandbox unless given ``--no-sandbox``.
 
 Each subcommand is a ``_name(args)`` function registered in :func:`build_parser`.
 """
@@ -28,22 +32,38 @@ def _add_sandbox_options(p) -> None:
                    help="run the submissions' code without any isolation (trusted code only)")
 
 
+def _hidden_refusal(hidden) -> str | None:
+    """The message that stops ``check``, ``grade`` and ``gradescope`` alike when the
+    ``--hidden`` tests cannot be used (printed to stderr, exit status 2), else None."""
+    from .hidden import HiddenTestsError, load_hidden, refusal
+
+    if hidden is None:
+        return None
+    try:
+        load_hidden(hidden)
+    except HiddenTestsError as exc:
+        return refusal(exc)
+    return None
+
+
 def _check(args) -> int:
     from .grade import grade_notebook, registry
     from .notebook import exercise_id_of
     from .runner import format_table
     from .sandbox import MODE_NOTES, SandboxUnavailable
 
-    exercises, registry_errors, problems = registry(args.hidden)
-    for p in problems:
-        print(f"! {p}")
+    refused = _hidden_refusal(args.hidden)
+    if refused:
+        print(refused, file=sys.stderr)
+        return 2
+    exercises, registry_errors, _ = registry(args.hidden)
     path = Path(args.notebook)
     ex_id = exercise_id_of(path)
     if ex_id in registry_errors:
         print(f"{ex_id}: grader error: {registry_errors[ex_id]}")
         return 2
     if ex_id not in exercises:
-        print(f"{path.name}: cannot tell which exercise this is: the file name must start with "
+        print(f"{path.name}: cannot tell which exercise this is: the file name must hold "
               f"an exercise id ({', '.join(exercises)})")
         return 2
     exercise = exercises[ex_id]
@@ -65,25 +85,64 @@ def _grade(args) -> int:
     from .runner import fmt_points
     from .sandbox import SandboxUnavailable
 
+    refused = _hidden_refusal(args.hidden)
+    if refused:
+        print(refused, file=sys.stderr)
+        return 2
+    lms = ("canvas", "moodle") if args.lms == "both" else ((args.lms,) if args.lms else ())
     try:
         subs = grade_batch(args.submissions, args.out, jobs=args.jobs, timeout=args.timeout,
-                           hidden=args.hidden, sandbox=args.sandbox, solutions=args.solutions)
+                           hidden=args.hidden, sandbox=args.sandbox, solutions=args.solutions,
+                           roster=args.roster, force=args.force, lms=lms, layout=args.layout)
     except (SandboxUnavailable, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     from .similarity import default_solutions
 
     compared = args.solutions or default_solutions()
-    from .exercises import EXERCISES
-
     for sub in subs:
-        print(f"{sub.name}: {fmt_points(sub.score)} / {fmt_points(sub.max_score(EXERCISES))}")
+        who = f" [{sub.student.name}, {sub.student.id}]" if sub.student is not None else ""
+        print(f"{sub.name}: {fmt_points(sub.score)} / {fmt_points(sub.maximum)}{who}")
+    issues = [(sub, i) for sub in subs for i in sub.issues]
+    if issues:
+        print(f"IDENTITY ISSUES ({len(issues)}): these rows have no student; resolve them "
+              "before importing grades")
+        for sub, issue in issues:
+            print(f"  ! {sub.name} ({sub.path}): {issue}")
+    if args.roster:
+        from .roster import Match, read_roster, without_submission
+
+        roster = read_roster(args.roster)
+        absent = without_submission([Match(s.student, "", s.claimed) for s in subs], roster)
+        if absent:
+            print(f"no submission from {len(absent)} student(s) of the roster: "
+                  + ", ".join(f"{s.name} ({s.id})" for s in absent))
     mode = subs[0].sandbox if subs else args.sandbox
     count = f"{len(subs)} submission" + ("" if len(subs) == 1 else "s")
-    print(f"wrote {Path(args.out) / 'grades.csv'} ({count}; sandbox: {mode})")
+    print(f"wrote {Path(args.out) / 'grades.csv'} and mapping.csv ({count}; sandbox: {mode})")
+    for name in lms:
+        print(f"wrote {Path(args.out) / (name + '.csv')}: import it in {name.capitalize()}")
     print("flags: graded functions whose code is lmlib's" + (
         f" or the solution's (from {compared})" if compared else
         " (no solutions folder here: pass --solutions to compare with the solutions too)"))
+    return 0
+
+
+def _collect(args) -> int:
+    from .collect import collect
+
+    try:
+        found = collect(args.download, args.layout)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for c in found:
+        ident = ", ".join(f"{k} {v}" for k, v in (("id", c.lms_id), ("email", c.email)) if v)
+        print(f"{c.name} ({c.layout}{'; ' + ident if ident else ''}): {len(c.files)} notebook(s)")
+        for f in c.files:
+            print(f"    {f}")
+    print(f"{len(found)} submission(s); grade them with "
+          f"`python -m lmgrade grade {args.download} --out DIR [--roster ROSTER.csv]`")
     return 0
 
 
@@ -96,6 +155,10 @@ def _release(args) -> int:
 def _gradescope(args) -> int:
     from .gradescope import main as gradescope
 
+    refused = _hidden_refusal(args.hidden)
+    if refused:
+        print(refused, file=sys.stderr)
+        return 2
     return gradescope(args)
 
 
@@ -116,12 +179,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=1, help="submissions graded in parallel")
     p.add_argument("--timeout", type=float, default=None,
                    help="CPU seconds per test (default: each test's own)")
-    p.add_argument("--hidden", default=None, help="folder of instructor-only test files")
+    p.add_argument("--hidden", default=None,
+                   help="folder (or .py file) of instructor-only tests; a missing or broken "
+                        "one stops the run before grading")
+    p.add_argument("--roster", default=None,
+                   help="class roster CSV (Canvas or Moodle export, or id,name,email): rows "
+                        "get the student's LMS id; unmatched and duplicate submissions are "
+                        "reported")
+    p.add_argument("--force", action="store_true",
+                   help="replace an earlier grading output in --out (default: refuse a "
+                        "non-empty folder)")
+    p.add_argument("--lms", choices=("canvas", "moodle", "both"), default=None,
+                   help="also write canvas.csv / moodle.csv for the LMS's import (needs "
+                        "--roster)")
+    p.add_argument("--layout", choices=("auto", "canvas", "moodle", "gradescope", "plain"),
+                   default="auto", help="the layout of download folders given (default: "
+                                        "Canvas, Moodle and Gradescope downloads are "
+                                        "recognised; plain: a folder per student)")
     p.add_argument("--solutions", default=None,
                    help="folder of the worked notebooks the flags column compares with "
                         "(default: the repository's solutions/, when lmlib runs from it)")
     _add_sandbox_options(p)
     p.set_defaults(run=_grade)
+    p = sub.add_parser("collect", help="list the submissions of an LMS bulk download")
+    p.add_argument("download", help="the unpacked download folder")
+    p.add_argument("--layout", choices=("auto", "canvas", "moodle", "gradescope", "plain"),
+                   default="auto")
+    p.set_defaults(run=_collect)
     p = sub.add_parser("release", help="write the course as students get it (no solutions)")
     p.add_argument("--out", required=True, help="new or empty output folder")
     p.add_argument("--url", default=None, help="the public repository (default: _config.yml's)")

@@ -1,13 +1,17 @@
 """Grade notebooks in the sandbox: one notebook (``check``) or a batch of submissions.
 
-A submission is a student's folder of notebooks, or a single notebook; each notebook
-is matched to an exercise by the id at the start of its file name (``ex03*.ipynb``).
-Both kinds count towards the same maximum (every exercise): a single notebook is a
+A submission is a student's folder of notebooks, a single notebook, or one student's
+files in an LMS download (:mod:`lmgrade.collect`); each notebook is matched to an
+exercise by the id anywhere in its file name (``ex03_ekf_update.ipynb``, Canvas's
+``smithjohn_12345_678901_ex03_ekf_update.ipynb``).  Both kinds count towards the same maximum (every exercise): a single notebook is a
 folder holding one notebook.  For each submission the grader writes
 ``results.json`` (Gradescope's schema) and ``feedback.txt`` (for the student: the
 instructor's hidden tests are summed up without their names), an instructor copy
 ``instructor/<name>/feedback.txt`` with every name, and one row of ``grades.csv``
-(after a "Points Possible" row with each exercise's maximum).  All files are written
+(after a "Points Possible" row with each exercise's maximum; columns in
+:func:`grades_csv`), ``mapping.csv`` (folder -> path -> student) and, with a roster, the
+LMS import files.  Rows and folders are in a canonical order and named from the path
+alone, so any argument order writes the same files.  All files are written
 to a temporary folder and renamed into place only after every submission has been
 graded, with no timestamps: grading the same submissions twice writes the same bytes.
 
@@ -21,6 +25,8 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import hashlib
+import html
 import importlib.util
 import io
 import json
@@ -36,6 +42,9 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .collect import Collected, detect_layout
+from .collect import collect as collect_download
+from .hidden import load_hidden
 from .notebook import NotebookError, exercise_id_of, graded_cells
 from .runner import (
     ExerciseResult,
@@ -62,11 +71,18 @@ LMLIB_DIR = Path(importlib.util.find_spec("lmlib").origin).resolve().parent
 
 
 def registry(hidden=None):
-    """``(EXERCISES, REGISTRY_ERRORS, hidden_problems)`` with hidden tests loaded."""
-    from .exercises import EXERCISES, REGISTRY_ERRORS, load_hidden
+    """``(EXERCISES, REGISTRY_ERRORS, [])`` with the hidden tests of ``hidden`` loaded.
 
-    problems = load_hidden(hidden) if hidden else []
-    return EXERCISES, REGISTRY_ERRORS, problems
+    Raises :class:`~lmgrade.hidden.HiddenTestsError` when ``hidden`` is given but cannot
+    be used (:func:`lmgrade.hidden.load_hidden`): nothing is graded then.  The third item
+    is always empty (it once held the hidden files' load errors) and is kept for callers
+    that unpack three.
+    """
+    from .exercises import EXERCISES, REGISTRY_ERRORS
+
+    if hidden:
+        load_hidden(hidden)
+    return EXERCISES, REGISTRY_ERRORS, []
 
 
 # --- one notebook ---------------------------------------------------------------------
@@ -158,76 +174,133 @@ def grade_notebook(exercise, path, *, timeout=None, limits=None, tests=None,
                                  timeout=timeout, begin=begin, take_output=session.take_output)
     finally:
         session.close()
-    crashes: dict = {}
-    for t in result.tests:
-        if t.grader_error:
-            result.errors.append(f"grader error in test {t.name}: {t.message.splitlines()[0]}")
-        elif t.message.startswith(("timed out", "the worker", "not run: this exercise's",
-                                   "the sandbox", "the reply")):
-            crashes.setdefault(t.message.splitlines()[0], []).append(t.name)
-    for message, names in crashes.items():
-        result.errors.append(f"{message} (in {', '.join(names)})")
+    result.errors += crash_messages(exercise.id, result.tests)
+    hidden = [t for t in result.tests if t.hidden and _crashed(t)]
+    # For the instructor only (instructor/<name>/feedback.txt): what the hidden tests hit.
+    result.hidden_details = [f"hidden test {t.name}: {(t.message.splitlines() or [''])[0]}"
+                             for t in hidden]
     return result
+
+
+_CRASHES = ("timed out", "the worker", "not run: this exercise's", "the sandbox", "the reply")
+
+
+def _crashed(t: TestResult) -> bool:
+    return t.grader_error or t.message.startswith(_CRASHES)
+
+
+def crash_messages(ex_id: str, tests) -> list:
+    """One line per kind of crash among ``tests``, naming the visible tests it hit.
+
+    A hidden test is never named, and neither its message nor the worker's exit status
+    is shown (a student could choose the status to read a hidden input back): its
+    crashes fold into one line, "a crash in exercise exNN's hidden tests".
+    """
+    lines, crashes, hidden = [], {}, False
+    for t in tests:
+        if not _crashed(t):
+            continue
+        if t.hidden:
+            hidden = True
+        elif t.grader_error:
+            lines.append(f"grader error in test {t.name}: {t.message.splitlines()[0]}")
+        else:
+            crashes.setdefault(t.message.splitlines()[0], []).append(t.name)
+    lines += [f"{message} (in {', '.join(names)})" for message, names in crashes.items()]
+    if hidden:
+        lines.append(f"a crash in exercise {ex_id}'s hidden tests")
+    return lines
 
 
 # --- a submission ---------------------------------------------------------------------
 
 @dataclass
 class SubmissionResult:
-    name: str
-    path: str
+    name: str                                         # the output folder (after writing)
+    path: str                                         # the exact path(s) given
     exercises: dict = field(default_factory=dict)     # id -> ExerciseResult (graded ones)
     errors: list = field(default_factory=list)        # submission-level problems
     attempted: list = field(default_factory=list)     # ids that count towards the maximum
     flags: list = field(default_factory=list)         # for the instructor: copied code
     sandbox: str = ""                                 # the protection mode in force
+    original: str = ""                                # the name as submitted (Unicode kept)
+    student: object = None                            # its roster.Student, when matched
+    issues: list = field(default_factory=list)        # identity problems (roster, names)
+    maximum: float | None = None                      # the maximum as graded (hidden incl.)
+    lms_id: str = ""                                  # the id the download gave, if any
+    email: str = ""
+    layout: str = ""                                  # the download's layout, "" if none
+    claimed: object = None                            # a duplicate's student (not given)
 
     @property
     def score(self) -> float:
         return float(sum(r.score for r in self.exercises.values()))
 
     def max_score(self, exercises: dict) -> float:
+        if self.maximum is not None:
+            return self.maximum
         return float(sum(exercises[e].max_score for e in self.attempted if e in exercises))
 
 
-def _notebooks_by_exercise(folder: Path) -> dict:
+def notebooks_in(folder: Path) -> list:
+    """The notebook files under ``folder`` (checkpoints left out), sorted."""
+    return sorted(p for p in Path(folder).rglob("*.ipynb")
+                  if ".ipynb_checkpoints" not in p.parts)
+
+
+def _notebooks_by_exercise(files) -> tuple:
+    """``({exercise id: [paths]}, [paths whose name holds no exercise id])``."""
     found: dict = {}
-    for path in sorted(folder.rglob("*.ipynb")):
-        if ".ipynb_checkpoints" in path.parts or not (path.is_file() or path.is_symlink()):
-            continue
+    unknown = []
+    for path in files:
         ex_id = exercise_id_of(path)
         if ex_id:
             found.setdefault(ex_id, []).append(path)
-    return found
+        else:
+            unknown.append(path)
+    return found, unknown
 
 
 def submission_name(path) -> str:
+    """The name a path gives its submission: a folder's name, a notebook's stem (NFC)."""
     path = Path(path)
-    return path.stem if path.suffix == ".ipynb" else path.name
+    name = path.stem if path.suffix == ".ipynb" and not path.is_dir() else path.name
+    return unicodedata.normalize("NFC", printable(name, newlines=False))
 
 
 def grade_submission(path, *, exercises, registry_errors, timeout=None, limits=None,
-                     sandbox="auto", fresh=False, solutions=None) -> SubmissionResult:
+                     sandbox="auto", fresh=False, solutions=None, files=None,
+                     name=None) -> SubmissionResult:
     """Grade every notebook of one submission (never raises).
 
     Every exercise counts towards the maximum, whether the submission is a folder or a
     single notebook (which is graded as a folder holding it).  ``fresh``: start a new
     sandbox for this submission (no state shared with the previous one).  ``solutions``:
     the folder of worked notebooks that copy flags compare with (None: lmlib only).
+    ``files``: the submission's notebooks, when a download gives them (a Canvas student's
+    files share one folder with everyone's); default: the notebooks under ``path``.
+    Notebooks are matched to exercises by the id anywhere in their file names
+    (``smithjohn_12345_678901_ex03_ekf_update.ipynb`` is ex03).
     """
     path = Path(path)
-    sub = SubmissionResult(name=submission_name(path), path=str(path))
+    sub = SubmissionResult(name=name or submission_name(path), path=str(path))
+    sub.original = sub.name
     all_ids = sorted(set(exercises) | set(registry_errors))
     sub.attempted = all_ids
     box = _sandbox(sandbox, limits)
     sub.sandbox = box.mode
     if fresh:
         box.recycle()
-    if path.is_dir():
-        found = _notebooks_by_exercise(path)
-        plan = {}
+    plan = {}
+    if files is not None or path.is_dir():
+        listed = [Path(f) for f in files] if files is not None else notebooks_in(path)
+        found, unknown = _notebooks_by_exercise(listed)
+        for p in unknown:
+            sub.errors.append(f"{p.name} was not graded: its name holds no exercise id "
+                              f"({', '.join(all_ids)})")
         for ex_id in all_ids:
-            candidates = found.get(ex_id, [])
+            # A regular file before anything else of the same id (a folder named .ipynb).
+            candidates = sorted(found.get(ex_id, []), key=lambda p: not p.is_file())
             if not candidates:
                 continue
             exact = [p for p in candidates if ex_id in exercises
@@ -239,14 +312,12 @@ def grade_submission(path, *, exercises, registry_errors, timeout=None, limits=N
     elif path.is_file() or path.is_symlink():
         ex_id = exercise_id_of(path)
         if ex_id is None or ex_id not in all_ids:
-            sub.errors.append(f"cannot tell which exercise {path.name} is: its name must start "
-                              f"with an exercise id ({', '.join(all_ids)})")
-            plan = {}
+            sub.errors.append(f"cannot tell which exercise {path.name} is: its name must hold "
+                              f"an exercise id ({', '.join(all_ids)})")
         else:
             plan = {ex_id: path}
     else:
         sub.errors.append(f"{path} does not exist")
-        plan = {}
     missing = [e for e in all_ids if e not in plan]
     for ex_id in registry_errors:
         sub.exercises[ex_id] = ExerciseResult(ex_id, "?", errors=[
@@ -303,25 +374,57 @@ def printable(text: str, *, newlines: bool = True) -> str:
     return "".join(out)
 
 
-def _safe_name(name: str) -> str:
-    name = re.sub(r"[^\w.-]+", "_", printable(name, newlines=False), flags=re.ASCII)
-    name = name.strip("._")[:MAX_NAME].strip("._") or "submission"
-    return name
+_KEEP = set("-_.")
+
+
+def safe_name(name: str) -> str:
+    """A folder name for ``name``: NFC, its letters, marks and digits of any script kept
+    (and ``-_.``); separators, punctuation and control characters become ``_``; no
+    leading dot; at most :data:`MAX_NAME` characters; ``"submission"`` if nothing is left.
+    """
+    name = unicodedata.normalize("NFC", printable(name, newlines=False))
+    kept = "".join(ch if unicodedata.category(ch)[0] in "LMN" or ch in _KEEP else "_"
+                   for ch in name)
+    kept = re.sub(r"_+", "_", kept).strip("._")[:MAX_NAME].strip("._")
+    return kept or "submission"
+
+
+def path_hash(path) -> str:
+    """8 hex digits naming ``path`` (normalised as given): the same path, the same digits."""
+    return hashlib.sha256(os.path.normpath(str(path)).encode("utf-8", "surrogateescape")
+                          ).hexdigest()[:8]
 
 
 def output_names(subs) -> list:
     """A distinct, safe folder name per submission: never a reserved output name, never
-    longer than :data:`MAX_NAME` characters, unique without regard to case."""
-    used, names = set(), []
-    for sub in subs:
-        base = _safe_name(sub.name)
-        name, k = base, 1
-        while name.lower() in used or name.lower() in RESERVED:
+    longer than :data:`MAX_NAME` characters, unique without regard to case.
+
+    Names that would collide (two ``alice`` folders from two sections) all get a short
+    hash of their path, ``alice-3f2a9c01``: the folder depends on the path alone, never
+    on the order the submissions were given in.
+    """
+    bases = [safe_name(sub.original or sub.name) for sub in subs]
+    counts: dict = {}
+    for base in bases:
+        counts[base.casefold()] = counts.get(base.casefold(), 0) + 1
+    names, used = [], set()
+    for sub, base in zip(subs, bases):
+        name = base
+        if counts[base.casefold()] > 1 or base.casefold() in RESERVED:
+            name = f"{base[:MAX_NAME - 9]}-{path_hash(sub.path)}"
+        k = 1
+        while name.casefold() in used:          # the same path given twice
             k += 1
-            name = f"{base[:MAX_NAME - 6]}-{k}"
-        used.add(name.lower())
+            name = f"{base[:MAX_NAME - 12]}-{path_hash(sub.path)}-{k}"
+        used.add(name.casefold())
         names.append(name)
     return names
+
+
+def canonical_order(subs) -> list:
+    """``subs`` sorted by name (NFC, case-folded), then path: the order of the rows."""
+    return sorted(subs, key=lambda s: (unicodedata.normalize("NFC", s.original or s.name)
+                                       .casefold(), os.path.normpath(s.path)))
 
 
 def results_json(sub: SubmissionResult, exercises: dict) -> str:
@@ -341,9 +444,10 @@ def results_json(sub: SubmissionResult, exercises: dict) -> str:
     text = "\n".join(problems) if problems else "All notebooks were graded."
     if sub.sandbox:
         text += "\n" + MODE_NOTES.get(sub.sandbox, f"sandbox: {sub.sandbox}")
-    data = {"score": sub.score, "max_score": sub.max_score(exercises),
-            "output": printable(text), "visibility": "visible",
-            "stdout_visibility": "hidden", "tests": tests}
+    # Gradescope's schema has no top-level maximum: it goes where extra fields belong.
+    data = {"score": sub.score, "output": printable(text), "visibility": "visible",
+            "stdout_visibility": "hidden", "tests": tests,
+            "extra_data": {"max_score": sub.max_score(exercises)}}
     return json.dumps(data, indent=1, ensure_ascii=True) + "\n"
 
 
@@ -363,10 +467,15 @@ def _without_hidden_names(r: ExerciseResult) -> ExerciseResult:
 def feedback_text(sub: SubmissionResult, exercises: dict, *, instructor: bool = False) -> str:
     """The readable feedback; ``instructor=False`` (the student's copy) hides the names
     and messages of the instructor's hidden tests."""
-    parts = [f"Submission: {sub.name}"]
+    parts = [f"Submission: {sub.original or sub.name}"]
+    if sub.student is not None:
+        parts.append(f"Student: {sub.student.name} ({sub.student.id})")
     parts += [f"! {e}" for e in sub.errors]
-    if instructor and sub.flags:
+    if instructor:
         parts += [f"! flag: {f}" for f in sub.flags]
+        parts += [f"! identity: {i}" for i in sub.issues]
+        parts += [f"! {ex_id}: {d}" for ex_id, r in sorted(sub.exercises.items())
+                  for d in getattr(r, "hidden_details", [])]
     for ex_id, r in sorted(sub.exercises.items()):
         parts.append("")
         if r.errors and r.errors[0].startswith(NO_NOTEBOOK):
@@ -403,28 +512,102 @@ def error_summary(sub: SubmissionResult) -> str:
 
 POINTS_POSSIBLE = "Points Possible"
 
+#: grades.csv's columns before the exercises' and after them (see :func:`grades_csv`).
+IDENTITY_COLUMNS = ("submission", "name", "student", "id", "email", "path")
+RESULT_COLUMNS = ("total", "max", "errors", "flags", "issues")
+
+
+def _identity(sub: SubmissionResult) -> list:
+    st = sub.student
+    return [sub.name, printable(sub.original, newlines=False),
+            st.name if st else "", st.id if st else "", st.email if st else sub.email,
+            printable(sub.path, newlines=False)]
+
 
 def grades_csv(subs, exercises: dict, registry_errors: dict) -> str:
     """The gradebook: a "Points Possible" row with each exercise's maximum, then a row
-    per submission (score per exercise, total, maximum, errors, copy flags)."""
+    per submission.
+
+    Columns: ``submission`` (its output folder), ``name`` (as submitted, Unicode kept),
+    ``student``, ``id`` and ``email`` (from the roster: empty when unmatched), ``path``
+    (the exact path graded), a score per exercise, ``total``, ``max``, ``errors``,
+    ``flags`` (copied code) and ``issues`` (identity problems: not in the roster, a
+    duplicate).  The rows are in :func:`canonical_order`.
+    """
     ids = sorted(set(exercises) | set(registry_errors))
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(["submission", *ids, "total", "max", "errors", "flags"])
+    writer.writerow([*IDENTITY_COLUMNS, *ids, *RESULT_COLUMNS])
     maxima = [fmt_points(exercises[e].max_score) if e in exercises else "0" for e in ids]
     full = fmt_points(sum(exercises[e].max_score for e in ids if e in exercises))
-    writer.writerow([POINTS_POSSIBLE, *maxima, full, full, "", ""])
+    writer.writerow([POINTS_POSSIBLE, "", "", "", "", "", *maxima, full, full, "", "", ""])
     for sub in subs:
-        row = [printable(sub.name, newlines=False)]
+        row = _identity(sub)
         for ex_id in ids:
             r = sub.exercises.get(ex_id)
             row.append(fmt_points(r.score) if r is not None else
                        ("0" if ex_id in sub.attempted else ""))
         row += [fmt_points(sub.score), fmt_points(sub.max_score(exercises)),
                 printable(error_summary(sub), newlines=False),
-                printable("; ".join(sub.flags), newlines=False)]
+                printable("; ".join(sub.flags), newlines=False),
+                printable("; ".join(sub.issues), newlines=False)]
         writer.writerow(row)
     return buf.getvalue()
+
+
+def mapping_csv(subs) -> str:
+    """``mapping.csv``: output folder -> exact path -> name as submitted -> student."""
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(["folder", "path", "name", "student", "id", "layout", "issues"])
+    for sub in subs:
+        st = sub.student
+        writer.writerow([sub.name, printable(sub.path, newlines=False),
+                         printable(sub.original, newlines=False), st.name if st else "",
+                         st.id if st else "", sub.layout or "folder",
+                         printable("; ".join(sub.issues), newlines=False)])
+    return buf.getvalue()
+
+
+LMS = ("canvas", "moodle")
+
+
+def lms_csv(subs, lms: str, column: str = "Notebooks") -> str:
+    """The gradebook as ``lms`` imports it: one row per matched student, one grade column.
+
+    Canvas: ``Student, ID, SIS User ID, SIS Login ID, Section, <column>``, the ID being
+    Canvas's (the roster's) and a "Points Possible" row first.  Moodle: an identifier
+    column (``Email address`` when the roster gives emails, else ``ID number``) and the
+    grade column.  Submissions without a student (unmatched, duplicate) are left out:
+    they are in grades.csv's ``issues`` column and printed by ``grade``.
+    """
+    if lms not in LMS:
+        raise ValueError(f"lms must be one of {', '.join(LMS)}, got {lms!r}")
+    matched = sorted((s for s in subs if s.student is not None), key=lambda s: s.student.id)
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    full = max((s.maximum or 0.0 for s in matched), default=0.0)
+    if lms == "canvas":
+        writer.writerow(["Student", "ID", "SIS User ID", "SIS Login ID", "Section", column])
+        writer.writerow(["Points Possible", "", "", "", "", fmt_points(full)])
+        for s in matched:
+            st = s.student
+            writer.writerow([st.name, st.id, st.sis_id, st.login, st.section,
+                             fmt_points(s.score)])
+    else:
+        by_email = all(s.student.email for s in matched) and bool(matched)
+        writer.writerow(["Email address" if by_email else "ID number", column])
+        for s in matched:
+            writer.writerow([s.student.email if by_email else s.student.id,
+                             fmt_points(s.score)])
+    return buf.getvalue()
+
+
+def feedback_html(text: str, title: str) -> str:
+    """The student's feedback.txt as a self-contained HTML page (for an LMS upload)."""
+    return ("<!DOCTYPE html>\n<html lang=\"en\">\n<head><meta charset=\"utf-8\">"
+            f"<title>{html.escape(title)}</title></head>\n<body>\n<pre>"
+            f"{html.escape(text)}</pre>\n</body>\n</html>\n")
 
 
 # --- the batch ----------------------------------------------------------------------------
@@ -441,27 +624,37 @@ def _init_pool(hidden, mode, solutions):
     _POOL_STATE["solutions"] = solutions
 
 
-def _grade_in_pool(path, timeout, limits, fresh):
+def _grade_item(item: Collected, exercises, registry_errors, **kw) -> SubmissionResult:
+    sub = grade_submission(item.path, exercises=exercises, registry_errors=registry_errors,
+                           files=item.files, name=item.name, **kw)
+    sub.original, sub.layout = item.name, item.layout
+    sub.lms_id, sub.email = item.lms_id, item.email
+    if item.layout == "canvas":          # one folder holds everyone's: name the files
+        sub.path = " | ".join(item.files)
+    return sub
+
+
+def _grade_in_pool(item, timeout, limits, fresh):
     exercises, registry_errors, _ = _POOL_STATE["registry"]
-    return grade_submission(path, exercises=exercises, registry_errors=registry_errors,
-                            timeout=timeout, limits=limits, sandbox=_POOL_STATE["mode"],
-                            fresh=fresh, solutions=_POOL_STATE["solutions"])
+    return _grade_item(item, exercises, registry_errors, timeout=timeout, limits=limits,
+                       sandbox=_POOL_STATE["mode"], fresh=fresh,
+                       solutions=_POOL_STATE["solutions"])
 
 
 MAX_POOL_RESTARTS = 3
 
 
-def _grade_pool(paths, jobs, timeout, hidden, limits, mode, fresh, exercises, solutions) -> list:
-    """Grade ``paths`` in ``jobs`` processes; a process that dies is replaced and the
+def _grade_pool(items, jobs, timeout, hidden, limits, mode, fresh, exercises, solutions) -> list:
+    """Grade ``items`` in ``jobs`` processes; a process that dies is replaced and the
     submissions it held are graded again (at most :data:`MAX_POOL_RESTARTS` times)."""
     ctx = multiprocessing.get_context("fork")
     done: dict = {}
-    tries = dict.fromkeys(range(len(paths)), 0)
-    while len(done) < len(paths):
-        pending = [i for i in range(len(paths)) if i not in done]
+    tries = dict.fromkeys(range(len(items)), 0)
+    while len(done) < len(items):
+        pending = [i for i in range(len(items)) if i not in done]
         with ProcessPoolExecutor(max_workers=min(jobs, len(pending)), mp_context=ctx,
                                  initializer=_init_pool, initargs=(hidden, mode, solutions)) as pool:
-            futures = {pool.submit(_grade_in_pool, paths[i], timeout, limits, fresh): i
+            futures = {pool.submit(_grade_in_pool, items[i], timeout, limits, fresh): i
                        for i in pending}
             for fut in as_completed(futures):
                 i = futures[fut]
@@ -470,35 +663,87 @@ def _grade_pool(paths, jobs, timeout, hidden, limits, mode, fresh, exercises, so
                 except BrokenProcessPool:
                     tries[i] += 1
                 except Exception as exc:  # noqa: BLE001 - every submission gets its row
-                    done[i] = _error_row(paths[i], exercises,
+                    done[i] = _error_row(items[i], exercises,
                                          f"grader error: {type(exc).__name__}: {exc}")
         for i in pending:
             if i not in done and tries[i] >= MAX_POOL_RESTARTS:
-                done[i] = _error_row(paths[i], exercises,
+                done[i] = _error_row(items[i], exercises,
                                      f"grader error: the grading process died "
                                      f"{MAX_POOL_RESTARTS} times while this submission "
                                      "was being graded")
-    return [done[i] for i in range(len(paths))]
+    return [done[i] for i in range(len(items))]
 
 
-def _error_row(path, exercises, message) -> SubmissionResult:
-    s = SubmissionResult(submission_name(path), str(path))
+def _error_row(item: Collected, exercises, message) -> SubmissionResult:
+    s = SubmissionResult(item.name, item.path, original=item.name, layout=item.layout,
+                         lms_id=item.lms_id, email=item.email)
     s.errors.append(message)
     s.attempted = sorted(exercises)
     return s
 
 
+def submissions_of(paths, layout: str = "auto") -> list:
+    """The submissions ``paths`` hold, one :class:`~lmgrade.collect.Collected` each, in a
+    canonical order (name, case-folded, then path), whatever the order of ``paths``.
+
+    A path that is a Canvas, Moodle or Gradescope download (:func:`detect_layout`; or
+    any folder, with ``layout`` given) stands for all its students; any other path is
+    one submission (a student's folder, or one notebook).  A path given twice counts once.
+    """
+    items, seen = [], set()
+    for p in paths:
+        p = Path(p)
+        if layout != "auto" or (p.is_dir() and detect_layout(p) is not None):
+            found = collect_download(p, layout)
+        else:
+            found = [Collected(submission_name(p), str(p), None, "")]
+        for item in found:
+            key = (os.path.normpath(item.path), item.files)
+            if key not in seen:
+                seen.add(key)
+                items.append(item)
+    return sorted(items, key=lambda c: (c.name.casefold(), os.path.normpath(c.path),
+                                        c.files or ()))
+
+
+def check_out_dir(out_dir, force: bool = False) -> None:
+    """Refuse a non-empty ``out_dir`` unless ``force`` and it is an earlier grading output.
+
+    Raises
+    ------
+    ValueError
+        ``out_dir`` is a file, or not empty without ``force``, or (with ``force``) holds
+        no ``grades.csv`` (it would not be this grader's to clean).
+    """
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"out must be a folder, got the file {out_dir}")
+    if not out_dir.is_dir() or not any(out_dir.iterdir()):
+        return
+    if not force:
+        raise ValueError(f"out folder {out_dir} is not empty: pass --force (force=True) to "
+                         "replace an earlier grading output there, or choose a new folder")
+    if not (out_dir / "grades.csv").is_file():
+        raise ValueError(f"out folder {out_dir} is not empty and holds no grades.csv: it is "
+                         "not an earlier grading output, so it is not cleaned even with --force")
+
+
 def grade_batch(paths, out_dir, *, jobs=1, timeout=None, hidden=None, limits=None,
-                sandbox="auto", fresh=True, solutions=None) -> list:
+                sandbox="auto", fresh=True, solutions=None, roster=None, force=False,
+                lms=(), layout="auto") -> list:
     """Grade every submission in ``paths`` and write ``out_dir``; returns the results.
 
     Parameters
     ----------
-    paths : list of submission folders or notebooks
-    out_dir : output folder (created private, 0700)
+    paths : list of submission folders or notebooks, or LMS download folders
+        (:func:`submissions_of`); graded and written in a canonical order, so any
+        order of ``paths`` gives the same files.
+    out_dir : output folder (created private, 0700); must be new or empty, unless
+        ``force`` (then an earlier output there is replaced entirely)
     jobs : submissions graded in parallel (one process each)
     timeout : CPU seconds per test (default: each test's own)
-    hidden : folder of instructor-only test files
+    hidden : folder (or file) of instructor-only tests; a missing, empty or broken one
+        raises :class:`~lmgrade.hidden.HiddenTestsError` before anything is graded
     limits : Limits
     sandbox : {"auto", "bwrap", "uid", "none"}
         ``"auto"`` uses bubblewrap when it runs here, else the private-uid mode when
@@ -509,6 +754,13 @@ def grade_batch(paths, out_dir, *, jobs=1, timeout=None, hidden=None, limits=Non
     fresh : start a new sandbox for each submission (students never share one).
     solutions : folder of the worked notebooks that the ``flags`` column compares with
         (default: the repository's ``solutions/`` next to lmlib, else lmlib's own code only)
+    roster : path of the class roster CSV (:func:`lmgrade.roster.read_roster`), or a
+        sequence of :class:`~lmgrade.roster.Student`; rows then carry the student's id,
+        and unmatched or duplicate submissions an issue.
+    force : replace an earlier grading output in ``out_dir``.
+    lms : LMS names (``"canvas"``, ``"moodle"``) to write an importable CSV for
+        (``canvas.csv``, ``moodle.csv``; needs ``roster``).
+    layout : the download layout of ``paths`` (``"auto"``: recognised LMS downloads).
 
     The instructor's hidden tests are loaded for this batch only: the registry is
     restored afterwards, so a long-lived process (a notebook, the test suite) that
@@ -520,7 +772,8 @@ def grade_batch(paths, out_dir, *, jobs=1, timeout=None, hidden=None, limits=Non
     saved_loaded = set(_LOADED_HIDDEN)
     try:
         return _grade_batch(paths, out_dir, jobs=jobs, timeout=timeout, hidden=hidden,
-                            limits=limits, sandbox=sandbox, fresh=fresh, solutions=solutions)
+                            limits=limits, sandbox=sandbox, fresh=fresh, solutions=solutions,
+                            roster=roster, force=force, lms=tuple(lms), layout=layout)
     finally:
         for ex_id, tests in saved_tests.items():
             EXERCISES[ex_id].tests[:] = tests
@@ -528,17 +781,35 @@ def grade_batch(paths, out_dir, *, jobs=1, timeout=None, hidden=None, limits=Non
         _LOADED_HIDDEN.update(saved_loaded)
 
 
+def _roster(roster):
+    from .roster import read_roster
+
+    if roster is None or isinstance(roster, (list, tuple)):
+        return roster
+    return read_roster(roster)
+
+
 def _grade_batch(paths, out_dir, *, jobs, timeout, hidden, limits, sandbox, fresh,
-                 solutions) -> list:
+                 solutions, roster, force, lms, layout) -> list:
+    from .roster import assign
     from .similarity import default_solutions
 
+    check_out_dir(out_dir, force)
+    for name in lms:
+        if name not in LMS:
+            raise ValueError(f"lms must be among {', '.join(LMS)}, got {name!r}")
+    students = _roster(roster)
+    if lms and students is None:
+        raise ValueError("lms export needs a roster (--roster): the LMS imports by its ids")
     if solutions is None:
         solutions = default_solutions()            # None where lmlib is installed alone
     elif not Path(solutions).is_dir():
         raise ValueError(f"solutions must be a folder of worked notebooks, got {str(solutions)!r}")
     else:
         solutions = Path(solutions)
-    exercises, registry_errors, hidden_problems = registry(hidden)
+    # The hidden tests first: a missing or broken folder stops here, before any grading.
+    exercises, registry_errors, _ = registry(hidden)
+    items = submissions_of(paths, layout)
     mode = resolve_mode(sandbox)
     if mode == "none" and sandbox != "none":
         from .sandbox import bwrap_problem
@@ -552,32 +823,38 @@ def _grade_batch(paths, out_dir, *, jobs, timeout, hidden, limits, sandbox, fres
     # a message naming it, before any submission is graded.
     probe = shared_sandbox(mode, limits)
     probe.ensure()
-    if jobs > 1 and len(paths) > 1:
+    if jobs > 1 and len(items) > 1:
         probe.close()
-    paths = [Path(p) for p in paths]
     # The student views are built once, here, and inherited by the pool's processes.
     from .view import view_for
 
     for ex in exercises.values():
         view_for(ex)
-    if jobs <= 1 or len(paths) <= 1:
-        subs = [grade_submission(p, exercises=exercises, registry_errors=registry_errors,
-                                 timeout=timeout, limits=limits, sandbox=mode, fresh=fresh,
-                                 solutions=solutions)
-                for p in paths]
+    if jobs <= 1 or len(items) <= 1:
+        subs = [_grade_item(item, exercises, registry_errors, timeout=timeout, limits=limits,
+                            sandbox=mode, fresh=fresh, solutions=solutions)
+                for item in items]
     else:
-        subs = _grade_pool(paths, jobs, timeout, hidden, limits, mode, fresh, exercises, solutions)
+        subs = _grade_pool(items, jobs, timeout, hidden, limits, mode, fresh, exercises,
+                           solutions)
     for sub in subs:
-        sub.errors = hidden_problems + sub.errors
-    write_outputs(subs, Path(out_dir), exercises, registry_errors)
+        sub.maximum = sub.max_score(exercises)      # while the hidden tests are loaded
+    if students is not None:
+        keys = [dict(lms_id=s.lms_id, email=s.email, name=s.original) for s in subs]
+        for sub, m in zip(subs, assign(keys, students)):
+            sub.student, sub.claimed = m.student, m.claimed
+            if m.issue:
+                sub.issues.append(m.issue)
+    write_outputs(subs, Path(out_dir), exercises, registry_errors, lms=lms)
     return subs
 
 
-def write_outputs(subs, out_dir: Path, exercises, registry_errors) -> None:
+def write_outputs(subs, out_dir: Path, exercises, registry_errors, *, lms=()) -> None:
     """Write every file into a temporary folder beside ``out_dir``, then move them in.
 
-    ``out_dir`` is created 0700.  Only the grader's own names are replaced in it:
-    ``grades.csv``, ``instructor/`` and each submission's folder.
+    ``out_dir`` is created 0700.  Whatever an earlier run left in it is removed first
+    (:func:`check_out_dir` has refused a folder that is not an earlier output), so no
+    stale student folder survives: the folder holds this batch's files only.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
@@ -591,20 +868,27 @@ def write_outputs(subs, out_dir: Path, exercises, registry_errors) -> None:
             folder = staging / sub.name
             folder.mkdir()
             (folder / "results.json").write_text(results_json(sub, exercises), encoding="utf-8")
-            (folder / "feedback.txt").write_text(feedback_text(sub, exercises),
-                                                 encoding="utf-8")
+            text = feedback_text(sub, exercises)
+            (folder / "feedback.txt").write_text(text, encoding="utf-8")
+            (folder / "feedback.html").write_text(
+                feedback_html(text, f"Feedback: {sub.original or sub.name}"), encoding="utf-8")
             inst = staging / "instructor" / sub.name
             inst.mkdir(parents=True)
             (inst / "feedback.txt").write_text(feedback_text(sub, exercises, instructor=True),
                                                encoding="utf-8")
+        (staging / "mapping.csv").write_text(mapping_csv(subs), encoding="utf-8")
+        for name in lms:
+            (staging / f"{name}.csv").write_text(lms_csv(subs, name), encoding="utf-8")
         (staging / "grades.csv").write_text(grades_csv(subs, exercises, registry_errors),
                                             encoding="utf-8")
+        for old in out_dir.iterdir():
+            if old == staging:
+                continue
+            if old.is_dir() and not old.is_symlink():
+                shutil.rmtree(old)
+            else:
+                old.unlink()
         for entry in sorted(staging.iterdir(), key=lambda p: p.name == "grades.csv"):
-            target = out_dir / entry.name
-            if target.is_dir() and not target.is_symlink():
-                shutil.rmtree(target)
-            elif target.exists() or target.is_symlink():
-                target.unlink()
-            os.replace(entry, target)
+            os.replace(entry, out_dir / entry.name)
     finally:
         shutil.rmtree(staging, ignore_errors=True)

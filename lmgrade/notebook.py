@@ -15,11 +15,14 @@ import json
 import re
 from pathlib import Path
 
-EXERCISE_PREFIX = re.compile(r"^(ex\d\d)", re.I)
+# The exercise id anywhere in a file name, not inside a longer word or number:
+# "smithjohn_12345_678901_ex03_ekf_update.ipynb" (Canvas) is ex03, "alex01.ipynb" is none.
+EXERCISE_ID = re.compile(r"(?<![a-z0-9])(ex\d\d)(?![0-9])", re.I)
 # The first line of every graded cell of the exercise notebooks.
 GRADED_LINE = "# graded: the grader runs only the cells that start with this line"
 _GRADED_MARK = re.compile(r"#\s*graded\b", re.I)
 MAX_NOTEBOOK_BYTES = 20 * 1024 * 1024
+MAX_DEPTH = 100          # levels of JSON nesting; real notebooks have fewer than 10
 
 
 class NotebookError(ValueError):
@@ -27,8 +30,9 @@ class NotebookError(ValueError):
 
 
 def exercise_id_of(path) -> str | None:
-    """``"ex03"`` for ``ex03_ekf_update.ipynb`` (or ``EX03-mine.ipynb``), else None."""
-    m = EXERCISE_PREFIX.match(Path(path).name)
+    """``"ex03"`` for ``ex03_ekf_update.ipynb``, ``EX03-mine.ipynb`` or
+    ``smithjohn_12345_678901_ex03_ekf_update.ipynb`` (the first id in the name), else None."""
+    m = EXERCISE_ID.search(Path(path).name)
     return m.group(1).lower() if m else None
 
 
@@ -74,6 +78,20 @@ def _plain_python(source: str) -> str:
     return "\n".join(lines)
 
 
+def _depth(value) -> int:
+    """The nesting depth of parsed JSON (iterative: no recursion limit to hit)."""
+    deepest, stack = 0, [(value, 1)]
+    while stack:
+        item, depth = stack.pop()
+        if isinstance(item, (dict, list)):
+            deepest = max(deepest, depth)
+            if deepest > MAX_DEPTH:
+                break
+            children = item.values() if isinstance(item, dict) else item
+            stack.extend((c, depth + 1) for c in children if isinstance(c, (dict, list)))
+    return deepest
+
+
 def read_notebook(path) -> dict:
     """The notebook's JSON, or :class:`NotebookError` explaining what is wrong with the file."""
     path = Path(path)
@@ -101,6 +119,16 @@ def read_notebook(path) -> dict:
         raise NotebookError(f"{name} is not a valid notebook: invalid JSON at line {exc.lineno}, "
                             f"column {exc.colno}: {exc.msg} (was it edited as text, or "
                             "truncated?)") from None
+    except RecursionError:
+        raise NotebookError(f"{name} is not a Jupyter notebook: its JSON is nested too deeply "
+                            "to read") from None
+    except ValueError as exc:           # a number of more than 4300 digits, and the like
+        raise NotebookError(f"{name} is not a valid notebook: {exc}") from None
+    # Nested deeper than any notebook (a cell's metadata of 10 000 lists): the grader's
+    # own walks of the JSON, and the worker's, must not hit the recursion limit later.
+    if _depth(data) > MAX_DEPTH:
+        raise NotebookError(f"{name} is not a Jupyter notebook: its JSON is nested more than "
+                            f"{MAX_DEPTH} levels deep")
     if not isinstance(data, dict) or not isinstance(data.get("cells"), list):
         raise NotebookError(f"{name} is not a Jupyter notebook: valid JSON, but it has no list "
                             "of cells")

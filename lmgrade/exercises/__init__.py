@@ -84,7 +84,8 @@ def load_hidden(folder) -> list:
     (one message per file that failed to import).
     """
     problems = []
-    for path in sorted(Path(folder).glob("*.py")):
+    folder = Path(folder)
+    for path in [folder] if folder.is_file() else sorted(folder.glob("*.py")):
         key = str(path.resolve())
         if key in _LOADED_HIDDEN:
             continue

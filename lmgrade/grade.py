@@ -3,9 +3,9 @@
 A submission is a student's folder of notebooks, a single notebook, or one student's
 files in an LMS download (:mod:`lmgrade.collect`); each notebook is matched to an
 exercise by the id anywhere in its file name (``ex03_ekf_update.ipynb``, Canvas's
-``smithjohn_12345_678901_ex03_ekf_update.ipynb``).  Both kinds count towards the same maximum (every exercise): a single notebook is a
-folder holding one notebook.  For each submission the grader writes
-``results.json`` (Gradescope's schema) and ``feedback.txt`` (for the student: the
+``smithjohn_12345_678901_ex03_ekf_update.ipynb``).  Both kinds count towards the same
+maximum (every exercise): a single notebook is a folder holding one notebook.  For each
+submission the grader writes ``results.json`` (Gradescope's schema) and ``feedback.txt`` (for the student: the
 instructor's hidden tests are summed up without their names), an instructor copy
 ``instructor/<name>/feedback.txt`` with every name, and one row of ``grades.csv``
 (after a "Points Possible" row with each exercise's maximum; columns in

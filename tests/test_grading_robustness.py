@@ -206,8 +206,15 @@ def test_writing_files_changes_nothing(batch):
 
 
 def test_results_json_follows_gradescope_schema(batch):
+    import jsonschema
+
+    from lmgrade.gradescope import RESULTS_SCHEMA
+
+    for path in batch["out"].glob("*/results.json"):
+        jsonschema.validate(json.loads(path.read_text()), RESULTS_SCHEMA)
     data = results(batch, "renamed")
-    assert set(data) >= {"score", "max_score", "tests"}
+    assert set(data) >= {"score", "tests"} and data["extra_data"]["max_score"] == \
+        sum(ex.max_score for ex in EXERCISES.values())
     assert data["score"] == sum(t["score"] for t in data["tests"])
     for t in data["tests"]:
         assert set(t) == {"name", "score", "max_score", "status", "output", "visibility"}
@@ -310,3 +317,127 @@ def test_a_pool_process_that_dies_loses_no_row(tmp_path):
     for k in range(4):
         assert float(rows[f"s{k}"]["ex01"]) == FULL, rows[f"s{k}"]["errors"]
         assert "grader error" not in rows[f"s{k}"]["errors"]
+
+
+# --- the instructor's hidden tests --------------------------------------------------------
+
+HIDDEN_OK = """
+from lmgrade.exercises import EXERCISES
+
+@EXERCISES["ex01"].test(points=2)
+def secret_probe_far_east(student):
+    student.range_bearing([0.0, 0.0, 0.0], [41.5, 0.0])
+"""
+
+
+def _hidden_case(tmp_path, case) -> Path:
+    folder = tmp_path / "hidden"
+    folder.mkdir()
+    files = {"empty_folder": {}, "no_py": {"notes.txt": "tests?"},
+             "syntax_error": {"a.py": HIDDEN_OK, "b.py": "def broken(:\n"},
+             "import_error": {"a.py": "import no_such_module_here\n"},
+             "raises": {"a.py": "raise RuntimeError('half written')\n"},
+             "exits": {"a.py": "import sys\nsys.exit(3)\n"},
+             "no_test": {"a.py": "X = 1\n"},
+             "unknown_requirement": {"a.py": HIDDEN_OK.replace("points=2", "points=2, requires="
+                                                               "('nope',)")}}
+    if case == "missing":
+        return tmp_path / "hiden"
+    for name, text in files[case].items():
+        (folder / name).write_text(text)
+    return folder
+
+
+@pytest.mark.parametrize("case, message", [
+    ("missing", "does not exist"), ("empty_folder", "holds no .py test file"),
+    ("no_py", "holds no .py test file"), ("syntax_error", "b.py does not parse: SyntaxError"),
+    ("import_error", "No module named 'no_such_module_here'"), ("raises", "half written"),
+    ("exits", "SystemExit"), ("no_test", "registers no test"),
+    ("unknown_requirement", "requires unknown tests ['nope']"),
+])
+def test_unusable_hidden_tests_stop_the_batch_before_grading(tmp_path, case, message):
+    before = {ex_id: len(ex.tests) for ex_id, ex in EXERCISES.items()}
+    out = tmp_path / "out"
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")
+                       .replace("[", r"\[").replace("]", r"\]")):
+        grade_batch([gs.SOLUTION], out, hidden=_hidden_case(tmp_path, case), limits=LIMITS)
+    assert not out.exists()                                    # nothing was graded
+    assert {ex_id: len(ex.tests) for ex_id, ex in EXERCISES.items()} == before
+
+
+def test_grade_check_and_gradescope_refuse_a_broken_hidden_folder_alike(tmp_path):
+    import subprocess
+    import sys
+
+    hidden = _hidden_case(tmp_path, "syntax_error")
+    runs = {cmd: subprocess.run([sys.executable, "-m", "lmgrade", *args, "--hidden", str(hidden)],
+                                cwd=ROOT, capture_output=True, text=True, timeout=300)
+            for cmd, args in (("grade", ["grade", str(gs.SOLUTION), "--out",
+                                         str(tmp_path / "o")]),
+                              ("check", ["check", str(gs.SOLUTION)]),
+                              ("gradescope", ["gradescope", "--out", str(tmp_path / "a.zip")]))}
+    messages = {cmd: p.stderr.strip() for cmd, p in runs.items()}
+    assert {p.returncode for p in runs.values()} == {2}, messages
+    assert len(set(messages.values())) == 1, messages
+    assert "b.py does not parse: SyntaxError at line 1" in messages["grade"]
+    assert "Traceback" not in messages["grade"]
+    assert not (tmp_path / "o").exists() and not (tmp_path / "a.zip").exists()
+
+
+def test_a_crash_in_a_hidden_test_names_neither_the_test_nor_the_status(tmp_path):
+    hidden = tmp_path / "hidden"
+    hidden.mkdir()
+    (hidden / "probe.py").write_text(HIDDEN_OK)
+    # range_bearing exits with a status the student chose; the other functions are right.
+    sub = gs.build(tmp_path / "subs", "exits_41", {"replace": {"range_bearing": """
+        import os
+        def range_bearing(pose, landmark):
+            os._exit(41 if landmark[0] > 40 else 7)
+        """}})
+    out = tmp_path / "out"
+    grade_batch([sub], out, hidden=hidden, timeout=3, limits=LIMITS)
+    student = (out / "exits_41" / "feedback.txt").read_text()
+    shown = json.loads((out / "exits_41" / "results.json").read_text())
+    visible = student + shown["output"] + "".join(
+        t["output"] + t["name"] for t in shown["tests"] if t["visibility"] == "visible")
+    assert "a crash in exercise ex01's hidden tests" in student + shown["output"]
+    assert "secret_probe_far_east" not in visible and "status 41" not in visible
+    assert "status 7" in visible                               # its visible tests say how
+    instructor = (out / "instructor" / "exits_41" / "feedback.txt").read_text()
+    assert "secret_probe_far_east" in instructor and "status 41" in instructor
+
+
+@pytest.mark.parametrize("name, content, message, in_check", [
+    ("deep", b'{"cells": [], "metadata": ' + b"[" * 100000 + b"]" * 100000 + b"}",
+     "nested", True),
+    ("deep_cells", b'{"cells": [' + b"[" * 500 + b"]" * 500 + b"]}", "nested", False),
+    ("big_number", b'{"cells": [], "n": ' + b"9" * 5000 + b"}", "not a valid notebook", True),
+    ("cells_not_list", b'{"cells": {"a": 1}}', "has no list of cells", False),
+    ("source_types", b'{"cells": [{"cell_type": "code", "source": [1, 2]}]}',
+     "a cell's source is not text", True),
+    ("array_top", b"[1, 2, 3]", "has no list of cells", False),
+    ("binary", bytes(range(256)) * 10, "not UTF-8 text", False),
+])
+def test_malformed_notebooks_give_a_message_not_a_traceback(tmp_path, name, content, message,
+                                                            in_check):
+    from lmgrade.grade import grade_notebook
+    from lmgrade.local import check_text
+
+    path = tmp_path / gs.NOTEBOOK
+    path.write_bytes(content)
+    result = grade_notebook(EX01, path, limits=LIMITS)
+    assert result.score == 0 and any(message in e for e in result.errors), result.errors
+    assert not any("grader error" in e for e in result.errors)
+    if not in_check:            # the check's own run is a process start: a few cases do
+        return
+    text, _ = check_text("ex01", {}, cwd=tmp_path)
+    assert message in text and "Traceback" not in text and "could not run" not in text
+
+
+def test_a_folder_named_like_a_notebook_is_reported(tmp_path):
+    sub = tmp_path / "sub"
+    (sub / gs.NOTEBOOK).mkdir(parents=True)
+    out = tmp_path / "out"
+    grade_batch([sub], out, limits=LIMITS)
+    [row] = list(csv.DictReader((out / "grades.csv").open()))[1:]
+    assert "is not a regular file" in row["errors"] and row["ex01"] == "0"

@@ -202,7 +202,6 @@ def _hidden_dir(tmp_path) -> Path:
             got = student.range_bearing(np.array([0.0, 0.0, 0.0]), np.array([5.0, 0.0]))
             expect_close(got, [5.0, 0.0], what="SECRET-DETAIL", atol=1e-9)
         '''))
-    (folder / "broken.py").write_text("raise RuntimeError('broken hidden file')\n")
     return folder
 
 
@@ -224,7 +223,6 @@ def test_grade_cli_with_hidden_tests_and_jobs(tmp_path):
     full = EXERCISES["ex01"].max_score + 3
     assert float(rows["good"]["ex01"]) == full
     assert float(rows["zero"]["ex01"]) < full - 3
-    assert "broken hidden file" in rows["good"]["errors"]
     for name in ("good", "zero"):
         data = json.loads((out / name / "results.json").read_text())
         hidden = [t for t in data["tests"] if t["name"] == "ex01 secret_range_case"]

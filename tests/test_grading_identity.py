@@ -320,3 +320,15 @@ def test_cli_prints_the_maxima_of_grades_csv_and_the_identity_issues(tmp_path):
     assert "Nobody: 21 / 130" in proc.stdout                 # 17 + 4
     assert "IDENTITY ISSUES (1)" in proc.stdout and "not in the roster" in proc.stdout
     assert "no submission from 5 student(s) of the roster" in proc.stdout
+
+
+def test_collect_lists_each_student_of_a_download(tmp_path, capsys):
+    from lmgrade.__main__ import main
+
+    gsc = _gradescope_download(tmp_path)
+    assert main(["collect", str(gsc)]) == 0
+    out = capsys.readouterr().out
+    assert "Li Lei (gradescope; id 1001, email lilei@example.org): 1 notebook(s)" in out
+    assert "2 submission(s)" in out
+    assert main(["collect", str(tmp_path)]) == 2              # not a download: says so
+    assert "not a Canvas, Moodle or Gradescope download" in capsys.readouterr().err

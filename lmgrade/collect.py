@@ -43,6 +43,7 @@ class Collected(NamedTuple):
     lms_id: str = ""     # the LMS user id (Canvas), else ""
     email: str = ""      # (Gradescope)
     late: bool = False   # the LMS marked it late (Canvas's _LATE)
+    feedback_as: str = ""  # where the student's feedback goes in the LMS's bulk upload
 
 
 def _notebooks(folder: Path) -> list:
@@ -79,11 +80,15 @@ def _canvas(folder: Path) -> list:
         m = CANVAS_FILE.match(p.name)
         if m is None or p.suffix != ".ipynb":
             continue
-        entry = by_user.setdefault(m["uid"], {"name": m["name"], "files": [], "late": False})
+        entry = by_user.setdefault(m["uid"], {"name": m["name"], "files": [], "late": False,
+                                              "prefix": p.name[:m.start("file")]})
         entry["files"].append(str(p))
         entry["late"] |= bool(m["late"])
+    # Canvas's "Re-Upload Submissions" attaches each file to the submission its name's
+    # prefix (name, user id, submission id) names.
     return [Collected(_nfc(e["name"]), str(folder), tuple(sorted(e["files"])), "canvas",
-                      lms_id=uid, late=e["late"]) for uid, e in sorted(by_user.items())]
+                      lms_id=uid, late=e["late"], feedback_as=e["prefix"] + "feedback.html")
+            for uid, e in sorted(by_user.items())]
 
 
 def _moodle(folder: Path) -> list:
@@ -100,8 +105,10 @@ def _moodle(folder: Path) -> list:
             entry["files"].append(str(p))
     # The participant id is Moodle's per-assignment number, not the user's id: the roster
     # is matched by name.
+    # Moodle's "Upload multiple feedback files in a zip" wants the download's folder names.
     return [Collected(_nfc(name), " | ".join(sorted(e["paths"])), tuple(sorted(e["files"])),
-                      "moodle") for (name, _), e in sorted(by_student.items())]
+                      "moodle", feedback_as=f"{name}_{pid}_assignsubmission_file_/feedback.html")
+            for (name, pid), e in sorted(by_student.items())]
 
 
 def _gradescope_metadata(path: Path) -> dict:

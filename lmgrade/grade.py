@@ -231,6 +231,7 @@ class SubmissionResult:
     email: str = ""
     layout: str = ""                                  # the download's layout, "" if none
     claimed: object = None                            # a duplicate's student (not given)
+    feedback_as: str = ""                             # its path in the LMS's feedback upload
 
     @property
     def score(self) -> float:
@@ -628,7 +629,7 @@ def _grade_item(item: Collected, exercises, registry_errors, **kw) -> Submission
     sub = grade_submission(item.path, exercises=exercises, registry_errors=registry_errors,
                            files=item.files, name=item.name, **kw)
     sub.original, sub.layout = item.name, item.layout
-    sub.lms_id, sub.email = item.lms_id, item.email
+    sub.lms_id, sub.email, sub.feedback_as = item.lms_id, item.email, item.feedback_as
     if item.layout == "canvas":          # one folder holds everyone's: name the files
         sub.path = " | ".join(item.files)
     return sub
@@ -870,8 +871,13 @@ def write_outputs(subs, out_dir: Path, exercises, registry_errors, *, lms=()) ->
             (folder / "results.json").write_text(results_json(sub, exercises), encoding="utf-8")
             text = feedback_text(sub, exercises)
             (folder / "feedback.txt").write_text(text, encoding="utf-8")
-            (folder / "feedback.html").write_text(
-                feedback_html(text, f"Feedback: {sub.original or sub.name}"), encoding="utf-8")
+            page = feedback_html(text, f"Feedback: {sub.original or sub.name}")
+            (folder / "feedback.html").write_text(page, encoding="utf-8")
+            if sub.feedback_as:
+                # Zip this folder's contents for the LMS's bulk feedback upload.
+                target = staging / "lms_feedback" / sub.layout / sub.feedback_as
+                target.parent.mkdir(parents=True, exist_ok=True)
+                target.write_text(page, encoding="utf-8")
             inst = staging / "instructor" / sub.name
             inst.mkdir(parents=True)
             (inst / "feedback.txt").write_text(feedback_text(sub, exercises, instructor=True),

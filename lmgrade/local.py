@@ -400,9 +400,9 @@ def check_text(exercise_id: str, namespace: dict, cwd=None, environ=None) -> tup
                                               executed(namespace))]
     if exercise_id_of(path) != exercise_id:
         lines.append(f"! this notebook is {path.name}, but the grader matches notebooks to "
-                     f"exercises by the start of the file name: name it {exercise.notebook} "
-                     "(or anything starting with "
-                     f"{exercise_id}) before you submit it")
+                     f"exercises by the exercise id in the file name: name it "
+                     f"{exercise.notebook} (or anything holding {exercise_id}) before you "
+                     "submit it")
         path = _graded_copy(path, exercise.notebook)
     if lines:
         lines.append("")

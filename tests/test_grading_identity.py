@@ -166,6 +166,10 @@ def test_html_feedback_beside_the_text(batch):
         assert page.startswith("<!DOCTYPE html>") and "<pre>" in page
         first = text.splitlines()[0].replace("&", "&amp;").replace("<", "&lt;")
         assert first in page
+    # For Canvas's "Re-Upload Submissions": named by the download's prefix of each student.
+    upload = sorted(p.name for p in (batch["out"] / "lms_feedback" / "canvas").iterdir())
+    assert upload == ["doejane_LATE_222_678902_feedback.html",
+                      "smithjohn_12345_678901_feedback.html"]
 
 
 def test_every_results_json_validates_against_gradescopes_schema(batch):
@@ -293,6 +297,7 @@ def test_a_moodle_download_grades_one_row_per_student(tmp_path):
     moodle = _moodle_download(tmp_path)
     items = submissions_of([moodle])
     assert [i.name for i in items] == ["José García", "Li Lei"]
+    assert items[1].feedback_as == "Li Lei_31_assignsubmission_file_/feedback.html"
     assert exercise_id_of(items[0].files[0]) == "ex03"
 
 

@@ -344,7 +344,7 @@ def grade_submission(path, *, exercises, registry_errors, timeout=None, limits=N
                                _failed_all(exercises[ex_id], "not graded: grader error"))
             r.errors.append(f"grader error: {type(exc).__name__}: {exc}")
             sub.exercises[ex_id] = r
-        try:
+        try:                    # the ``flags`` column: copied code, for the instructor
             sub.flags += copy_flags(exercises[ex_id], nb_path, solutions)
         except Exception:  # noqa: BLE001 - a flag is a hint, never a reason to fail
             pass
@@ -809,6 +809,7 @@ def _grade_batch(paths, out_dir, *, jobs, timeout, hidden, limits, sandbox, fres
     else:
         solutions = Path(solutions)
     # The hidden tests first: a missing or broken folder stops here, before any grading.
+    # ``exercises`` is the set graded (and that sets the maximum): choose a subset here.
     exercises, registry_errors, _ = registry(hidden)
     items = submissions_of(paths, layout)
     mode = resolve_mode(sandbox)
@@ -858,6 +859,7 @@ def write_outputs(subs, out_dir: Path, exercises, registry_errors, *, lms=()) ->
     stale student folder survives: the folder holds this batch's files only.
     """
     out_dir = Path(out_dir)
+    check_out_dir(out_dir, force=True)          # never clean a folder that is not ours
     out_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
     os.chmod(out_dir, 0o700)
     names = output_names(subs)

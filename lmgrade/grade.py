@@ -375,18 +375,21 @@ def printable(text: str, *, newlines: bool = True) -> str:
     return "".join(out)
 
 
-_KEEP = set("-_.")
+# Never in a folder name: path separators, and what Windows refuses (for a zip of the
+# output opened there).
+_UNSAFE = set('/\\:*?"<>|')
 
 
 def safe_name(name: str) -> str:
-    """A folder name for ``name``: NFC, its letters, marks and digits of any script kept
-    (and ``-_.``); separators, punctuation and control characters become ``_``; no
-    leading dot; at most :data:`MAX_NAME` characters; ``"submission"`` if nothing is left.
+    """A folder name for ``name``: NFC, with every letter, mark, digit, punctuation and
+    symbol of any script kept; only separators (spaces included), control characters and
+    ``/\\:*?"<>|`` become ``_``; no leading dot; at most :data:`MAX_NAME` characters;
+    ``"submission"`` if nothing is left.
     """
     name = unicodedata.normalize("NFC", printable(name, newlines=False))
-    kept = "".join(ch if unicodedata.category(ch)[0] in "LMN" or ch in _KEEP else "_"
+    kept = "".join("_" if unicodedata.category(ch)[0] in "ZC" or ch in _UNSAFE else ch
                    for ch in name)
-    kept = re.sub(r"_+", "_", kept).strip("._")[:MAX_NAME].strip("._")
+    kept = re.sub(r"_+", "_", kept).strip("._ ")[:MAX_NAME].strip("._ ")
     return kept or "submission"
 
 

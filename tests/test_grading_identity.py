@@ -215,7 +215,8 @@ def test_force_never_cleans_a_folder_that_is_not_an_output(tmp_path):
 @pytest.mark.parametrize("name, folder", [
     ("李雷", "李雷"), ("韩梅梅", "韩梅梅"), (unicodedata.normalize("NFD", "José"), "José"),
     ("Josè", "Josè"), ("Ana María", "Ana_María"), ("../../etc", "etc"), ("a/b\\c", "a_b_c"),
-    ("\x1b[31mred", "red"), ("...", "submission"), ("Ω-7", "Ω-7"),
+    ("\x1b[31mred", "red"), ("...", "submission"), ("Ω-7", "Ω-7"), ("O'Brien", "O'Brien"),
+    ("Zoë & Co.", "Zoë_&_Co"), ("tab\there", "tab_here"), ("a:b*c?", "a_b_c"),
 ])
 def test_safe_names_keep_letters_of_any_script(name, folder):
     assert safe_name(name) == folder

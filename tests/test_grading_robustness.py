@@ -434,6 +434,17 @@ def test_malformed_notebooks_give_a_message_not_a_traceback(tmp_path, name, cont
     assert message in text and "Traceback" not in text and "could not run" not in text
 
 
+def test_a_huge_notebook_is_refused_unread(tmp_path):
+    from lmgrade.grade import grade_notebook
+    from lmgrade.notebook import MAX_NOTEBOOK_BYTES
+
+    path = tmp_path / gs.NOTEBOOK
+    with path.open("wb") as f:
+        f.truncate(MAX_NOTEBOOK_BYTES + 1)            # sparse: costs no disk
+    result = grade_notebook(EX01, path, limits=LIMITS)
+    assert result.score == 0 and any("too large for a notebook" in e for e in result.errors)
+
+
 def test_a_folder_named_like_a_notebook_is_reported(tmp_path):
     sub = tmp_path / "sub"
     (sub / gs.NOTEBOOK).mkdir(parents=True)

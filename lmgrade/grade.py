@@ -299,6 +299,9 @@ def grade_submission(path, *, exercises, registry_errors, timeout=None, limits=N
         for p in unknown:
             sub.errors.append(f"{p.name} was not graded: its name holds no exercise id "
                               f"({', '.join(all_ids)})")
+        for ex_id in sorted(set(found) - set(all_ids)):
+            sub.errors.append(f"{', '.join(p.name for p in found[ex_id])} was not graded: "
+                              f"{ex_id} is not an exercise here ({', '.join(all_ids)})")
         for ex_id in all_ids:
             # A regular file before anything else of the same id (a folder named .ipynb).
             candidates = sorted(found.get(ex_id, []), key=lambda p: not p.is_file())
@@ -327,7 +330,8 @@ def grade_submission(path, *, exercises, registry_errors, timeout=None, limits=N
         if ex_id in exercises:
             r = ExerciseResult(ex_id, exercises[ex_id].title,
                                _failed_all(exercises[ex_id], "not run: no notebook"))
-            r.errors.append(f"{NO_NOTEBOOK} (expected a file named {ex_id}*.ipynb)")
+            r.errors.append(f"{NO_NOTEBOOK} (expected a notebook whose name holds {ex_id}, "
+                            f"such as {exercises[ex_id].notebook})")
             sub.exercises[ex_id] = r
     from .similarity import copy_flags
 
@@ -425,10 +429,10 @@ def output_names(subs) -> list:
     return names
 
 
-def canonical_order(subs) -> list:
-    """``subs`` sorted by name (NFC, case-folded), then path: the order of the rows."""
-    return sorted(subs, key=lambda s: (unicodedata.normalize("NFC", s.original or s.name)
-                                       .casefold(), os.path.normpath(s.path)))
+def canonical_key(item: Collected) -> tuple:
+    """The rows' order: name (NFC, case-folded), then path, then files."""
+    return (unicodedata.normalize("NFC", item.name).casefold(), os.path.normpath(item.path),
+            item.files or ())
 
 
 def results_json(sub: SubmissionResult, exercises: dict) -> str:
@@ -536,7 +540,7 @@ def grades_csv(subs, exercises: dict, registry_errors: dict) -> str:
     ``student``, ``id`` and ``email`` (from the roster: empty when unmatched), ``path``
     (the exact path graded), a score per exercise, ``total``, ``max``, ``errors``,
     ``flags`` (copied code) and ``issues`` (identity problems: not in the roster, a
-    duplicate).  The rows are in :func:`canonical_order`.
+    duplicate).  The rows are in :func:`canonical_key`'s order.
     """
     ids = sorted(set(exercises) | set(registry_errors))
     buf = io.StringIO()
@@ -706,8 +710,7 @@ def submissions_of(paths, layout: str = "auto") -> list:
             if key not in seen:
                 seen.add(key)
                 items.append(item)
-    return sorted(items, key=lambda c: (c.name.casefold(), os.path.normpath(c.path),
-                                        c.files or ()))
+    return sorted(items, key=canonical_key)
 
 
 def check_out_dir(out_dir, force: bool = False) -> None:

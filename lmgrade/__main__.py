@@ -105,8 +105,8 @@ def _grade(args) -> int:
         print(f"{sub.name}: {fmt_points(sub.score)} / {fmt_points(sub.maximum)}{who}")
     issues = [(sub, i) for sub in subs for i in sub.issues]
     if issues:
-        print(f"IDENTITY ISSUES ({len(issues)}): these rows have no student; resolve them "
-              "before importing grades")
+        print(f"IDENTITY ISSUES ({len(issues)}): check these rows before importing grades "
+              "(a row with an issue from the roster has no student id)")
         for sub, issue in issues:
             print(f"  ! {sub.name} ({sub.path}): {issue}")
     if args.roster:

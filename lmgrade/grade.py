@@ -870,6 +870,10 @@ def write_outputs(subs, out_dir: Path, exercises, registry_errors, *, lms=()) ->
     os.chmod(out_dir, 0o700)
     names = output_names(subs)
     for sub, name in zip(subs, names):
+        base = safe_name(sub.original or sub.name)
+        if name != base and base.casefold() not in RESERVED:
+            sub.issues.append(f"another submission has the same name ({base}): this one's "
+                              f"folder is {name}")
         sub.name = name
     staging = Path(tempfile.mkdtemp(prefix=".grading-", dir=out_dir))
     try:

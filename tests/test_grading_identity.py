@@ -114,6 +114,10 @@ def test_two_alices_get_distinct_folders_from_their_paths(batch):
     a1 = _by_path(batch, batch["root"] / "sec1" / "alice")["submission"]
     a2 = _by_path(batch, batch["root"] / "sec2" / "alice")["submission"]
     assert a1 != a2 and a1.startswith("alice-") and a2.startswith("alice-")
+    for sec, folder in (("sec1", a1), ("sec2", a2)):
+        issues = _by_path(batch, batch["root"] / sec / "alice")["issues"]
+        assert f"another submission has the same name (alice): this one's folder is {folder}" \
+            in issues
 
 
 def test_the_roster_gives_lms_ids_and_reports_the_rest(batch):

@@ -232,6 +232,7 @@ class SubmissionResult:
     layout: str = ""                                  # the download's layout, "" if none
     claimed: object = None                            # a duplicate's student (not given)
     feedback_as: str = ""                             # its path in the LMS's feedback upload
+    late: bool = False                                # the LMS marked it late (Canvas)
 
     @property
     def score(self) -> float:
@@ -564,15 +565,17 @@ def grades_csv(subs, exercises: dict, registry_errors: dict) -> str:
 
 
 def mapping_csv(subs) -> str:
-    """``mapping.csv``: output folder -> exact path -> name as submitted -> student."""
+    """``mapping.csv``: output folder -> exact path -> name as submitted -> student, with
+    the download's layout and whether the LMS marked it late (Canvas's ``_LATE``)."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(["folder", "path", "name", "student", "id", "layout", "issues"])
+    writer.writerow(["folder", "path", "name", "student", "id", "layout", "lms_late", "issues"])
     for sub in subs:
         st = sub.student
         writer.writerow([sub.name, printable(sub.path, newlines=False),
                          printable(sub.original, newlines=False), st.name if st else "",
                          st.id if st else "", sub.layout or "folder",
+                         "yes" if sub.late else "",
                          printable("; ".join(sub.issues), newlines=False)])
     return buf.getvalue()
 
@@ -637,6 +640,7 @@ def _grade_item(item: Collected, exercises, registry_errors, **kw) -> Submission
                            files=item.files, name=item.name, **kw)
     sub.original, sub.layout = item.name, item.layout
     sub.lms_id, sub.email, sub.feedback_as = item.lms_id, item.email, item.feedback_as
+    sub.late = item.late
     if item.layout == "canvas":          # one folder holds everyone's: name the files
         sub.path = " | ".join(item.files)
     return sub

@@ -73,10 +73,12 @@ def batch(tmp_path_factory):
     canvas = root / "canvas_download"
     _write(canvas, "smithjohn_12345_678901_ex01_measurement_model.ipynb", gs.SOLUTION)
     _write(canvas, "doejane_LATE_222_678902_ex01_measurement_model.ipynb", BROKEN)
+    gsc = _gradescope_download(root, sid="1002")
     roster = root / "roster.csv"
     roster.write_text(CANVAS_ROSTER, encoding="utf-8")
-    paths = [root / "sec1" / "alice", root / "sec2" / "alice", canvas] + sorted(
-        p for p in root.iterdir() if p.is_dir() and p.name not in ("sec1", "sec2", canvas.name))
+    paths = [root / "sec1" / "alice", root / "sec2" / "alice", canvas, gsc] + sorted(
+        p for p in root.iterdir() if p.is_dir() and p.name not in ("sec1", "sec2", canvas.name,
+                                                                   gsc.name))
     subs = grade_batch(paths, out, jobs=2, timeout=3, limits=LIMITS, roster=roster,
                        lms=("canvas", "moodle"))
     rows = list(csv.DictReader((out / "grades.csv").open(encoding="utf-8")))
@@ -128,7 +130,14 @@ def test_the_roster_gives_lms_ids_and_reports_the_rest(batch):
     assert (smith["id"], smith["student"], float(smith["ex01"])) == ("12345", "Smith, John",
                                                                       FULL01)
     doe = next(r for r in batch["rows"] if r["name"] == "doejane")
-    assert doe["id"] == "222" and float(doe["ex01"]) == 0
+    assert doe["id"] == "" and float(doe["ex01"]) == 0 and doe["path"].endswith(
+        "doejane_LATE_222_678902_ex01_measurement_model.ipynb")
+    # Gradescope's export: the metadata's sid decides (1002), not the name it gives (Li Lei).
+    gsc = _by_path(batch, batch["root"] / "gradescope" / "submission_901")
+    assert (gsc["id"], gsc["student"]) == ("1002", "José García")
+    # Its second submission is Jane Doe's (sid 222), as is the Canvas one: a duplicate.
+    jane = _by_path(batch, batch["root"] / "gradescope" / "submission_902")
+    assert jane["id"] == "" and "duplicate: 2 submissions match Doe, Jane (222)" in jane["issues"]
     # Two submissions for one student: neither is given the id, both say why.
     for sec in ("sec1", "sec2"):
         row = _by_path(batch, root / sec / "alice")
@@ -142,6 +151,9 @@ def test_canvas_download_files_grade_as_their_exercise(batch):
     # The id is in the middle of the name; the whole download is two students.
     smith = next(r for r in batch["rows"] if r["name"] == "smithjohn")
     assert smith["path"].endswith("smithjohn_12345_678901_ex01_measurement_model.ipynb")
+    late = {m["name"]: m["lms_late"] for m in
+            csv.DictReader((batch["out"] / "mapping.csv").open(encoding="utf-8"))}
+    assert late["doejane"] == "yes" and late["smithjohn"] == ""
     assert exercise_id_of("smithjohn_12345_678901_ex03_ekf_update.ipynb") == "ex03"
     assert exercise_id_of("alex01.ipynb") is None
 
@@ -156,11 +168,11 @@ def test_lms_exports_have_the_documented_columns(batch):
     assert canvas[0] == ["Student", "ID", "SIS User ID", "SIS Login ID", "Section", "Notebooks"]
     assert canvas[1][0] == "Points Possible"
     body = {r[1]: r for r in canvas[2:]}
-    assert set(body) == {"12345", "222", "1001"}            # matched, unique students only
+    assert set(body) == {"12345", "1001", "1002"}           # matched, unique students only
     assert body["12345"] == ["Smith, John", "12345", "S-12345", "jsmith", "Tue", "17"]
     moodle = list(csv.reader((batch["out"] / "moodle.csv").open(encoding="utf-8")))
     assert moodle[0] == ["ID number", "Notebooks"]           # the roster has no emails
-    assert sorted(r[0] for r in moodle[1:]) == ["1001", "12345", "222"]
+    assert sorted(r[0] for r in moodle[1:]) == ["1001", "1002", "12345"]
 
 
 def test_html_feedback_beside_the_text(batch):
@@ -258,12 +270,12 @@ def _moodle_download(root: Path) -> Path:
     return d
 
 
-def _gradescope_download(root: Path) -> Path:
+def _gradescope_download(root: Path, sid: str = "1001") -> Path:
     d = root / "gradescope"
     _write(d / "submission_901", "ex01_measurement_model.ipynb", BROKEN)
     _write(d / "submission_902", "ex01.ipynb", BROKEN)
     (d / "submission_metadata.yml").write_text(
-        "submission_901:\n  :submitters:\n  - :name: Li Lei\n    :sid: '1001'\n"
+        f"submission_901:\n  :submitters:\n  - :name: Li Lei\n    :sid: '{sid}'\n"
         "    :email: lilei@example.org\n  :created_at: 2026-01-01\n"
         "submission_902:\n  :submitters:\n  - :name: Jane Doe\n    :sid: '222'\n"
         "    :email: jdoe@example.org\n", encoding="utf-8")

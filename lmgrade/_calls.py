@@ -8,6 +8,7 @@ worker process never holds a test or an expected value.
 
 from __future__ import annotations
 
+import copy
 import inspect
 import sys
 import traceback
@@ -195,6 +196,58 @@ class MissingName(Exception):
     pass
 
 
+def _same(a, b, depth: int = 0) -> bool:
+    """Are two argument values (plain data, as the codec delivers them) equal, NaN equal to NaN?"""
+    import numpy as np
+
+    if depth > 64:
+        return True
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        if not (isinstance(a, np.ndarray) and isinstance(b, np.ndarray)):
+            return False
+        if a.shape != b.shape or a.dtype != b.dtype:
+            return False
+        try:
+            return bool(np.array_equal(a, b, equal_nan=a.dtype.kind in "fc"))
+        except (TypeError, ValueError):
+            return bool(np.all(a == b))
+    if isinstance(a, (list, tuple)) or isinstance(b, (list, tuple)):
+        return (type(a) is type(b) and len(a) == len(b)
+                and all(_same(x, y, depth + 1) for x, y in zip(a, b)))
+    if isinstance(a, dict) or isinstance(b, dict):
+        return (isinstance(a, dict) and isinstance(b, dict) and a.keys() == b.keys()
+                and all(_same(a[k], b[k], depth + 1) for k in a))
+    if isinstance(a, float) and isinstance(b, float) and a != a and b != b:
+        return True
+    try:
+        return bool(a == b)
+    except Exception:  # noqa: BLE001 - a value whose comparison fails is not the same
+        return False
+
+
+def changed_argument(fn, before_args, before_kwargs, args, kwargs):
+    """The name of the first argument that ``fn``'s call changed in place, or None.
+
+    ``before_*`` are deep copies taken before the call, ``args``/``kwargs`` what was
+    passed.  Positional arguments are named by ``fn``'s signature where it has one.
+    """
+    names = []
+    try:
+        params = [p for p in inspect.signature(fn).parameters.values()
+                  if p.kind in (inspect.Parameter.POSITIONAL_ONLY,
+                                inspect.Parameter.POSITIONAL_OR_KEYWORD)]
+        names = [p.name for p in params]
+    except (TypeError, ValueError):
+        pass
+    for k, (old, new) in enumerate(zip(before_args, args)):
+        if not _same(old, new):
+            return names[k] if k < len(names) else f"argument {k + 1}"
+    for key, old in before_kwargs.items():
+        if not _same(old, kwargs.get(key)):
+            return str(key)
+    return None
+
+
 def perform(namespace: dict, name: str, args, kwargs, attrs=None, subs=None, check_obj=None,
             symbolic=False):
     """Call ``namespace[name](*args, **kwargs)``; returns ``("ok", plain)`` or ``("error", dict)``.
@@ -206,6 +259,9 @@ def perform(namespace: dict, name: str, args, kwargs, attrs=None, subs=None, che
     here (the in-process check), through the same tree.
     ``check_obj``: optional callable(obj) -> message or None, run on the function first
     (the in-process check uses it to spot lmlib's own function).
+
+    A call that returns but has changed one of its arguments in place is an error of kind
+    ``"ArgumentModified"`` whose message is the argument's name.
     """
     fn = namespace.get(name)
     if fn is None or not callable(fn):
@@ -219,7 +275,13 @@ def perform(namespace: dict, name: str, args, kwargs, attrs=None, subs=None, che
         if problem:
             return "error", error_dict("ForbiddenFunction", problem)
     try:
+        # Inputs are never modified: a copy taken before the call is compared after it.
+        before = copy.deepcopy((tuple(args), dict(kwargs)))
         result = fn(*args, **kwargs)
+        changed = changed_argument(fn, before[0], before[1], args, kwargs)
+        if changed is not None:
+            # The runner words the failure and its hint (lmgrade.runner.modified_argument_message).
+            return "error", error_dict("ArgumentModified", changed)
         if attrs is not None:
             result = {a: getattr(result, a) for a in attrs}
         if symbolic:

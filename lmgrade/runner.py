@@ -72,6 +72,8 @@ def describe_student_error(err: StudentError) -> str:
         return err.message
     if err.kind == "WorkerCrash":
         return err.message
+    if err.kind == "ArgumentModified":
+        return modified_argument_message(err.message)
     if err.kind == "CheckTimeout":
         return "timed out (an infinite loop, or far too slow)"
     if err.kind == "NotImplementedError":
@@ -88,6 +90,20 @@ def describe_student_error(err: StudentError) -> str:
         text += "\n  traceback (your code):\n" + "\n".join(
             "    " + line for line in err.traceback.rstrip().splitlines())
     return text
+
+
+def modified_argument_message(name: str) -> str:
+    """The failure for a graded call that changed one of its arguments in place.
+
+    ``name`` is the argument's parameter name (from the worker's reply, see
+    :func:`lmgrade._calls.changed_argument`).  The caller's array is the student's map,
+    prior or scan in a real program: changing it is a bug even when the returned value
+    is right.
+    """
+    name = str(name)[:80]
+    return (f"the call changed its argument `{name}`: its values after the call differ from "
+            f"the values passed\n  hint: your function changed its argument `{name}` in place; "
+            f"copy it first ({name} = np.array({name}, dtype=float))")
 
 
 def signature_problems(exercise, defined: dict) -> list:
@@ -177,16 +193,19 @@ def apply_requirements(tests, results) -> None:
 
     A test that only checks that bad input raises ``ValueError`` is passed by a
     function that raises for every input: it pays only together with the value
-    tests it names.  A required test that was not run counts as not passed.
+    tests it names.  A required test that was not run counts as not passed.  The
+    message gives the test's own ``why`` (the bad-input sentence only where the test
+    is about bad input), so that the feedback is specific to the test.
     """
     passed = {r.name for r in results if r.passed}
     for test, r in zip(tests, results):
         needs = [name for name in getattr(test, "requires", ()) if name not in passed]
         if r.passed and needs:
             r.passed, r.score = False, 0.0
+            why = getattr(test, "why", "")
             r.message = ("the check itself passed, but its points are earned only together with "
-                         f"{', '.join(needs)}, which did not pass: rejecting bad input counts "
-                         "once the function computes the right values")
+                         f"{', '.join(needs)}, which did not pass"
+                         + (f": {why}" if why else " (this test builds on them)"))
 
 
 def _output_lines(output: str) -> list:

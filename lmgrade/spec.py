@@ -66,6 +66,7 @@ class GradedTest:
     timeout: float = 10.0
     doc: str = ""
     requires: tuple = ()
+    why: str = ""
 
 
 @dataclass
@@ -94,7 +95,8 @@ class Exercise:
     forbidden: tuple = ()
     tests: list = field(default_factory=list)
 
-    def test(self, points: float, *, requires=(), hidden: bool = False, timeout: float = 10.0):
+    def test(self, points: float, *, requires=(), why: str = "", hidden: bool = False,
+             timeout: float = 10.0):
         """Decorator: register ``func(student)`` as a test worth ``points``.
 
         Parameters
@@ -105,6 +107,9 @@ class Exercise:
             A test that only checks that bad input raises ``ValueError`` requires the
             value tests of the same function: a function that raises for every input
             passes it alone, and must not earn its points (the runner applies this).
+        why : str
+            Why the points wait for ``requires``, shown when they are withheld (e.g.
+            :data:`BAD_INPUT` for a test that only checks that bad input raises).
         hidden : bool
             Only for the instructor's ``--hidden`` test files (:func:`load_hidden`
             marks every test they add hidden anyway).  Built-in tests are never hidden:
@@ -118,7 +123,7 @@ class Exercise:
         def register(func):
             self.tests.append(GradedTest(self.id, func.__name__, float(points), func, hidden,
                                          float(timeout), (func.__doc__ or "").strip(),
-                                         tuple(requires)))
+                                         tuple(requires), str(why)))
             return func
 
         return register
@@ -126,6 +131,10 @@ class Exercise:
     @property
     def max_score(self) -> float:
         return float(sum(t.points for t in self.tests))
+
+
+#: The ``why=`` of a test that only checks that bad input raises (it requires the value tests).
+BAD_INPUT = "rejecting bad input counts once the function computes the right values"
 
 
 def seeded(label: str) -> np.random.Generator:
@@ -301,8 +310,9 @@ def expect_raises(call: Callable, kind: str, *, what: str, inputs=None,
     try:
         got = call()
     except StudentError as err:
-        if err.kind == "NotImplementedError" and kind != err.kind:
-            raise                       # the runner says "not implemented yet", as elsewhere
+        if err.kind in ("NotImplementedError", "ArgumentModified") and kind != err.kind:
+            raise                       # the runner says "not implemented yet" (or "changed
+            #                             its argument"), as elsewhere
         if err.kind != kind:
             raise Failure(f"{what}: expected {kind}, got {err.kind}: {err.message}"
                           + _describe_inputs(inputs) + (f"\n  hint: {hint}" if hint else "")

@@ -11,7 +11,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..spec import Exercise, as_result_array, expect_close, expect_raises, expect_true, seeded, show
+from ..spec import (
+    BAD_INPUT,
+    Exercise,
+    as_result_array,
+    expect_close,
+    expect_raises,
+    expect_true,
+    seeded,
+    show,
+)
 
 EXERCISE = Exercise(
     id="ex01",
@@ -103,7 +112,8 @@ def wrap_angle_near_pi(student):
     _expect_bearings(got, want, "wrap_angle(a)", dict(a=a), WRAP_HINT)
 
 
-@EXERCISE.test(points=1, requires=("wrap_angle_values",))
+@EXERCISE.test(points=1, requires=("wrap_angle_values",),
+               why="a function that returns -pi for every angle passes this check alone")
 def wrap_angle_half_open_at_pi(student):
     """The interval is [-pi, pi): wrap_angle(pi) and wrap_angle(-pi) are both -pi."""
     # np.pi and -np.pi are the same direction; the course's convention (and lmlib's)
@@ -164,7 +174,7 @@ def range_bearing_vectorised(student):
     _check_measurement(student.range_bearing(pose, one), pose, one, (1, 2))
 
 
-@EXERCISE.test(points=1, requires=("range_bearing_single",))
+@EXERCISE.test(points=1, requires=("range_bearing_single",), why=BAD_INPUT)
 def range_bearing_rejects_landmark_at_sensor(student):
     """A landmark exactly at the sensor has no bearing: ValueError."""
     pose = np.array([2.0, -1.0, 0.4])
@@ -211,7 +221,7 @@ def round_trip(student):
                          dict(pose=pose, z=z2), BEARING_HINT)
 
 
-@EXERCISE.test(points=1, requires=("inverse_range_bearing_values",))
+@EXERCISE.test(points=1, requires=("inverse_range_bearing_values",), why=BAD_INPUT)
 def inverse_rejects_bad_range(student):
     """A measurement with range r <= 0 is not a measurement: ValueError."""
     pose = np.array([0.0, 0.0, 0.0])

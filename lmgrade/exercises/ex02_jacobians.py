@@ -10,7 +10,7 @@ import numpy as np
 
 import lmlib
 
-from ..spec import Exercise, Failure, StudentError, expect_close, expect_raises, seeded
+from ..spec import BAD_INPUT, Exercise, Failure, StudentError, expect_close, expect_raises, seeded
 from ._checks import fd_jacobian, g_model, h_model, point_at, random_pose, unpack
 
 EXERCISE = Exercise(
@@ -67,7 +67,7 @@ def H_behind_the_robot(student):
                      inputs=dict(pose=pose, landmark=m), hint=H_HINT)
 
 
-@EXERCISE.test(points=1, requires=("H_matches_finite_differences",))
+@EXERCISE.test(points=1, requires=("H_matches_finite_differences",), why=BAD_INPUT)
 def H_rejects_landmark_at_sensor(student):
     """landmark_jacobian raises ValueError when the landmark sits on the sensor (r = 0)."""
     pose = np.array([1.5, -2.0, 0.3])
@@ -101,7 +101,7 @@ def inverse_jacobians_match_lmlib(student):
         expect_close(got[1], want_z, what="G_z", inputs=dict(pose=pose, z=z), hint=G_HINT)
 
 
-@EXERCISE.test(points=1, requires=("inverse_jacobians_match_finite_differences",))
+@EXERCISE.test(points=1, requires=("inverse_jacobians_match_finite_differences",), why=BAD_INPUT)
 def inverse_jacobians_reject_bad_range(student):
     """inverse_jacobians raises ValueError for a range <= 0."""
     pose = np.array([0.0, 1.0, 0.5])

@@ -12,7 +12,16 @@ import numpy as np
 
 import lmlib
 
-from ..spec import Exercise, as_result_array, expect_close, expect_raises, expect_true, seeded, show
+from ..spec import (
+    BAD_INPUT,
+    Exercise,
+    as_result_array,
+    expect_close,
+    expect_raises,
+    expect_true,
+    seeded,
+    show,
+)
 from ._checks import expect_spd, h_model, point_at, random_pose, random_R, random_spd, unpack, wrap
 
 EXERCISE = Exercise(
@@ -193,7 +202,7 @@ def repeated_updates(student):
                      rtol=1e-5, inputs=inputs)
 
 
-@EXERCISE.test(points=1, requires=("exact_posterior_of_linearised_model",))
+@EXERCISE.test(points=1, requires=("exact_posterior_of_linearised_model",), why=BAD_INPUT)
 def rejects_prior_at_the_sensor(student):
     """ekf_update raises ValueError when the prior mean sits on the sensor (r = 0)."""
     pose = np.array([2.0, 1.0, 0.0])

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats
 
-from ..spec import Exercise, expect_close, expect_raises, expect_true, seeded, show
+from ..spec import BAD_INPUT, Exercise, expect_close, expect_raises, expect_true, seeded, show
 from ._checks import as_scalar, random_spd
 
 EXERCISE = Exercise(
@@ -92,7 +92,7 @@ def d2_stack_of_innovations(student):
                  rtol=1e-6, inputs=dict(y=y), hint="row n of y goes with S[n]")
 
 
-@EXERCISE.test(points=1, requires=("d2_random_correlated",))
+@EXERCISE.test(points=1, requires=("d2_random_correlated",), why=BAD_INPUT)
 def d2_rejects_indefinite_S(student):
     """mahalanobis2 raises ValueError for an S that is not positive-definite."""
     y = np.array([1.0, 0.5])
@@ -138,9 +138,11 @@ def _rate(student, S, p, n, seed):
 # The Monte Carlo's tests pay only with the spread test: a closed form such as
 # round(p n) / n passes each of them, and only the spread tells it from random draws.
 MC = ("acceptance_rate_spread_is_binomial",)
+MC_WHY = ("a rate from a formula in the confidence passes this check alone; it counts once the "
+          "rate comes from random draws")
 
 
-@EXERCISE.test(points=3, requires=MC)
+@EXERCISE.test(points=3, requires=MC, why=MC_WHY)
 def acceptance_rate_within_binomial_interval(student):
     """The Monte Carlo rate lies in the 99.99% binomial interval around the confidence."""
     rng = seeded("ex04.rate")
@@ -158,7 +160,7 @@ def acceptance_rate_within_binomial_interval(student):
                          "d^2 <= chi2_gate(confidence, dof) with dof = S.shape[0]")
 
 
-@EXERCISE.test(points=1, requires=MC)
+@EXERCISE.test(points=1, requires=MC, why=MC_WHY)
 def acceptance_rate_is_a_fraction_of_n(student):
     """With n samples the rate is a count over n: n = 1 gives 0 or 1, n = 7 a multiple of 1/7."""
     S = np.diag([0.04, 0.001])
@@ -170,7 +172,7 @@ def acceptance_rate_is_a_fraction_of_n(student):
                     inputs=inputs, hint="draw exactly n_samples innovations")
 
 
-@EXERCISE.test(points=1, requires=MC)
+@EXERCISE.test(points=1, requires=MC, why=MC_WHY)
 def acceptance_rate_follows_the_seed(student):
     """The same seed gives the same rate; different seeds give different rates."""
     S = np.array([[0.5, 0.2], [0.2, 0.3]])
@@ -229,7 +231,7 @@ def acceptance_rate_spread_is_binomial(student):
                      "numpy.random.default_rng(seed), not from a formula in the confidence")
 
 
-@EXERCISE.test(points=1, requires=MC + ("acceptance_rate_within_binomial_interval",))
+@EXERCISE.test(points=1, requires=MC + ("acceptance_rate_within_binomial_interval",), why=BAD_INPUT)
 def acceptance_rate_rejects_bad_arguments(student):
     """gate_acceptance_rate raises ValueError for n_samples < 1 or a confidence outside (0, 1)."""
     S = np.eye(2)
@@ -239,7 +241,7 @@ def acceptance_rate_rejects_bad_arguments(student):
                       inputs=dict(S=S, confidence=args[1], n_samples=args[2], seed=args[3]))
 
 
-@EXERCISE.test(points=1, requires=MC)
+@EXERCISE.test(points=1, requires=MC, why=MC_WHY)
 def acceptance_rate_tracks_the_confidence(student):
     """Lowering the confidence lowers the rate: a gate that ignores its confidence fails here."""
     S = np.diag([2.0, 0.5])

@@ -11,7 +11,16 @@ import numpy as np
 
 import lmlib
 
-from ..spec import Exercise, as_result_array, expect_close, expect_raises, expect_true, seeded, show
+from ..spec import (
+    BAD_INPUT,
+    Exercise,
+    as_result_array,
+    expect_close,
+    expect_raises,
+    expect_true,
+    seeded,
+    show,
+)
 from ._checks import expect_spd, fd_jacobian, g_model, random_pose, random_R, random_spd, unpack
 
 EXERCISE = Exercise(
@@ -157,7 +166,7 @@ def covariance_is_a_covariance(student):
 
 
 @EXERCISE.test(points=1, requires=("covariance_from_measurement_noise",
-                                   "covariance_with_pose_uncertainty"))
+                                   "covariance_with_pose_uncertainty"), why=BAD_INPUT)
 def rejects_a_covariance_with_a_negative_variance(student):
     """An R or pose_cov that is not a covariance (a negative variance, a negative eigenvalue,
     not symmetric) raises ValueError instead of coming back as a plausible-looking Sigma."""
@@ -180,7 +189,7 @@ def rejects_a_covariance_with_a_negative_variance(student):
                            "(np.linalg.eigvalsh) before propagating it; raise ValueError naming it")
 
 
-@EXERCISE.test(points=1, requires=("covariance_from_measurement_noise",))
+@EXERCISE.test(points=1, requires=("covariance_from_measurement_noise",), why=BAD_INPUT)
 def rejects_bad_range(student):
     """init_landmark raises ValueError for a range <= 0."""
     pose, R = np.zeros(3), np.diag([0.01, 0.001])

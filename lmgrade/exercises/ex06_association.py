@@ -11,7 +11,7 @@ import numpy as np
 
 import lmlib
 
-from ..spec import Exercise, expect_close, expect_raises, expect_true, seeded, show
+from ..spec import BAD_INPUT, Exercise, expect_close, expect_raises, expect_true, seeded, show
 from ._checks import as_int, as_scalar, h_model, point_at, random_pose, random_spd, unpack, wrap
 
 EXERCISE = Exercise(
@@ -63,9 +63,11 @@ def _random_map(rng, pose, n):
 # Tests whose answer is one fixed pair, (-1, inf) or (0, 0.25), pay only with the value
 # tests: a function that returns that pair for every input must not earn them.
 VALUES = ("smallest_d2_over_the_map",)
+VALUES_WHY = ("a function that returns one fixed pair for every input passes this check alone; it "
+              "counts once associate finds the nearest landmark on random maps")
 
 
-@EXERCISE.test(points=1, requires=VALUES)
+@EXERCISE.test(points=1, requires=VALUES, why=VALUES_WHY)
 def empty_map(student):
     """An empty map gives (-1, inf)."""
     pose, z = np.array([0.0, 0.0, 0.0]), np.array([3.0, 0.2])
@@ -134,7 +136,7 @@ def gate_boundary(student):
                     hint="accept when d2 <= gate, otherwise return -1 (and still the smallest d2)")
 
 
-@EXERCISE.test(points=1, requires=VALUES)
+@EXERCISE.test(points=1, requires=VALUES, why=VALUES_WHY)
 def gate_is_inclusive(student):
     """A measurement whose d^2 equals the gate exactly is accepted (d2 <= gate, not d2 < gate)."""
     # Dyadic numbers throughout, so that every route computes d^2 = 0.25 exactly:
@@ -156,7 +158,7 @@ def gate_is_inclusive(student):
                     inputs=inputs, hint="the gate is inclusive: accept when d2 <= gate")
 
 
-@EXERCISE.test(points=1, requires=VALUES)
+@EXERCISE.test(points=1, requires=VALUES, why=VALUES_WHY)
 def ties_go_to_the_lowest_index(student):
     """Two identical landmarks: the lower index wins."""
     pose = np.array([1.0, 1.0, 0.5])
@@ -203,7 +205,7 @@ def agrees_with_lmlib(student):
                     hint="the index of the smallest d^2 if it is <= gate, else -1")
 
 
-@EXERCISE.test(points=1, requires=("smallest_d2_over_the_map",))
+@EXERCISE.test(points=1, requires=("smallest_d2_over_the_map",), why=BAD_INPUT)
 def rejects_mismatched_map(student):
     """associate raises ValueError when means and covs disagree in length."""
     pose, z = np.zeros(3), np.array([2.0, 0.0])

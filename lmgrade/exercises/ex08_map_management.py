@@ -13,6 +13,7 @@ import numpy as np
 import lmlib
 
 from ..spec import (
+    BAD_INPUT,
     Exercise,
     Failure,
     SandboxError,
@@ -383,7 +384,7 @@ def break_even(student):
                      inputs=inputs, hint="solve b_cell A / Delta^2 = b_lm rho A for Delta")
 
 
-@EXERCISE.test(points=1, requires=("memory_formulas", "break_even"))
+@EXERCISE.test(points=1, requires=("memory_formulas", "break_even"), why=BAD_INPUT)
 def problem5_rejects_bad_input(student):
     """memory_bytes and break_even_resolution raise ValueError for non-positive sizes."""
     expect_raises(lambda: student.memory_bytes(100.0, 0.0, 0.01), "ValueError",

@@ -16,6 +16,7 @@ from scipy import optimize
 from lmlib import features
 
 from ..spec import (
+    BAD_INPUT,
     Exercise,
     Failure,
     _describe_inputs,
@@ -209,7 +210,8 @@ def agrees_with_lmlib_on_simulated_scans(student):
         expect_true(got == want, f"segments: expected {want}, got {got}", inputs=inputs, hint=SEG_HINT)
 
 
-@EXERCISE.test(points=1, requires=("splits_where_the_points_jump_apart", "bridges_short_dropouts_only"))
+@EXERCISE.test(points=1, requires=("splits_where_the_points_jump_apart", "bridges_short_dropouts_only"),
+               why=BAD_INPUT)
 def segment_scan_rejects_bad_input(student):
     """ValueError for bearings and ranges of different lengths, and for jump <= 0."""
     phi = np.linspace(-0.5, 0.5, 6)
@@ -336,7 +338,8 @@ def covariance_estimated_from_residuals(student):
                      hint="divide the residual sum of squares by n - 3: three parameters were fitted")
 
 
-@EXERCISE.test(points=1, requires=("noise_free_arcs_come_back_exactly", "covariance_from_range_noise"))
+@EXERCISE.test(points=1, requires=("noise_free_arcs_come_back_exactly", "covariance_from_range_noise"),
+               why=BAD_INPUT)
 def fit_circle_rejects_degenerate_input(student):
     """ValueError for collinear points, fewer than 3 points, and 3 points without sigma_r."""
     line = np.column_stack([np.linspace(1, 2, 6), np.linspace(0, 1, 6)])

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lmgrade._calls import changed_argument
 from lmgrade.notebook import is_graded
 from lmgrade.spec import Failure, StudentError
 
@@ -79,10 +80,16 @@ class LocalStudent:
 
     def _run(self, name, args, kw):
         fn = self._function(name)
+        args, kw = copy.deepcopy(args), copy.deepcopy(kw)     # the test's own values stay
+        before = copy.deepcopy((args, kw))
         try:
-            return fn(*copy.deepcopy(args), **copy.deepcopy(kw))
+            result = fn(*args, **kw)
         except Exception as err:  # the student's error, as the sandbox reports it
             raise StudentError(type(err).__name__, str(err)) from None
+        changed = changed_argument(fn, before[0], before[1], args, kw)   # as the worker does
+        if changed is not None:
+            raise StudentError("ArgumentModified", changed)
+        return result
 
     def __getattr__(self, name):
         if name.startswith("_"):

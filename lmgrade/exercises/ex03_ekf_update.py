@@ -171,6 +171,50 @@ def covariance_stays_symmetric_positive_definite(student):
                     f"uncertainty), its eigenvalues are {show(shrink)}", inputs=inputs)
 
 
+def _exact_posterior_covariance(mu, Sigma, pose, R) -> np.ndarray:
+    """(Sigma^-1 + H^T R^-1 H)^-1 for these very float inputs, in 50-digit arithmetic (mpmath)."""
+    import mpmath
+
+    with mpmath.workdps(50):
+        dx = mpmath.mpf(float(mu[0])) - mpmath.mpf(float(pose[0]))
+        dy = mpmath.mpf(float(mu[1])) - mpmath.mpf(float(pose[1]))
+        q = dx * dx + dy * dy
+        r = mpmath.sqrt(q)
+        H = mpmath.matrix([[dx / r, dy / r], [-dy / q, dx / q]])
+        info = (mpmath.matrix(np.asarray(Sigma, float).tolist()) ** -1
+                + H.T * mpmath.matrix(np.asarray(R, float).tolist()) ** -1 * H)
+        return np.array((info ** -1).tolist(), dtype=float)
+
+
+#: A prior known to a kilometre or to 100 m, a sensor precise to 0.1 mm or far better:
+#: Sigma_new is 1e-14 of Sigma or less, below what the difference Sigma - K H Sigma keeps of
+#: its digits.  Measured against the 50-digit posterior (largest entry error over largest
+#: entry): the short forms (I - K H) Sigma and Sigma - K S K^T, symmetrised, are 1e-2 off in
+#: the first case and 50 to 200 times off (indefinite) in the second; the Joseph form, the
+#: information form and lmlib are within 3e-14.  The test's tolerance is 1e-6.
+JOSEPH_CASES = (
+    (1000.0, np.diag([1e-4**2, 2e-5**2])),
+    (100.0, np.diag([1e-7**2, 2e-8**2])),
+)
+JOSEPH_HINT = ("R is tiny against Sigma here, and the short form (I - K H) Sigma loses its digits to "
+               "cancellation: use the Joseph form (I - K H) Sigma (I - K H)^T + K R K^T")
+
+
+@EXERCISE.test(points=1)
+def joseph_form_keeps_a_tiny_posterior(student):
+    """With a vague prior and a very precise sensor, Sigma_new equals the exact posterior (in
+    50-digit arithmetic) to 1e-6: the Joseph form does, the short form (I - K H) Sigma does not."""
+    pose, mu = np.array([1.0, -2.0, 0.3]), np.array([4.0, 1.5])
+    for sd, R in JOSEPH_CASES:
+        Sigma = sd**2 * np.array([[1.0, 0.3], [0.3, 0.5]])
+        z = h_model(pose, mu) + 2.0 * np.sqrt(np.diag(R))
+        got, inputs = _call(student, mu, Sigma, pose, z, R)
+        want = _exact_posterior_covariance(mu, Sigma, pose, R)
+        scale = float(np.max(np.abs(want)))
+        expect_close(got[1], want, what="Sigma_new", atol=1e-6 * scale, rtol=1e-6, inputs=inputs,
+                     hint=_cause(got, mu, Sigma, pose, z, R) or JOSEPH_HINT)
+
+
 @EXERCISE.test(points=2)
 def agrees_with_lmlib(student):
     """All four outputs agree with lmlib's update at 6 random cases."""

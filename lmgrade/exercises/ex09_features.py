@@ -19,6 +19,7 @@ from ..spec import (
     BAD_INPUT,
     Exercise,
     Failure,
+    StudentError,
     _describe_inputs,
     as_result_array,
     expect_close,
@@ -41,6 +42,19 @@ SEG_HINT = ("walk through the valid returns in order; start a new segment when m
             "max_gap beams are missing in between or the end points are more than jump apart")
 FIT_HINT = ("minimise the distances ||p_i - c|| - rho (Gauss-Newton from the algebraic fit), "
             "not the algebraic residual x^2 + y^2 + Dx + Ey + F")
+#: The stopping rule the notebook specifies.  On the tests' noisy arcs Gauss-Newton from the
+#: algebraic start needs 7 to 40 iterations to reach it (measured: 10, 8, 13, 40, 11, 7 on the
+#: arcs of minimises_the_geometric_distances); after 5 the worst centre is still 0.14 m off.
+CONVERGE_HINT = ("your fit stopped before it converged: iterate until the step is below 1e-12 m "
+                 "(at most 100 iterations), not a fixed number of steps; these short arcs need "
+                 "up to 40")
+STEP_HINT = ("your fit ended worse than the algebraic start it began from (a larger sum of squared "
+             "distances, or a centre that ran off): the Gauss-Newton step goes the wrong way; it "
+             "solves J delta = -e (least squares) and is added: c, rho = c + delta[:2], "
+             "rho + delta[2]")
+DIVERGED_HINT = ("noise-free arcs come back, so the algebraic start is right, but on noisy ones the "
+                 "iteration ran away: the Gauss-Newton step goes the wrong way if it is "
+                 "subtracted; it solves J delta = -e (least squares) and is added")
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -110,6 +124,49 @@ def _arc(rng, n=None, span=None, radius=None, noise=0.0):
         r = np.linalg.norm(pts, axis=1)
         pts = pts * ((r + noise * rng.standard_normal(n)) / r)[:, None]
     return pts, centre, radius
+
+
+def _algebraic(pts):
+    """Kasa's circle (the notebook's start), by the normal equations of x^2+y^2+Dx+Ey+F = 0."""
+    m = pts.mean(axis=0)
+    Q = pts - m
+    A = np.column_stack([Q, np.ones(len(Q))])
+    D, E, F = np.linalg.solve(A.T @ A, -A.T @ (Q**2).sum(axis=1))
+    c = np.array([-D / 2, -E / 2])
+    return c + m, float(np.sqrt(c @ c - F))
+
+
+def _cost(pts, c, rho) -> float:
+    return float(np.sum((np.linalg.norm(pts - c, axis=1) - rho) ** 2))
+
+
+def _fit_hint(pts, c, rho) -> str:
+    """The likeliest cause of a circle that is not the geometric optimum of ``pts``: the
+    algebraic fit alone, a step of the wrong sign (the cost went up), or too few iterations."""
+    c_alg, rho_alg = _algebraic(pts)
+    if np.max(np.abs(np.r_[c - c_alg, rho - rho_alg])) < 1e-9:
+        return FIT_HINT
+    far = not np.all(np.isfinite(np.r_[c, rho])) or np.linalg.norm(c - c_alg) > 100.0 * rho_alg
+    if far or _cost(pts, c, rho) > _cost(pts, c_alg, rho_alg) * (1.0 + 1e-9):
+        return STEP_HINT                # a circle 100 radii away has run off, whatever its cost
+    return CONVERGE_HINT
+
+
+def _diagnosed_fit(student, pts, sigma_r):
+    """``_call_fit`` on a noisy arc; a fit that raised or returned NaN after the noise-free arcs
+    passed (this test requires them) has run away: the hint says so."""
+    inputs = dict(points=pts, sigma_r=sigma_r)
+    try:
+        return _call_fit(student, pts, sigma_r)
+    except StudentError as err:
+        if err.kind in ("NotImplementedError", "ArgumentModified"):
+            raise                        # the runner's own messages
+        raise Failure(f"fit_circle raised {err.kind}: {err.message}" + _inputs_text(inputs)
+                      + f"\n  hint: {DIVERGED_HINT}") from None
+    except Failure as failure:
+        if "NaN or infinity" not in str(failure):
+            raise
+        raise Failure(f"{failure}\n  hint: {DIVERGED_HINT}") from None
 
 
 def _call_fit(student, pts, sigma_r=None, origin=None):
@@ -244,10 +301,11 @@ def minimises_the_geometric_distances(student):
     rng = seeded("ex09.geometric")
     for _ in range(6):
         pts, _, _ = _arc(rng, n=int(rng.integers(8, 16)), span=rng.uniform(0.8, 1.4), noise=0.01)
-        c, rho, _, inputs = _call_fit(student, pts, 0.01)
+        c, rho, _, inputs = _diagnosed_fit(student, pts, 0.01)
         c_opt, rho_opt = _geometric_optimum(pts)
-        expect_close(c, c_opt, what="centre", atol=1e-7, rtol=0, inputs=inputs, hint=FIT_HINT)
-        expect_close(rho, rho_opt, what="radius", atol=1e-7, rtol=0, inputs=inputs, hint=FIT_HINT)
+        hint = _fit_hint(pts, c, rho)
+        expect_close(c, c_opt, what="centre", atol=1e-7, rtol=0, inputs=inputs, hint=hint)
+        expect_close(rho, rho_opt, what="radius", atol=1e-7, rtol=0, inputs=inputs, hint=hint)
 
 
 @EXERCISE.test(points=1, requires=("noise_free_arcs_come_back_exactly",))
@@ -260,12 +318,22 @@ def covariance_from_range_noise(student):
         origin = None if k < 3 else rng.uniform(-0.3, 0.3, 2)
         sigma_r = float(rng.uniform(0.005, 0.03))
         shift = np.zeros(2) if origin is None else origin
-        want = features.fit_circle(pts, sigma_r=sigma_r, origin=shift).cov
-        _, _, cov, inputs = _call_fit(student, pts, sigma_r, None if origin is None else origin)
+        ref = features.fit_circle(pts, sigma_r=sigma_r, origin=shift)
+        want = ref.cov
+        c, rho, cov, inputs = _call_fit(student, pts, sigma_r, None if origin is None else origin)
+        _expect_fit(c, rho, ref, pts, inputs)
         cov = expect_spd(cov, "cov", inputs=inputs)
         expect_close(cov, want, what="cov", atol=1e-12, rtol=1e-5, inputs=inputs,
                      hint="a range error moves point i along its beam b_i: its residual changes "
                           "by (b_i . u_i) times the error")
+
+
+def _expect_fit(c, rho, ref, pts, inputs):
+    """The covariance is evaluated at the fitted circle: check that circle first (cause first)."""
+    hint = _fit_hint(pts, c, rho)
+    expect_close(c, ref.centre, what="centre (the covariance is evaluated there)", atol=1e-7,
+                 rtol=0, inputs=inputs, hint=hint)
+    expect_close(rho, ref.radius, what="radius", atol=1e-7, rtol=0, inputs=inputs, hint=hint)
 
 
 MC_DRAWS = 2000
@@ -332,8 +400,10 @@ def covariance_estimated_from_residuals(student):
     rng = seeded("ex09.residuals")
     for _ in range(4):
         pts, _, _ = _arc(rng, noise=0.01)
-        want = features.fit_circle(pts).cov
-        _, _, cov, inputs = _call_fit(student, pts)
+        ref = features.fit_circle(pts)
+        want = ref.cov
+        c, rho, cov, inputs = _call_fit(student, pts)
+        _expect_fit(c, rho, ref, pts, inputs)
         expect_close(cov, want, what="cov", atol=1e-14, rtol=1e-5, inputs=inputs,
                      hint="divide the residual sum of squares by n - 3: three parameters were fitted")
 

@@ -103,13 +103,48 @@ def _ints(a) -> list:
     return [int(v) if float(v).is_integer() else float(v) for v in np.reshape(a, -1)]
 
 
-def _compare(got, want, label, inputs=None):
+SIGMA0_HINT = ("a new landmark starts with covariance sigma0^2 I: sigma0 is a standard deviation "
+               "(metres), its square the variance")
+
+
+def _compare(got, world, label, inputs=None):
+    """Fail unless the student's map equals lmlib's for ``world = (poses, scans, R[, gate, sigma0])``.
+
+    A map that differs but equals the one a new landmark's covariance sigma0 I (instead of
+    sigma0^2 I) gives is named as that mistake: its first symptom (an association, a count or
+    a mean) says nothing about the cause.
+    """
+    poses, scans, R, *rest = world
+    gate, sigma0 = rest if rest else (9.21, 1.5)
+    want = lmlib.map_landmarks(poses, scans, R, gate, sigma0, method="loop")
+    try:
+        _compare_maps(got, want, label, inputs)
+    except Failure:
+        if sigma0 > 0 and sigma0 != 1.0:
+            unsquared = lmlib.map_landmarks(poses, scans, R, gate, np.sqrt(sigma0), method="loop")
+            if _same_map(got, unsquared):
+                raise Failure(f"{label}: your map is the one a new landmark's covariance "
+                              f"sigma0 I = {show(sigma0)} I gives, not sigma0^2 I = "
+                              f"{show(sigma0**2)} I" + _describe_inputs(inputs)
+                              + f"\n  hint: {SIGMA0_HINT}") from None
+        raise
+
+
+def _same_map(got, want) -> bool:
+    try:
+        _compare_maps(got, want, "")
+    except Failure:
+        return False
+    return True
+
+
+def _compare_maps(got, want, label, inputs=None):
     means, covs, counts, assoc = got
     expect_true(len(counts) == want.n_landmarks,
                 f"{label}: expected {want.n_landmarks} landmarks, got {len(counts)} "
                 f"(counts {_ints(counts)} against {want.counts.tolist()})", inputs=inputs,
                 hint="a measurement updates the nearest landmark when d^2 <= gate, else it "
-                     "starts a new landmark with covariance sigma0^2 I")
+                     "starts a new landmark")
     for k, (a, b) in enumerate(zip(assoc, want.associations)):
         if not np.array_equal(a, b):
             raise Failure(f"{label}: associations of scan {k} (the first scan that differs): "
@@ -150,8 +185,7 @@ def lesson_world_map_agrees_with_lmlib(student):
     w = _lesson()
     inputs = _world_inputs(LESSON)
     got = _run(student, w.poses, w.measurements, w.R, inputs=inputs)
-    _compare(got, lmlib.map_landmarks(w.poses, w.measurements, w.R, method="loop"),
-             "lesson's world", inputs)
+    _compare(got, (w.poses, w.measurements, w.R), "lesson's world", inputs)
 
 
 @EXERCISE.test(points=1, requires=("lesson_world_counts",))
@@ -188,8 +222,7 @@ def random_worlds(student):
         w, label = _make_world(kw)
         inputs = _world_inputs(label)
         got = _run(student, w.poses, w.measurements, w.R, inputs=inputs)
-        _compare(got, lmlib.map_landmarks(w.poses, w.measurements, w.R, method="loop"), label,
-                 inputs)
+        _compare(got, (w.poses, w.measurements, w.R), label, inputs)
 
 
 @EXERCISE.test(points=1)
@@ -199,8 +232,8 @@ def gate_and_sigma0_are_used(student):
     for gate, sigma0 in ((float(lmlib.chi2_gate(0.9)), 0.5), (20.0, 3.0)):
         inputs = _world_inputs(LESSON, gate, sigma0)
         got = _run(student, w.poses, w.measurements, w.R, gate, sigma0, inputs=inputs)
-        want = lmlib.map_landmarks(w.poses, w.measurements, w.R, gate, sigma0, method="loop")
-        _compare(got, want, f"lesson's world with gate={gate:.6g}, sigma0={sigma0}", inputs)
+        _compare(got, (w.poses, w.measurements, w.R, gate, sigma0),
+                 f"lesson's world with gate={gate:.6g}, sigma0={sigma0}", inputs)
 
 
 @EXERCISE.test(points=1)
@@ -221,7 +254,7 @@ def gate_is_inclusive(student):
                 f"counts: expected [2] (the second sighting has d^2 = gate = 0.25 exactly), got "
                 f"{_ints(got[2])}", inputs=inputs,
                 hint="the gate is inclusive: update when d2 <= gate, start a landmark otherwise")
-    _compare(got, want, "two sightings on the gate", inputs)
+    _compare(got, (poses, scans, R, 0.25, 0.5), "two sightings on the gate", inputs)
 
 
 @EXERCISE.test(points=1)
@@ -233,8 +266,7 @@ def empty_scans(student):
         scans=_Code("[np.zeros((0, 2)) if k < 5 or k % 3 == 0 else m "
                     "for k, m in enumerate(w.measurements)]"))
     got = _run(student, w.poses, scans, w.R, inputs=inputs)
-    _compare(got, lmlib.map_landmarks(w.poses, scans, w.R, method="loop"), "scans with gaps",
-             inputs)
+    _compare(got, (w.poses, scans, w.R), "scans with gaps", inputs)
     poses = w.poses[:4]
     inputs = dict(poses=poses, measurements=_Code("[np.zeros((0, 2))] * 4"), R=w.R)
     means, covs, counts, assoc = _run(student, poses, [np.zeros((0, 2))] * 4, w.R, inputs=inputs)

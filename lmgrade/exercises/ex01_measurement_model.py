@@ -67,18 +67,35 @@ def _random_case(rng):
     return pose, landmark
 
 
+DEGREES_HINT = ("these are degrees: angles are in radians throughout (np.arctan2 returns radians); "
+                "do not convert with np.degrees")
+
+
 def _expect_bearings(got, want, what, inputs, hint):
-    """``got``'s bearings equal ``want``'s on the circle and lie in [-pi, pi]."""
+    """``got``'s bearings equal ``want``'s on the circle and lie in [-pi, pi) (+pi is let
+    through here; ``wrap_angle_half_open_at_pi`` holds the half-open end)."""
+    got = np.asarray(got, dtype=float)
+    if np.any(np.abs(got) > np.pi) and np.all(circle_distance(np.deg2rad(got), want) < 1e-8):
+        hint = DEGREES_HINT
     expect_true(np.all(circle_distance(got, want) < 1e-8),
                 f"{what}: expected {show(want)}, got {show(got)}", inputs=inputs, hint=hint)
     expect_true(np.all(np.abs(got) <= np.pi + 1e-12),
-                f"{what}: every bearing must lie in [-pi, pi], got {show(got)}",
+                f"{what}: every bearing must lie in [-pi, pi), got {show(got)}",
                 inputs=inputs, hint=hint)
 
 
 def _check_measurement(got, pose, landmark, shape):
     inputs = dict(pose=pose, landmark=landmark)
-    arr = as_result_array(got, "range_bearing(pose, landmark)", shape, inputs)
+    arr = as_result_array(got, "range_bearing(pose, landmark)", None, inputs)
+    if arr.shape != tuple(shape):
+        if len(shape) == 2 and arr.shape == shape[::-1]:
+            hint = ("one row (r, bearing) per landmark: stack along the last axis, "
+                    "np.stack([r, bearing], axis=-1); the list [r, bearing] is two rows of N")
+        else:
+            hint = ("index the coordinates as m[..., 0] and m[..., 1]: that works for one "
+                    "landmark (2,) and for a stack (N, 2) alike")
+        expect_true(False, f"range_bearing(pose, landmark): expected shape {tuple(shape)}, got "
+                    f"shape {arr.shape}", inputs=inputs, hint=hint)
     want = reference_range_bearing(pose, landmark)
     expect_close(arr[..., 0], want[..., 0], what="range r", inputs=inputs, atol=1e-9,
                  hint="r is the Euclidean distance sqrt((m_x - x)^2 + (m_y - y)^2)")
@@ -89,7 +106,7 @@ def _check_measurement(got, pose, landmark, shape):
 
 @EXERCISE.test(points=2)
 def wrap_angle_values(student):
-    """wrap_angle maps 40 angles in [-20, 20] rad to the same direction, inside [-pi, pi]."""
+    """wrap_angle maps 40 angles in [-20, 20] rad to the same direction, inside [-pi, pi)."""
     a = np.concatenate([seeded("ex01.wrap").uniform(-20.0, 20.0, 36),
                         [0.0, 0.5 * np.pi, -0.5 * np.pi, 7.0]])
     got = as_result_array(student.wrap_angle(a), "wrap_angle(a)", a.shape, dict(a=a))
@@ -98,7 +115,7 @@ def wrap_angle_values(student):
                 "wrap_angle(a) must differ from a by a whole number of turns (2 pi k)",
                 inputs=dict(a=a), hint=WRAP_HINT)
     expect_true(np.all(np.abs(got) <= np.pi + 1e-12),
-                f"wrap_angle(a) must lie in [-pi, pi]; largest |value| {np.max(np.abs(got)):.6f}",
+                f"wrap_angle(a) must lie in [-pi, pi); largest |value| {np.max(np.abs(got)):.6f}",
                 inputs=dict(a=a), hint=WRAP_HINT)
 
 

@@ -152,12 +152,19 @@ def acceptance_rate_within_binomial_interval(student):
         n = 20000
         got, inputs = _rate(student, S, p, n, seed=100 + k)
         half = Z_9999 * np.sqrt(p * (1.0 - p) / n) + 1.0 / n
+        # What a gate with the default 2 dof accepts of m-dimensional innovations.
+        p_two = float(stats.chi2.cdf(stats.chi2.ppf(p, 2), m))
+        if m != 2 and abs(got - p_two) <= half:
+            hint = (f"S is {m} x {m} here, so d^2 has {m} degrees of freedom: the gate is "
+                    f"chi2_gate(confidence, dof) with dof = S.shape[0] = {m}, not the default 2 "
+                    f"(which accepts {p_two:.4f} of them)")
+        else:
+            hint = ("draw y ~ N(0, S) (not N(0, I)), compute d^2 with S, and count "
+                    "d^2 <= chi2_gate(confidence, dof) with dof = S.shape[0]")
         expect_true(abs(got - p) <= half,
                     f"gate_acceptance_rate: {got:.4f} lies outside the 99.99% binomial interval "
                     f"[{p - half:.4f}, {p + half:.4f}] around the confidence {p}",
-                    inputs=inputs,
-                    hint="draw y ~ N(0, S) (not N(0, I)), compute d^2 with S, and count "
-                         "d^2 <= chi2_gate(confidence, dof) with dof = S.shape[0]")
+                    inputs=inputs, hint=hint)
 
 
 @EXERCISE.test(points=1, requires=MC, why=MC_WHY)

@@ -11,7 +11,7 @@ import numpy as np
 
 import lmlib
 
-from ..spec import BAD_INPUT, Exercise, expect_close, expect_raises, expect_true, seeded, show
+from ..spec import BAD_INPUT, Exercise, Failure, expect_close, expect_raises, expect_true, seeded, show
 from ._checks import as_int, as_scalar, h_model, point_at, random_pose, random_spd, unpack, wrap
 
 EXERCISE = Exercise(
@@ -60,6 +60,9 @@ def _random_map(rng, pose, n):
     return means, covs
 
 
+EMPTY_HINT = ("on an empty map there is no landmark to return: return -1, float('inf') (check "
+              "len(means) == 0 first, or start the search from best = (-1, inf))")
+
 # Tests whose answer is one fixed pair, (-1, inf) or (0, 0.25), pay only with the value
 # tests: a function that returns that pair for every input must not earn them.
 VALUES = ("smallest_d2_over_the_map",)
@@ -71,11 +74,17 @@ VALUES_WHY = ("a function that returns one fixed pair for every input passes thi
 def empty_map(student):
     """An empty map gives (-1, inf)."""
     pose, z = np.array([0.0, 0.0, 0.0]), np.array([3.0, 0.2])
-    index, d2, inputs = _call(student, pose, z, np.zeros((0, 2)), np.zeros((0, 2, 2)),
-                              R_LESSON, 9.21)
+    means, covs = np.zeros((0, 2)), np.zeros((0, 2, 2))
+    try:
+        index, d2, inputs = _call(student, pose, z, means, covs, R_LESSON, 9.21)
+    except Failure as failure:
+        # A loop over no landmarks falls off the end of the function: None, and no hint.
+        if "got a NoneType" not in str(failure):
+            raise
+        raise Failure(f"{failure}\n  hint: {EMPTY_HINT}") from None
     expect_true(index == -1 and np.isinf(d2) and d2 > 0,
                 f"associate on an empty map: expected (-1, inf), got ({index}, {d2})",
-                inputs=inputs, hint="check len(means) == 0 first; return -1, float('inf')")
+                inputs=inputs, hint=EMPTY_HINT)
 
 
 @EXERCISE.test(points=2)

@@ -5,7 +5,11 @@ graded functions of exercise ``exNN`` (its docstring says what is wrong).  A
 submission notebook is built from ``solutions/exNN_*.ipynb`` with the mutant
 swapped in: a new cell tagged ``graded`` after the solution's graded cells, so
 the mutant's definitions replace the solution's.  The notebook is then graded
-by the real grader (sandbox and all), and must score below full marks.
+by the real grader (sandbox and all), and must score below full marks.  Each
+mutant names (``TARGET = "test"``, ``HINT = "..."``) the test that must catch it and
+a part of the hint that test must show: it must lose that test's points, and the
+hint must name its mistake (in-process and in the grader).  ``CATALOGUE`` lists the
+mistakes that must have a mutant.
 
 The same mutants also run in-process against the tests (fast, no sandbox), which
 reports *which* tests catch each one; that check needs every mutant to fail at
@@ -44,13 +48,52 @@ CORRECT = sorted(p for p in (ROOT / "tests" / "mutants" / "correct").glob("ex[0-
 OWN = tuple(EXERCISES)
 
 
-def target_of(mutant: Path):
-    """The test a mutant is written to fail (its ``TARGET = "name"`` line), or None."""
+def _constant(mutant: Path, name: str):
     for node in ast.parse(mutant.read_text()).body:
         if (isinstance(node, ast.Assign) and len(node.targets) == 1
-                and getattr(node.targets[0], "id", None) == "TARGET"):
+                and getattr(node.targets[0], "id", None) == name):
             return ast.literal_eval(node.value)
     return None
+
+
+def target_of(mutant: Path):
+    """The test a mutant is written to fail (its ``TARGET = "name"`` line), or None."""
+    return _constant(mutant, "TARGET")
+
+
+def expected_hint(mutant: Path):
+    """The hint its target test must show (its ``HINT = "..."`` line, a part of the hint)."""
+    return _constant(mutant, "HINT")
+
+
+def hint_of(message: str) -> str:
+    """The hint of a failure message: what follows its last ``hint:``, or '' without one."""
+    head, sep, hint = (message or "").rpartition("\n  hint: ")
+    return " ".join(hint.split()) if sep else ""
+
+
+#: The catalogue: the mistakes issue 25 names and those a teaching assistant sees, each the
+#: mutant that makes it (its TARGET and HINT say where it must be caught and how it is named).
+CATALOGUE = {
+    "in-place update of the prior mean (mu += K @ y)": "ex03_in_place_mu_update",
+    "merge_duplicates writing into its inputs": "ex08_merge_counts_in_place",
+    "short covariance form (I - K H) Sigma": "ex03_short_covariance_form",
+    "short covariance form Sigma - K S K^T": "ex03_covariance_minus_KSKt",
+    "fixed-length Gauss-Newton loop": "ex09_five_gauss_newton_steps",
+    "wrong Gauss-Newton step sign": "ex09_step_sign_wrong",
+    "sigma0 for sigma0^2": "ex07_sigma0_not_squared",
+    "sign of the bearing innovation": "ex03_innovation_sign",
+    "wrong Jacobian row": "ex02_H_bearing_row_over_r",
+    "degrees instead of radians": "ex01_bearing_in_degrees",
+    "strict gate (ex06)": "ex06_strict_gate",
+    "strict gate (ex07)": "ex07_strict_gate",
+    "forgetting to wrap (ex01)": "ex01_no_bearing_wrap",
+    "forgetting to wrap (ex03)": "ex03_no_bearing_wrap",
+    "returning a list [r, bearing]": "ex01_returns_list_of_rows",
+    "wrong dof in the gate": "ex04_gate_wrong_dof",
+    "default dof in the Monte Carlo": "ex04_rate_gate_two_dof",
+    "empty map returning None": "ex06_empty_map_returns_none",
+}
 
 
 def raising_source(exercise_id: str) -> str:
@@ -130,17 +173,38 @@ def test_correct_variant_passes_in_process(variant):
     assert score == exercise.max_score, failed
 
 
+def test_every_mutant_names_its_test_and_its_hint():
+    for mutant in MUTANTS:
+        target, hint = target_of(mutant), expected_hint(mutant)
+        assert isinstance(target, str) and isinstance(hint, str) and hint.strip(), mutant.name
+        names = [t.name for t in _exercise(mutant.name[:4]).tests]
+        assert target in names, f"{mutant.name}: no test {target} in {mutant.name[:4]}"
+
+
+def test_the_catalogue_is_complete():
+    stems = {p.stem for p in MUTANTS}
+    missing = {k: v for k, v in CATALOGUE.items() if v not in stems}
+    assert not missing, missing
+
+
+def test_hint_of_takes_the_last_hint():
+    assert hint_of("y: expected 1, got 2\n  inputs: a=1\n  hint: y = z - h") == "y = z - h"
+    assert hint_of("no hint here") == ""
+
+
 @pytest.mark.parametrize("mutant", MUTANTS, ids=lambda p: p.stem)
-def test_mutant_fails_some_test_in_process(mutant):
+def test_mutant_fails_its_test_with_its_hint_in_process(mutant):
+    """The mutant loses the points of its TARGET test, and that test's hint names the mistake."""
     exercise_id = mutant.name[:4]
     exercise = _exercise(exercise_id)
     source = graded_source(_solution(exercise_id)) + "\n\n" + mutant.read_text()
     score, results = run_exercise(exercise, LocalStudent.from_source(source))
     assert score < exercise.max_score, f"{mutant.name} passes every test of {exercise_id}"
     target = target_of(mutant)
-    if target is not None:
-        assert target in results, f"{mutant.name}: no test {target} in {exercise_id}"
-        assert results[target] is not None, f"{mutant.name} passes its target test {target}"
+    assert results[target] is not None, f"{mutant.name} passes its target test {target}"
+    assert expected_hint(mutant) in hint_of(results[target]), (
+        f"{mutant.name}: {target} must hint {expected_hint(mutant)!r}; its message:\n"
+        f"{results[target]}")
 
 
 @pytest.fixture(scope="module")
@@ -234,5 +298,6 @@ def test_mutant_loses_points_in_the_grader(graded, mutant):
     assert result.score < _exercise(exercise_id).max_score, (
         f"{mutant.name} scored {result.score}/{_exercise(exercise_id).max_score}")
     target = target_of(mutant)
-    if target is not None:
-        assert [t.passed for t in result.tests if t.name == target] == [False], target
+    failed = [t for t in result.tests if t.name == target]
+    assert [t.passed for t in failed] == [False] and failed[0].score == 0, target
+    assert expected_hint(mutant) in hint_of(failed[0].message), failed[0].message

@@ -120,7 +120,10 @@ def expect_spd(matrix, what: str, inputs=None, rtol: float = 1e-9, shape=None) -
     if eig.min() <= 0.0:
         raise Failure(f"{what}: not positive-definite: a direction with variance "
                       f"{_sci(eig.min())} <= 0 (eigenvalues {_sci(eig)}) in {_sci(A)}"
-                      + _describe_inputs(inputs))
+                      + _describe_inputs(inputs)
+                      + "\n  hint: a covariance propagated as J C J^T (plus such terms) has no "
+                        "direction of negative variance: compute it from the products, and "
+                        "change none of its parts afterwards")
     return A
 
 

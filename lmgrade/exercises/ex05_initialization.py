@@ -57,6 +57,32 @@ def _first_order(pose, z, R, Q=None):
     return g_model(pose, z), Sigma
 
 
+def _sigma_hint(Sigma, pose, z, R, Q=None) -> str:
+    """The hint for a wrong Sigma: a known mistake when Sigma is exactly what it gives."""
+    G_z = fd_jacobian(lambda zz: g_model(pose, zz), z)
+    G_x = fd_jacobian(lambda p: g_model(p, z), pose)
+    s0 = lmlib.LESSON_SIGMA0**2 * np.eye(2)
+    pose_term = 0.0 if Q is None else G_x @ Q @ G_x.T
+    mistakes = (
+        (s0, "Sigma is the lesson's constant sigma0^2 I (exercise 7's choice for a new "
+             "landmark); here it is propagated from the sensor: G_z R G_z^T"),
+        (G_z @ s0 @ G_z.T + pose_term, "you propagated sigma0^2 I through G_z: propagate R, the "
+                                       "sensor's noise, G_z R G_z^T"),
+        (G_z.T @ R @ G_z + pose_term, "the Jacobian is on the wrong side: G_z R G_z^T, not "
+                                      "G_z^T R G_z"),
+    )
+    if Q is not None:
+        mistakes += (
+            (G_z @ R @ G_z.T, "the pose term is missing: add G_x pose_cov G_x^T"),
+            (G_z @ R @ G_z.T - pose_term, "the pose term is subtracted: it adds, "
+                                          "G_z R G_z^T + G_x pose_cov G_x^T"),
+        )
+    for wrong, hint in mistakes:
+        if np.allclose(Sigma, wrong, rtol=1e-5, atol=1e-9):
+            return hint
+    return HINT
+
+
 def _call(student, pose, z, R, Q=None):
     """``(mu, Sigma)`` from the student, or a Failure.
 
@@ -91,7 +117,7 @@ def covariance_from_measurement_noise(student):
         pose, z, R = _case(rng)
         (_, Sigma), inputs = _call(student, pose, z, R)
         expect_close(Sigma, _first_order(pose, z, R)[1], what="Sigma", atol=1e-9, rtol=1e-5,
-                     inputs=inputs, hint=HINT)
+                     inputs=inputs, hint=_sigma_hint(Sigma, pose, z, R))
 
 
 @EXERCISE.test(points=2)
@@ -104,7 +130,8 @@ def covariance_with_pose_uncertainty(student):
         (mu, Sigma), inputs = _call(student, pose, z, R, Q)
         mu_w, Sigma_w = _first_order(pose, z, R, Q)
         expect_close(mu, mu_w, what="mu", inputs=inputs)
-        expect_close(Sigma, Sigma_w, what="Sigma", atol=1e-9, rtol=1e-5, inputs=inputs, hint=HINT)
+        expect_close(Sigma, Sigma_w, what="Sigma", atol=1e-9, rtol=1e-5, inputs=inputs,
+                     hint=_sigma_hint(Sigma, pose, z, R, Q))
 
 
 @EXERCISE.test(points=2)

@@ -120,14 +120,37 @@ def _compare(got, world, label, inputs=None):
     try:
         _compare_maps(got, want, label, inputs)
     except Failure:
-        if sigma0 > 0 and sigma0 != 1.0:
-            unsquared = lmlib.map_landmarks(poses, scans, R, gate, np.sqrt(sigma0), method="loop")
-            if _same_map(got, unsquared):
-                raise Failure(f"{label}: your map is the one a new landmark's covariance "
-                              f"sigma0 I = {show(sigma0)} I gives, not sigma0^2 I = "
-                              f"{show(sigma0**2)} I" + _describe_inputs(inputs)
-                              + f"\n  hint: {SIGMA0_HINT}") from None
+        for mistake, wrong in _known_mistakes(poses, scans, R, gate, sigma0):
+            if _same_map(got, wrong()):
+                raise Failure(f"{label}: your map is the one {mistake} gives"
+                              + _describe_inputs(inputs) + f"\n  hint: {MISTAKE_HINTS[mistake]}"
+                              ) from None
         raise
+
+
+MISTAKE_HINTS = {
+    "a new landmark's covariance sigma0 I (not sigma0^2 I)": SIGMA0_HINT,
+    "the default gate 9.21 (not the gate argument)":
+        "use the gate argument: the threshold on d^2 is gate, not a constant",
+    "the default sigma0 1.5 (not the sigma0 argument)":
+        "use the sigma0 argument: a new landmark starts with sigma0^2 I for the sigma0 passed",
+}
+
+
+def _known_mistakes(poses, scans, R, gate, sigma0):
+    """(mistake, lazily computed map it gives) for the mistakes a map can be recognised by."""
+    def run(g, s):
+        return lambda: lmlib.map_landmarks(poses, scans, R, g, s, method="loop")
+
+    keys = list(MISTAKE_HINTS)
+    out = []
+    if sigma0 > 0 and sigma0 != 1.0:
+        out.append((keys[0], run(gate, np.sqrt(sigma0))))
+    if gate != 9.21:
+        out.append((keys[1], run(9.21, sigma0)))
+    if sigma0 != 1.5:
+        out.append((keys[2], run(gate, 1.5)))
+    return out
 
 
 def _same_map(got, want) -> bool:
@@ -140,17 +163,18 @@ def _same_map(got, want) -> bool:
 
 def _compare_maps(got, want, label, inputs=None):
     means, covs, counts, assoc = got
-    expect_true(len(counts) == want.n_landmarks,
-                f"{label}: expected {want.n_landmarks} landmarks, got {len(counts)} "
-                f"(counts {_ints(counts)} against {want.counts.tolist()})", inputs=inputs,
-                hint="a measurement updates the nearest landmark when d^2 <= gate, else it "
-                     "starts a new landmark")
+    # The associations first: the first one that differs is the earliest symptom in time.
     for k, (a, b) in enumerate(zip(assoc, want.associations)):
         if not np.array_equal(a, b):
             raise Failure(f"{label}: associations of scan {k} (the first scan that differs): "
                           f"expected {b.tolist()}, got {_ints(a)}" + _describe_inputs(inputs)
                           + "\n  hint: measurements in order; each one is associated against the "
                             "map as updated by the measurements before it")
+    expect_true(len(counts) == want.n_landmarks,
+                f"{label}: expected {want.n_landmarks} landmarks, got {len(counts)} "
+                f"(counts {_ints(counts)} against {want.counts.tolist()})", inputs=inputs,
+                hint="a measurement updates the nearest landmark when d^2 <= gate, else it "
+                     "starts a new landmark")
     expect_close(counts, want.counts, what=f"{label}: counts", atol=0, rtol=0, inputs=inputs,
                  hint="count the measurement that starts a landmark too: a new landmark has count 1")
     expect_close(means, want.means, what=f"{label}: means", atol=1e-6, rtol=1e-6, inputs=inputs,

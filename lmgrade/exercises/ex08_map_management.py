@@ -283,6 +283,13 @@ def merge_uses_its_confidence(student):
         want = _expected_merge(means, covs, counts, p)
         sizes.append(len(want[2]))
         got, inputs = _merge(student, means, covs, counts, p)
+        lesson = _expected_merge(means, covs, counts, 0.99)[3]
+        if not np.array_equal(lesson, want[3]) and np.array_equal(got[3], lesson):
+            raise Failure(f"confidence {p}: labels: expected {want[3].tolist()}, got "
+                          f"{_ints(got[3])}, the merge at confidence 0.99"
+                          + _describe_inputs(inputs)
+                          + "\n  hint: use the confidence argument: the gate is "
+                            "chi2_gate(confidence, 2), not the lesson's 9.21")
         _compare_merge(got, want, inputs, f"confidence {p}", student)
     if not sizes[0] > sizes[1]:
         raise RuntimeError("test construction: the two confidences must give different maps")

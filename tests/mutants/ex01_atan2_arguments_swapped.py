@@ -1,6 +1,9 @@
 """Mutant of ex01: atan2(dx, dy) instead of atan2(dy, dx) (angle from the y axis)."""
 import numpy as np
 
+TARGET = "range_bearing_single"
+HINT = "bearing = atan2(m_y - y, m_x - x) - theta"
+
 
 def range_bearing(pose, landmark):
     x, y, theta = np.asarray(pose, dtype=float)

@@ -1,6 +1,9 @@
 """Mutant of ex01: the inverse model uses the bearing alone, cos(phi), not cos(theta + phi)."""
 import numpy as np
 
+TARGET = "inverse_range_bearing_values"
+HINT = "m = (x + r cos(theta + phi), y + r sin(theta + phi))"
+
 
 def inverse_range_bearing(pose, z):
     x, y, _theta = np.asarray(pose, dtype=float)

@@ -1,6 +1,9 @@
 """Mutant of ex01: the bearing is atan2(...) - theta, never wrapped into [-pi, pi)."""
 import numpy as np
 
+TARGET = "range_bearing_wraps_bearing"
+HINT = "then wrapped into [-pi, pi) with wrap_angle"
+
 
 def range_bearing(pose, landmark):
     x, y, theta = np.asarray(pose, dtype=float)

@@ -1,6 +1,9 @@
 """Mutant of ex01: range_bearing indexes m[0], m[1], so a stack (N, 2) gives nonsense."""
 import numpy as np
 
+TARGET = "range_bearing_vectorised"
+HINT = "index the coordinates as m[..., 0] and m[..., 1]"
+
 
 def range_bearing(pose, landmark):
     x, y, theta = np.asarray(pose, dtype=float)

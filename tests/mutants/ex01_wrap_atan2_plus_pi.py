@@ -3,6 +3,7 @@
 import numpy as np
 
 TARGET = "wrap_angle_half_open_at_pi"
+HINT = "atan2(sin a, cos a) gives (-pi, pi]"
 
 
 def wrap_angle(a):

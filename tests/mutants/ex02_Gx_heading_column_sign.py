@@ -1,6 +1,9 @@
 """Mutant of ex02: the heading column of G_x has its sign flipped."""
 import numpy as np
 
+TARGET = "inverse_jacobians_match_finite_differences"
+HINT = "G_x = [[1, 0, -r sin psi], [0, 1, r cos psi]]"
+
 
 def inverse_jacobians(pose, z):
     x = np.asarray(pose, dtype=float)

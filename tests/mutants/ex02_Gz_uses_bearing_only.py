@@ -1,6 +1,9 @@
 """Mutant of ex02: the inverse Jacobians use the bearing alone as the angle, forgetting the heading."""
 import numpy as np
 
+TARGET = "inverse_jacobians_match_finite_differences"
+HINT = "with psi = theta + bearing"
+
 
 def inverse_jacobians(pose, z):
     r, phi = np.asarray(z, dtype=float)

@@ -1,6 +1,9 @@
 """Mutant of ex02: the bearing row of H has the wrong sign (d bearing / dm negated)."""
 import numpy as np
 
+TARGET = "H_matches_finite_differences"
+HINT = "row 1 is d bearing / d(m_x, m_y) = (-dy, dx) / r^2"
+
 
 def landmark_jacobian(pose, landmark):
     x = np.asarray(pose, dtype=float)

@@ -3,6 +3,9 @@ import numpy as np
 
 from lmlib import landmark_jacobian, range_bearing, wrap_angle
 
+TARGET = "exact_posterior_of_linearised_model"
+HINT = "Sigma_new = (I - K H) Sigma (I - K H)^T + K R K^T"
+
 
 def ekf_update(mu, Sigma, pose, z, R):
     mu, Sigma, z, R = (np.asarray(a, dtype=float) for a in (mu, Sigma, z, R))

@@ -3,6 +3,9 @@ import numpy as np
 
 from lmlib import landmark_jacobian, range_bearing, wrap_angle
 
+TARGET = "innovation_and_its_covariance"
+HINT = "y = z - h(pose, mu): measured minus predicted"
+
 
 def ekf_update(mu, Sigma, pose, z, R):
     mu, Sigma, z, R = (np.asarray(a, dtype=float) for a in (mu, Sigma, z, R))

@@ -3,6 +3,9 @@ import numpy as np
 
 from lmlib import landmark_jacobian, range_bearing
 
+TARGET = "bearing_innovation_wraps_across_pi"
+HINT = "wrap the bearing of the innovation into [-pi, pi)"
+
 
 def ekf_update(mu, Sigma, pose, z, R):
     mu, Sigma, z, R = (np.asarray(a, dtype=float) for a in (mu, Sigma, z, R))

@@ -1,6 +1,9 @@
 """Mutant of ex04: d^2 multiplies by S instead of S^-1."""
 import numpy as np
 
+TARGET = "d2_worked_example"
+HINT = "(S itself, not S^-1, is the argument)"
+
 
 def mahalanobis2(y, S):
     y, S = np.asarray(y, dtype=float), np.asarray(S, dtype=float)

@@ -4,6 +4,7 @@ Only the spread of the rates across seeds, far below the binomial spread, gives 
 import numpy as np
 
 TARGET = "acceptance_rate_spread_is_binomial"
+HINT = "not from a formula in the confidence"
 
 
 def gate_acceptance_rate(S, confidence, n_samples, seed):

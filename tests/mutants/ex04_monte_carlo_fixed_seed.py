@@ -2,6 +2,9 @@
 # ruff: noqa: F821  (mahalanobis2 and chi2_gate are the notebook's own, defined in its other cells)
 import numpy as np
 
+TARGET = "acceptance_rate_follows_the_seed"
+HINT = "seed the generator with the seed argument"
+
 
 def gate_acceptance_rate(S, confidence, n_samples, seed):
     S = np.asarray(S, dtype=float)

@@ -2,6 +2,9 @@
 # ruff: noqa: F821  (mahalanobis2 and chi2_gate are the notebook's own, defined in its other cells)
 import numpy as np
 
+TARGET = "acceptance_rate_within_binomial_interval"
+HINT = "draw y ~ N(0, S) (not N(0, I))"
+
 
 def gate_acceptance_rate(S, confidence, n_samples, seed):
     S = np.asarray(S, dtype=float)

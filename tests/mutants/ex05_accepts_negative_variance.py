@@ -5,6 +5,7 @@ import numpy as np
 from lmlib import inverse_jacobians, inverse_range_bearing
 
 TARGET = "rejects_a_covariance_with_a_negative_variance"
+HINT = "check that R (and pose_cov) is symmetric with no eigenvalue below 0"
 
 
 def init_landmark(pose, z, R, pose_cov=None):

@@ -3,6 +3,9 @@ import numpy as np
 
 from lmlib import inverse_jacobians, inverse_range_bearing
 
+TARGET = "covariance_from_measurement_noise"
+HINT = "the Jacobian is on the wrong side"
+
 
 def init_landmark(pose, z, R, pose_cov=None):
     G_x, G_z = inverse_jacobians(pose, z)

@@ -5,6 +5,7 @@ import numpy as np
 from lmlib import inverse_jacobians, inverse_range_bearing
 
 TARGET = "covariance_is_a_covariance"
+HINT = "nothing is subtracted"
 
 
 def init_landmark(pose, z, R, pose_cov=None):

@@ -4,6 +4,9 @@ import numpy as np
 
 from lmlib import LESSON_SIGMA0, inverse_jacobians, inverse_range_bearing
 
+TARGET = "covariance_from_measurement_noise"
+HINT = "you propagated sigma0^2 I through G_z"
+
 
 def init_landmark(pose, z, R, pose_cov=None):
     G_x, G_z = inverse_jacobians(pose, z)

@@ -3,6 +3,9 @@ import numpy as np
 
 from lmlib import landmark_jacobian, range_bearing, wrap_angle
 
+TARGET = "smallest_d2_over_the_map"
+HINT = "with S_i = H_i Sigma_i H_i^T + R"
+
 
 def associate(pose, z, means, covs, R, gate):
     means, covs = np.asarray(means, dtype=float), np.asarray(covs, dtype=float)

@@ -3,6 +3,9 @@ import numpy as np
 
 from lmlib import ekf_update, inverse_range_bearing
 
+TARGET = "nearest_in_mahalanobis_not_euclidean"
+HINT = "choose by d^2, which weighs the distance by each landmark's own S"
+
 
 def associate(pose, z, means, covs, R, gate):
     means, covs = np.asarray(means, dtype=float), np.asarray(covs, dtype=float)

@@ -3,6 +3,9 @@ import numpy as np
 
 from lmlib import ekf_update
 
+TARGET = "gate_boundary"
+HINT = "accept when d2 <= gate"
+
 
 def associate(pose, z, means, covs, R, gate):
     means, covs = np.asarray(means, dtype=float), np.asarray(covs, dtype=float)

@@ -4,6 +4,7 @@ import numpy as np
 from lmlib import wrap_angle
 
 TARGET = "gate_is_inclusive"
+HINT = "the gate is inclusive: accept when d2 <= gate"
 
 
 def associate(pose, z, means, covs, R, gate):

@@ -3,6 +3,9 @@ import numpy as np
 
 from lmlib import ekf_update
 
+TARGET = "ties_go_to_the_lowest_index"
+HINT = "np.argmin returns the first minimum"
+
 
 def associate(pose, z, means, covs, R, gate):
     means, covs = np.asarray(means, dtype=float), np.asarray(covs, dtype=float)

@@ -4,6 +4,9 @@ import numpy as np
 
 from lmlib import LandmarkMap, associate, ekf_update, inverse_range_bearing
 
+TARGET = "random_worlds"
+HINT = "each one is associated against the map as updated by the measurements before it"
+
 
 def map_landmarks(poses, measurements, R, gate=9.21, sigma0=1.5):
     means, covs, counts, associations = [], [], [], []

@@ -3,6 +3,9 @@ import numpy as np
 
 from lmlib import LandmarkMap, associate, ekf_update, inverse_range_bearing
 
+TARGET = "gate_and_sigma0_are_used"
+HINT = "use the gate argument"
+
 
 def map_landmarks(poses, measurements, R, gate=9.21, sigma0=1.5):
     means, covs, counts, associations = [], [], [], []

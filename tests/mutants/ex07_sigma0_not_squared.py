@@ -3,6 +3,9 @@ import numpy as np
 
 from lmlib import LandmarkMap, associate, ekf_update, inverse_range_bearing
 
+TARGET = "lesson_world_map_agrees_with_lmlib"
+HINT = "a new landmark starts with covariance sigma0^2 I"
+
 
 def map_landmarks(poses, measurements, R, gate=9.21, sigma0=1.5):
     means, covs, counts, associations = [], [], [], []

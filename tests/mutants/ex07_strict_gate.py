@@ -5,6 +5,7 @@ import numpy as np
 from lmlib import LandmarkMap, ekf_update, inverse_range_bearing, wrap_angle
 
 TARGET = "gate_is_inclusive"
+HINT = "the gate is inclusive: update when d2 <= gate"
 
 
 def _nearest(pose, z, means, covs, R):

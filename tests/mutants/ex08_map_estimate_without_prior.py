@@ -1,6 +1,9 @@
 """Mutant of ex08 (Problem 4): the prior term is dropped from the Hessian of the normal equations."""
 import numpy as np
 
+TARGET = "map_estimate_equals_kalman_update"
+HINT = "solve (Sigma^-1 + H^T R^-1 H) m = Sigma^-1 mu + H^T R^-1 z"
+
 
 def linear_map_estimate(mu, Sigma, H, z, R):
     mu, Sigma = np.asarray(mu, dtype=float), np.asarray(Sigma, dtype=float)

@@ -4,6 +4,7 @@ one; counts are summed correctly, so only the merge order is wrong."""
 import numpy as np
 
 TARGET = "merge_closest_pair_first"
+HINT = "merge the pair with the smallest d^2 first"
 
 
 def merge_duplicates(means, covs, counts, confidence=0.99):

@@ -3,6 +3,9 @@ surviving landmark's count instead of summing the two."""
 # ruff: noqa: F821  (difference_d2, fuse_gaussians and chi2_gate are the notebook's own)
 import numpy as np
 
+TARGET = "merge_lesson_map"
+HINT = "a merged landmark's count is the sum of its members' counts"
+
 
 def merge_duplicates(means, covs, counts, confidence=0.99):
     gate = chi2_gate(confidence, 2)

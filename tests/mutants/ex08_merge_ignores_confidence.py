@@ -2,6 +2,9 @@
 # ruff: noqa: F821  (difference_d2 and fuse_gaussians are the notebook's own)
 import numpy as np
 
+TARGET = "merge_uses_its_confidence"
+HINT = "use the confidence argument"
+
 
 def merge_duplicates(means, covs, counts, confidence=0.99):
     mus = [np.asarray(m, dtype=float) for m in np.reshape(means, (-1, 2))]

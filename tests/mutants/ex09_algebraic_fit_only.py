@@ -2,6 +2,7 @@
 import numpy as np
 
 TARGET = "minimises_the_geometric_distances"
+HINT = "not the algebraic residual x^2 + y^2 + Dx + Ey + F"
 
 
 def fit_circle(points, sigma_r=None, origin=(0.0, 0.0)):

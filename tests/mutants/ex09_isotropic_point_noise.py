@@ -2,6 +2,7 @@
 import numpy as np
 
 TARGET = "covariance_from_range_noise"
+HINT = "its residual changes by (b_i . u_i) times the error"
 
 
 def fit_circle(points, sigma_r=None, origin=(0.0, 0.0)):

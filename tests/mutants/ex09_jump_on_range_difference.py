@@ -3,6 +3,7 @@
 import numpy as np
 
 TARGET = "splits_where_the_points_jump_apart"
+HINT = "the jump is the distance between the end points"
 
 
 def segment_scan(bearings, ranges, jump=0.2, min_points=3, max_gap=2):

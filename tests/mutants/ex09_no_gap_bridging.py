@@ -2,6 +2,7 @@
 import numpy as np
 
 TARGET = "bridges_short_dropouts_only"
+HINT = "count how many in a row you skipped"
 
 
 def segment_scan(bearings, ranges, jump=0.2, min_points=3, max_gap=2):

@@ -1,7 +1,7 @@
 """Write the student notebooks in ``exercises/`` from the worked ones in ``solutions/``.
 
-    python -m lmgrade.make_exercises            # (re)write exercises/
-    python -m lmgrade.make_exercises --check    # exit 1 if exercises/ is out of date
+    python -m lmgrade.make_exercises            # (re)write exercises/ and README's table
+    python -m lmgrade.make_exercises --check    # exit 1 if either is out of date
 
 Each ``solutions/exNN_*.ipynb`` becomes ``exercises/exNN_*.ipynb`` with
 
@@ -25,6 +25,10 @@ Each ``solutions/exNN_*.ipynb`` becomes ``exercises/exNN_*.ipynb`` with
 
 Cells tagged ``remove-cell`` (a hidden set-up cell) are carried through unchanged,
 but for their outputs.
+
+It also writes the README's table of exercises, between :data:`TABLE_BEGIN` and
+:data:`TABLE_END`, from the exercise registry (:data:`lmgrade.exercises.EXERCISES`): a new
+exercise joins the table by being registered, and ``--check`` fails on a stale table.
 """
 
 from __future__ import annotations
@@ -60,6 +64,32 @@ grade the instructor's grader gives (the instructor may add hidden tests of thei
 Until your functions are written, the example cells stop *Run All* with
 `NotImplementedError`: run the check cell on its own then.
 """
+
+
+TABLE_BEGIN = ("<!-- exercise table: written by `python -m lmgrade.make_exercises` from the "
+               "exercise registry; do not edit by hand -->")
+TABLE_END = "<!-- end of the exercise table -->"
+
+
+def exercise_table(exercises=None) -> str:
+    """The README's table: one row per registered exercise (notebook, title, functions, points)."""
+    if exercises is None:
+        from .exercises import EXERCISES as exercises
+    rows = ["| notebook | topic | functions you write | points |", "|---|---|---|---|"]
+    for ex in exercises.values():
+        functions = ", ".join(f"`{name}`" for name in ex.functions)
+        rows.append(f"| `{Path(ex.notebook).stem}` | {ex.title} | {functions} | "
+                    f"{ex.max_score:g} |")
+    return "\n".join(rows)
+
+
+def readme_with_table(text: str, table: str) -> str:
+    """``text`` with the part between the table markers replaced by ``table``."""
+    start, end = text.find(TABLE_BEGIN), text.find(TABLE_END)
+    if start < 0 or end < start:
+        raise SolutionMarkupError(f"README: the markers {TABLE_BEGIN!r} and {TABLE_END!r} "
+                                  "are missing or out of order")
+    return text[:start] + TABLE_BEGIN + "\n" + table + "\n" + text[end:]
 
 
 class SolutionMarkupError(ValueError):
@@ -203,17 +233,26 @@ def main(argv=None) -> int:
                         help="only check that exercises/ is up to date (exit 1 if not)")
     parser.add_argument("--solutions", type=Path, default=ROOT / "solutions")
     parser.add_argument("--exercises", type=Path, default=ROOT / "exercises")
+    parser.add_argument("--readme", type=Path, default=ROOT / "README.md")
     args = parser.parse_args(argv)
     try:
+        readme = args.readme.read_text(encoding="utf-8") if args.readme.exists() else None
+        new_readme = None if readme is None else readme_with_table(readme, exercise_table())
         if args.check:
             problems = stale(args.solutions, args.exercises)
+            if new_readme is not None and new_readme != readme:
+                problems.append(f"out of date: the exercise table in {args.readme.name}")
             for p in problems:
                 print(p)
             if problems:
-                print("exercises/ is out of date: run python -m lmgrade.make_exercises")
+                print("exercises/ or the README's table is out of date: run "
+                      "python -m lmgrade.make_exercises")
                 return 1
-            print("exercises/ is up to date")
+            print("exercises/ and the README's table are up to date")
             return 0
+        if new_readme is not None and new_readme != readme:
+            args.readme.write_text(new_readme, encoding="utf-8")
+            print(f"wrote the exercise table in {args.readme.name}")
         args.exercises.mkdir(parents=True, exist_ok=True)
         for path, text in generate(args.solutions, args.exercises).items():
             old = path.read_text(encoding="utf-8") if path.exists() else None

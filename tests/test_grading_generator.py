@@ -176,3 +176,40 @@ def test_graded_marks_are_completed_and_a_hidden_setup_cell_is_carried_through()
     assert ex.cells[3].metadata["tags"] == ["graded"]
     assert ex.cells[4].metadata["tags"] == ["raises-exception"]
     assert "tags" not in ex.cells[5].metadata
+
+
+def test_readme_exercise_table_is_the_registry():
+    """The README's table is written from the registry: one row per exercise, its functions and
+    points; ``--check`` (above) fails when it is stale."""
+    from lmgrade.exercises import EXERCISES
+    from lmgrade.make_exercises import TABLE_BEGIN, TABLE_END, exercise_table
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = text[text.index(TABLE_BEGIN) + len(TABLE_BEGIN):text.index(TABLE_END)].strip()
+    assert block == exercise_table()
+    rows = block.splitlines()[2:]
+    assert [r.split("|")[1].strip(" `")[:4] for r in rows] == list(EXERCISES)
+    for row, ex in zip(rows, EXERCISES.values()):
+        cells = [c.strip() for c in row.split("|")]
+        assert float(cells[-2]) == ex.max_score
+        assert all(f"`{f}`" in cells[3] for f in ex.functions)
+
+
+def test_a_stale_readme_table_fails_the_check(tmp_path):
+    """Not vacuous: a README whose table lacks the last exercise makes --check exit 1, and a
+    plain run rewrites it."""
+    from lmgrade.make_exercises import TABLE_END
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    last = text[:text.index(TABLE_END)].rstrip("\n").rsplit("\n", 1)[1]
+    assert last.startswith("| `ex")
+    readme = tmp_path / "README.md"
+    readme.write_text(text.replace(last + "\n", ""), encoding="utf-8")
+    shutil.copytree(ROOT / "exercises", tmp_path / "exercises")     # nothing of the repo is written
+    args = ["--readme", str(readme), "--exercises", str(tmp_path / "exercises")]
+    check = subprocess.run([sys.executable, "-m", "lmgrade.make_exercises", "--check", *args],
+                           cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert check.returncode == 1 and "exercise table" in check.stdout, check.stdout
+    subprocess.run([sys.executable, "-m", "lmgrade.make_exercises", *args], cwd=ROOT,
+                   capture_output=True, text=True, timeout=120, check=True)
+    assert readme.read_text(encoding="utf-8") == text

@@ -16,6 +16,7 @@ Each subcommand is a ``_name(args)`` function registered in :func:`build_parser`
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -30,6 +31,7 @@ def _add_sandbox_options(p) -> None:
 
 def _check(args) -> int:
     from .grade import grade_notebook, registry
+    from .local import CHECK_CELL_ENV, notebook_notes
     from .notebook import exercise_id_of
     from .runner import format_table
     from .sandbox import MODE_NOTES, SandboxUnavailable
@@ -54,6 +56,8 @@ def _check(args) -> int:
     except SandboxUnavailable as exc:
         print(f"cannot check {path.name}: {exc}")
         return 2
+    if not os.environ.get(CHECK_CELL_ENV):    # the check cell has printed these already
+        result.notes += notebook_notes(path, exercise.functions)
     if result.sandbox == "none":
         print(f"note: {MODE_NOTES['none']}")
     print(format_table(result))

@@ -348,9 +348,25 @@ def kernel_notes(cells: list, functions, namespace: dict, run: Executed) -> list
 
 # --- running the grader -----------------------------------------------------------------
 
+#: Set for ``python -m lmgrade check`` run by the check cell, which prints :func:`kernel_notes`.
+CHECK_CELL_ENV = "LMGRADE_FROM_CHECK_CELL"
+
+
+def notebook_notes(path, functions) -> list:
+    """The remarks :func:`kernel_notes` makes from the saved file alone, without a kernel (a
+    helper or import the graded cells use but only another cell defines), for the terminal
+    ``check``; [] when the notebook cannot be read (the grader says why)."""
+    try:
+        cells = _code_cells(read_notebook(path))
+    except NotebookError:
+        return []
+    return kernel_notes(cells, functions, {}, Executed({}, {}))
+
+
 def run_cli(path, timeout: float = CHECK_TIMEOUT) -> tuple:
     """``(output, exit status)`` of ``python -m lmgrade check PATH``."""
     env = dict(os.environ)
+    env[CHECK_CELL_ENV] = "1"           # the check cell prints the notebook's remarks itself
     # The child must import this lmlib even when the kernel found it through sys.path.
     root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in [env.get("PYTHONPATH")] if p])

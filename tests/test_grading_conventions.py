@@ -231,3 +231,33 @@ def test_merge_hint_names_a_wrong_difference_d2():
     merge = [m for name, m in results.items() if name.startswith("merge") and m
              and not m.startswith("the check itself passed")]
     assert merge and all("your difference_d2" in m for m in merge), merge
+
+
+def test_terminal_check_names_a_helper_defined_in_an_ungraded_cell(tmp_path):
+    """``python -m lmgrade check`` says, as the notebook's check cell does, that the graded
+    cells use a name only another cell defines (here the ``numpy`` import of ex01)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from lmgrade.local import CHECK_CELL_ENV
+    from lmgrade.notebook import GRADED_LINE
+
+    ex = EXERCISES["ex01"]
+    nb = json.loads((ROOT / "solutions" / ex.notebook).read_text())
+    number, cell = next((k + 1, c) for k, c in enumerate(nb["cells"])
+                        if "".join(c["source"]) == f"{GRADED_LINE}\nimport numpy as np")
+    cell["source"], cell["metadata"] = "import numpy as np", {}
+    path = tmp_path / ex.notebook
+    path.write_text(json.dumps(nb))
+    note = f"! `np` is used in the graded cells but defined only in cell {number}, which is not graded"
+    env = {k: v for k, v in os.environ.items() if k != CHECK_CELL_ENV}
+    run = subprocess.run([sys.executable, "-m", "lmgrade", "check", str(path)], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300, env=env)
+    assert run.returncode == 1 and note in run.stdout, run.stdout
+    # Run by the check cell (which prints the remark itself), the grader does not repeat it.
+    run = subprocess.run([sys.executable, "-m", "lmgrade", "check", str(path)], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300,
+                         env=dict(env, **{CHECK_CELL_ENV: "1"}))
+    assert note not in run.stdout, run.stdout

@@ -261,3 +261,67 @@ def test_terminal_check_names_a_helper_defined_in_an_ungraded_cell(tmp_path):
                          capture_output=True, text=True, timeout=300,
                          env=dict(env, **{CHECK_CELL_ENV: "1"}))
     assert note not in run.stdout, run.stdout
+
+
+# --- inputs are never modified ----------------------------------------------------------------
+
+def test_changed_argument_names_the_first_argument_changed():
+    from lmgrade._calls import changed_argument
+
+    def f(mu, Sigma, *, scale=None):
+        mu += 1.0
+        return mu
+
+    args, kw = (np.array([4.0, np.nan]), np.eye(2)), {"scale": [1.0]}
+    import copy
+    before = copy.deepcopy((args, kw))
+    f(*args, **kw)
+    assert changed_argument(f, before[0], before[1], args, kw) == "mu"
+    # NaN equals NaN, a list stays a list: an untouched call changes nothing.
+    same = (np.array([np.nan, 1.0]), [np.zeros(2), {"a": (1, 2)}])
+    assert changed_argument(lambda a, b: None, copy.deepcopy(same), {}, same, {}) is None
+
+    def g(x, scale):
+        scale.append(2.0)
+
+    args = (np.zeros(1),)
+    kw = {"scale": [1.0]}
+    before = copy.deepcopy((args, kw))
+    g(*args, **kw)
+    assert changed_argument(g, before[0], before[1], args, kw) == "scale"
+
+
+def test_a_function_that_changes_its_argument_fails_with_the_runners_hint():
+    """The in-place mutant of ex03 loses every test that calls it, with the runner's own hint
+    (not a value comparison: its returned values are right)."""
+    ex = EXERCISES["ex03"]
+    source = (graded_source(ROOT / "solutions" / ex.notebook) + "\n\n"
+              + (MUTANTS / "ex03_in_place_mu_update.py").read_text())
+    score, results = run_exercise(ex, LocalStudent.from_source(source))
+    assert score == 0
+    hint = ("hint: your function changed its argument `mu` in place; copy it first "
+            "(mu = np.array(mu, dtype=float))")
+    calling = [name for name, m in results.items() if not m.startswith("the check itself")]
+    assert calling and all(hint in results[name] for name in calling)
+
+
+# --- hints are specific to the test ----------------------------------------------------------
+
+def test_the_bad_input_sentence_appears_only_on_bad_input_tests():
+    from lmgrade.spec import BAD_INPUT
+
+    for ex in EXERCISES.values():
+        for t in ex.tests:
+            assert (t.why == BAD_INPUT) == ("reject" in t.name), (ex.id, t.name)
+    # ex08: merge_keeps_distinct_landmarks builds on merge_lesson_map but is not about bad input.
+    ex = EXERCISES["ex08"]
+    source = (graded_source(ROOT / "solutions" / ex.notebook) + "\n\n"
+              + (MUTANTS / "ex08_d2_one_covariance.py").read_text())
+    _, results = run_exercise(ex, LocalStudent.from_source(source))
+    assert "rejecting bad input" not in results["merge_keeps_distinct_landmarks"]
+    assert "merge_lesson_map" in results["merge_keeps_distinct_landmarks"]
+    ex = EXERCISES["ex01"]
+    source = (graded_source(ROOT / "solutions" / ex.notebook) + "\n\n"
+              + (MUTANTS / "ex01_no_bearing_wrap.py").read_text())
+    _, results = run_exercise(ex, LocalStudent.from_source(source))
+    assert results["range_bearing_rejects_landmark_at_sensor"].endswith(BAD_INPUT)

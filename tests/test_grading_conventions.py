@@ -325,3 +325,44 @@ def test_the_bad_input_sentence_appears_only_on_bad_input_tests():
               + (MUTANTS / "ex01_no_bearing_wrap.py").read_text())
     _, results = run_exercise(ex, LocalStudent.from_source(source))
     assert results["range_bearing_rejects_landmark_at_sensor"].endswith(BAD_INPUT)
+
+
+# --- ex09: the stopping rule the notebook states is what the tests need -------------------
+
+def _gauss_newton_iterations(pts, steps=None):
+    """Gauss-Newton from Kasa's start (the notebook's recipe): (centre, radius, iterations),
+    stopping at a step below 1e-12 m (at most 100) or after exactly ``steps``."""
+    from lmgrade.exercises.ex09_features import _algebraic
+
+    c, rho = _algebraic(pts)
+    for k in range(steps or 100):
+        diff = pts - c
+        dist = np.linalg.norm(diff, axis=1)
+        J = np.column_stack([-diff / dist[:, None], -np.ones(len(pts))])
+        step = np.linalg.lstsq(J, -(dist - rho), rcond=None)[0]
+        c, rho = c + step[:2], rho + step[2]
+        if steps is None and np.max(np.abs(step)) < 1e-12:
+            return c, rho, k + 1
+    return c, rho, steps or 100
+
+
+def test_ex09_stopping_rule_converges_on_the_tests_arcs_and_five_steps_do_not():
+    """The notebook says: step below 1e-12 m, at most 100 iterations; the tests' arcs need 7 to
+    40, and after 5 the worst centre is still 0.14 m off (the figures in its text)."""
+    from lmgrade.exercises import ex09_features as ex09
+    from lmgrade.spec import seeded
+
+    rng = seeded("ex09.geometric")          # the arcs of minimises_the_geometric_distances
+    iterations, five = [], []
+    for _ in range(6):
+        pts, _, _ = ex09._arc(rng, n=int(rng.integers(8, 16)), span=rng.uniform(0.8, 1.4),
+                              noise=0.01)
+        c_opt, rho_opt = ex09._geometric_optimum(pts)
+        c, rho, n = _gauss_newton_iterations(pts)
+        assert np.max(np.abs(np.r_[c - c_opt, rho - rho_opt])) < 1e-7
+        iterations.append(n)
+        c5, rho5, _ = _gauss_newton_iterations(pts, steps=5)
+        five.append(np.max(np.abs(np.r_[c5 - c_opt, rho5 - rho_opt])))
+    # Counts of a threshold crossing: a step more or less on another CPU is allowed.
+    assert 6 <= min(iterations) <= 8 and 38 <= max(iterations) <= 42, iterations
+    assert 0.1 < max(five) < 0.2, five

@@ -231,3 +231,138 @@ def test_merge_hint_names_a_wrong_difference_d2():
     merge = [m for name, m in results.items() if name.startswith("merge") and m
              and not m.startswith("the check itself passed")]
     assert merge and all("your difference_d2" in m for m in merge), merge
+
+
+def test_terminal_check_names_a_helper_defined_in_an_ungraded_cell(tmp_path):
+    """``python -m lmgrade check`` says, as the notebook's check cell does, that the graded
+    cells use a name only another cell defines (here the ``numpy`` import of ex01)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from lmgrade.local import CHECK_CELL_ENV
+    from lmgrade.notebook import GRADED_LINE
+
+    ex = EXERCISES["ex01"]
+    nb = json.loads((ROOT / "solutions" / ex.notebook).read_text())
+    number, cell = next((k + 1, c) for k, c in enumerate(nb["cells"])
+                        if "".join(c["source"]) == f"{GRADED_LINE}\nimport numpy as np")
+    cell["source"], cell["metadata"] = "import numpy as np", {}
+    path = tmp_path / ex.notebook
+    path.write_text(json.dumps(nb))
+    note = f"! `np` is used in the graded cells but defined only in cell {number}, which is not graded"
+    env = {k: v for k, v in os.environ.items() if k != CHECK_CELL_ENV}
+    run = subprocess.run([sys.executable, "-m", "lmgrade", "check", str(path)], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300, env=env)
+    assert run.returncode == 1 and note in run.stdout, run.stdout
+    # Run by the check cell (which prints the remark itself), the grader does not repeat it.
+    run = subprocess.run([sys.executable, "-m", "lmgrade", "check", str(path)], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300,
+                         env=dict(env, **{CHECK_CELL_ENV: "1"}))
+    assert note not in run.stdout, run.stdout
+
+
+# --- inputs are never modified ----------------------------------------------------------------
+
+def test_changed_argument_names_the_first_argument_changed():
+    from lmgrade._calls import changed_argument
+
+    def f(mu, Sigma, *, scale=None):
+        mu += 1.0
+        return mu
+
+    args, kw = (np.array([4.0, np.nan]), np.eye(2)), {"scale": [1.0]}
+    import copy
+    before = copy.deepcopy((args, kw))
+    f(*args, **kw)
+    assert changed_argument(f, before[0], before[1], args, kw) == "mu"
+    # NaN equals NaN, a list stays a list: an untouched call changes nothing.
+    same = (np.array([np.nan, 1.0]), [np.zeros(2), {"a": (1, 2)}])
+    assert changed_argument(lambda a, b: None, copy.deepcopy(same), {}, same, {}) is None
+
+    def g(x, scale):
+        scale.append(2.0)
+
+    args = (np.zeros(1),)
+    kw = {"scale": [1.0]}
+    before = copy.deepcopy((args, kw))
+    g(*args, **kw)
+    assert changed_argument(g, before[0], before[1], args, kw) == "scale"
+
+
+def test_a_function_that_changes_its_argument_fails_with_the_runners_hint():
+    """The in-place mutant of ex03 loses every test that calls it, with the runner's own hint
+    (not a value comparison: its returned values are right)."""
+    ex = EXERCISES["ex03"]
+    source = (graded_source(ROOT / "solutions" / ex.notebook) + "\n\n"
+              + (MUTANTS / "ex03_in_place_mu_update.py").read_text())
+    score, results = run_exercise(ex, LocalStudent.from_source(source))
+    assert score == 0
+    hint = ("hint: your function changed its argument `mu` in place; copy it first "
+            "(mu = np.array(mu, dtype=float))")
+    calling = [name for name, m in results.items() if not m.startswith("the check itself")]
+    assert calling and all(hint in results[name] for name in calling)
+
+
+# --- hints are specific to the test ----------------------------------------------------------
+
+def test_the_bad_input_sentence_appears_only_on_bad_input_tests():
+    from lmgrade.spec import BAD_INPUT
+
+    for ex in EXERCISES.values():
+        for t in ex.tests:
+            assert (t.why == BAD_INPUT) == ("reject" in t.name), (ex.id, t.name)
+    # ex08: merge_keeps_distinct_landmarks builds on merge_lesson_map but is not about bad input.
+    ex = EXERCISES["ex08"]
+    source = (graded_source(ROOT / "solutions" / ex.notebook) + "\n\n"
+              + (MUTANTS / "ex08_d2_one_covariance.py").read_text())
+    _, results = run_exercise(ex, LocalStudent.from_source(source))
+    assert "rejecting bad input" not in results["merge_keeps_distinct_landmarks"]
+    assert "merge_lesson_map" in results["merge_keeps_distinct_landmarks"]
+    ex = EXERCISES["ex01"]
+    source = (graded_source(ROOT / "solutions" / ex.notebook) + "\n\n"
+              + (MUTANTS / "ex01_no_bearing_wrap.py").read_text())
+    _, results = run_exercise(ex, LocalStudent.from_source(source))
+    assert results["range_bearing_rejects_landmark_at_sensor"].endswith(BAD_INPUT)
+
+
+# --- ex09: the stopping rule the notebook states is what the tests need -------------------
+
+def _gauss_newton_iterations(pts, steps=None):
+    """Gauss-Newton from Kasa's start (the notebook's recipe): (centre, radius, iterations),
+    stopping at a step below 1e-12 m (at most 100) or after exactly ``steps``."""
+    from lmgrade.exercises.ex09_features import _algebraic
+
+    c, rho = _algebraic(pts)
+    for k in range(steps or 100):
+        diff = pts - c
+        dist = np.linalg.norm(diff, axis=1)
+        J = np.column_stack([-diff / dist[:, None], -np.ones(len(pts))])
+        step = np.linalg.lstsq(J, -(dist - rho), rcond=None)[0]
+        c, rho = c + step[:2], rho + step[2]
+        if steps is None and np.max(np.abs(step)) < 1e-12:
+            return c, rho, k + 1
+    return c, rho, steps or 100
+
+
+def test_ex09_stopping_rule_converges_on_the_tests_arcs_and_five_steps_do_not():
+    """The notebook says: step below 1e-12 m, at most 100 iterations; the tests' arcs need 7 to
+    40, and after 5 the worst centre is still 0.14 m off (the figures in its text)."""
+    from lmgrade.exercises import ex09_features as ex09
+    from lmgrade.spec import seeded
+
+    rng = seeded("ex09.geometric")          # the arcs of minimises_the_geometric_distances
+    iterations, five = [], []
+    for _ in range(6):
+        pts, _, _ = ex09._arc(rng, n=int(rng.integers(8, 16)), span=rng.uniform(0.8, 1.4),
+                              noise=0.01)
+        c_opt, rho_opt = ex09._geometric_optimum(pts)
+        c, rho, n = _gauss_newton_iterations(pts)
+        assert np.max(np.abs(np.r_[c - c_opt, rho - rho_opt])) < 1e-7
+        iterations.append(n)
+        c5, rho5, _ = _gauss_newton_iterations(pts, steps=5)
+        five.append(np.max(np.abs(np.r_[c5 - c_opt, rho5 - rho_opt])))
+    # Counts of a threshold crossing: a step more or less on another CPU is allowed.
+    assert 6 <= min(iterations) <= 8 and 38 <= max(iterations) <= 42, iterations
+    assert 0.1 < max(five) < 0.2, five

@@ -435,7 +435,9 @@ def fit_circle(points, sigma_r: float | None = None, origin=(0.0, 0.0), max_iter
     origin : array_like, shape (2,)
         Where the beams come from (the sensor), in the frame of ``points``.
     max_iter : int
-        Gauss-Newton iterations at most (it usually converges in 3-6).
+        Gauss-Newton iterations at most. It stops when every component of the step is below
+        1e-12 (relative to the radius, if larger than 1 m): a well-sampled arc needs a handful
+        of iterations, a short noisy arc up to about 40 (exercise 9's test arcs take 7 to 40).
 
     Returns
     -------

@@ -245,15 +245,11 @@ def write_bundle(out, hidden=None, exercises=None, root: Path = ROOT) -> Path:
         raise ValueError(f"exercises: unknown ids {unknown}; known: {', '.join(sorted(EXERCISES))}")
     hidden_files = []
     if hidden is not None:
-        hidden = Path(hidden)
-        if not hidden.is_dir():
-            raise ValueError(f"hidden must be a folder of .py test files, got {hidden}")
-        hidden_files = sorted(hidden.glob("*.py"))
-        from .grade import registry
+        # The same check as `grade` and `check` (one folder of .py files, or one .py file),
+        # so a broken --hidden fails here, before anything is packed, with the same message.
+        from .hidden import load_hidden
 
-        _, _, problems = registry(hidden)
-        if problems:
-            raise ValueError(f"hidden tests in {hidden} do not load: {problems}")
+        hidden_files = list(load_hidden(hidden).files)
     out.parent.mkdir(parents=True, exist_ok=True)
     with zipfile.ZipFile(out, "w") as zf:
         _zip_write(zf, "setup.sh", SETUP_SH, 0o755)
@@ -322,6 +318,8 @@ def run(root=None, sandbox: str | None = None) -> Path:
     """
     root = Path(root or os.environ.get(ROOT_ENV, "/autograder"))
     sandbox = sandbox or os.environ.get(SANDBOX_ENV, "auto")
+    from .hidden import HiddenTestsError
+
     try:
         from .grade import grade_submission, registry, results_json
         from .sandbox import SandboxUnavailable, resolve_mode
@@ -348,6 +346,10 @@ def run(root=None, sandbox: str | None = None) -> Path:
                                registry_errors=registry_errors, sandbox=mode, fresh=True)
         sub.errors = problems + sub.errors
         text = gradescope_results(results_json(sub, exercises))
+    except HiddenTestsError:
+        # Students see this output: never the hidden files' names or messages.
+        text = _error_results("grader error: the instructor's hidden tests could not be loaded; "
+                              "nothing was graded (tell your instructor)")
     except Exception as exc:  # noqa: BLE001 - Gradescope needs a results.json whatever happens
         tail = traceback.format_exc().strip().splitlines()[-3:]
         text = _error_results(f"grader error: {type(exc).__name__}: {exc}\n" + "\n".join(tail))

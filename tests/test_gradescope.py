@@ -542,3 +542,19 @@ def test_bad_arguments_are_named(tmp_path):
         gradescope.write_bundle(tmp_path / "x.zip", hidden=tmp_path / "nope")
     with pytest.raises(ValueError, match="requirements"):
         gradescope.pinned_requirements(("numpy", "no-such-package"))
+
+
+def test_a_broken_hidden_test_on_gradescope_names_nothing_to_the_student(tmp_path):
+    """Hidden tests that fail to load at run time give a results.json that names no hidden
+    file, test or message (they are the instructor's secret), and grades nothing."""
+    from lmgrade import gradescope
+
+    root = tmp_path / "autograder"
+    (root / "source" / "hidden").mkdir(parents=True)
+    (root / "source" / "hidden" / "secret_far_landmark.py").write_text("def broken(:\n")
+    (root / "submission").mkdir()
+    results = json.loads(gradescope.run(root=root, sandbox="auto").read_text())
+    assert results["score"] == 0 and results["tests"] == []
+    assert "hidden tests could not be loaded" in results["output"]
+    for secret in ("secret_far_landmark", "SyntaxError", "broken"):
+        assert secret not in json.dumps(results), results

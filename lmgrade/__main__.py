@@ -66,8 +66,18 @@ def _grade(args) -> int:
     from .sandbox import SandboxUnavailable
 
     try:
+        # --- B2: an assignment chooses the exercises and the late policy
+        assignment = None
+        if args.assignment is not None:
+            from .assignments import find_assignment
+            from .exercises import EXERCISES, REGISTRY_ERRORS
+
+            assignment = find_assignment(args.assignment, args.assignments,
+                                         known=set(EXERCISES) | set(REGISTRY_ERRORS))
+        # --- end B2
         subs = grade_batch(args.submissions, args.out, jobs=args.jobs, timeout=args.timeout,
-                           hidden=args.hidden, sandbox=args.sandbox, solutions=args.solutions)
+                           hidden=args.hidden, sandbox=args.sandbox, solutions=args.solutions,
+                           assignment=assignment)
     except (SandboxUnavailable, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -81,9 +91,18 @@ def _grade(args) -> int:
     mode = subs[0].sandbox if subs else args.sandbox
     count = f"{len(subs)} submission" + ("" if len(subs) == 1 else "s")
     print(f"wrote {Path(args.out) / 'grades.csv'} ({count}; sandbox: {mode})")
-    print("flags: graded functions whose code is lmlib's" + (
-        f" or the solution's (from {compared})" if compared else
-        " (no solutions folder here: pass --solutions to compare with the solutions too)"))
+    # --- B2
+    print(f"wrote {Path(args.out) / 'similarity.csv'}: every graded function compared with "
+          "lmlib, the other submissions" + (
+              f" and the solutions (from {compared})" if compared else
+              " (no solutions folder here: pass --solutions to compare with the solutions too)"))
+    flagged = sum(bool(s.flags) for s in subs)
+    print(f"flags: {flagged} submission" + ("" if flagged == 1 else "s") +
+          " with code shared with lmlib, the solution or a classmate (see the flags column)")
+    if assignment is not None:
+        print(f"assignment {assignment.name}: {', '.join(assignment.exercises)}, due "
+              f"{assignment.due.isoformat()}")
+    # --- end B2
     return 0
 
 
@@ -120,6 +139,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--solutions", default=None,
                    help="folder of the worked notebooks the flags column compares with "
                         "(default: the repository's solutions/, when lmlib runs from it)")
+    # --- B2
+    p.add_argument("--assignment", default=None,
+                   help="grade only this assignment's exercises and apply its late policy")
+    p.add_argument("--assignments", default=None,
+                   help="the assignments file (default: assignments.toml in the repository)")
+    # --- end B2
     _add_sandbox_options(p)
     p.set_defaults(run=_grade)
     p = sub.add_parser("release", help="write the course as students get it (no solutions)")

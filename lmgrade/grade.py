@@ -61,11 +61,19 @@ from .spec import SandboxError
 LMLIB_DIR = Path(importlib.util.find_spec("lmlib").origin).resolve().parent
 
 
-def registry(hidden=None):
-    """``(EXERCISES, REGISTRY_ERRORS, hidden_problems)`` with hidden tests loaded."""
+def registry(hidden=None, only=None):
+    """``(EXERCISES, REGISTRY_ERRORS, hidden_problems)`` with hidden tests loaded.
+
+    ``only``: the exercise ids to grade (an assignment's), default all.
+    """
     from .exercises import EXERCISES, REGISTRY_ERRORS, load_hidden
 
     problems = load_hidden(hidden) if hidden else []
+    # --- B2: assignments choose the exercises (everything downstream follows these dicts)
+    if only is not None:
+        return ({k: v for k, v in EXERCISES.items() if k in only},
+                {k: v for k, v in REGISTRY_ERRORS.items() if k in only}, problems)
+    # --- end B2
     return EXERCISES, REGISTRY_ERRORS, problems
 
 
@@ -181,10 +189,21 @@ class SubmissionResult:
     attempted: list = field(default_factory=list)     # ids that count towards the maximum
     flags: list = field(default_factory=list)         # for the instructor: copied code
     sandbox: str = ""                                 # the protection mode in force
+    # --- B2: what similarity and assignments need
+    notebooks: dict = field(default_factory=dict)     # id -> the notebook graded
+    assignment: str = ""                              # the assignment graded, if any
+    late: object = None                               # assignments.Lateness, or None
+
+    @property
+    def score_before_penalty(self) -> float:
+        return float(sum(r.score for r in self.exercises.values()))
 
     @property
     def score(self) -> float:
-        return float(sum(r.score for r in self.exercises.values()))
+        from .assignments import penalised
+
+        return penalised(self.score_before_penalty, self.late)
+    # --- end B2
 
     def max_score(self, exercises: dict) -> float:
         return float(sum(exercises[e].max_score for e in self.attempted if e in exercises))
@@ -257,8 +276,7 @@ def grade_submission(path, *, exercises, registry_errors, timeout=None, limits=N
                                _failed_all(exercises[ex_id], "not run: no notebook"))
             r.errors.append(f"{NO_NOTEBOOK} (expected a file named {ex_id}*.ipynb)")
             sub.exercises[ex_id] = r
-    from .similarity import copy_flags
-
+    sub.notebooks = dict(plan)                        # B2: similarity and lateness read it
     for ex_id, nb_path in sorted(plan.items()):
         if ex_id in registry_errors:
             continue
@@ -272,10 +290,6 @@ def grade_submission(path, *, exercises, registry_errors, timeout=None, limits=N
                                _failed_all(exercises[ex_id], "not graded: grader error"))
             r.errors.append(f"grader error: {type(exc).__name__}: {exc}")
             sub.exercises[ex_id] = r
-        try:
-            sub.flags += copy_flags(exercises[ex_id], nb_path, solutions)
-        except Exception:  # noqa: BLE001 - a flag is a hint, never a reason to fail
-            pass
     return sub
 
 
@@ -339,6 +353,7 @@ def results_json(sub: SubmissionResult, exercises: dict) -> str:
     problems = list(sub.errors) + [f"{ex_id}: {e}" for ex_id, r in sorted(sub.exercises.items())
                                    for e in r.errors]
     text = "\n".join(problems) if problems else "All notebooks were graded."
+    text += "".join("\n" + line for line in _late_lines(sub))          # B2
     if sub.sandbox:
         text += "\n" + MODE_NOTES.get(sub.sandbox, f"sandbox: {sub.sandbox}")
     data = {"score": sub.score, "max_score": sub.max_score(exercises),
@@ -377,6 +392,7 @@ def feedback_text(sub: SubmissionResult, exercises: dict, *, instructor: bool = 
         else:
             parts.append(format_table(_without_hidden_names(r), reveal_hidden=False))
     parts.append("")
+    parts += _late_lines(sub)                                           # B2
     parts.append(f"Total: {fmt_points(sub.score)} / {fmt_points(sub.max_score(exercises))}")
     if sub.sandbox:
         parts.append(MODE_NOTES.get(sub.sandbox, f"sandbox: {sub.sandbox}"))
@@ -384,6 +400,16 @@ def feedback_text(sub: SubmissionResult, exercises: dict, *, instructor: bool = 
 
 
 NO_NOTEBOOK = "no notebook for this exercise"
+
+
+def _late_lines(sub: SubmissionResult) -> list:
+    """B2: the feedback's lines about lateness (none without an assignment)."""
+    if not sub.assignment:
+        return []
+    from .assignments import feedback_lines
+
+    return [f"Assignment: {sub.assignment}"] + feedback_lines(
+        sub.late, fmt_points(sub.score_before_penalty), fmt_points(sub.score))
 
 
 def error_summary(sub: SubmissionResult) -> str:
@@ -410,10 +436,15 @@ def grades_csv(subs, exercises: dict, registry_errors: dict) -> str:
     ids = sorted(set(exercises) | set(registry_errors))
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(["submission", *ids, "total", "max", "errors", "flags"])
+    # --- B2: with an assignment, the late policy's columns follow
+    from .assignments import ROW_COLUMNS, row_fields
+
+    late_columns = list(ROW_COLUMNS) if any(s.assignment for s in subs) else []
+    writer.writerow(["submission", *ids, "total", "max", "errors", "flags", *late_columns])
     maxima = [fmt_points(exercises[e].max_score) if e in exercises else "0" for e in ids]
     full = fmt_points(sum(exercises[e].max_score for e in ids if e in exercises))
-    writer.writerow([POINTS_POSSIBLE, *maxima, full, full, "", ""])
+    writer.writerow([POINTS_POSSIBLE, *maxima, full, full, "", "",
+                     *([""] * (len(late_columns) - 1)), *([full] if late_columns else [])])
     for sub in subs:
         row = [printable(sub.name, newlines=False)]
         for ex_id in ids:
@@ -423,6 +454,9 @@ def grades_csv(subs, exercises: dict, registry_errors: dict) -> str:
         row += [fmt_points(sub.score), fmt_points(sub.max_score(exercises)),
                 printable(error_summary(sub), newlines=False),
                 printable("; ".join(sub.flags), newlines=False)]
+        if late_columns:
+            row += row_fields(sub.late, fmt_points(sub.score_before_penalty))
+        # --- end B2
         writer.writerow(row)
     return buf.getvalue()
 
@@ -432,11 +466,11 @@ def grades_csv(subs, exercises: dict, registry_errors: dict) -> str:
 _POOL_STATE = {}
 
 
-def _init_pool(hidden, mode, solutions):
+def _init_pool(hidden, mode, solutions, only=None):
     from . import sandbox
 
     sandbox.forget_sandboxes()          # never share the parent's sandbox
-    _POOL_STATE["registry"] = registry(hidden)
+    _POOL_STATE["registry"] = registry(hidden, only)
     _POOL_STATE["mode"] = mode
     _POOL_STATE["solutions"] = solutions
 
@@ -451,7 +485,8 @@ def _grade_in_pool(path, timeout, limits, fresh):
 MAX_POOL_RESTARTS = 3
 
 
-def _grade_pool(paths, jobs, timeout, hidden, limits, mode, fresh, exercises, solutions) -> list:
+def _grade_pool(paths, jobs, timeout, hidden, limits, mode, fresh, exercises, solutions,
+                only=None) -> list:
     """Grade ``paths`` in ``jobs`` processes; a process that dies is replaced and the
     submissions it held are graded again (at most :data:`MAX_POOL_RESTARTS` times)."""
     ctx = multiprocessing.get_context("fork")
@@ -460,7 +495,8 @@ def _grade_pool(paths, jobs, timeout, hidden, limits, mode, fresh, exercises, so
     while len(done) < len(paths):
         pending = [i for i in range(len(paths)) if i not in done]
         with ProcessPoolExecutor(max_workers=min(jobs, len(pending)), mp_context=ctx,
-                                 initializer=_init_pool, initargs=(hidden, mode, solutions)) as pool:
+                                 initializer=_init_pool,
+                                 initargs=(hidden, mode, solutions, only)) as pool:
             futures = {pool.submit(_grade_in_pool, paths[i], timeout, limits, fresh): i
                        for i in pending}
             for fut in as_completed(futures):
@@ -489,7 +525,8 @@ def _error_row(path, exercises, message) -> SubmissionResult:
 
 
 def grade_batch(paths, out_dir, *, jobs=1, timeout=None, hidden=None, limits=None,
-                sandbox="auto", fresh=True, solutions=None) -> list:
+                sandbox="auto", fresh=True, solutions=None, assignment=None,
+                submitted_at=None, similarity=True) -> list:
     """Grade every submission in ``paths`` and write ``out_dir``; returns the results.
 
     Parameters
@@ -509,6 +546,14 @@ def grade_batch(paths, out_dir, *, jobs=1, timeout=None, hidden=None, limits=Non
     fresh : start a new sandbox for each submission (students never share one).
     solutions : folder of the worked notebooks that the ``flags`` column compares with
         (default: the repository's ``solutions/`` next to lmlib, else lmlib's own code only)
+    assignment : lmgrade.assignments.Assignment, optional
+        Grade only its exercises and apply its late policy (see :mod:`lmgrade.assignments`).
+    submitted_at : mapping, optional
+        ``{path as given: datetime}``, the submission times the LMS reported (the collect
+        step); a submission not in it is dated by its files' modification times.
+    similarity : bool
+        Compare the submissions with the solutions, lmlib and each other
+        (:mod:`lmgrade.similarity`): ``similarity.csv`` and the ``flags`` column.
 
     The instructor's hidden tests are loaded for this batch only: the registry is
     restored afterwards, so a long-lived process (a notebook, the test suite) that
@@ -520,7 +565,9 @@ def grade_batch(paths, out_dir, *, jobs=1, timeout=None, hidden=None, limits=Non
     saved_loaded = set(_LOADED_HIDDEN)
     try:
         return _grade_batch(paths, out_dir, jobs=jobs, timeout=timeout, hidden=hidden,
-                            limits=limits, sandbox=sandbox, fresh=fresh, solutions=solutions)
+                            limits=limits, sandbox=sandbox, fresh=fresh, solutions=solutions,
+                            assignment=assignment, submitted_at=submitted_at,
+                            similarity=similarity)
     finally:
         for ex_id, tests in saved_tests.items():
             EXERCISES[ex_id].tests[:] = tests
@@ -529,7 +576,7 @@ def grade_batch(paths, out_dir, *, jobs=1, timeout=None, hidden=None, limits=Non
 
 
 def _grade_batch(paths, out_dir, *, jobs, timeout, hidden, limits, sandbox, fresh,
-                 solutions) -> list:
+                 solutions, assignment=None, submitted_at=None, similarity=True) -> list:
     from .similarity import default_solutions
 
     if solutions is None:
@@ -538,7 +585,8 @@ def _grade_batch(paths, out_dir, *, jobs, timeout, hidden, limits, sandbox, fres
         raise ValueError(f"solutions must be a folder of worked notebooks, got {str(solutions)!r}")
     else:
         solutions = Path(solutions)
-    exercises, registry_errors, hidden_problems = registry(hidden)
+    only = None if assignment is None else tuple(assignment.exercises)      # B2
+    exercises, registry_errors, hidden_problems = registry(hidden, only)
     mode = resolve_mode(sandbox)
     if mode == "none" and sandbox != "none":
         from .sandbox import bwrap_problem
@@ -566,18 +614,38 @@ def _grade_batch(paths, out_dir, *, jobs, timeout, hidden, limits, sandbox, fres
                                  solutions=solutions)
                 for p in paths]
     else:
-        subs = _grade_pool(paths, jobs, timeout, hidden, limits, mode, fresh, exercises, solutions)
+        subs = _grade_pool(paths, jobs, timeout, hidden, limits, mode, fresh, exercises,
+                           solutions, only)
     for sub in subs:
         sub.errors = hidden_problems + sub.errors
-    write_outputs(subs, Path(out_dir), exercises, registry_errors)
+    # --- B2: late policy, then copy similarity (flags are filled in write_outputs, once
+    # the output names are known)
+    if assignment is not None:
+        from .assignments import lateness, submission_files, submission_time
+
+        times = {str(k): v for k, v in (submitted_at or {}).items()}
+        for sub in subs:
+            sub.assignment = assignment.name
+            when = submission_time(submission_files(sub.path, sub.notebooks),
+                                   times.get(sub.path))
+            sub.late = None if when is None else lateness(assignment, when)
+    report = None
+    if similarity:
+        from .similarity import compare_batch
+
+        report = compare_batch([s.notebooks for s in subs], exercises, solutions=solutions)
+    write_outputs(subs, Path(out_dir), exercises, registry_errors, similarity=report)
+    # --- end B2
     return subs
 
 
-def write_outputs(subs, out_dir: Path, exercises, registry_errors) -> None:
+def write_outputs(subs, out_dir: Path, exercises, registry_errors, similarity=None) -> None:
     """Write every file into a temporary folder beside ``out_dir``, then move them in.
 
     ``out_dir`` is created 0700.  Only the grader's own names are replaced in it:
-    ``grades.csv``, ``instructor/`` and each submission's folder.
+    ``grades.csv``, ``instructor/`` and each submission's folder (and ``similarity.csv``
+    when given ``similarity``, a :class:`lmgrade.similarity.SimilarityReport`: its flags
+    are added to each submission's).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
@@ -585,6 +653,11 @@ def write_outputs(subs, out_dir: Path, exercises, registry_errors) -> None:
     names = output_names(subs)
     for sub, name in zip(subs, names):
         sub.name = name
+    if similarity is not None:                                          # B2
+        from .similarity import flag_texts
+
+        for sub, texts in zip(subs, flag_texts(similarity, names)):
+            sub.flags += texts
     staging = Path(tempfile.mkdtemp(prefix=".grading-", dir=out_dir))
     try:
         for sub in subs:
@@ -599,6 +672,11 @@ def write_outputs(subs, out_dir: Path, exercises, registry_errors) -> None:
                                                encoding="utf-8")
         (staging / "grades.csv").write_text(grades_csv(subs, exercises, registry_errors),
                                             encoding="utf-8")
+        if similarity is not None:                                      # B2
+            from .similarity import similarity_csv
+
+            (staging / "similarity.csv").write_text(similarity_csv(similarity, names),
+                                                    encoding="utf-8")
         for entry in sorted(staging.iterdir(), key=lambda p: p.name == "grades.csv"):
             target = out_dir / entry.name
             if target.is_dir() and not target.is_symlink():

@@ -77,7 +77,7 @@ def _grade(args) -> int:
         # --- end B2
         subs = grade_batch(args.submissions, args.out, jobs=args.jobs, timeout=args.timeout,
                            hidden=args.hidden, sandbox=args.sandbox, solutions=args.solutions,
-                           assignment=assignment)
+                           assignment=assignment, similarity=args.similarity)
     except (SandboxUnavailable, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -92,10 +92,11 @@ def _grade(args) -> int:
     count = f"{len(subs)} submission" + ("" if len(subs) == 1 else "s")
     print(f"wrote {Path(args.out) / 'grades.csv'} ({count}; sandbox: {mode})")
     # --- B2
-    print(f"wrote {Path(args.out) / 'similarity.csv'}: every graded function compared with "
-          "lmlib, the other submissions" + (
-              f" and the solutions (from {compared})" if compared else
-              " (no solutions folder here: pass --solutions to compare with the solutions too)"))
+    if args.similarity:
+        print(f"wrote {Path(args.out) / 'similarity.csv'}: every graded function compared with "
+              "lmlib, the other submissions" + (
+                  f" and the solutions (from {compared})" if compared else
+                  " (no solutions folder here: pass --solutions to compare with them too)"))
     flagged = sum(bool(s.flags) for s in subs)
     print(f"flags: {flagged} submission" + ("" if flagged == 1 else "s") +
           " with code shared with lmlib, the solution or a classmate (see the flags column)")
@@ -144,6 +145,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="grade only this assignment's exercises and apply its late policy")
     p.add_argument("--assignments", default=None,
                    help="the assignments file (default: assignments.toml in the repository)")
+    p.add_argument("--no-similarity", dest="similarity", action="store_false",
+                   help="skip the copy comparison (no similarity.csv, no flags)")
     # --- end B2
     _add_sandbox_options(p)
     p.set_defaults(run=_grade)

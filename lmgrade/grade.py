@@ -586,6 +586,11 @@ def _grade_batch(paths, out_dir, *, jobs, timeout, hidden, limits, sandbox, fres
     else:
         solutions = Path(solutions)
     only = None if assignment is None else tuple(assignment.exercises)      # B2
+    if similarity:                                                          # B2
+        from .similarity import engine_problem
+
+        if engine_problem():
+            raise ValueError(engine_problem())
     exercises, registry_errors, hidden_problems = registry(hidden, only)
     mode = resolve_mode(sandbox)
     if mode == "none" and sandbox != "none":

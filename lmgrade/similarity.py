@@ -170,6 +170,16 @@ def _cells(path) -> list:
 
 # --- the engine ------------------------------------------------------------------------------
 
+def engine_problem() -> str | None:
+    """Why copydetect cannot run here (a sentence saying what to do), or None."""
+    try:
+        import copydetect  # noqa: F401
+    except ImportError as exc:
+        return (f"the copy-similarity engine copydetect cannot be imported ({exc}): "
+                "pip install -r requirements.txt, or grade without similarity")
+    return None
+
+
 def fingerprint(text: str, boilerplate=frozenset()):
     """copydetect's fingerprint of Python ``text`` with the ``boilerplate`` hashes removed.
 
@@ -262,6 +272,11 @@ def _lmlib_sources() -> tuple:
     return tuple(out)
 
 
+@functools.lru_cache(maxsize=1)
+def _lmlib_index():
+    return _Index((label, fingerprint(text)) for label, text in _lmlib_sources())
+
+
 class _Index:
     """An inverted index from fingerprint hash to the references holding it."""
 
@@ -317,9 +332,7 @@ def compare_batch(notebooks: list, exercises: Mapping, *, solutions: Path | None
         raise ValueError(f"threshold must be a share in (0, 1], got {threshold!r}")
     threshold = float(threshold)
     solutions = Path(solutions) if solutions is not None else None
-    lm_index = None
-    if lmlib:
-        lm_index = _Index((label, fingerprint(text)) for label, text in _lmlib_sources())
+    lm_index = _lmlib_index() if lmlib else None
     matches, flags = [], [[] for _ in notebooks]
     for ex_id in sorted(exercises):
         exercise = exercises[ex_id]

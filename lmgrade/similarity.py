@@ -35,7 +35,6 @@ copy).  Nothing is zeroed: a flag is a hint for a human, not a verdict.
 from __future__ import annotations
 
 import ast
-import copy
 import csv
 import functools
 import importlib.util
@@ -43,6 +42,8 @@ import io
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import NamedTuple
+
+import numpy as np
 
 from .notebook import NotebookError, graded_cells
 
@@ -136,16 +137,17 @@ def unit_text(name: str, functions: Mapping, graded: Iterable[str] = ()) -> str 
 def _canonical(fn) -> str:
     """``fn``'s code as ``ast.unparse`` writes it, docstrings left out: formatting,
     comments and redundant parentheses are gone before copydetect sees it, and the long
-    docstrings (the template's, for students) cost no tokenising time."""
-    fn = copy.deepcopy(fn)
+    docstrings (the template's, for students) cost no tokenising time.  The tree is
+    changed in place (it is ours, parsed for this; once per node)."""
     for node in ast.walk(fn):
         body = getattr(node, "body", None)
         if (isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))
-                and body and isinstance(body[0], ast.Expr)
-                and isinstance(body[0].value, ast.Constant)
-                and isinstance(body[0].value.value, str)):
-            node.body = body[1:] or [ast.Pass()]
-    fn.decorator_list = []
+                and not getattr(node, "_lmgrade_bare", False)):
+            node._lmgrade_bare = True
+            if (body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant)
+                    and isinstance(body[0].value.value, str)):
+                node.body = body[1:] or [ast.Pass()]
+            node.decorator_list = []
     return ast.unparse(fn)
 
 
@@ -195,6 +197,9 @@ def fingerprint(text: str, boilerplate=frozenset()):
         fp.hashes = fp.hashes - boilerplate
         fp.hash_idx = {h: i for h, i in fp.hash_idx.items() if h not in boilerplate}
         fp.token_coverage = get_token_coverage(fp.hash_idx, fp.k, len(fp.filtered_code))
+    # Arrays once here rather than lists turned into arrays in every comparison (the
+    # same values: compare_files concatenates them).
+    fp.hash_idx = {h: np.asarray(i, dtype=np.int64) for h, i in fp.hash_idx.items()}
     return fp
 
 

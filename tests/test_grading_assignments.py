@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
@@ -51,10 +52,14 @@ def test_the_file_is_read(tmp_path):
     assert w4.policy == A.LatePolicy(0.0, 100.0, None)
 
 
-def test_the_repositorys_example_file_is_valid():
+def test_the_repositorys_example_file_is_the_guides_schedule():
     table = A.load_assignments(ROOT / "assignments.toml", known=EXERCISES)
     covered = sorted(e for a in table.values() for e in a.exercises)
     assert covered == sorted(EXERCISES)        # every exercise is due once
+    guide = (ROOT / "book" / "lecturers_guide.md").read_text(encoding="utf-8")
+    schedule = {f"week{w}": tuple(re.findall(r"`(ex\d\d)`", due))
+                for w, due in re.findall(r"^\| (\d+) \|[^|]*\|([^|]*)\|$", guide, re.M)}
+    assert {k: v for k, v in schedule.items() if v} == {k: a.exercises for k, a in table.items()}
 
 
 @pytest.mark.parametrize("text, message", [

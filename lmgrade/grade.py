@@ -232,7 +232,7 @@ def grade_submission(path, *, exercises, registry_errors, timeout=None, limits=N
     Every exercise counts towards the maximum, whether the submission is a folder or a
     single notebook (which is graded as a folder holding it).  ``fresh``: start a new
     sandbox for this submission (no state shared with the previous one).  ``solutions``:
-    the folder of worked notebooks that copy flags compare with (None: lmlib only).
+    unused (copy flags compare the whole batch: :func:`grade_batch`).
     """
     path = Path(path)
     sub = SubmissionResult(name=submission_name(path), path=str(path))

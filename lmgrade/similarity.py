@@ -162,6 +162,15 @@ def notebook_units(exercise, sources: Iterable[str]) -> dict:
     return out
 
 
+def _safe_units(exercise, path) -> dict:
+    """:func:`notebook_units` of a submitted notebook; nothing for one that defeats the
+    parser or the tokeniser (a flag is a hint, never a reason to fail the batch)."""
+    try:
+        return notebook_units(exercise, _cells(path))
+    except Exception:  # noqa: BLE001 - hostile text: no units, no flags, the row stands
+        return {}
+
+
 def _cells(path) -> list:
     try:
         cells, _ = graded_cells(path)
@@ -345,7 +354,7 @@ def compare_batch(notebooks: list, exercises: Mapping, *, solutions: Path | None
         if not paths:
             continue
         bp = boilerplate(exercise, solutions)
-        units = {i: notebook_units(exercise, _cells(p)) for i, p in paths.items()}
+        units = {i: _safe_units(exercise, p) for i, p in paths.items()}
         reference = notebook_units(exercise, _solution_cells(solutions, exercise.notebook))
         for name in exercise.functions:
             fps = {i: fingerprint(u[name], bp) for i, u in units.items() if name in u}

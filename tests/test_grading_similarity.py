@@ -280,3 +280,12 @@ def test_a_graded_batch_writes_similarity_csv_and_flags_and_zeroes_nothing(tmp_p
     instructor = (out / "instructor" / "bob" / "feedback.txt").read_text(encoding="utf-8")
     student = (out / "bob" / "feedback.txt").read_text(encoding="utf-8")
     assert "carol" in instructor and "carol" not in student
+
+
+def test_a_notebook_that_defeats_the_parser_costs_only_its_own_flags(tmp_path):
+    """500 unary minuses parse but ``ast.unparse`` recurses too deep on them."""
+    deep = "def ekf_update(mu, Sigma, pose, z, R):\n    return " + "-" * 500 + "1\n"
+    report = _report(tmp_path, {"deep": deep, "bob": HONEST_B, "carol": renamed(HONEST_B)})
+    assert report.flags[0] == ()
+    assert [(m.submission, m.other) for m in report.matches
+            if m.kind == "submission" and m.flagged] == [(1, 2)]

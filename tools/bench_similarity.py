@@ -100,6 +100,7 @@ def main(argv=None) -> int:
     predicted = a * n * functions + b * functions * n * (n - 1) // 2
     result = {"lmlib_index": index, "runs": runs,
               "per_unit_cpu_ms": round(1000 * a, 3), "per_pair_cpu_ms": round(1000 * b, 4),
+              "cpu_ratio_largest_to_smallest": round(r2["cpu_s"] / r1["cpu_s"], 2),
               "predicted_300_cpu_s": round(predicted + index["cpu_s"], 1)}
     text = json.dumps(result, indent=1) + "\n"
     print(text, end="")

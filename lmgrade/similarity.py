@@ -266,9 +266,11 @@ def template_cells(exercise, solutions: Path | None) -> list:
 
 
 def boilerplate(exercise, solutions: Path | None) -> frozenset:
-    """Hashes of the template's graded cells: what every student starts from."""
-    return frozenset().union(*[fingerprint(src).hashes
-                               for src in template_cells(exercise, solutions)])
+    """Hashes of the template's functions, written as units are (:func:`_canonical`):
+    what every student starts from."""
+    functions = _functions(template_cells(exercise, solutions))
+    return frozenset().union(*[fingerprint(_canonical(node)).hashes
+                               for node, _ in functions.values()])
 
 
 @functools.lru_cache(maxsize=1)

@@ -289,3 +289,16 @@ def test_a_notebook_that_defeats_the_parser_costs_only_its_own_flags(tmp_path):
     assert report.flags[0] == ()
     assert [(m.submission, m.other) for m in report.matches
             if m.kind == "submission" and m.flagged] == [(1, 2)]
+
+
+def test_untouched_templates_are_not_copies_of_each_other(tmp_path):
+    """Two blank hand-ins (the exercise as released) share only the boilerplate."""
+    nb = json.loads((ROOT / "exercises" / EX03.notebook).read_text(encoding="utf-8"))
+    (template,) = ["".join(c["source"]).split("\n", 1)[1] for c in nb["cells"]
+                   if c["cell_type"] == "code" and "".join(c["source"]).startswith("# graded")]
+    assert "NotImplementedError" in template
+    report = _report(tmp_path, {"blank1": template, "blank2": template})
+    assert report.flags == ((), ())
+    # Nothing but boilerplate is left to compare: no pair is listed, every score is 0.
+    assert {m.kind for m in report.matches} == {"solution", "lmlib"}
+    assert {(m.score, m.matched) for m in report.matches} == {(0.0, 0)}

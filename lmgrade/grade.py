@@ -628,7 +628,7 @@ def _grade_batch(paths, out_dir, *, jobs, timeout, hidden, limits, sandbox, fres
     if assignment is not None:
         from .assignments import lateness, submission_files, submission_time
 
-        times = {str(k): v for k, v in (submitted_at or {}).items()}
+        times = {str(Path(k)): v for k, v in (submitted_at or {}).items()}
         for sub in subs:
             sub.assignment = assignment.name
             when = submission_time(submission_files(sub.path, sub.notebooks),

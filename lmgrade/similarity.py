@@ -403,6 +403,9 @@ def _peer_matches(ex_id, name, fps: dict, threshold: float) -> list:
 
 # --- outputs -------------------------------------------------------------------------------------
 
+PEERS_NAMED = 3      # classmates named in one flag; the rest are counted (similarity.csv)
+
+
 def flag_text(m: Match, names: list) -> str:
     """The ``flags`` column's item for match ``m`` (``names``: per submission)."""
     if m.kind == "solution":
@@ -414,12 +417,39 @@ def flag_text(m: Match, names: list) -> str:
     return f"{m.exercise} {m.function}: {m.score:.0%} same code as {what}"
 
 
+def _peers_text(peers: list, names: list) -> str:
+    """One item for all the classmates a function is flagged with (strongest first)."""
+    if len(peers) == 1:
+        return flag_text(peers[0], names)
+    m = peers[0]
+    shown = ", ".join(f"{names[p.other]} {p.score:.0%}" for p in peers[:PEERS_NAMED])
+    more = len(peers) - PEERS_NAMED
+    tail = f" and {more} more, see similarity.csv" if more > 0 else ""
+    return (f"{m.exercise} {m.function}: {m.score:.0%} same code as {len(peers)} classmates' "
+            f"{m.function} ({shown}{tail})")
+
+
 def flag_texts(report: SimilarityReport, names: list) -> list:
-    """Per submission, its flag texts (strongest first, then by exercise and function)."""
-    return [[flag_text(m, names) for m in sorted(f, key=lambda m: (-m.score, m.exercise,
-                                                                    m.function, m.kind,
-                                                                    str(m.other)))]
-            for f in report.flags]
+    """Per submission, its flag texts: per flagged function, the solution's and lmlib's
+    matches, then one item for its classmates; strongest first."""
+    out = []
+    for flags in report.flags:
+        ranked = sorted(flags, key=lambda m: (-m.score, m.exercise, m.function, m.kind,
+                                              names[m.other] if m.kind == "submission"
+                                              else str(m.other)))
+        items, peers = [], {}
+        for m in ranked:
+            if m.kind == "submission":
+                key = (m.exercise, m.function)
+                if key not in peers:
+                    peers[key] = []
+                    items.append(key)          # placed at its strongest match
+                peers[key].append(m)
+            else:
+                items.append(m)
+        out.append([flag_text(i, names) if isinstance(i, Match) else
+                    _peers_text(peers[i], names) for i in items])
+    return out
 
 
 CSV_HEADER = ("exercise", "function", "submission", "compared_with", "kind", "score",

@@ -225,7 +225,10 @@ def test_grading_twice_writes_identical_files(batch, tmp_path):
     first = {r["submission"]: r for r in csv.DictReader((tmp_path / "grades.csv").open())}
     first.pop("Points Possible")
     for name in names:
-        assert first[name] == batch["rows"][name]
+        # flags compare each submission with the others of its batch (lmgrade.similarity):
+        # a smaller batch has fewer classmates to share code with.
+        assert ({k: v for k, v in first[name].items() if k != "flags"}
+                == {k: v for k, v in batch["rows"][name].items() if k != "flags"})
 
 
 def test_a_single_notebook_is_a_submission(tmp_path):

@@ -302,3 +302,15 @@ def test_untouched_templates_are_not_copies_of_each_other(tmp_path):
     # Nothing but boilerplate is left to compare: no pair is listed, every score is 0.
     assert {m.kind for m in report.matches} == {"solution", "lmlib"}
     assert {(m.score, m.matched) for m in report.matches} == {(0.0, 0)}
+
+
+def test_a_function_copied_by_many_is_one_flag_naming_three(tmp_path):
+    variants = [HONEST_B, renamed(HONEST_B), inert_line(HONEST_B), new_comments(HONEST_B),
+                reordered_helpers(HONEST_B)]
+    names = [f"s{k}" for k in range(len(variants))]
+    report = _report(tmp_path, dict(zip(names, variants)))
+    for texts in similarity.flag_texts(report, names):
+        (text,) = texts
+        assert text.startswith("ex03 ekf_update: ") and "4 classmates' ekf_update (" in text
+        assert text.endswith(" and 1 more, see similarity.csv)")
+        assert len(re.findall(r"\bs\d \d+%", text)) == similarity.PEERS_NAMED

@@ -2,9 +2,10 @@
 
 The engine is copydetect's (winnowing fingerprints over tokenised code, the method of
 MOSS: Schleimer, Wilkerson and Aiken, SIGMOD 2003).  Every graded function of a
-submission becomes one *unit*: its source followed by the source of the helper
-functions of the notebook it uses, in the order it first names them (so reordering
-helpers in the cell changes nothing).  copydetect tokenises a unit with pygments and
+submission becomes one *unit*: its code followed by the code of the helper functions
+of the notebook it uses, in the order it first names them (so reordering helpers in
+the cell changes nothing), each as ``ast.unparse`` writes it without its docstring.
+copydetect tokenises a unit with pygments and
 replaces every name by ``V``, every string by ``S`` and drops comments and whitespace,
 so renaming variables, editing comments or docstrings and reformatting do not change
 it; an inserted line (``_ = None``) only breaks the k-grams that overlap it.  The
@@ -29,7 +30,11 @@ characters that lie in copied passages, taken for the unit that shares more (a c
 padded with inert lines still shows as the original's share).  A pair is *flagged*
 when its score reaches :data:`THRESHOLD` and the copied passages cover at least
 :data:`MIN_MATCH` filtered characters (a few shared lines of ``np.asarray`` are not a
-copy).  Nothing is zeroed: a flag is a hint for a human, not a verdict.
+copy).  Nothing is zeroed: a flag is a hint for a human, not a verdict.  Measured on
+ex03 (tests/test_grading_similarity.py): copies of the solution or of a classmate with
+renamed variables, inert lines, new comments or reordered helpers score 0.95 to 1; two
+honest independent solutions score 0.12 and 0.18 against the solution and less than
+0.35 against each other.
 """
 
 from __future__ import annotations
@@ -187,7 +192,8 @@ def engine_problem() -> str | None:
         import copydetect  # noqa: F401
     except ImportError as exc:
         return (f"the copy-similarity engine copydetect cannot be imported ({exc}): "
-                "pip install -r requirements.txt, or grade without similarity")
+                "pip install -r requirements.txt (or copydetect alone), or grade with "
+                "--no-similarity (similarity=False)")
     return None
 
 

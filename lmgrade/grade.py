@@ -70,18 +70,22 @@ from .spec import SandboxError
 LMLIB_DIR = Path(importlib.util.find_spec("lmlib").origin).resolve().parent
 
 
-def registry(hidden=None):
+def registry(hidden=None, only=None):
     """``(EXERCISES, REGISTRY_ERRORS, [])`` with the hidden tests of ``hidden`` loaded.
 
     Raises :class:`~lmgrade.hidden.HiddenTestsError` when ``hidden`` is given but cannot
     be used (:func:`lmgrade.hidden.load_hidden`): nothing is graded then.  The third item
     is always empty (it once held the hidden files' load errors) and is kept for callers
-    that unpack three.
+    that unpack three.  ``only``: the exercise ids to grade (an assignment's), default all;
+    everything downstream (the maximum, the feedback, the columns) follows these dicts.
     """
     from .exercises import EXERCISES, REGISTRY_ERRORS
 
     if hidden:
         load_hidden(hidden)
+    if only is not None:
+        return ({k: v for k, v in EXERCISES.items() if k in only},
+                {k: v for k, v in REGISTRY_ERRORS.items() if k in only}, [])
     return EXERCISES, REGISTRY_ERRORS, []
 
 
@@ -232,11 +236,22 @@ class SubmissionResult:
     layout: str = ""                                  # the download's layout, "" if none
     claimed: object = None                            # a duplicate's student (not given)
     feedback_as: str = ""                             # its path in the LMS's feedback upload
-    late: bool = False                                # the LMS marked it late (Canvas)
+    lms_late: bool = False                            # the LMS marked it late (Canvas)
+    # --- B2: what similarity and assignments need
+    notebooks: dict = field(default_factory=dict)     # id -> the notebook graded
+    assignment: str = ""                              # the assignment graded, if any
+    late: object = None                               # assignments.Lateness, or None
+
+    @property
+    def score_before_penalty(self) -> float:
+        return float(sum(r.score for r in self.exercises.values()))
 
     @property
     def score(self) -> float:
-        return float(sum(r.score for r in self.exercises.values()))
+        from .assignments import penalised
+
+        return penalised(self.score_before_penalty, self.late)
+    # --- end B2
 
     def max_score(self, exercises: dict) -> float:
         if self.maximum is not None:
@@ -283,6 +298,7 @@ def grade_submission(path, *, exercises, registry_errors, timeout=None, limits=N
     files share one folder with everyone's); default: the notebooks under ``path``.
     Notebooks are matched to exercises by the id anywhere in their file names
     (``smithjohn_12345_678901_ex03_ekf_update.ipynb`` is ex03).
+    (``solutions`` is unused here: copy flags compare the whole batch, :func:`grade_batch`.)
     """
     path = Path(path)
     sub = SubmissionResult(name=name or submission_name(path), path=str(path))
@@ -334,8 +350,7 @@ def grade_submission(path, *, exercises, registry_errors, timeout=None, limits=N
             r.errors.append(f"{NO_NOTEBOOK} (expected a notebook whose name holds {ex_id}, "
                             f"such as {exercises[ex_id].notebook})")
             sub.exercises[ex_id] = r
-    from .similarity import copy_flags
-
+    sub.notebooks = dict(plan)                        # B2: similarity and lateness read it
     for ex_id, nb_path in sorted(plan.items()):
         if ex_id in registry_errors:
             continue
@@ -349,10 +364,6 @@ def grade_submission(path, *, exercises, registry_errors, timeout=None, limits=N
                                _failed_all(exercises[ex_id], "not graded: grader error"))
             r.errors.append(f"grader error: {type(exc).__name__}: {exc}")
             sub.exercises[ex_id] = r
-        try:                    # the ``flags`` column: copied code, for the instructor
-            sub.flags += copy_flags(exercises[ex_id], nb_path, solutions)
-        except Exception:  # noqa: BLE001 - a flag is a hint, never a reason to fail
-            pass
     return sub
 
 
@@ -451,6 +462,7 @@ def results_json(sub: SubmissionResult, exercises: dict) -> str:
     problems = list(sub.errors) + [f"{ex_id}: {e}" for ex_id, r in sorted(sub.exercises.items())
                                    for e in r.errors]
     text = "\n".join(problems) if problems else "All notebooks were graded."
+    text += "".join("\n" + line for line in _late_lines(sub))          # B2
     if sub.sandbox:
         text += "\n" + MODE_NOTES.get(sub.sandbox, f"sandbox: {sub.sandbox}")
     # Gradescope's schema has no top-level maximum: it goes where extra fields belong.
@@ -495,6 +507,7 @@ def feedback_text(sub: SubmissionResult, exercises: dict, *, instructor: bool = 
         else:
             parts.append(format_table(_without_hidden_names(r), reveal_hidden=False))
     parts.append("")
+    parts += _late_lines(sub)                                           # B2
     parts.append(f"Total: {fmt_points(sub.score)} / {fmt_points(sub.max_score(exercises))}")
     if sub.sandbox:
         parts.append(MODE_NOTES.get(sub.sandbox, f"sandbox: {sub.sandbox}"))
@@ -502,6 +515,16 @@ def feedback_text(sub: SubmissionResult, exercises: dict, *, instructor: bool = 
 
 
 NO_NOTEBOOK = "no notebook for this exercise"
+
+
+def _late_lines(sub: SubmissionResult) -> list:
+    """B2: the feedback's lines about lateness (none without an assignment)."""
+    if not sub.assignment:
+        return []
+    from .assignments import feedback_lines
+
+    return [f"Assignment: {sub.assignment}"] + feedback_lines(
+        sub.late, fmt_points(sub.score_before_penalty), fmt_points(sub.score))
 
 
 def error_summary(sub: SubmissionResult) -> str:
@@ -546,10 +569,15 @@ def grades_csv(subs, exercises: dict, registry_errors: dict) -> str:
     ids = sorted(set(exercises) | set(registry_errors))
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow([*IDENTITY_COLUMNS, *ids, *RESULT_COLUMNS])
+    # With an assignment, the late policy's columns follow (lmgrade.assignments).
+    from .assignments import ROW_COLUMNS, row_fields
+
+    late_columns = list(ROW_COLUMNS) if any(s.assignment for s in subs) else []
+    writer.writerow([*IDENTITY_COLUMNS, *ids, *RESULT_COLUMNS, *late_columns])
     maxima = [fmt_points(exercises[e].max_score) if e in exercises else "0" for e in ids]
     full = fmt_points(sum(exercises[e].max_score for e in ids if e in exercises))
-    writer.writerow([POINTS_POSSIBLE, "", "", "", "", "", *maxima, full, full, "", "", ""])
+    writer.writerow([POINTS_POSSIBLE, "", "", "", "", "", *maxima, full, full, "", "", "",
+                     *([""] * (len(late_columns) - 1)), *([full] if late_columns else [])])
     for sub in subs:
         row = _identity(sub)
         for ex_id in ids:
@@ -560,6 +588,8 @@ def grades_csv(subs, exercises: dict, registry_errors: dict) -> str:
                 printable(error_summary(sub), newlines=False),
                 printable("; ".join(sub.flags), newlines=False),
                 printable("; ".join(sub.issues), newlines=False)]
+        if late_columns:
+            row += row_fields(sub.late, fmt_points(sub.score_before_penalty))
         writer.writerow(row)
     return buf.getvalue()
 
@@ -575,7 +605,7 @@ def mapping_csv(subs) -> str:
         writer.writerow([sub.name, printable(sub.path, newlines=False),
                          printable(sub.original, newlines=False), st.name if st else "",
                          st.id if st else "", sub.layout or "folder",
-                         "yes" if sub.late else "",
+                         "yes" if sub.lms_late else "",
                          printable("; ".join(sub.issues), newlines=False)])
     return buf.getvalue()
 
@@ -626,11 +656,11 @@ def feedback_html(text: str, title: str) -> str:
 _POOL_STATE = {}
 
 
-def _init_pool(hidden, mode, solutions):
+def _init_pool(hidden, mode, solutions, only=None):
     from . import sandbox
 
     sandbox.forget_sandboxes()          # never share the parent's sandbox
-    _POOL_STATE["registry"] = registry(hidden)
+    _POOL_STATE["registry"] = registry(hidden, only)
     _POOL_STATE["mode"] = mode
     _POOL_STATE["solutions"] = solutions
 
@@ -640,7 +670,7 @@ def _grade_item(item: Collected, exercises, registry_errors, **kw) -> Submission
                            files=item.files, name=item.name, **kw)
     sub.original, sub.layout = item.name, item.layout
     sub.lms_id, sub.email, sub.feedback_as = item.lms_id, item.email, item.feedback_as
-    sub.late = item.late
+    sub.lms_late = item.late
     if item.layout == "canvas":          # one folder holds everyone's: name the files
         sub.path = " | ".join(item.files)
     return sub
@@ -656,7 +686,8 @@ def _grade_in_pool(item, timeout, limits, fresh):
 MAX_POOL_RESTARTS = 3
 
 
-def _grade_pool(items, jobs, timeout, hidden, limits, mode, fresh, exercises, solutions) -> list:
+def _grade_pool(items, jobs, timeout, hidden, limits, mode, fresh, exercises, solutions,
+                only=None) -> list:
     """Grade ``items`` in ``jobs`` processes; a process that dies is replaced and the
     submissions it held are graded again (at most :data:`MAX_POOL_RESTARTS` times)."""
     ctx = multiprocessing.get_context("fork")
@@ -665,7 +696,8 @@ def _grade_pool(items, jobs, timeout, hidden, limits, mode, fresh, exercises, so
     while len(done) < len(items):
         pending = [i for i in range(len(items)) if i not in done]
         with ProcessPoolExecutor(max_workers=min(jobs, len(pending)), mp_context=ctx,
-                                 initializer=_init_pool, initargs=(hidden, mode, solutions)) as pool:
+                                 initializer=_init_pool,
+                                 initargs=(hidden, mode, solutions, only)) as pool:
             futures = {pool.submit(_grade_in_pool, items[i], timeout, limits, fresh): i
                        for i in pending}
             for fut in as_completed(futures):
@@ -741,7 +773,8 @@ def check_out_dir(out_dir, force: bool = False) -> None:
 
 def grade_batch(paths, out_dir, *, jobs=1, timeout=None, hidden=None, limits=None,
                 sandbox="auto", fresh=True, solutions=None, roster=None, force=False,
-                lms=(), layout="auto") -> list:
+                lms=(), layout="auto", assignment=None, submitted_at=None,
+                similarity=True) -> list:
     """Grade every submission in ``paths`` and write ``out_dir``; returns the results.
 
     Parameters
@@ -772,6 +805,14 @@ def grade_batch(paths, out_dir, *, jobs=1, timeout=None, hidden=None, limits=Non
     lms : LMS names (``"canvas"``, ``"moodle"``) to write an importable CSV for
         (``canvas.csv``, ``moodle.csv``; needs ``roster``).
     layout : the download layout of ``paths`` (``"auto"``: recognised LMS downloads).
+    assignment : lmgrade.assignments.Assignment, optional
+        Grade only its exercises and apply its late policy (see :mod:`lmgrade.assignments`).
+    submitted_at : mapping, optional
+        ``{path as given: datetime}``, the submission times the LMS reported (the collect
+        step); a submission not in it is dated by its files' modification times.
+    similarity : bool
+        Compare the submissions with the solutions, lmlib and each other
+        (:mod:`lmgrade.similarity`): ``similarity.csv`` and the ``flags`` column.
 
     The instructor's hidden tests are loaded for this batch only: the registry is
     restored afterwards, so a long-lived process (a notebook, the test suite) that
@@ -784,7 +825,9 @@ def grade_batch(paths, out_dir, *, jobs=1, timeout=None, hidden=None, limits=Non
     try:
         return _grade_batch(paths, out_dir, jobs=jobs, timeout=timeout, hidden=hidden,
                             limits=limits, sandbox=sandbox, fresh=fresh, solutions=solutions,
-                            roster=roster, force=force, lms=tuple(lms), layout=layout)
+                            roster=roster, force=force, lms=tuple(lms), layout=layout,
+                            assignment=assignment, submitted_at=submitted_at,
+                            similarity=similarity)
     finally:
         for ex_id, tests in saved_tests.items():
             EXERCISES[ex_id].tests[:] = tests
@@ -801,7 +844,8 @@ def _roster(roster):
 
 
 def _grade_batch(paths, out_dir, *, jobs, timeout, hidden, limits, sandbox, fresh,
-                 solutions, roster, force, lms, layout) -> list:
+                 solutions, roster, force, lms, layout, assignment=None, submitted_at=None,
+                 similarity=True) -> list:
     from .roster import assign
     from .similarity import default_solutions
 
@@ -818,9 +862,15 @@ def _grade_batch(paths, out_dir, *, jobs, timeout, hidden, limits, sandbox, fres
         raise ValueError(f"solutions must be a folder of worked notebooks, got {str(solutions)!r}")
     else:
         solutions = Path(solutions)
+    only = None if assignment is None else tuple(assignment.exercises)
+    if similarity:
+        from .similarity import engine_problem
+
+        if engine_problem():
+            raise ValueError(engine_problem())
     # The hidden tests first: a missing or broken folder stops here, before any grading.
-    # ``exercises`` is the set graded (and that sets the maximum): choose a subset here.
-    exercises, registry_errors, _ = registry(hidden)
+    # ``exercises`` is the set graded (an assignment's, with ``only``): it sets the maximum.
+    exercises, registry_errors, _ = registry(hidden, only)
     items = submissions_of(paths, layout)
     mode = resolve_mode(sandbox)
     if mode == "none" and sandbox != "none":
@@ -848,7 +898,7 @@ def _grade_batch(paths, out_dir, *, jobs, timeout, hidden, limits, sandbox, fres
                 for item in items]
     else:
         subs = _grade_pool(items, jobs, timeout, hidden, limits, mode, fresh, exercises,
-                           solutions)
+                           solutions, only)
     for sub in subs:
         sub.maximum = sub.max_score(exercises)      # while the hidden tests are loaded
     if students is not None:
@@ -857,16 +907,35 @@ def _grade_batch(paths, out_dir, *, jobs, timeout, hidden, limits, sandbox, fres
             sub.student, sub.claimed = m.student, m.claimed
             if m.issue:
                 sub.issues.append(m.issue)
-    write_outputs(subs, Path(out_dir), exercises, registry_errors, lms=lms)
+    # The late policy, then copy similarity (its flags are filled in write_outputs, once
+    # the output names are known).
+    if assignment is not None:
+        from .assignments import lateness, submission_files, submission_time
+
+        times = {str(Path(k)): v for k, v in (submitted_at or {}).items()}
+        for sub in subs:
+            sub.assignment = assignment.name
+            when = submission_time(submission_files(sub.path, sub.notebooks),
+                                   times.get(sub.path))
+            sub.late = None if when is None else lateness(assignment, when)
+    report = None
+    if similarity:
+        from .similarity import compare_batch
+
+        report = compare_batch([s.notebooks for s in subs], exercises, solutions=solutions)
+    write_outputs(subs, Path(out_dir), exercises, registry_errors, lms=lms, similarity=report)
     return subs
 
 
-def write_outputs(subs, out_dir: Path, exercises, registry_errors, *, lms=()) -> None:
+def write_outputs(subs, out_dir: Path, exercises, registry_errors, *, lms=(),
+                  similarity=None) -> None:
     """Write every file into a temporary folder beside ``out_dir``, then move them in.
 
     ``out_dir`` is created 0700.  Whatever an earlier run left in it is removed first
     (:func:`check_out_dir` has refused a folder that is not an earlier output), so no
-    stale student folder survives: the folder holds this batch's files only.
+    stale student folder survives: the folder holds this batch's files only.  With
+    ``similarity`` (a :class:`lmgrade.similarity.SimilarityReport`), ``similarity.csv`` is
+    written and its flags are added to each submission's.
     """
     out_dir = Path(out_dir)
     check_out_dir(out_dir, force=True)          # never clean a folder that is not ours
@@ -879,6 +948,11 @@ def write_outputs(subs, out_dir: Path, exercises, registry_errors, *, lms=()) ->
             sub.issues.append(f"another submission has the same name ({base}): this one's "
                               f"folder is {name}")
         sub.name = name
+    if similarity is not None:                                          # B2
+        from .similarity import flag_texts
+
+        for sub, texts in zip(subs, flag_texts(similarity, names)):
+            sub.flags += texts
     staging = Path(tempfile.mkdtemp(prefix=".grading-", dir=out_dir))
     try:
         for sub in subs:
@@ -910,6 +984,11 @@ def write_outputs(subs, out_dir: Path, exercises, registry_errors, *, lms=()) ->
                 shutil.rmtree(old)
             else:
                 old.unlink()
+        if similarity is not None:                                      # B2
+            from .similarity import similarity_csv
+
+            (staging / "similarity.csv").write_text(similarity_csv(similarity, names),
+                                                    encoding="utf-8")
         for entry in sorted(staging.iterdir(), key=lambda p: p.name == "grades.csv"):
             os.replace(entry, out_dir / entry.name)
     finally:

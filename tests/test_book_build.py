@@ -617,6 +617,14 @@ def test_every_figure_has_a_meaningful_alt_text(book):
 
 
 @pytest.mark.slow
+def test_the_redirecting_index_has_a_language_and_a_title(book):
+    """WCAG 3.1.1 and 2.4.2: even the page that only redirects to the first chapter."""
+    text = (book.html / "index.html").read_text(encoding="utf-8")
+    assert re.search(r"<html lang=\"\w+", text) and re.search(r"<title>[^<]+</title>", text), text
+    assert 'http-equiv="Refresh"' in text and "book/intro.html" in text
+
+
+@pytest.mark.slow
 def test_search_index_is_built(book):
     search = (book.html / "search.html").read_text(encoding="utf-8")
     assert "searchindex.js" in search

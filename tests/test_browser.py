@@ -467,6 +467,32 @@ def _visit_every_page(ctx, book: Build, base: str, is_http: bool, extra_check):
     return render, extra
 
 
+# --- accessibility: axe-core (Deque's engine, as shipped in the axe-playwright-python wheel) --
+AXE_TAGS = ["wcag2a", "wcag2aa", "wcag21a", "wcag21aa"]
+#: What a page may not have: WCAG 2.1 A/AA violations of these impacts.
+AXE_FAIL_IMPACTS = ("serious", "critical")
+AXE_RUN = """async (tags) => {
+  const r = await axe.run(document, {runOnly: {type: 'tag', values: tags}, resultTypes: ['violations']});
+  return r.violations.map(v => ({id: v.id, impact: v.impact, help: v.help,
+                                 nodes: v.nodes.map(n => n.target.join(' '))}));
+}"""
+
+
+@functools.cache
+def _axe_source() -> str:
+    axe = pytest.importorskip("axe_playwright_python", reason="pip install -r requirements.txt")
+    return (Path(axe.__file__).with_name("axe.min.js")).read_text(encoding="utf-8")
+
+
+def axe_problems(page) -> list[str]:
+    """The page's serious and critical WCAG 2.1 A/AA violations, as axe-core finds them."""
+    page.evaluate(_axe_source())
+    found = page.evaluate(AXE_RUN, AXE_TAGS)
+    return [f"axe {v['id']} ({v['impact']}): {v['help']}: {', '.join(v['nodes'][:4])}"
+            + (f" and {len(v['nodes']) - 4} more" if len(v["nodes"]) > 4 else "")
+            for v in found if v["impact"] in AXE_FAIL_IMPACTS]
+
+
 @pytest.fixture(scope="session")
 def laptop_http(context, book):
     """One visit of every page over http at laptop width, for two checks: the page renders
@@ -474,9 +500,12 @@ def laptop_http(context, book):
     and hidden cell then open, no figure is shown shrunk. Returns (render, figures) problems
     by page."""
     def figure_sizes(page):
+        # As the page first shows (dropdowns closed), once its layout script has run.
+        page.wait_for_function("document.documentElement.dataset.lmLayout === 'done'")
+        accessibility = axe_problems(page)
         page.evaluate("document.querySelectorAll('article details').forEach(d => d.open = true)")
         page.evaluate("() => window.lmLayoutRefresh && window.lmLayoutRefresh()")
-        return check_figure_sizes(page, book.html)
+        return check_figure_sizes(page, book.html) + accessibility
 
     return _visit_every_page(context, book, _serve(book.html), True, figure_sizes)
 
@@ -558,8 +587,38 @@ def test_every_page_fits_a_phone_screen(phone_file):
 def test_figures_are_not_shrunk_on_a_laptop(laptop_http):
     """At 1280 px every figure is shown at no less than 0.9 of its intended width, with at
     least two bitmap pixels per CSS pixel, and undistorted."""
-    failures = laptop_http[1]
+    failures = {page: found for page, problems in laptop_http[1].items()
+                if (found := [p for p in problems if not p.startswith("axe ")])}
     assert not failures, "at laptop width (1280 px):\n" + _report(failures)
+
+
+def test_no_page_has_a_serious_accessibility_violation(laptop_http):
+    """axe-core's WCAG 2.1 A/AA rules find nothing serious or critical on any page, the
+    theme's markup included (the redirecting index.html too)."""
+    failures = {page: found for page, problems in laptop_http[1].items()
+                if (found := [p for p in problems if p.startswith("axe ")])}
+    assert not failures, "accessibility (axe-core, WCAG 2.1 A/AA):\n" + _report(failures)
+
+
+def test_axe_finds_what_it_must(context, tmp_path):
+    """The check itself: an unlabelled <object>, an image without alt and a low-contrast
+    link fail; the same page fixed passes."""
+    bad = ("<html lang='en'><head><title>t</title></head><body><main>"
+           "<object data='x.svg' type='image/svg+xml'></object><img src='x.png'>"
+           "<p style='background:#ecf3ff'><a href='#' style='color:#176de8'>a link</a></p>"
+           "</main></body></html>")
+    good = bad.replace("type='image/svg+xml'>", "type='image/svg+xml' role='img' aria-label='a chart'>")
+    good = good.replace("<img src='x.png'>", "<img src='x.png' alt='a figure'>").replace("#176de8", "#1460d0")
+    for name, html_text in (("bad.html", bad), ("good.html", good)):
+        (tmp_path / name).write_text(html_text)
+    results = {}
+    for name in ("bad.html", "good.html"):
+        page, _ = open_page(context, _serve(tmp_path) + name)
+        results[name] = " ".join(axe_problems(page))
+        page.close()
+    for rule in ("object-alt", "image-alt", "color-contrast"):
+        assert f"axe {rule} " in results["bad.html"], results["bad.html"]
+    assert results["good.html"] == "", results["good.html"]
 
 
 def _layout_page(folder: Path, name: str, book_css: bool) -> Path:

@@ -16,6 +16,13 @@ defined" when the click lands on anything inside the title other than its text o
 (the "Exercise 1" link in a solution's title, or math): a capturing listener lets such a
 link navigate as a link, and turns any other click there into a click on the chevron.
 
+Accessibility fixes of what Sphinx and its extensions write (WCAG 2.1 A/AA, as axe-core
+checks them in ``tests/test_browser.py``): a Graphviz flowchart is an ``<object>`` whose
+only description is a fallback paragraph, so it gets ``role="img"`` and its ``:alt:`` text as
+``aria-label``; docutils marks bibliography entries with the deprecated ``doc-biblioentry``
+role inside a ``role="list"``, which then has no list items, so they become ``listitem``;
+the redirecting ``index.html`` gets a language and a title.
+
 It also adds ``static/book-layout.css`` and ``static/book-layout.js``, from its own folder
 rather than the root ``_static/`` (whose every file is injected): figures and flowcharts
 scale to the column; display math, wide tables and any inline formula wider than its line
@@ -25,6 +32,7 @@ that has more, and a thin scroll bar); phone-width headings and admonitions.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 STATIC = Path(__file__).with_name("static")
@@ -66,6 +74,58 @@ def _search_without_fetch_from_files(app, pagename, templatename, context, doctr
         app.add_js_file(None, body=NO_SUMMARY_FROM_FILES, priority=210)
 
 
+# sphinx.ext.graphviz (SVG output): <object data=... type="image/svg+xml" class="graphviz">
+# followed by <p class="warning">ALT</p>, ALT being the :alt: option or the DOT source.
+_FLOWCHART = re.compile(r'(<object data="[^"]*" type="image/svg\+xml" class="[^"]*graphviz[^"]*")>'
+                        r'(\s*<p class="warning">)(.*?)(</p>)', re.S)
+
+
+def _label_flowchart(match: re.Match) -> str:
+    label = re.sub(r"\s+", " ", match.group(3)).strip()
+    return f'{match.group(1)} role="img" aria-label="{label}">{match.group(2)}{label}{match.group(4)}'
+
+
+def accessible_body(body: str) -> str:
+    """``body`` (a page's HTML) with labelled flowcharts and ARIA-valid bibliography roles."""
+    body = _FLOWCHART.sub(_label_flowchart, body)
+    return body.replace('role="doc-biblioentry"', 'role="listitem"')
+
+
+def _accessible(app, pagename, templatename, context, doctree):
+    if "body" in context:
+        context["body"] = accessible_body(context["body"])
+
+
+REDIRECT = """<!DOCTYPE html>
+<html lang="{lang}">
+<head>
+<meta charset="utf-8">
+<title>{title}</title>
+<meta http-equiv="Refresh" content="0; url={url}">
+</head>
+<body><p><a href="{url}">{title}</a></p></body>
+</html>
+"""
+
+
+def _write_index(app, exception):
+    """The site's ``index.html``: a redirect to the first page, with a language and a title.
+
+    sphinx-external-toc writes a bare ``<meta http-equiv="Refresh">`` (no ``lang``, no
+    ``<title>``: two WCAG failures) unless the file exists, so this runs first.
+    """
+    if exception is not None or "html" not in app.builder.format or app.config.root_doc == "index":
+        return
+    index = Path(app.outdir) / "index.html"
+    if index.exists() and "<title>" in index.read_text(encoding="utf-8"):
+        return
+    from html import escape
+
+    url = f"{app.config.root_doc}.html"
+    index.write_text(REDIRECT.format(lang=app.config.language or "en", url=escape(url),
+                                     title=escape(app.config.project or "")), encoding="utf-8")
+
+
 def _add_static_path(app, config):
     config.html_static_path = [*config.html_static_path, str(STATIC)]
 
@@ -77,4 +137,6 @@ def setup(app):
     app.add_js_file(None, body=TOGGLE_TITLE_CLICKS)
     app.connect("html-page-context", _search_without_fetch_from_files, priority=400)
     app.connect("html-page-context", _drop_thebe, priority=900)
+    app.connect("html-page-context", _accessible, priority=950)
+    app.connect("build-finished", _write_index, priority=100)
     return {"parallel_read_safe": True, "parallel_write_safe": True, "version": "1.0"}

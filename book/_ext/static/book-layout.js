@@ -42,6 +42,21 @@
       more && box.scrollLeft + box.clientWidth < box.scrollWidth - 1);
   }
 
+  // A box whose content scrolls must be reachable by keyboard (WCAG 2.1.1): one with no
+  // focusable element inside becomes focusable itself, so the arrow keys scroll it.
+  // The theme gives code blocks tabindex="-1" (focusable by script only), which a keyboard
+  // user cannot reach: a block that scrolls by even one pixel gets "0".
+  const FOCUSABLE = 'a[href], button, input, select, textarea, [tabindex]:not([tabindex="-1"])';
+  function keyboardScroll() {
+    document.querySelectorAll("article *").forEach((el) => {
+      if (el.matches(FOCUSABLE)) return;
+      const style = getComputedStyle(el);
+      const scrolls = (/(auto|scroll)/.test(style.overflowX) && el.scrollWidth > el.clientWidth) ||
+        (/(auto|scroll)/.test(style.overflowY) && el.scrollHeight > el.clientHeight);
+      if (scrolls && !el.querySelector(FOCUSABLE)) el.setAttribute("tabindex", "0");
+    });
+  }
+
   function refresh() {
     markWideInline();
     document.querySelectorAll(BOXES).forEach((box) => {
@@ -51,6 +66,7 @@
         box.addEventListener("scroll", () => cue(box), { passive: true });
       }
     });
+    keyboardScroll();
     document.documentElement.dataset.lmLayout = "done";
   }
 

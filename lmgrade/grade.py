@@ -316,7 +316,12 @@ def grade_submission(path, *, exercises, registry_errors, timeout=None, limits=N
         for p in unknown:
             sub.errors.append(f"{p.name} was not graded: its name holds no exercise id "
                               f"({', '.join(all_ids)})")
-        for ex_id in sorted(set(found) - set(all_ids)):
+        from .exercises import EXERCISES as EVERY
+        from .exercises import REGISTRY_ERRORS as EVERY_BROKEN
+
+        # A notebook of another assignment's exercise is simply not graded now: only an id
+        # the course does not know at all is worth a message.
+        for ex_id in sorted(set(found) - set(all_ids) - set(EVERY) - set(EVERY_BROKEN)):
             sub.errors.append(f"{', '.join(p.name for p in found[ex_id])} was not graded: "
                               f"{ex_id} is not an exercise here ({', '.join(all_ids)})")
         for ex_id in all_ids:

@@ -177,7 +177,7 @@ def test_grade_an_assignment_only_its_exercises_with_the_penalty(tmp_path):
                      (out / name / "results.json").read_text(encoding="utf-8")):
             assert "ex01" not in text and "no notebook" not in text, name
     result = json.loads((out / "late" / "results.json").read_text(encoding="utf-8"))
-    assert result["score"] == pytest.approx(0.8 * full) and result["max_score"] == full
+    assert result["score"] == pytest.approx(0.8 * full) and result["extra_data"]["max_score"] == full
 
 
 def test_the_cli_refuses_an_unknown_assignment_before_grading(tmp_path, capsys):

@@ -216,7 +216,7 @@ def test_any_argument_order_gives_identical_files(tmp_path):
         grade_batch([bob], outs[0], timeout=3, limits=LIMITS)
     grade_batch([bob], outs[0], timeout=3, limits=LIMITS, force=True)
     assert sorted(p.name for p in outs[0].iterdir()) == ["Bob", "grades.csv", "instructor",
-                                                         "mapping.csv"]
+                                                         "mapping.csv", "similarity.csv"]
 
 
 def test_force_never_cleans_a_folder_that_is_not_an_output(tmp_path):
@@ -338,8 +338,12 @@ def test_cli_prints_the_maxima_of_grades_csv_and_the_identity_issues(tmp_path):
                 "--timeout", "3")
     assert proc.returncode == 0, proc.stderr
     rows = list(csv.DictReader((out / "grades.csv").open(encoding="utf-8")))
-    assert rows[1]["max"] == "130" == rows[0]["max"]         # 126 + the hidden 4 points
-    assert "Nobody: 21 / 130" in proc.stdout                 # 17 + 4
+    from lmgrade.exercises import EXERCISES
+
+    visible = sum(t.points for e in EXERCISES.values() for t in e.tests if not t.hidden)
+    maximum = f"{visible + 4:g}"                             # every exercise + the hidden 4
+    assert rows[1]["max"] == maximum == rows[0]["max"]
+    assert f"Nobody: 21 / {maximum}" in proc.stdout           # 17 + 4
     assert "IDENTITY ISSUES (1)" in proc.stdout and "not in the roster" in proc.stdout
     assert "no submission from 5 student(s) of the roster" in proc.stdout
 

@@ -72,7 +72,8 @@ def ekf_update(mu, Sigma, pose, z, R):
     S = J.dot(P).dot(J.T) + noise
     gain = P.dot(J.T).dot(np.linalg.inv(S))
     new_mean = m + gain.dot(innovation)
-    new_cov = (np.eye(2) - gain.dot(J)).dot(P)
+    keep = np.eye(2) - gain.dot(J)                 # Joseph form, as the exercise asks
+    new_cov = keep.dot(P).dot(keep.T) + gain.dot(noise).dot(gain.T)
     new_cov = (new_cov + new_cov.T) / 2
     return new_mean, new_cov, innovation, S
 '''

@@ -41,6 +41,7 @@ import numpy as np
 from ._validation import as_covariance, as_measurement, as_point, as_pose
 from .angles import _wrap
 from .jacobians import _H
+from .noise import is_noise_model
 
 
 class EKFUpdate(NamedTuple):
@@ -99,8 +100,9 @@ def ekf_update(mu, Sigma, pose, z, R):
         Known robot pose ``(x, y, theta)``.
     z : array_like, shape (2,)
         Measurement ``(r, bearing)``.
-    R : array_like, shape (2, 2)
-        Measurement noise covariance (units m^2 and rad^2 on the diagonal).
+    R : array_like, shape (2, 2), or lmlib.noise.NoiseModel
+        Measurement noise covariance (units m^2 and rad^2 on the diagonal), or a
+        noise model, evaluated at ``z`` (:func:`lmlib.noise.noise_covariance`).
 
     Returns
     -------
@@ -117,12 +119,13 @@ def ekf_update(mu, Sigma, pose, z, R):
     S : ndarray, shape (2, 2)
         Innovation covariance ``H Sigma H^T + R``.
     """
+    zz = as_measurement(z)
     return _update(
         as_point(mu, "mu"),
         as_covariance(Sigma, "Sigma", 2),
         as_pose(pose),
-        as_measurement(z),
-        as_covariance(R, "R", 2),
+        zz,
+        R.covariance(zz) if is_noise_model(R) else as_covariance(R, "R", 2),
     )
 
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from ._validation import as_covariance, as_measurement, as_pose, as_positive
 from .jacobians import inverse_jacobians
+from .noise import is_noise_model
 from .sensor import inverse_range_bearing
 
 
@@ -30,8 +31,8 @@ def init_landmark(pose, z, R, pose_cov=None):
         Robot pose ``(x, y, theta)``.
     z : array_like, shape (2,)
         The first measurement ``(r, bearing)`` of the landmark.
-    R : array_like, shape (2, 2)
-        Measurement noise covariance.
+    R : array_like, shape (2, 2), or lmlib.noise.NoiseModel
+        Measurement noise covariance, or a noise model evaluated at ``z``.
     pose_cov : array_like, shape (3, 3), optional
         Pose covariance :math:`\mathbf{Q}_x`; ``None`` means the pose is exact.
 
@@ -44,7 +45,7 @@ def init_landmark(pose, z, R, pose_cov=None):
     """
     x = as_pose(pose)
     zz = as_measurement(z)
-    R_ = as_covariance(R, "R", 2)
+    R_ = R.covariance(zz) if is_noise_model(R) else as_covariance(R, "R", 2)
     G_x, G_z = inverse_jacobians(x, zz)
     Sigma = G_z @ R_ @ G_z.T
     if pose_cov is not None:

@@ -75,6 +75,57 @@ so that its effect can be measured alone:
     exactly known poses.  With ``tentative``, at least one of the two must be
     confirmed.
 
+``error_correlation=(rho_r, rho_phi)`` -- keep covariances honest when errors are
+    correlated in time.  The EKF treats every measurement as independent, so after
+    n sightings a landmark's variance is about :math:`\sigma^2/n`.  If the error of
+    one landmark seen by one sensor is instead an AR(1) process with lag-one
+    correlation :math:`\rho` between consecutive scans (a real camera: 0.95 in
+    range, 0.7 in bearing at 0.24 s), the error of the mean of n consecutive
+    sightings has variance :math:`\sigma^2 f(n)/n` with
+
+    .. math::
+        f(n) = \frac{1+\rho}{1-\rho} - \frac{2\rho\,(1-\rho^n)}{n\,(1-\rho)^2}
+
+    (the sum :math:`n^{-2}\sum_{i,j}\rho^{|i-j|}`), i.e. the n sightings are worth
+    :math:`n_{\text{eff}}(n) = n/f(n)` independent ones, about :math:`n/39` for
+    :math:`\rho = 0.95`: the covariance shrinks 39 times too fast and the landmark
+    becomes overconfident (on real data: sigma 2 mm, error 34 mm after 1000 detections).
+    The safeguard gives the n-th sighting of a run the noise
+    :math:`\kappa_n\mathbf{R}`, per component (:math:`\mathbf{D}\mathbf{R}\mathbf{D}`,
+    :math:`\mathbf{D} = \operatorname{diag}(\sqrt{\kappa_{n,r}}, \sqrt{\kappa_{n,\varphi}})`),
+    with :math:`\kappa_n = 1/(n_{\text{eff}}(n) - n_{\text{eff}}(n-1))`, so that the
+    information after n sightings from one viewpoint is :math:`n_{\text{eff}}(n)/\sigma^2`,
+    the information of the correlated data (:func:`inflation_factors`; :math:`\kappa_1 = 1`,
+    :math:`\kappa_2 = (1+\rho)/(1-\rho)`, and :math:`\kappa_n \to (1+\rho)/(1-\rho)`).
+    A run ends when the landmark goes unseen for as many scans as make
+    :math:`\rho^{\text{gap}} < 0.05`; the next sighting starts a new run (errors that far
+    apart are nearly independent).  Only the update and the information it adds are
+    inflated: association still gates with the sensor's own R plus the (now honest)
+    landmark covariance.  It is an approximation: the viewpoint changes along a run
+    and the weights are not exactly the sample mean's; ``tests/test_robust.py``
+    checks that it brings NEES back inside its band on correlated simulated data.
+
+``confirm_span=S`` -- moving objects cannot confirm.  A walker re-seen from
+    nearby poses a few scans apart gates with its own tentative landmark and would
+    pass M-of-N.  With ``confirm_span`` a tentative landmark is confirmed only by a
+    hit at least S scans after its birth whose point :math:`\mathbf{g}(\mathbf{x}, \mathbf{z})`
+    is still consistent with the birth estimate: :math:`d^2` of the difference, with
+    covariance :math:`\boldsymbol{\Sigma}_{\text{birth}} + \mathbf{G}_z\mathbf{R}\mathbf{G}_z^\top`,
+    within ``gate`` (a static check across a time gap: a walker has moved by then, a
+    landmark has not).  One still unconfirmed 2S scans after its birth is pruned
+    (its later returns start a fresh tentative landmark).
+
+The sensor
+----------
+Counting chances needs the sensor's range and field of view.  They are
+``max_range`` and ``fov`` of the run (keyword arguments of
+:func:`map_landmarks_robust`, which override those of :class:`MapperOptions`).
+The options' defaults are the lesson's sensor (8 m, 140 degrees): kept for a
+constant R (the lesson's runs), refused with a noise model (a real sensor) unless
+the range and field of view are given explicitly, so that no real run counts
+chances with the lesson's camera by accident.
+:func:`sensor_options` is the recipe for a real sensor.
+
 With the default options the mapper is the lesson's algorithm and gives the
 same map as :func:`lmlib.map_landmarks`.
 
@@ -98,13 +149,15 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ._validation import ArgumentTypeError, as_covariance
+from ._validation import ArgumentTypeError
 from .association import _innovations
 from .ekf import _update
 from .fusion import fuse_gaussians
 from .gating import chi2_gate, mahalanobis2
 from .initialization import init_landmark
+from .jacobians import inverse_jacobians
 from .maptypes import LESSON_GATE, LESSON_SIGMA0, LandmarkMap, check_scans
+from .noise import NoiseModel, as_noise
 from .sensor import inverse_range_bearing, range_bearing
 from .spatial_index import SAFETY, GridIndex, _gate_radius, max_eigenvalue
 from .worlds import LESSON_FOV, LESSON_MAX_RANGE
@@ -119,6 +172,28 @@ ASSOCIATIONS = ("nearest", "assignment", "jcbb")
 
 # Landmark states.
 _DEAD, _TENTATIVE, _CONFIRMED = -1, 0, 1
+
+def _sensor(opt, max_range, fov, required):
+    """The run's sensor range and field of view: the arguments, else the options, else
+    the lesson's (refused when ``required``: a noise model that counts chances)."""
+    mr = max_range if max_range is not None else opt.max_range
+    fv = fov if fov is not None else opt.fov
+    lesson = (mr == _LESSON_MAX_RANGE and fv == _LESSON_FOV
+              and (max_range is None or fov is None))
+    if lesson and required:
+        raise ValueError("max_range and fov must be given (to map_landmarks_robust or in the "
+                         "MapperOptions, e.g. from lmlib.sensor_options) when R is a noise model "
+                         "and the options count chances (tentative or prune_sigma): the lesson's "
+                         "sensor is not assumed for a real one")
+    if max_range is not None:
+        _check_number(max_range, "max_range")
+    if fov is not None:
+        _check_number(fov, "fov")
+        if fov > 2 * np.pi:
+            raise ValueError(f"fov is a full field of view in radians and must be <= 2 pi, "
+                             f"got {fov!r}")
+    return float(mr), float(fv)
+
 
 # Standard deviations of margin in the "could the sensor have seen it" test.
 _VIEW_SIGMAS = 3.0
@@ -177,7 +252,15 @@ class MapperOptions:
         the gate, is what keeps two close true landmarks apart.
     max_range, fov : float > 0
         The sensor's range (metres) and full field of view (radians), used to
-        count chances.
+        count chances; the defaults are the lesson's sensor, which a run with a
+        noise model refuses (see the module text): give the real sensor's here,
+        to :func:`map_landmarks_robust`, or through :func:`sensor_options`.
+    error_correlation : (float, float) in [0, 1) or None
+        Lag-one correlations (range, bearing) of a landmark's errors between
+        consecutive scans; the covariance safeguard (module text).  ``None``: off.
+    confirm_span : int >= 1 or None
+        Scans between a tentative landmark's birth and the static-consistent hit
+        that may confirm it (module text).  ``None``: off (M-of-N alone).
     """
 
     gate: float = _LESSON_GATE
@@ -193,12 +276,28 @@ class MapperOptions:
     merge_gate: float = chi2_gate(0.999, 2)
     max_range: float = _LESSON_MAX_RANGE
     fov: float = _LESSON_FOV
+    error_correlation: tuple | None = None
+    confirm_span: int | None = None
 
     def __post_init__(self):
         for name in ("gate", "sigma0", "merge_gate", "max_range", "fov"):
             _check_number(getattr(self, name), f"options.{name}")
         if self.prune_sigma is not None:
             _check_number(self.prune_sigma, "options.prune_sigma")
+        if self.confirm_span is not None:
+            _check_number(self.confirm_span, "options.confirm_span", integer=True)
+        if self.error_correlation is not None:
+            rho = self.error_correlation
+            if not (isinstance(rho, (tuple, list)) and len(rho) == 2):
+                raise ArgumentTypeError(f"options.error_correlation must be a (range, bearing) "
+                                        f"pair of correlations or None, got {rho!r}")
+            for x in rho:
+                if isinstance(x, bool) or not isinstance(x, (numbers.Real, np.floating)):
+                    raise ArgumentTypeError(f"options.error_correlation must hold numbers, "
+                                            f"got {rho!r}")
+                if not 0.0 <= x < 1.0:
+                    raise ValueError(f"options.error_correlation must hold correlations in "
+                                     f"[0, 1), got {rho!r}")
         if self.fov > 2 * np.pi:
             raise ValueError(f"options.fov is a full field of view in radians and must be "
                              f"<= 2 pi, got {self.fov!r}")
@@ -231,6 +330,10 @@ class MapperOptions:
                   and getattr(self, f.name)]
         if self.prune_sigma is not None:
             parts.append(f"prune_sigma={self.prune_sigma:g}")
+        if self.error_correlation is not None:
+            parts.append("decorrelated")
+        if self.confirm_span is not None:
+            parts.append(f"span={self.confirm_span}")
         return "+".join(parts) or "lesson"
 
 
@@ -250,8 +353,13 @@ class _State:
         self.counts = np.zeros(capacity, np.int64)
         self.hits = np.zeros(capacity, np.int64)
         self.chances = np.zeros(capacity, np.int64)
+        self.born = np.zeros(capacity, np.int64)   # scan of the first sighting
+        self.run = np.zeros(capacity, np.int64)    # sightings in the current correlated run
+        self.last = np.zeros(capacity, np.int64)   # scan of the latest sighting
+        self.birth = np.empty((capacity, 2, 3))    # first estimate: mean | covariance
         self.status = np.full(capacity, _DEAD, np.int64)
         self.parent = np.arange(capacity)  # union-find: where a merged landmark went
+        self.scan = 0                      # index of the scan being processed
         self.distinct: list[set] = []      # landmarks proven to be other objects
         self.tentative: set[int] = set()
         self.index = GridIndex(cell_size)
@@ -263,13 +371,16 @@ class _State:
             grow = len(self.means)
             self.means = np.concatenate([self.means, np.empty((grow, 2))])
             self.covs = np.concatenate([self.covs, np.empty((grow, 2, 2))])
-            for name in ("counts", "hits", "chances"):
+            for name in ("counts", "hits", "chances", "born", "run", "last"):
                 setattr(self, name, np.concatenate([getattr(self, name), np.zeros(grow, np.int64)]))
+            self.birth = np.concatenate([self.birth, np.empty((grow, 2, 3))])
             self.status = np.concatenate([self.status, np.full(grow, _DEAD, np.int64)])
             self.parent = np.concatenate([self.parent, np.arange(grow, 2 * grow)])
         i = self.n
         self.means[i], self.covs[i] = mu, Sigma
-        self.counts[i] = self.hits[i] = self.chances[i] = 1
+        self.counts[i] = self.hits[i] = self.chances[i] = self.run[i] = 1
+        self.born[i] = self.last[i] = self.scan
+        self.birth[i, :, 0], self.birth[i, :, 1:] = mu, Sigma
         self.status[i] = status
         if status == _TENTATIVE:
             self.tentative.add(i)
@@ -312,12 +423,75 @@ def _new_landmark(pose, z, R, opt):
     return inverse_range_bearing(pose, z), opt.sigma0**2 * np.eye(2)
 
 
+def inflation_factor(rho, n) -> float:
+    r"""The noise inflation :math:`\kappa_n` of the n-th sighting of a correlated run.
+
+    .. math::
+        \kappa_n = \frac{1}{n_{\text{eff}}(n) - n_{\text{eff}}(n-1)}, \qquad
+        n_{\text{eff}}(n) = \frac{n}{f(n)}, \qquad
+        f(n) = \frac{1+\rho}{1-\rho} - \frac{2\rho\,(1-\rho^n)}{n\,(1-\rho)^2},
+
+    with :math:`n_{\text{eff}}(0) = 0`: n sightings whose errors are AR(1) with
+    lag-one correlation :math:`\rho` carry the information of :math:`n_{\text{eff}}(n)`
+    independent ones (see the module text).  :math:`\kappa_1 = 1` and
+    :math:`\kappa_2 = (1+\rho)/(1-\rho)`; 1 for every n when :math:`\rho = 0`.
+
+    Parameters
+    ----------
+    rho : float in [0, 1)
+        Lag-one correlation between consecutive sightings.
+    n : int >= 1
+        Position of the sighting in its run.
+    """
+    def n_eff(m):
+        if m == 0:
+            return 0.0
+        f = (1 + rho) / (1 - rho) - 2 * rho * (1 - rho**m) / (m * (1 - rho) ** 2)
+        return m / f
+
+    return 1.0 / (n_eff(n) - n_eff(n - 1))
+
+
+_RUN_END = 0.05  # a run ends when the correlation across the gap falls below this
+
+
+def _run_gap(rho) -> int:
+    """Scans without a sighting after which a correlated run ends: rho^gap < 0.05."""
+    top = max(rho)
+    return 1 if top <= _RUN_END else int(math.ceil(math.log(_RUN_END) / math.log(top)))
+
+
+def _inflated(R, rho, n):
+    """``D R D`` with ``D = diag(sqrt(kappa_n(rho_r)), sqrt(kappa_n(rho_phi)))``."""
+    d = np.sqrt([inflation_factor(float(rho[0]), n), inflation_factor(float(rho[1]), n)])
+    return R * np.outer(d, d)
+
+
+def _static(state, i, pose, z, R, gate) -> bool:
+    r"""Whether the point of ``z`` is consistent with landmark i's birth estimate.
+
+    :math:`d^2 = (\mathbf{g} - \boldsymbol{\mu}_b)^\top(\boldsymbol{\Sigma}_b +
+    \mathbf{G}_z\mathbf{R}\mathbf{G}_z^\top)^{-1}(\mathbf{g} - \boldsymbol{\mu}_b) \le`
+    ``gate``, with :math:`\mathbf{g} = \mathbf{g}(\mathbf{x}, \mathbf{z})`.
+    """
+    g = inverse_range_bearing(pose, z)
+    _, G_z = inverse_jacobians(pose, z)
+    C = state.birth[i, :, 1:] + G_z @ R @ G_z.T
+    return mahalanobis2(g - state.birth[i, :, 0], 0.5 * (C + C.T)) <= gate
+
+
 def _absorb(state, i, pose, z, R, opt, new_status, updated, created) -> int:
     """EKF-update landmark ``i`` with ``z``, or start a new landmark from ``z`` when ``i < 0``.
 
     Records the index in ``updated`` or ``created`` and returns it.
     """
     if i >= 0:
+        if opt.error_correlation is not None:
+            # a new correlated run after a long gap; otherwise one more sighting of this run
+            fresh = state.scan - state.last[i] > _run_gap(tuple(opt.error_correlation))
+            state.run[i] = 1 if fresh else state.run[i] + 1
+            R = _inflated(R, opt.error_correlation, int(state.run[i]))
+        state.last[i] = state.scan
         mu, Sigma, _, _ = _update(state.means[i], state.covs[i], pose, z, R)
         state.set(i, mu, Sigma)
         state.counts[i] += 1
@@ -446,7 +620,7 @@ def _two_stage(d2, confirmed, gate, solve):
     return pick
 
 
-def _in_view(pose, means, R, max_range, fov):
+def _in_view(pose, means, R, max_range, fov, model=None):
     r"""Whether the sensor could have seen each landmark, were it at its mean.
 
     True when :math:`\mathbf{h}(\mathbf{x}, \boldsymbol{\mu}) = (\hat r, \hat\varphi)`
@@ -456,14 +630,19 @@ def _in_view(pose, means, R, max_range, fov):
     three standard deviations of the predicted measurement of a landmark seen
     once (its covariance :math:`\mathbf{G}_z\mathbf{R}\mathbf{G}_z^\top` maps to
     :math:`\mathbf{R}` through :math:`\mathbf{H}`, plus the new measurement's
-    :math:`\mathbf{R}`).  For the lesson's sensor the margins are 0.64 m and 8.5 deg.
+    :math:`\mathbf{R}`).  For the lesson's sensor the margins are 0.64 m and 8.5 deg.  With a noise
+    ``model`` the margins are its standard deviations at each predicted range.
     """
-    m_r = _VIEW_SIGMAS * math.sqrt(2.0 * float(R[0, 0]))
-    m_b = _VIEW_SIGMAS * math.sqrt(2.0 * float(R[1, 1]))
     out = np.zeros(len(means), bool)
     off = np.any(means != pose[:2], axis=1)  # a mean on the sensor has no bearing: not in view
     if off.any():
         r, b = range_bearing(pose, means[off]).T
+        if model is None:
+            m_r = _VIEW_SIGMAS * math.sqrt(2.0 * float(R[0, 0]))
+            m_b = _VIEW_SIGMAS * math.sqrt(2.0 * float(R[1, 1]))
+        else:
+            s_r, s_b = model.sigmas(r)
+            m_r, m_b = _VIEW_SIGMAS * math.sqrt(2.0) * s_r, _VIEW_SIGMAS * math.sqrt(2.0) * s_b
         out[off] = (r > m_r) & (r <= max_range - m_r) & (np.abs(b) <= fov / 2 - m_b)
     return out
 
@@ -526,7 +705,7 @@ def _merge_touched(state, touched, opt):
     return kept
 
 
-def map_landmarks_robust(poses, measurements, R, options=None):
+def map_landmarks_robust(poses, measurements, R, options=None, *, max_range=None, fov=None):
     r"""Build a landmark map from known poses and scans, with optional map management.
 
     Parameters
@@ -535,12 +714,18 @@ def map_landmarks_robust(poses, measurements, R, options=None):
         Known robot poses ``(x, y, theta)`` (metres, metres, radians), one per scan.
     measurements : list of array_like
         ``K`` arrays of shape (M_k, 2): the ``(r, bearing)`` of each scan.
-    R : array_like, shape (2, 2)
-        Measurement noise covariance.
+    R : array_like, shape (2, 2), or lmlib.noise.NoiseModel
+        Measurement noise covariance, or a noise model giving each measurement's
+        (:func:`lmlib.noise.noise_covariance`).
     options : MapperOptions, optional
         Which remedies to use; ``None`` means ``MapperOptions()``, the lesson's
         algorithm (same map as :func:`lmlib.map_landmarks`).  :data:`ROBUST`
-        switches all of them on.
+        switches all of them on; :func:`sensor_options` is the recipe for a real sensor.
+    max_range, fov : float > 0, optional
+        The sensor's range (metres) and full field of view (radians), which
+        count the chances of M-of-N and ``prune_sigma``; they override
+        ``options.max_range`` and ``options.fov``.  With a noise model and
+        chances to count, the options' lesson defaults are refused (ValueError).
 
     Returns
     -------
@@ -554,34 +739,43 @@ def map_landmarks_robust(poses, measurements, R, options=None):
     TypeError
         When ``options`` is not a :class:`MapperOptions`.
     ValueError
-        On bad poses, measurements or R.
+        On bad poses, measurements or R, or a noise model with chances to count
+        and no sensor range and field of view.
     """
     if options is None:
         options = MapperOptions()
     if not isinstance(options, MapperOptions):
         raise ArgumentTypeError(f"options must be a MapperOptions, got {type(options).__name__}")
     P, scans = check_scans(poses, measurements)
-    R_ = as_covariance(R, "R", 2)
+    noise = as_noise(R)
+    model = noise if isinstance(noise, NoiseModel) else None
     opt = options
+    count_chances = opt.tentative or opt.prune_sigma is not None
+    max_range, fov = _sensor(opt, max_range, fov, model is not None and count_chances)
+    # R of the sensor's far end: the constant R, or the model's at max_range
+    R_ = noise if model is None else model.covariance(np.array([max_range, 0.0]))
     R_rr, R_bb = float(R_[0, 0]), float(R_[1, 1])
     # Cells about as wide as the gate radius of a fresh landmark at the sensor's range.
-    lam0 = opt.sigma0**2 if not opt.jacobian_init else opt.max_range**2 * R_bb + R_rr
-    state = _State(cell_size=max(_gate_radius(opt.max_range, lam0, opt.gate, R_rr, R_bb), 1.0))
+    lam0 = opt.sigma0**2 if not opt.jacobian_init else max_range**2 * R_bb + R_rr
+    state = _State(cell_size=max(_gate_radius(max_range, lam0, opt.gate, R_rr, R_bb), 1.0))
     raw = []  # per scan: internal index of the landmark each measurement went to
     new_status = _TENTATIVE if opt.tentative else _CONFIRMED
-    count_chances = opt.tentative or opt.prune_sigma is not None
     M, N = opt.confirm_hits, opt.confirm_chances
     prune_lam = None if opt.prune_sigma is None else opt.prune_sigma**2
 
-    for pose, scan in zip(P, scans):
+    for k, (pose, scan) in enumerate(zip(P, scans)):
+        state.scan = k
         px, py = float(pose[0]), float(pose[1])
+        # Each measurement's R: the constant one (the same object), or the model's.
+        Rs = [R_] * len(scan) if model is None else list(model.covariance(scan)) if len(scan) else []
         # Every landmark that can pass the gate with measurement j lies within
         # r_j + rho(r_j) of the pose (the proven radius of lmlib.spatial_index), and every
         # one whose chances this scan counts lies within max_range of it.
-        reach = opt.max_range if count_chances else 0.0
+        reach = max_range if count_chances else 0.0
         if state.n and len(scan):
-            reach = max(reach, max(zr + _gate_radius(zr, state.lam, opt.gate, R_rr, R_bb)
-                                   for zr in scan[:, 0].tolist()))
+            reach = max(reach, max(zr + _gate_radius(zr, state.lam, opt.gate, float(Rj[0, 0]),
+                                                     float(Rj[1, 1]))
+                                   for zr, Rj in zip(scan[:, 0].tolist(), Rs)))
         cand = state.near(px, py, reach) if state.n and reach > 0 else np.zeros(0, np.int64)
         chosen = np.empty(len(scan), np.int64)
         updated = []
@@ -594,7 +788,7 @@ def map_landmarks_robust(poses, measurements, R, options=None):
                 best, best_d2 = -1, np.inf
                 if len(cand):
                     # lmlib.innovations on arrays this function has checked
-                    _, _, d2 = _innovations(pose, z, state.means[cand], state.covs[cand], R_)
+                    _, _, d2 = _innovations(pose, z, state.means[cand], state.covs[cand], Rs[j])
                     if opt.tentative:
                         # confirmed landmarks first: a tentative one gets the return only
                         # if no confirmed landmark passes the gate
@@ -604,8 +798,8 @@ def map_landmarks_robust(poses, measurements, R, options=None):
                     b = int(np.argmin(d2))
                     best, best_d2 = int(cand[b]), float(d2[b])
                 passed = best >= 0 and best_d2 <= opt.gate
-                chosen[j] = _absorb(state, best if passed else -1, pose, z, R_, opt, new_status,
-                                    updated, created)
+                chosen[j] = _absorb(state, best if passed else -1, pose, z, Rs[j], opt,
+                                    new_status, updated, created)
                 if not passed:
                     cand = np.append(cand, chosen[j])
         else:
@@ -613,8 +807,10 @@ def map_landmarks_robust(poses, measurements, R, options=None):
                 # The d^2 table, row j against every candidate, in one call: measurement j
                 # repeated once per candidate (the same numbers as one call per row).
                 m, c = len(scan), len(cand)
+                # with a model, R of row j repeated likewise: entries R[a, b] of shape (m c,)
+                R_tab = R_ if model is None else np.repeat(np.array(Rs), c, axis=0).transpose(1, 2, 0)
                 d2 = _innovations(pose, np.repeat(scan, c, axis=0).T, np.tile(state.means[cand], (m, 1)),
-                                  np.tile(state.covs[cand], (m, 1, 1)), R_).d2.reshape(m, c)
+                                  np.tile(state.covs[cand], (m, 1, 1)), R_tab).d2.reshape(m, c)
                 solve = _assign if opt.association == "assignment" else (
                     lambda t, g: _jcbb(t, g, opt.jcbb_confidence))
                 if opt.tentative:
@@ -625,7 +821,8 @@ def map_landmarks_robust(poses, measurements, R, options=None):
                 pick = np.full(len(scan), -1, np.int64)
             for j, z in enumerate(scan):
                 target = int(cand[pick[j]]) if pick[j] >= 0 else -1
-                chosen[j] = _absorb(state, target, pose, z, R_, opt, new_status, updated, created)
+                chosen[j] = _absorb(state, target, pose, z, Rs[j], opt, new_status, updated,
+                                    created)
         raw.append(chosen)
 
         # Landmarks that each took a different measurement of this scan are different
@@ -640,7 +837,7 @@ def map_landmarks_robust(poses, measurements, R, options=None):
             old = old[~np.isin(old, created)]
             if len(old):
                 hit = np.isin(old, updated)
-                view = _in_view(pose, state.means[old], R_, opt.max_range, opt.fov)
+                view = _in_view(pose, state.means[old], R_, max_range, fov, model)
                 state.chances[old] += (hit | view).astype(np.int64)
                 state.hits[old] += hit.astype(np.int64)
         else:
@@ -650,11 +847,22 @@ def map_landmarks_robust(poses, measurements, R, options=None):
 
         # Only landmarks whose hits or chances changed can change state.
         changed = set(old.tolist()) | set(created) | set(merged)
-        if opt.tentative:
+        if opt.tentative and opt.confirm_span is None:
             for i in sorted(changed & state.tentative):
                 if state.hits[i] >= M:
                     state.confirm(i)
                 elif state.chances[i] >= N:
+                    state.kill(i)
+        elif opt.tentative:
+            span = opt.confirm_span
+            hit_now = {int(i): j for j, i in enumerate(chosen.tolist())}
+            for i in sorted(changed & state.tentative):
+                age = k - state.born[i]
+                j = hit_now.get(i, -1)
+                if (state.hits[i] >= M and j >= 0 and age >= span
+                        and _static(state, i, pose, scan[j], Rs[j], opt.gate)):
+                    state.confirm(i)
+                elif (state.hits[i] < M and state.chances[i] >= N) or age >= 2 * span:
                     state.kill(i)
         if prune_lam is not None:
             for i in sorted(changed):
@@ -673,3 +881,51 @@ def map_landmarks_robust(poses, measurements, R, options=None):
     associations = [final[c] if len(c) else np.zeros(0, np.int64) for c in raw]
     return LandmarkMap(state.means[keep].copy(), state.covs[keep].copy(),
                        state.counts[keep].copy(), associations)
+
+
+#: Scans between a tentative landmark's birth and the hit that may confirm it, in the
+#: recipe: 10 scans, 2.4 s at the camera's 0.24 s (a walker moves about 1 m meanwhile).
+RECIPE_CONFIRM_SPAN = 10
+
+
+def sensor_options(noise, fov, max_range, *, error_correlation=None,
+                   confirm_span=RECIPE_CONFIRM_SPAN) -> MapperOptions:
+    r"""The recipe for mapping with a real range-bearing sensor: the options to use.
+
+    Exclusive association within a scan (``"assignment"``), Jacobian-propagated
+    initial covariances, M-of-N confirmation (3 of 5) with the static check across
+    ``confirm_span`` scans (moving objects cannot confirm), merging of duplicates,
+    and the covariance safeguard for errors correlated in time; the sensor's range
+    and field of view are the ones given, never the lesson's.  Pass the calibrated
+    noise model as ``R`` to :func:`map_landmarks_robust` with these options.
+
+    Parameters
+    ----------
+    noise : NoiseModel, array_like (2, 2), or lmlib.calibration.NoiseCalibration
+        The sensor's calibrated noise.  A calibration result also supplies the
+        measured lag-one correlations (its ``rho``) unless ``error_correlation`` is given.
+    fov : float > 0
+        Full field of view, radians (<= 2 pi).
+    max_range : float > 0
+        Detection range, metres.
+    error_correlation : (float, float), optional
+        Lag-one correlations (range, bearing) of consecutive errors; ``None`` and no
+        calibration: the safeguard is off.
+    confirm_span : int >= 1 or None
+        See :class:`MapperOptions`.
+
+    Returns
+    -------
+    MapperOptions
+    """
+    rho = error_correlation
+    if rho is None and hasattr(noise, "rho") and hasattr(noise, "noise"):
+        rho = tuple(float(x) for x in np.clip(noise.rho, 0.0, 0.999))
+        noise = noise.noise
+    as_noise(noise, "noise")
+    _check_number(fov, "fov")
+    _check_number(max_range, "max_range")
+    return MapperOptions(association="assignment", jacobian_init=True, tentative=True,
+                         merge=True, max_range=float(max_range), fov=float(fov),
+                         error_correlation=None if rho is None else tuple(rho),
+                         confirm_span=confirm_span)

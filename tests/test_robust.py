@@ -647,5 +647,12 @@ def test_committed_comparison_table_is_current(tmp_path):
     fresh = json.loads((tmp_path / "cmp.json").read_text())
     committed = lmlib.data.load_json("compare_mappers.json")
     assert committed["scenarios"]["lesson"] == fresh["scenarios"]["lesson"]
+    # options added since the table was written appear in fresh runs at their defaults
+    # (None: off), which do not change a run
+    for name, opts in fresh["mappers"].items():
+        if opts is not None:
+            added = {k: v for k, v in opts.items() if k not in (committed["mappers"][name] or {})}
+            assert all(v is None for v in added.values()), added
+            fresh["mappers"][name] = {k: v for k, v in opts.items() if k not in added}
     assert committed["mappers"] == fresh["mappers"]
     assert set(committed["scenarios"]) == {"lesson", "sparse", "dense", "dense+clutter+missed"}

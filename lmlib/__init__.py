@@ -22,6 +22,10 @@ module                       what it holds
 :mod:`lmlib.plotting`        covariance ellipses and map plots
 :mod:`lmlib.scenario`        the shared scenario/map files of the other-language labs
 :mod:`lmlib.streaming`       a single-landmark streaming EKF
+:mod:`lmlib.noise`           measurement-noise models: R that depends on the measurement
+:mod:`lmlib.realistic`       a simulator with a real camera's noise (correlated, heavy-tailed)
+:mod:`lmlib.calibration`     calibrating noise against known landmarks; NIS/NEES consistency
+:mod:`lmlib.mrclam`          a loader for the UTIAS MRCLAM data format
 ===========================  =================================================
 """
 
@@ -57,5 +61,21 @@ __all__ = [
     "make_world", "map_landmarks", "map_landmarks_robust", "map_metrics", "MapMetrics",
     "MapperOptions", "oracle_map", "plot_map", "range_bearing", "ROBUST", "scenario",
     "simulate_lesson_world", "streaming", "World", "wrap_angle",
+]
+from . import calibration, mrclam, noise, realistic  # noqa: E402
+from .calibration import (  # noqa: E402
+    ConsistencyReport,
+    NoiseCalibration,
+    calibrate_noise,
+    consistency_report,
+)
+from .noise import RangeDependentNoise, TabulatedNoise, noise_covariance  # noqa: E402
+from .realistic import RealisticWorld, make_realistic_world  # noqa: E402
+from .robust import sensor_options  # noqa: E402
+
+__all__ += [
+    "calibrate_noise", "calibration", "consistency_report", "ConsistencyReport",
+    "make_realistic_world", "mrclam", "noise", "noise_covariance", "NoiseCalibration",
+    "RangeDependentNoise", "realistic", "RealisticWorld", "sensor_options", "TabulatedNoise",
 ]
 __version__ = "0.1.0"

@@ -65,6 +65,8 @@ REALISTIC_MAX_RANGE = 6.0
 REALISTIC_DT = 0.24
 #: Lag-one correlation of consecutive errors (range, bearing) at REALISTIC_DT.
 REALISTIC_RHO = (0.95, 0.7)
+#: Landmarks per cluster: six pairs 0.18 m apart and three lone landmarks (15).
+REALISTIC_CLUSTERS = (2, 2, 2, 2, 2, 2, 1, 1, 1)
 #: Scale of the error in a pair's bad state (c).
 TAIL_SCALE = 4.0
 #: Stationary probability of the bad state (p): with c = 4, 5.0 % of errors beyond
@@ -155,30 +157,39 @@ def bad_states(rng, p, episode, n_steps, n_pairs) -> np.ndarray:
     return out
 
 
-def cluster_landmarks(rng, n_clusters, per_cluster, spacing, arena, margin=1.0) -> np.ndarray:
-    """Clusters of ``per_cluster`` landmarks, neighbours ``spacing`` metres apart.
+def cluster_landmarks(rng, clusters, spacing, arena, margin=1.0) -> np.ndarray:
+    """Clusters of landmarks whose neighbours are ``spacing`` metres apart.
 
-    Each cluster is a regular polygon (a pair, a triangle, ...) whose sides are
-    ``spacing``, randomly rotated; cluster centres are uniform in the arena, at
-    least ``margin`` from its border and 2 m from each other (re-drawn until so).
+    A cluster of k landmarks is a regular k-gon (a pair, a triangle, ...) whose
+    sides are ``spacing``, randomly rotated; a cluster of one is a lone landmark.
+    Cluster centres are uniform in the arena, at least ``margin`` from its border
+    and 2 m from each other (re-drawn until so).
+
+    Parameters
+    ----------
+    clusters : sequence of int >= 1
+        Number of landmarks in each cluster.
 
     Returns
     -------
-    ndarray, shape (n_clusters * per_cluster, 2)
+    ndarray, shape (sum(clusters), 2)
     """
     w, h = arena
     centres = []
-    while len(centres) < n_clusters:
+    for _ in range(100_000):
+        if len(centres) == len(clusters):
+            break
         c = rng.uniform([margin, margin], [w - margin, h - margin])
         if all(np.hypot(*(c - o)) >= 2.0 for o in centres):
             centres.append(c)
-    # circumradius of a regular k-gon with side s: s / (2 sin(pi/k)); a pair: s / 2
-    k = per_cluster
-    radius = spacing / (2 * math.sin(math.pi / k)) if k > 1 else 0.0
+    else:
+        raise ValueError(f"cannot place {len(clusters)} clusters 2 m apart in an arena of "
+                         f"{w:g} m x {h:g} m")
     pts = []
-    for c in centres:
-        a0 = rng.uniform(0, 2 * np.pi)
-        ang = a0 + 2 * np.pi * np.arange(k) / k
+    for c, k in zip(centres, clusters):
+        # circumradius of a regular k-gon with side s: s / (2 sin(pi/k)); a pair: s / 2
+        radius = spacing / (2 * math.sin(math.pi / k)) if k > 1 else 0.0
+        ang = rng.uniform(0, 2 * np.pi) + 2 * np.pi * np.arange(k) / k
         pts.append(c + radius * np.column_stack([np.cos(ang), np.sin(ang)]))
     return np.vstack(pts)
 
@@ -235,8 +246,8 @@ class RealisticWorld(World):
     errors: list = None
 
 
-def make_realistic_world(seed: int = 0, *, n_scans: int = 2500, n_clusters: int = 5,
-                         per_cluster: int = 3, spacing: float = 0.18,
+def make_realistic_world(seed: int = 0, *, n_scans: int = 2500,
+                         clusters: tuple = REALISTIC_CLUSTERS, spacing: float = 0.18,
                          arena: tuple = (15.0, 8.0), speed: float = 0.25,
                          dt: float = REALISTIC_DT, noise=REALISTIC_NOISE,
                          rho: tuple = REALISTIC_RHO, tail_probability: float = TAIL_PROBABILITY,
@@ -252,8 +263,9 @@ def make_realistic_world(seed: int = 0, *, n_scans: int = 2500, n_clusters: int 
         Seed of ``numpy.random.default_rng``; everything follows from it.
     n_scans : int >= 1
         Number of poses (scans), ``dt`` seconds apart.
-    n_clusters, per_cluster : int >= 1
-        Landmark clusters, and landmarks in each.
+    clusters : sequence of int >= 1
+        Landmarks in each cluster (default :data:`REALISTIC_CLUSTERS`: 15 landmarks,
+        six pairs and three lone ones).
     spacing : float > 0
         Distance between neighbours in a cluster, metres.
     arena : (float, float)
@@ -290,8 +302,10 @@ def make_realistic_world(seed: int = 0, *, n_scans: int = 2500, n_clusters: int 
     if isinstance(seed, bool) or not isinstance(seed, (numbers.Integral, np.integer)):
         raise ArgumentTypeError(f"seed must be an integer, got {type(seed).__name__} {seed!r}")
     K = _integer(n_scans, "n_scans")
-    n_clusters = _integer(n_clusters, "n_clusters")
-    per_cluster = _integer(per_cluster, "per_cluster")
+    if not isinstance(clusters, (tuple, list)) or len(clusters) == 0:
+        raise ArgumentTypeError(f"clusters must be a non-empty sequence of cluster sizes, "
+                                f"got {clusters!r}")
+    clusters = tuple(_integer(k, f"clusters[{i}]") for i, k in enumerate(clusters))
     spacing = _real(spacing, "spacing", low=0.0, low_open=True)
     if not (isinstance(arena, (tuple, list)) and len(arena) == 2):
         raise ArgumentTypeError(f"arena must be a (width, height) pair, got {arena!r}")
@@ -314,7 +328,7 @@ def make_realistic_world(seed: int = 0, *, n_scans: int = 2500, n_clusters: int 
     fov = _real(fov, "fov", low=0.0, low_open=True, high=2 * np.pi)
 
     rng = np.random.default_rng(seed)
-    landmarks = cluster_landmarks(rng, n_clusters, per_cluster, spacing, arena)
+    landmarks = cluster_landmarks(rng, clusters, spacing, arena)
     poses = random_path(rng, arena, K, speed * dt)
     walkers = np.stack([random_path(rng, arena, K, walker_speed * dt, turn_sd=0.3)[:, :2]
                         for _ in range(n_walkers)], axis=1) if n_walkers else np.zeros((K, 0, 2))

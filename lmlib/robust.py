@@ -105,6 +105,15 @@ so that its effect can be measured alone:
     and the weights are not exactly the sample mean's; ``tests/test_robust.py``
     checks that it brings NEES back inside its band on correlated simulated data.
 
+``prune_unseen=True`` -- forget landmarks the sensor stopped seeing.  A landmark
+    missed in view for more consecutive chances than it has measurements (and at
+    least ``confirm_chances``) is pruned, even if confirmed: the evidence against
+    it has outgrown the evidence for it.  Correlated heavy tails make this needed:
+    a burst of bad detections of one landmark (a partial occlusion lasting
+    seconds) is offset from it consistently and builds a confirmed, static ghost,
+    which stops being seen when the burst ends.  A real landmark with hundreds of
+    sightings survives any such burst, during which its returns went to the ghost.
+
 ``confirm_span=S`` -- moving objects cannot confirm.  A walker re-seen from
     nearby poses a few scans apart gates with its own tentative landmark and would
     pass M-of-N.  With ``confirm_span`` a tentative landmark is confirmed only by a
@@ -261,6 +270,9 @@ class MapperOptions:
     confirm_span : int >= 1 or None
         Scans between a tentative landmark's birth and the static-consistent hit
         that may confirm it (module text).  ``None``: off (M-of-N alone).
+    prune_unseen : bool
+        Prune a landmark, confirmed or not, missed in view for more consecutive
+        chances than it has measurements (and at least ``confirm_chances``).
     """
 
     gate: float = _LESSON_GATE
@@ -278,6 +290,7 @@ class MapperOptions:
     fov: float = _LESSON_FOV
     error_correlation: tuple | None = None
     confirm_span: int | None = None
+    prune_unseen: bool = False
 
     def __post_init__(self):
         for name in ("gate", "sigma0", "merge_gate", "max_range", "fov"):
@@ -318,7 +331,7 @@ class MapperOptions:
         if not 0 < c < 1:
             raise ValueError(f"options.jcbb_confidence must lie strictly between 0 and 1, "
                              f"got {c!r}")
-        for name in ("jacobian_init", "tentative", "merge"):
+        for name in ("jacobian_init", "tentative", "merge", "prune_unseen"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ArgumentTypeError(f"options.{name} must be True or False, "
                                 f"got {getattr(self, name)!r}")
@@ -326,7 +339,8 @@ class MapperOptions:
     def describe(self) -> str:
         """The switches that differ from the lesson's mapper, e.g. ``"assignment+merge"``."""
         parts = [] if self.association == "nearest" else [self.association]
-        parts += [f.name for f in fields(self) if f.name in ("jacobian_init", "tentative", "merge")
+        parts += [f.name for f in fields(self)
+                  if f.name in ("jacobian_init", "tentative", "merge", "prune_unseen")
                   and getattr(self, f.name)]
         if self.prune_sigma is not None:
             parts.append(f"prune_sigma={self.prune_sigma:g}")
@@ -356,6 +370,7 @@ class _State:
         self.born = np.zeros(capacity, np.int64)   # scan of the first sighting
         self.run = np.zeros(capacity, np.int64)    # sightings in the current correlated run
         self.last = np.zeros(capacity, np.int64)   # scan of the latest sighting
+        self.misses = np.zeros(capacity, np.int64)  # consecutive chances without a hit
         self.birth = np.empty((capacity, 2, 3))    # first estimate: mean | covariance
         self.status = np.full(capacity, _DEAD, np.int64)
         self.parent = np.arange(capacity)  # union-find: where a merged landmark went
@@ -371,7 +386,7 @@ class _State:
             grow = len(self.means)
             self.means = np.concatenate([self.means, np.empty((grow, 2))])
             self.covs = np.concatenate([self.covs, np.empty((grow, 2, 2))])
-            for name in ("counts", "hits", "chances", "born", "run", "last"):
+            for name in ("counts", "hits", "chances", "born", "run", "last", "misses"):
                 setattr(self, name, np.concatenate([getattr(self, name), np.zeros(grow, np.int64)]))
             self.birth = np.concatenate([self.birth, np.empty((grow, 2, 3))])
             self.status = np.concatenate([self.status, np.full(grow, _DEAD, np.int64)])
@@ -379,6 +394,7 @@ class _State:
         i = self.n
         self.means[i], self.covs[i] = mu, Sigma
         self.counts[i] = self.hits[i] = self.chances[i] = self.run[i] = 1
+        self.misses[i] = 0
         self.born[i] = self.last[i] = self.scan
         self.birth[i, :, 0], self.birth[i, :, 1:] = mu, Sigma
         self.status[i] = status
@@ -750,7 +766,7 @@ def map_landmarks_robust(poses, measurements, R, options=None, *, max_range=None
     noise = as_noise(R)
     model = noise if isinstance(noise, NoiseModel) else None
     opt = options
-    count_chances = opt.tentative or opt.prune_sigma is not None
+    count_chances = opt.tentative or opt.prune_sigma is not None or opt.prune_unseen
     max_range, fov = _sensor(opt, max_range, fov, model is not None and count_chances)
     # R of the sensor's far end: the constant R, or the model's at max_range
     R_ = noise if model is None else model.covariance(np.array([max_range, 0.0]))
@@ -840,6 +856,7 @@ def map_landmarks_robust(poses, measurements, R, options=None, *, max_range=None
                 view = _in_view(pose, state.means[old], R_, max_range, fov, model)
                 state.chances[old] += (hit | view).astype(np.int64)
                 state.hits[old] += hit.astype(np.int64)
+                state.misses[old] = np.where(hit, 0, state.misses[old] + view)
         else:
             old = np.zeros(0, np.int64)
 
@@ -863,6 +880,10 @@ def map_landmarks_robust(poses, measurements, R, options=None, *, max_range=None
                         and _static(state, i, pose, scan[j], Rs[j], opt.gate)):
                     state.confirm(i)
                 elif (state.hits[i] < M and state.chances[i] >= N) or age >= 2 * span:
+                    state.kill(i)
+        if opt.prune_unseen:
+            for i in sorted(changed):
+                if state.status[i] != _DEAD and state.misses[i] >= max(N, state.counts[i]):
                     state.kill(i)
         if prune_lam is not None:
             for i in sorted(changed):
@@ -926,6 +947,6 @@ def sensor_options(noise, fov, max_range, *, error_correlation=None,
     _check_number(fov, "fov")
     _check_number(max_range, "max_range")
     return MapperOptions(association="assignment", jacobian_init=True, tentative=True,
-                         merge=True, max_range=float(max_range), fov=float(fov),
+                         merge=True, prune_unseen=True, max_range=float(max_range), fov=float(fov),
                          error_correlation=None if rho is None else tuple(rho),
                          confirm_span=confirm_span)

@@ -2,7 +2,8 @@ r"""A simulator whose noise breaks the lesson's model the way a real camera does
 
 :func:`lmlib.make_world` draws white, Gaussian noise with one constant
 :math:`\mathbf{R}`.  The detections of a real landmark-mapping data set (the UTIAS
-MRCLAM data :cite:`leung2011mrclam`, barcoded landmarks seen by a monocular
+MRCLAM data (Leung, Halpern, Barfoot and Liu,
+IJRR 2011), barcoded landmarks seen by a monocular
 camera, poses from a motion-capture system) differ in four measured ways, and
 :func:`make_realistic_world` reproduces each, seeded and vectorised over the
 landmark-and-sensor pairs:

@@ -656,3 +656,141 @@ def test_committed_comparison_table_is_current(tmp_path):
             fresh["mappers"][name] = {k: v for k, v in opts.items() if k not in added}
     assert committed["mappers"] == fresh["mappers"]
     assert set(committed["scenarios"]) == {"lesson", "sparse", "dense", "dense+clutter+missed"}
+
+
+# ---------------------------------------------------------------- real sensors (issue 23)
+
+from lmlib.calibration import map_nees, median_band  # noqa: E402
+from lmlib.noise import RangeDependentNoise, TabulatedNoise  # noqa: E402
+from lmlib.realistic import make_realistic_world  # noqa: E402
+from lmlib.robust import inflation_factor, sensor_options  # noqa: E402
+
+WHITE = np.diag([0.1**2, 0.01**2])
+
+
+@pytest.mark.parametrize("options", [MapperOptions(), ROBUST, replace(ROBUST, association="jcbb")],
+                         ids=["lesson", "robust", "jcbb"])
+def test_a_constant_noise_model_gives_the_matrix_map(options):
+    # a model whose R is LESSON_R at every range: the same numbers through the model path
+    model = RangeDependentNoise(SIGMA_R, 0.0, np.deg2rad(2.0), 0.0)
+    w = lmlib.make_world(150, 0.05, seed=6, detection_prob=0.8, clutter_rate=1.5)
+    ref = map_landmarks_robust(w.poses, w.measurements, w.R, options)
+    got = map_landmarks_robust(w.poses, w.measurements, model, options,
+                               max_range=w.max_range, fov=w.fov)
+    assert same_map(got, ref)
+
+
+def test_a_range_dependent_model_is_used_per_measurement():
+    # one landmark seen from 1 m and from 6 m: with sigma_r growing 10x, the far sighting
+    # must weigh less, so the estimate stays near the near sighting's point
+    model = TabulatedNoise([1.0, 6.0], [0.02, 0.2], [0.01, 0.01])
+    m = np.array([7.0, 0.0])
+    poses = np.array([[6.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    scans = [np.array([[1.0 + 0.01, 0.0]]), np.array([[6.0 - 0.3, 0.0]])]
+    got = map_landmarks_robust(poses, scans, model, MapperOptions(jacobian_init=True, gate=50.0))
+    # inverse-variance weights by hand: x = (7.01 / 0.02^2 + 6.7 / 0.2^2) / (1/0.02^2 + 1/0.2^2)
+    x = (7.01 / 0.02**2 + 6.7 / 0.2**2) / (1 / 0.02**2 + 1 / 0.2**2)
+    assert got.n_landmarks == 1 and got.means[0, 0] == pytest.approx(x, abs=1e-3)
+    assert abs(got.means[0, 0] - m[0]) < 0.02
+
+
+def test_a_noise_model_needs_the_sensor_when_chances_are_counted():
+    model = RangeDependentNoise(0.05, 0.02, 0.01, 0.0)
+    w = lmlib.make_world(30, 0.05, seed=1)
+    with pytest.raises(ValueError, match="max_range and fov"):
+        map_landmarks_robust(w.poses, w.measurements, model, ROBUST)
+    # given explicitly, or through sensor_options, it runs
+    map_landmarks_robust(w.poses, w.measurements, model, ROBUST, max_range=8.0, fov=2.4)
+    map_landmarks_robust(w.poses, w.measurements, model, sensor_options(model, 2.4, 8.0))
+    # without chances to count there is nothing to guess
+    map_landmarks_robust(w.poses, w.measurements, model, MapperOptions(association="assignment"))
+
+
+def test_the_runs_field_of_view_counts_the_chances():
+    # A landmark at bearing 30 deg, seen at scans 0 and 4 only.  Through the lesson's 140 deg
+    # the sensor could have seen it in scans 1-3: 1 hit in 3 chances fails 2-of-3.  Through a
+    # 68 deg camera 30 deg lies outside +-34 deg less the 3-sigma margin of 8.5 deg, so those
+    # scans are no chances, and the second sighting confirms it.
+    pose = np.zeros(3)
+    z = exact_scan(pose, [4.0 * np.cos(np.radians(30)), 4.0 * np.sin(np.radians(30))])
+    scans = [z, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), z]
+    opts = MapperOptions(tentative=True, confirm_hits=2, confirm_chances=3, jacobian_init=True)
+    poses = np.tile(pose, (5, 1))
+    assert map_landmarks_robust(poses, scans, R, opts).n_landmarks == 0
+    assert map_landmarks_robust(poses, scans, R, opts, fov=np.radians(68)).n_landmarks == 1
+    assert map_landmarks_robust(poses, scans, R, replace(opts, fov=np.radians(68))).n_landmarks == 1
+
+
+def test_inflation_factor_against_the_double_sum():
+    # n_eff(n) = n^2 / sum_ij rho^|i-j| (the variance of a mean of n AR(1) values), by brute force
+    def n_eff(rho, n):
+        i = np.arange(n)
+        return n * n / np.sum(rho ** np.abs(i[:, None] - i[None])) if n else 0.0
+
+    for rho in (0.0, 0.7, 0.95):
+        for n in (1, 2, 3, 10, 60):
+            expected = 1 / (n_eff(rho, n) - n_eff(rho, n - 1))
+            assert inflation_factor(rho, n) == pytest.approx(expected, rel=1e-9)
+    assert inflation_factor(0.95, 2) == pytest.approx(39.0)
+    assert inflation_factor(0.95, 5000) == pytest.approx(39.0, rel=0.02)
+
+
+def test_the_correlation_safeguard_brings_nees_back_inside_its_band():
+    # AR(1) errors (0.95 range, 0.7 bearing), Gaussian, lone landmarks, no walkers: only the
+    # correlation is wrong in the EKF's model.  Median NEES of the primaries of two runs.
+    nees = {"off": [], "on": []}
+    for seed in (22, 23):
+        w = make_realistic_world(seed, n_scans=2500, clusters=(1,) * 12, noise=WHITE,
+                                 tail_probability=0.0, n_walkers=0)
+        base = sensor_options(WHITE, w.fov, w.max_range)
+        for name, opts in (("off", base), ("on", replace(base, error_correlation=w.rho))):
+            nees[name].extend(map_nees(map_landmarks_robust(w.poses, w.measurements, WHITE, opts), w))
+    lo, hi = median_band(len(nees["on"]))
+    assert np.median(nees["off"]) > hi        # overconfident without it
+    assert lo <= np.median(nees["on"]) <= hi  # consistent with it
+
+
+def test_walkers_cannot_confirm_with_the_static_check():
+    # six walkers at 0.5 m/s; white noise and lone landmarks so that only the walkers matter
+    w = make_realistic_world(31, n_scans=2500, clusters=(1,) * 12, noise=WHITE,
+                             tail_probability=0.0, rho=(0.0, 0.0), n_walkers=6)
+    recipe = sensor_options(WHITE, w.fov, w.max_range)
+    runs = {name: map_metrics(map_landmarks_robust(w.poses, w.measurements, WHITE, o), w)
+            for name, o in (("m_of_n", replace(recipe, confirm_span=None)), ("span", recipe))}
+    assert runs["m_of_n"].n_clutter_landmarks >= 3   # re-seen from nearby poses: confirmed
+    assert runs["span"].n_clutter_landmarks == 0
+    assert runs["span"].n_found == runs["m_of_n"].n_found == 12
+
+
+def test_prune_unseen_removes_a_ghost_and_keeps_the_landmark():
+    # a ghost B seen 4 times, then the landmark A seen 30 times while B, in view, is missed
+    pose = np.zeros(3)
+    A, B = [4.0, 0.0], [4.0, 0.6]
+    scans = [exact_scan(pose, B)] * 4 + [exact_scan(pose, A)] * 30
+    poses = np.tile(pose, (len(scans), 1))
+    opts = MapperOptions(tentative=True, jacobian_init=True, confirm_hits=3, confirm_chances=5)
+    kept = map_landmarks_robust(poses, scans, R, opts)
+    pruned = map_landmarks_robust(poses, scans, R, replace(opts, prune_unseen=True))
+    assert kept.n_landmarks == 2
+    assert pruned.n_landmarks == 1 and np.allclose(pruned.means[0], A, atol=1e-6)
+    # B's four measurements are now rejected, A's are in the map
+    assert all(a[0] == -1 for a in pruned.associations[:4])
+    assert all(a[0] == 0 for a in pruned.associations[4:])
+
+
+def test_sensor_options_is_the_recipe():
+    model = RangeDependentNoise(0.05, 0.02, 0.01, 0.0)
+    o = sensor_options(model, np.radians(68), 6.0, error_correlation=(0.95, 0.7))
+    assert (o.association, o.jacobian_init, o.tentative, o.merge, o.prune_unseen) == (
+        "assignment", True, True, True, True)
+    assert o.fov == pytest.approx(np.radians(68)) and o.max_range == 6.0
+    assert o.error_correlation == (0.95, 0.7) and o.confirm_span >= 1
+    assert sensor_options(model, 1.0, 5.0).error_correlation is None
+    with pytest.raises(ValueError, match="fov"):
+        sensor_options(model, 0.0, 5.0)
+    with pytest.raises(ValueError, match="NoiseModel"):
+        sensor_options("bad", 1.0, 5.0)
+    with pytest.raises(ValueError, match="error_correlation"):
+        MapperOptions(error_correlation=(1.0, 0.2))
+    with pytest.raises(ValueError, match="confirm_span"):
+        MapperOptions(confirm_span=0)

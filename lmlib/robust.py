@@ -127,12 +127,12 @@ so that its effect can be measured alone:
 The sensor
 ----------
 Counting chances needs the sensor's range and field of view.  They are
-``max_range`` and ``fov`` of the run (keyword arguments of
-:func:`map_landmarks_robust`, which override those of :class:`MapperOptions`).
-The options' defaults are the lesson's sensor (8 m, 140 degrees): kept for a
-constant R (the lesson's runs), refused with a noise model (a real sensor) unless
-the range and field of view are given explicitly, so that no real run counts
-chances with the lesson's camera by accident.
+``max_range`` and ``fov`` of the run: keyword arguments of
+:func:`map_landmarks_robust`, else those of :class:`MapperOptions` (which
+:func:`sensor_options` sets).  Given by neither, a run with a constant R (the
+lesson's runs) uses the lesson's sensor (8 m, 140 degrees), and a run with a
+noise model (a real sensor) refuses to guess, so that no real run counts chances
+with the lesson's camera by accident.
 :func:`sensor_options` is the recipe for a real sensor.
 
 With the default options the mapper is the lesson's algorithm and gives the
@@ -187,9 +187,7 @@ def _sensor(opt, max_range, fov, required):
     the lesson's (refused when ``required``: a noise model that counts chances)."""
     mr = max_range if max_range is not None else opt.max_range
     fv = fov if fov is not None else opt.fov
-    lesson = (mr == _LESSON_MAX_RANGE and fv == _LESSON_FOV
-              and (max_range is None or fov is None))
-    if lesson and required:
+    if (mr is None or fv is None) and required:
         raise ValueError("max_range and fov must be given (to map_landmarks_robust or in the "
                          "MapperOptions, e.g. from lmlib.sensor_options) when R is a noise model "
                          "and the options count chances (tentative or prune_sigma): the lesson's "
@@ -201,7 +199,7 @@ def _sensor(opt, max_range, fov, required):
         if fov > 2 * np.pi:
             raise ValueError(f"fov is a full field of view in radians and must be <= 2 pi, "
                              f"got {fov!r}")
-    return float(mr), float(fv)
+    return (_LESSON_MAX_RANGE if mr is None else float(mr)), (_LESSON_FOV if fv is None else float(fv))
 
 
 # Standard deviations of margin in the "could the sensor have seen it" test.
@@ -259,11 +257,11 @@ class MapperOptions:
         usually born from a measurement in the tail of the noise, so its early
         estimate is off by more than its covariance says; co-observation, not
         the gate, is what keeps two close true landmarks apart.
-    max_range, fov : float > 0
+    max_range, fov : float > 0 or None
         The sensor's range (metres) and full field of view (radians), used to
-        count chances; the defaults are the lesson's sensor, which a run with a
-        noise model refuses (see the module text): give the real sensor's here,
-        to :func:`map_landmarks_robust`, or through :func:`sensor_options`.
+        count chances.  ``None`` (default): not given here; then the run's (keyword
+        arguments of :func:`map_landmarks_robust`), else the lesson's sensor (8 m,
+        140 degrees) for a constant R, and a ValueError for a noise model.
     error_correlation : (float, float) in [0, 1) or None
         Lag-one correlations (range, bearing) of a landmark's errors between
         consecutive scans; the covariance safeguard (module text).  ``None``: off.
@@ -286,17 +284,18 @@ class MapperOptions:
     prune_sigma: float | None = None
     merge: bool = False
     merge_gate: float = chi2_gate(0.999, 2)
-    max_range: float = _LESSON_MAX_RANGE
-    fov: float = _LESSON_FOV
+    max_range: float | None = None
+    fov: float | None = None
     error_correlation: tuple | None = None
     confirm_span: int | None = None
     prune_unseen: bool = False
 
     def __post_init__(self):
-        for name in ("gate", "sigma0", "merge_gate", "max_range", "fov"):
+        for name in ("gate", "sigma0", "merge_gate"):
             _check_number(getattr(self, name), f"options.{name}")
-        if self.prune_sigma is not None:
-            _check_number(self.prune_sigma, "options.prune_sigma")
+        for name in ("max_range", "fov", "prune_sigma"):
+            if getattr(self, name) is not None:
+                _check_number(getattr(self, name), f"options.{name}")
         if self.confirm_span is not None:
             _check_number(self.confirm_span, "options.confirm_span", integer=True)
         if self.error_correlation is not None:
@@ -311,7 +310,7 @@ class MapperOptions:
                 if not 0.0 <= x < 1.0:
                     raise ValueError(f"options.error_correlation must hold correlations in "
                                      f"[0, 1), got {rho!r}")
-        if self.fov > 2 * np.pi:
+        if self.fov is not None and self.fov > 2 * np.pi:
             raise ValueError(f"options.fov is a full field of view in radians and must be "
                              f"<= 2 pi, got {self.fov!r}")
         for name in ("confirm_hits", "confirm_chances"):
@@ -740,8 +739,9 @@ def map_landmarks_robust(poses, measurements, R, options=None, *, max_range=None
     max_range, fov : float > 0, optional
         The sensor's range (metres) and full field of view (radians), which
         count the chances of M-of-N and ``prune_sigma``; they override
-        ``options.max_range`` and ``options.fov``.  With a noise model and
-        chances to count, the options' lesson defaults are refused (ValueError).
+        ``options.max_range`` and ``options.fov``.  Given by neither, the lesson's
+        sensor for a constant R, and a ValueError for a noise model with chances
+        to count.
 
     Returns
     -------

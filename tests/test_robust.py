@@ -37,7 +37,7 @@ def same_map(a, b):
 def test_defaults_are_the_lesson_settings():
     o = MapperOptions()
     assert o.gate == lmlib.LESSON_GATE and o.sigma0 == lmlib.LESSON_SIGMA0
-    assert o.max_range == lmlib.LESSON_MAX_RANGE and o.fov == pytest.approx(lmlib.LESSON_FOV)
+    assert o.max_range is None and o.fov is None  # not given: the lesson's sensor for a matrix R
 
 
 @pytest.mark.parametrize("world", [
@@ -647,13 +647,16 @@ def test_committed_comparison_table_is_current(tmp_path):
     fresh = json.loads((tmp_path / "cmp.json").read_text())
     committed = lmlib.data.load_json("compare_mappers.json")
     assert committed["scenarios"]["lesson"] == fresh["scenarios"]["lesson"]
-    # options added since the table was written appear in fresh runs at their defaults
-    # (None: off), which do not change a run
+    # Options added since the table was written appear in fresh runs at their defaults
+    # (None or False: off), which do not change a run; a sensor not given (None) is the
+    # lesson's, which the table records as numbers.
+    sensor = {"max_range": lmlib.LESSON_MAX_RANGE, "fov": float(lmlib.LESSON_FOV)}
     for name, opts in fresh["mappers"].items():
         if opts is not None:
             added = {k: v for k, v in opts.items() if k not in (committed["mappers"][name] or {})}
-            assert all(v is None for v in added.values()), added
-            fresh["mappers"][name] = {k: v for k, v in opts.items() if k not in added}
+            assert all(v in (None, False) for v in added.values()), added
+            fresh["mappers"][name] = {k: (sensor[k] if k in sensor and v is None else v)
+                                      for k, v in opts.items() if k not in added}
     assert committed["mappers"] == fresh["mappers"]
     assert set(committed["scenarios"]) == {"lesson", "sparse", "dense", "dense+clutter+missed"}
 

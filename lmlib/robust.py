@@ -121,8 +121,8 @@ so that its effect can be measured alone:
     is still consistent with the birth estimate: :math:`d^2` of the difference, with
     covariance :math:`\boldsymbol{\Sigma}_{\text{birth}} + \mathbf{G}_z\mathbf{R}\mathbf{G}_z^\top`,
     within ``gate`` (a static check across a time gap: a walker has moved by then, a
-    landmark has not).  One still unconfirmed 2S scans after its birth is pruned
-    (its later returns start a fresh tentative landmark).
+    landmark has not).  One that fails the check is pruned (its later returns start
+    a fresh tentative landmark); M-of-N still prunes one with too few hits.
 
 The sensor
 ----------
@@ -876,10 +876,14 @@ def map_landmarks_robust(poses, measurements, R, options=None, *, max_range=None
             for i in sorted(changed & state.tentative):
                 age = k - state.born[i]
                 j = hit_now.get(i, -1)
-                if (state.hits[i] >= M and j >= 0 and age >= span
-                        and _static(state, i, pose, scan[j], Rs[j], opt.gate)):
-                    state.confirm(i)
-                elif (state.hits[i] < M and state.chances[i] >= N) or age >= 2 * span:
+                if state.hits[i] >= M and j >= 0 and age >= span:
+                    # the static check: confirmed if still where it was born, else pruned
+                    # (its next return starts a fresh tentative landmark)
+                    if _static(state, i, pose, scan[j], Rs[j], opt.gate):
+                        state.confirm(i)
+                    else:
+                        state.kill(i)
+                elif state.hits[i] < M and state.chances[i] >= N:
                     state.kill(i)
         if opt.prune_unseen:
             for i in sorted(changed):
@@ -904,13 +908,13 @@ def map_landmarks_robust(poses, measurements, R, options=None, *, max_range=None
                        state.counts[keep].copy(), associations)
 
 
-#: Scans between a tentative landmark's birth and the hit that may confirm it, in the
-#: recipe: 10 scans, 2.4 s at the camera's 0.24 s (a walker moves about 1 m meanwhile).
-RECIPE_CONFIRM_SPAN = 10
+#: Seconds between a tentative landmark's birth and the hit that may confirm it, in the
+#: recipe: a walker (about 0.5 m/s) has moved more than a metre by then.
+RECIPE_STATIC_TIME = 2.0
 
 
-def sensor_options(noise, fov, max_range, *, error_correlation=None,
-                   confirm_span=RECIPE_CONFIRM_SPAN) -> MapperOptions:
+def sensor_options(noise, fov, max_range, *, scan_period=0.24, error_correlation=None,
+                   confirm_span=None) -> MapperOptions:
     r"""The recipe for mapping with a real range-bearing sensor: the options to use.
 
     Exclusive association within a scan (``"assignment"``), Jacobian-propagated
@@ -929,11 +933,15 @@ def sensor_options(noise, fov, max_range, *, error_correlation=None,
         Full field of view, radians (<= 2 pi).
     max_range : float > 0
         Detection range, metres.
+    scan_period : float > 0
+        Seconds between scans (default the MRCLAM camera's 0.24 s; the lesson's
+        simulator: 1 s).  The static check spans
+        ``ceil(RECIPE_STATIC_TIME / scan_period)`` scans (2 s: 9 scans of the camera, 2 of the lesson).
     error_correlation : (float, float), optional
         Lag-one correlations (range, bearing) of consecutive errors; ``None`` and no
         calibration: the safeguard is off.
-    confirm_span : int >= 1 or None
-        See :class:`MapperOptions`.
+    confirm_span : int >= 1, optional
+        Overrides the span computed from ``scan_period``; see :class:`MapperOptions`.
 
     Returns
     -------
@@ -946,6 +954,9 @@ def sensor_options(noise, fov, max_range, *, error_correlation=None,
     as_noise(noise, "noise")
     _check_number(fov, "fov")
     _check_number(max_range, "max_range")
+    _check_number(scan_period, "scan_period")
+    if confirm_span is None:
+        confirm_span = max(1, math.ceil(RECIPE_STATIC_TIME / scan_period - 1e-9))
     return MapperOptions(association="assignment", jacobian_init=True, tentative=True,
                          merge=True, prune_unseen=True, max_range=float(max_range), fov=float(fov),
                          error_correlation=None if rho is None else tuple(rho),

@@ -60,6 +60,8 @@ def lesson_sim(seed):
 
 
 SIMULATORS = {"realistic camera": realistic, "lesson simulator": lesson_sim}
+# seconds between scans: the camera's 0.24 s; the lesson's simulator, a pose a second
+SCAN_PERIOD = {lmlib.RealisticWorld: 0.24, lmlib.World: 1.0}
 
 
 def run_mapper(name, w, cal):
@@ -71,7 +73,8 @@ def run_mapper(name, w, cal):
                                        max_range=w.max_range, fov=w.fov)
     elif name == "recipe":
         m = lmlib.map_landmarks_robust(w.poses, w.measurements, cal.variance_noise,
-                                       lmlib.sensor_options(cal, w.fov, w.max_range))
+                                       lmlib.sensor_options(cal, w.fov, w.max_range,
+                                                            scan_period=SCAN_PERIOD[type(w)]))
     else:
         m = lmlib.oracle_map(w)
     return m, time.process_time() - t

@@ -47,6 +47,14 @@ class NoiseModel:
         """Standard deviations ``(sigma_r, sigma_phi)`` (metres, radians) at range(s) ``r``."""
         raise NotImplementedError  # pragma: no cover - abstract
 
+    def __array__(self, dtype=None, copy=None):
+        # A function that wants a constant matrix converts R with numpy; say what to do
+        # instead of letting numpy make an object array of it.
+        raise TypeError(f"{type(self).__name__} is a noise model, not a 2x2 matrix: "
+                        "lmlib.map_landmarks_robust, lmlib.ekf_update and lmlib.init_landmark "
+                        "accept it; elsewhere (lmlib.map_landmarks, lmlib.associate) pass a "
+                        "constant R, e.g. lmlib.noise_covariance(model, z) at a typical z")
+
     def covariance(self, z) -> np.ndarray:
         r"""The covariance :math:`\mathbf{R}(\mathbf{z})` of one or many measurements.
 

@@ -89,3 +89,13 @@ def test_bad_inputs_name_the_argument():
         lmlib.ekf_update([4.0, 1.0], np.eye(2), np.zeros(3), [4.0, 0.0], np.ones((2, 2)))
     with pytest.raises(ValueError, match="range"):
         RangeDependentNoise(0.1, 0.0, 0.01, 0.0).covariance([-1.0, 0.0])
+
+
+def test_functions_that_need_a_matrix_say_what_accepts_a_model():
+    model = RangeDependentNoise(0.1, 0.01, 0.02, 0.0)
+    with pytest.raises(TypeError, match="map_landmarks_robust"):
+        np.asarray(model, dtype=float)
+    w = lmlib.simulate_lesson_world()
+    with pytest.raises(ValueError, match="R must be") as info:
+        lmlib.map_landmarks(w.poses, w.measurements, model)
+    assert "map_landmarks_robust" in str(info.value.__cause__)

@@ -797,3 +797,40 @@ def test_sensor_options_is_the_recipe():
         MapperOptions(error_correlation=(1.0, 0.2))
     with pytest.raises(ValueError, match="confirm_span"):
         MapperOptions(confirm_span=0)
+
+
+@pytest.mark.parametrize("association", ["assignment", "jcbb"])
+def test_a_range_dependent_model_gates_each_row_with_its_own_R(association):
+    # A landmark born at 1 m, where the model is tight (sigma_r = 2 cm); a return 20 cm off
+    # it (d^2 about 50) must start a new landmark, as it would with any R of that range; with
+    # the far R (30 cm) it would pass.  The d^2 table must use each row's own R.
+    model = TabulatedNoise([1.0, 6.0], [0.02, 0.3], [0.01, 0.01])
+    pose = np.zeros(3)
+    scans = [np.array([[1.0, 0.0]]), np.array([[1.2, 0.0], [5.0, 1.0]])]
+    opts = MapperOptions(jacobian_init=True, association=association)
+    got = map_landmarks_robust(np.tile(pose, (2, 1)), scans, model, opts)
+    assert got.n_landmarks == 3 and got.associations[1][0] == 1
+    far = map_landmarks_robust(np.tile(pose, (2, 1)), scans, model.covariance([6.0, 0.0]), opts)
+    assert far.n_landmarks == 2 and far.associations[1][0] == 0
+
+
+def test_the_static_check_rejects_an_object_that_creeps_away():
+    # An object receding 6 cm a scan (0.6 sigma_r) from a still robot: re-associated for
+    # nine scans, so M-of-N confirms it (and the track it restarts when the gate finally
+    # loses it); 9 scans after its birth it is 0.54 m (d^2 about 14 against the birth
+    # estimate) from where it was born, and the static check rejects it.  A still landmark
+    # beside it is confirmed.
+    R_ = np.diag([0.1**2, 0.01**2])
+    pose = np.zeros(3)
+    creep = [exact_scan(pose, [3.0 + 0.06 * k, 0.0]) for k in range(15)]
+    still = [exact_scan(pose, [3.0, 1.5]) for _ in range(15)]
+    poses = np.tile(pose, (15, 1))
+    opts = MapperOptions(tentative=True, jacobian_init=True, confirm_span=9)
+    no_check = replace(opts, confirm_span=None)
+    assert map_landmarks_robust(poses, creep, R_, no_check).n_landmarks >= 1
+    assert map_landmarks_robust(poses, creep, R_, opts).n_landmarks == 0
+    m = map_landmarks_robust(poses, still, R_, opts)
+    assert m.n_landmarks == 1 and np.allclose(m.means[0], [3.0, 1.5], atol=1e-9)
+    # the creeping object was tracked: its first nine returns went to one landmark
+    track = map_landmarks_robust(poses[:9], creep[:9], R_, no_check)
+    assert track.n_landmarks == 1 and track.counts[0] == 9

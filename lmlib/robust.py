@@ -920,9 +920,11 @@ def sensor_options(noise, fov, max_range, *, scan_period=0.24, error_correlation
     Exclusive association within a scan (``"assignment"``), Jacobian-propagated
     initial covariances, M-of-N confirmation (3 of 5) with the static check across
     ``confirm_span`` scans (moving objects cannot confirm), merging of duplicates,
-    and the covariance safeguard for errors correlated in time; the sensor's range
-    and field of view are the ones given, never the lesson's.  Pass the calibrated
-    noise model as ``R`` to :func:`map_landmarks_robust` with these options.
+    pruning of landmarks no longer seen (``prune_unseen``: ghosts of bursts of bad
+    detections), and the covariance safeguard for errors correlated in time; the
+    sensor's range and field of view are the ones given, never the lesson's.  Map
+    with the calibration's ``variance_noise`` as ``R`` (:func:`map_landmarks_robust`):
+    its standard deviations include the tails, which the EKF's averaging sees.
 
     Parameters
     ----------

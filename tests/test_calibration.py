@@ -151,3 +151,19 @@ def test_bad_input_is_named(white):
                         min_per_bin=1000)
     with pytest.raises(TypeError, match="ids"):
         calibrate_noise(white.poses, white.measurements, white.landmarks, "abc")
+
+
+def test_lag_one_pairs_only_consecutive_scans_of_one_landmark():
+    from lmlib.calibration import _lag_one
+
+    # landmark 0 seen in pairs of consecutive scans, the two of a pair equal; across the
+    # gaps the values jump.  Only the pairs count: correlation exactly 1.
+    scans = np.array([0, 1, 5, 6, 10, 11, 15, 16])
+    u = np.array([1.0, 1.0, -1.0, -1.0, 2.0, 2.0, -2.0, -2.0])
+    u = np.column_stack([u, -u])
+    np.testing.assert_allclose(_lag_one(u, scans, np.zeros(8, np.int64)), [1.0, 1.0])
+    # two landmarks are never paired with each other, even in consecutive scans (landmark
+    # 1 is first seen in scan 17, right after landmark 0's last sighting, with another value)
+    both = _lag_one(np.vstack([u, -u[::-1]]), np.concatenate([scans, scans + 17]),
+                    np.repeat([0, 1], 8))
+    np.testing.assert_allclose(both, [1.0, 1.0])

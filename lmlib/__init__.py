@@ -61,7 +61,11 @@ __all__ = [
     "make_world", "map_landmarks", "map_landmarks_robust", "map_metrics", "MapMetrics",
     "MapperOptions", "oracle_map", "plot_map", "range_bearing", "ROBUST", "scenario",
     "simulate_lesson_world", "streaming", "World", "wrap_angle",
+    "calibrate_noise", "calibration", "consistency_report", "ConsistencyReport",
+    "make_realistic_world", "mrclam", "noise", "noise_covariance", "NoiseCalibration",
+    "RangeDependentNoise", "realistic", "RealisticWorld", "sensor_options", "TabulatedNoise",
 ]
+# Real sensors (issue 23): noise models, the realistic simulator, calibration, the loader.
 from . import calibration, mrclam, noise, realistic  # noqa: E402
 from .calibration import (  # noqa: E402
     ConsistencyReport,
@@ -73,9 +77,4 @@ from .noise import RangeDependentNoise, TabulatedNoise, noise_covariance  # noqa
 from .realistic import RealisticWorld, make_realistic_world  # noqa: E402
 from .robust import sensor_options  # noqa: E402
 
-__all__ += [
-    "calibrate_noise", "calibration", "consistency_report", "ConsistencyReport",
-    "make_realistic_world", "mrclam", "noise", "noise_covariance", "NoiseCalibration",
-    "RangeDependentNoise", "realistic", "RealisticWorld", "sensor_options", "TabulatedNoise",
-]
 __version__ = "0.1.0"

@@ -114,9 +114,12 @@ def _grade(args) -> int:
     from .similarity import default_solutions
 
     compared = args.solutions or default_solutions()
+    from .exercises import EXERCISES as EVERY
+
     for sub in subs:
         who = f" [{sub.student.name}, {sub.student.id}]" if sub.student is not None else ""
-        print(f"{sub.name}: {fmt_points(sub.score)} / {fmt_points(sub.maximum)}{who}")
+        maximum = sub.maximum if sub.maximum is not None else sub.max_score(EVERY)
+        print(f"{sub.name}: {fmt_points(sub.score)} / {fmt_points(maximum)}{who}")
     issues = [(sub, i) for sub in subs for i in sub.issues]
     if issues:
         print(f"IDENTITY ISSUES ({len(issues)}): check these rows before importing grades "

@@ -59,7 +59,9 @@ def test_no_hidden_tests_ship(rel):
     from lmgrade.exercises import EXERCISES
 
     assert not [t for ex in EXERCISES.values() for t in ex.tests if t.hidden]
-    assert not [p for p in rel.rglob("*") if "hidden" in p.name.lower()]
+    # (lmgrade/hidden.py is the grader's loader of an instructor's folder, not a test.)
+    assert not [p for p in rel.rglob("*") if "hidden" in p.name.lower()
+                and p.relative_to(rel).as_posix() != "lmgrade/hidden.py"]
 
 
 def test_no_pointer_to_a_solution_notebook_survives_in_the_book(rel):

@@ -240,6 +240,30 @@ def _status(pid: int, wait: float) -> dict:
         time.sleep(0.005)
 
 
+def _busy(pid: int):
+    """Seconds the busiest thread of ``pid`` has run or waited for a CPU (None: unknown).
+
+    From ``/proc/<pid>/task/*/schedstat`` (time on a CPU, time queued for one, in ns):
+    what is left of the wall-clock time is time the worker *chose* to wait (a sleep, a
+    blocking read), which does not grow with the machine's load.  The grader's
+    wall-clock backstop counts only that (:class:`lmgrade.sandbox.Session`).
+    """
+    best = None
+    try:
+        tasks = os.listdir(f"/proc/{int(pid)}/task")
+    except (OSError, ValueError):
+        return None
+    for tid in tasks:
+        try:
+            with open(f"/proc/{int(pid)}/task/{tid}/schedstat") as fh:
+                run, queued = fh.read().split()[:2]
+            busy = (int(run) + int(queued)) / 1e9
+        except (OSError, ValueError):
+            continue
+        best = busy if best is None else max(best, busy)
+    return best
+
+
 def _proc_status(pid: str) -> dict:
     try:
         with open(f"/proc/{pid}/status") as fh:
@@ -404,6 +428,8 @@ def main(control_fd: int, cfg: dict) -> None:
             if "running" not in status:
                 children.discard(req["pid"])
             send_message(sock, status)
+        elif op == "stat":
+            send_message(sock, {"busy": _busy(req.get("pid", -1))})
         elif op == "reset":
             send_message(sock, _reset(cfg, children))
         elif op == "probe":

@@ -48,11 +48,13 @@ from .runner import (
 )
 from .sandbox import (
     MODE_NOTES,
+    Budget,
     Limits,
     Sandbox,
     SandboxStudent,
     SandboxUnavailable,
     Session,
+    check_uid_isolation,
     resolve_mode,
     shared_sandbox,
 )
@@ -92,7 +94,7 @@ def _sandbox(sandbox, limits) -> Sandbox:
 
 
 def grade_notebook(exercise, path, *, timeout=None, limits=None, tests=None,
-                   sandbox="auto") -> ExerciseResult:
+                   sandbox="auto", budget=None) -> ExerciseResult:
     """Run ``exercise``'s tests (default: all, hidden too) on the graded cells of ``path``.
 
     Parameters
@@ -107,6 +109,8 @@ def grade_notebook(exercise, path, *, timeout=None, limits=None, tests=None,
     sandbox : {"auto", "bwrap", "uid", "none"} or Sandbox
         The protection mode (:func:`lmgrade.sandbox.resolve_mode`), or a
         :class:`~lmgrade.sandbox.Sandbox` to reuse.
+    budget : Budget, optional
+        The submission's waiting and time-out budget (shared by its exercises).
 
     Returns
     -------
@@ -130,7 +134,8 @@ def grade_notebook(exercise, path, *, timeout=None, limits=None, tests=None,
         result.tests = [t for t in result.tests if any(t.name == c.name for c in chosen)]
         return result
     result.notes += notes
-    session = Session(exercise, cells, limits=limits, sandbox=box)
+    budget = budget if budget is not None else Budget(limits)
+    session = Session(exercise, cells, limits=limits, sandbox=box, budget=budget)
     try:
         session.start()
         setup_output = session.take_output()
@@ -144,14 +149,18 @@ def grade_notebook(exercise, path, *, timeout=None, limits=None, tests=None,
                                      skip_reason="not run: the graded cells failed (see above)")
             return result
         result.errors += signature_problems(exercise, session.defined)
-        started = time.monotonic()
+        started, timeouts_before = time.monotonic(), budget.timeouts
 
         def begin(seconds):
-            # A notebook whose every test loops forever must not hold up the batch for
-            # (tests x timeout) seconds: past the budget, the remaining tests fail at once.
-            if time.monotonic() - started > limits.budget:
+            # A notebook whose every test loops or sleeps must not hold up the batch: after
+            # a few timed-out tests (counted, so a regrade under load does the same) or the
+            # submission's waiting allowance, the remaining tests fail at once.
+            if limits.budget is not None and time.monotonic() - started > limits.budget:
                 raise SandboxError(f"not run: this exercise's time budget "
                                    f"({limits.budget:g} s) was used up by earlier tests")
+            refusal = budget.refusal(budget.timeouts - timeouts_before)
+            if refusal:
+                raise SandboxError(refusal)
             session.begin_test(seconds)
 
         result.tests = run_tests(exercise, SandboxStudent(session), tests=chosen,
@@ -163,6 +172,7 @@ def grade_notebook(exercise, path, *, timeout=None, limits=None, tests=None,
         if t.grader_error:
             result.errors.append(f"grader error in test {t.name}: {t.message.splitlines()[0]}")
         elif t.message.startswith(("timed out", "the worker", "not run: this exercise's",
+                                   "not run: this submission's",
                                    "the sandbox", "the reply")):
             crashes.setdefault(t.message.splitlines()[0], []).append(t.name)
     for message, names in crashes.items():
@@ -259,12 +269,13 @@ def grade_submission(path, *, exercises, registry_errors, timeout=None, limits=N
             sub.exercises[ex_id] = r
     from .similarity import copy_flags
 
+    budget = Budget(limits or Limits())          # waiting and time-outs, whole submission
     for ex_id, nb_path in sorted(plan.items()):
         if ex_id in registry_errors:
             continue
         try:
             sub.exercises[ex_id] = grade_notebook(exercises[ex_id], nb_path, timeout=timeout,
-                                                  limits=limits, sandbox=box)
+                                                  limits=limits, sandbox=box, budget=budget)
         except SandboxUnavailable:
             raise
         except Exception as exc:  # noqa: BLE001 - every submission gets its row
@@ -555,6 +566,8 @@ def _grade_batch(paths, out_dir, *, jobs, timeout, hidden, limits, sandbox, fres
     if jobs > 1 and len(paths) > 1:
         probe.close()
     paths = [Path(p) for p in paths]
+    if mode == "uid":           # the private uid must not read submissions, tests or output
+        check_uid_isolation([*paths, out_dir, *([hidden] if hidden else [])])
     # The student views are built once, here, and inherited by the pool's processes.
     from .view import view_for
 

@@ -99,28 +99,78 @@ class SandboxUnavailable(RuntimeError):
 
 @dataclass
 class Limits:
-    """Resource limits of one worker (per exercise) and of its sandbox.
+    """Resource limits of one worker (per exercise), of its sandbox, and of a submission.
+
+    CPU time decides every timeout; the wall clock is only a backstop, and it counts
+    only time the worker *waits* (sleeps, blocks), never time it computes or queues
+    for a CPU on a loaded machine, so a regrade under load gives the same results and
+    messages (:class:`Session`).
 
     ``memory`` bounds each process's address space beyond the preloaded libraries
     and, with a cgroup, the whole sandbox tree (plus ``tree_base`` for the
     libraries themselves); ``cpu`` is a worker's lifetime CPU cap, while each test
-    gets its own timeout in CPU seconds; ``wall_factor`` and ``wall_extra`` make the
-    wall-clock backstop ``factor * timeout + extra``.
+    gets its own timeout in CPU seconds; ``wall_factor`` and ``wall_extra`` make a
+    test's waiting allowance ``factor * timeout + extra`` (:meth:`wall`).  Per
+    submission (:class:`Budget`): at most ``submission_wait`` seconds of waiting in
+    all, at most ``exercise_timeouts`` timed-out tests per exercise and
+    ``submission_timeouts`` in all; the tests after that fail at once.  ``budget``
+    (seconds of wall-clock time per exercise, off by default) is the old, load-dependent
+    bound, kept for callers that set it.
     """
 
     memory: int = 512 * 1024 * 1024
     cpu: int = 120
     output: int = 1024 * 1024
     setup_timeout: float = 20.0
-    budget: float = 120.0
+    budget: float | None = None
     processes: int = 64
     tree_base: int = 768 * 1024 * 1024
-    wall_factor: float = 3.0
-    wall_extra: float = 10.0
+    wall_factor: float = 2.0
+    wall_extra: float = 5.0
     tmp_size: int = 256 * 1024 * 1024
+    submission_wait: float = 60.0
+    exercise_timeouts: int = 2
+    submission_timeouts: int = 6
+    hard_factor: float = 10.0
 
     def wall(self, seconds: float) -> float:
+        """The waiting allowance of a test (or of the graded cells) with ``seconds`` of CPU."""
         return self.wall_factor * float(seconds) + self.wall_extra
+
+    def hard_wall(self, seconds: float) -> float:
+        """The absolute wall-clock cap of one call, whatever the worker does (a safety net
+        for a machine so loaded that nothing runs; never reached by an honest test)."""
+        return self.hard_factor * self.wall(seconds) + 60.0
+
+
+class Budget:
+    """What one submission may still spend: seconds of waiting, and timed-out tests.
+
+    Shared by the sessions of a submission's exercises (:func:`lmgrade.grade.grade_submission`).
+    """
+
+    def __init__(self, limits: Limits | None = None):
+        limits = limits or Limits()
+        self.limits = limits
+        self.wait_left = float(limits.submission_wait)
+        self.timeouts = 0
+
+    def spend(self, seconds: float) -> None:
+        self.wait_left = max(0.0, self.wait_left - max(0.0, float(seconds)))
+
+    def refusal(self, exercise_timeouts: int) -> str | None:
+        """Why the next test must not run (a deterministic message), or None."""
+        lim = self.limits
+        if exercise_timeouts >= lim.exercise_timeouts:
+            return (f"not run: this exercise's earlier tests timed out {exercise_timeouts} "
+                    f"times (after {lim.exercise_timeouts}, its other tests are not run)")
+        if self.timeouts >= lim.submission_timeouts:
+            return (f"not run: this submission's tests timed out {self.timeouts} times "
+                    f"(after {lim.submission_timeouts}, its other tests are not run)")
+        if self.wait_left <= 0:
+            return (f"not run: this submission's code waited without computing (a sleep, "
+                    f"a blocking call) for its whole allowance of {lim.submission_wait:g} s")
+        return None
 
 
 def _worker_env() -> dict:
@@ -131,20 +181,129 @@ def _worker_env() -> dict:
 
 # --- what the sandbox must see ---------------------------------------------------------
 
+# The third-party distributions the student's code may import, and why each is there.
+# Only these (and the distributions they require, found from their metadata: mpmath for
+# sympy, numpy for scipy) are on the worker's path, each of their top-level packages,
+# modules and ``.libs`` folders bound one by one; never a whole site-packages folder,
+# which would also hold lmlib, lmgrade, the editable finders and ``direct_url.json``.
+ALLOWED_DISTRIBUTIONS = {
+    "numpy": "arrays and linear algebra: every exercise",
+    "scipy": "scipy.stats (chi-square quantiles, ex04), scipy.linalg, scipy.optimize and "
+             "scipy.spatial (PROBE_MODULES)",
+    "sympy": "ex02 derives the Jacobians symbolically (its mpmath comes with it)",
+}
+SITE_INSIDE = "/sandbox/site"       # where bwrap shows the allowed packages
+
+
+def _requirements(dist) -> list:
+    """Names of the distributions ``dist`` needs at run time (no extras)."""
+    import re
+
+    out = []
+    for req in dist.requires or ():
+        name, _, marker = req.partition(";")
+        if "extra" in marker:
+            continue
+        m = re.match(r"\s*([A-Za-z0-9][A-Za-z0-9._-]*)", name)
+        if m:
+            out.append(m.group(1))
+    return out
+
+
+def allowed_site_entries(names=None) -> dict:
+    """``{entry: path}``: the top-level packages, modules and ``.libs`` folders of the
+    allowed distributions (:data:`ALLOWED_DISTRIBUTIONS` and what they require).
+
+    Returns
+    -------
+    dict
+        Entry names (``"numpy"``, ``"numpy.libs"``, ``"isympy.py"``) to absolute paths
+        in the grader's environment; a distribution that is not installed is left out
+        (the start-up probe then names what cannot be imported).
+    """
+    from importlib import metadata
+
+    todo = list(ALLOWED_DISTRIBUTIONS if names is None else names)
+    seen, entries = set(), {}
+    while todo:
+        name = todo.pop(0)
+        key = name.lower().replace("_", "-")
+        if key in seen:
+            continue
+        seen.add(key)
+        try:
+            dist = metadata.distribution(name)
+        except metadata.PackageNotFoundError:
+            continue
+        todo += _requirements(dist)
+        base = Path(dist.locate_file("")).resolve()
+        for f in dist.files or ():
+            top = f.parts[0] if f.parts else ""
+            if not top or top in ("..", "__pycache__") or top.endswith((".dist-info", ".data",
+                                                                         ".pth", ".egg-info")):
+                continue
+            path = base / top
+            if path.exists() and top not in entries:
+                entries[top] = str(path)
+    return entries
+
+
+def _installed_dir(module: str) -> Path | None:
+    import importlib.util
+
+    spec = importlib.util.find_spec(module)
+    if spec is None or not spec.origin:
+        return None
+    return Path(spec.origin).resolve().parent
+
+
+def protected_paths() -> list:
+    """What the student's code must never read, found from this installation: lmlib's and
+    lmgrade's installed folders (the ones the grader imports) and, for an editable or
+    in-place install, the repository around them (tests, solutions, .git)."""
+    out = []
+    for module in ("lmlib", "lmgrade"):
+        d = _installed_dir(module)
+        if d is not None:
+            out.append(d)
+            root = d.parent
+            if any((root / marker).exists() for marker in ("pyproject.toml", ".git", "solutions")):
+                out.append(root)
+    seen, unique = set(), []
+    for p in out:
+        if str(p) not in seen:
+            seen.add(str(p))
+            unique.append(p)
+    return unique
+
+
+def _site_dirs() -> list:
+    """Every site-packages or dist-packages folder this interpreter or the system has."""
+    import glob
+    import site
+
+    found = list(site.getsitepackages()) + [site.getusersitepackages(),
+                                            sysconfig.get_paths()["purelib"],
+                                            sysconfig.get_paths()["platlib"]]
+    for pattern in ("/usr/lib*/python3*/*-packages", "/usr/local/lib*/python3*/*-packages",
+                    os.path.join(sys.base_prefix, "lib*", "python3*", "*-packages")):
+        found += glob.glob(pattern)
+    out = []
+    for p in found:
+        p = os.path.realpath(p)
+        if os.path.isdir(p) and p not in out:
+            out.append(p)
+    return out
+
+
 def python_paths() -> dict:
-    """The interpreter, its standard library and the site-packages the worker needs."""
+    """The interpreter, its standard library, and what must be hidden under them."""
     base = os.path.realpath(sys.base_prefix)
     exe = os.path.realpath(sys.executable)
     stdlib = [os.path.realpath(p) for p in (sysconfig.get_paths()["stdlib"],
                                             sysconfig.get_paths()["platstdlib"])]
-    import site
-
-    sites = []
-    for p in list(site.getsitepackages()) + [sysconfig.get_paths()["purelib"]]:
-        p = os.path.realpath(p)
-        if os.path.isdir(p) and p not in sites:
-            sites.append(p)
-    return {"base": base, "exe": exe, "stdlib": stdlib, "site": sites}
+    hide = _site_dirs() + [str(p) for p in protected_paths()]
+    return {"base": base, "exe": exe, "stdlib": stdlib, "hide": list(dict.fromkeys(hide))}
 
 
 def _which_bwrap():
@@ -202,6 +361,154 @@ MODE_NOTES = {
     "none": ("sandbox: none (no bubblewrap here, or --no-sandbox): the code ran in a plain "
              "child process, with the grader's student view of lmlib and the same limits"),
 }
+
+
+# --- uid mode: what it can and cannot contain -----------------------------------------
+
+# Folders not walked when listing the files a private uid must not read: large trees
+# of third-party code (a venv) whose readability says nothing about the course's files.
+_SKIP_WALK = {".venv", "venv", "node_modules", "__pycache__", "_build", ".ipynb_checkpoints"}
+_MAX_CHECKED = 4000
+UID_ADVICE = ("install the course where only root can read it (for example "
+              "`chmod 700` the folder holding lmlib, lmgrade and the repository, with numpy, "
+              "scipy and sympy installed in a world-readable Python), keep submissions, "
+              "hidden tests and the output folder readable by root only, or enable "
+              "bubblewrap (apt-get install bubblewrap; unprivileged user namespaces allowed)")
+
+
+def _files_to_check(paths) -> list:
+    """Each path, and the files under each folder (a bounded walk): what to try to read."""
+    out = []
+    for p in paths:
+        p = os.path.realpath(p)
+        if not os.path.exists(p):
+            continue
+        out.append(p)
+        if not os.path.isdir(p):
+            continue
+        for folder, dirs, files in os.walk(p):
+            dirs[:] = sorted(d for d in dirs if d not in _SKIP_WALK)
+            out += [os.path.join(folder, f) for f in sorted(files)]
+            if len(out) > _MAX_CHECKED:
+                break
+    return out
+
+
+def _readable_as(uid: int, candidates: list) -> str | None:
+    """In a forked child that drops to ``uid``: the first candidate it can read, or None."""
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:                                     # the child: report one path, exit
+        try:
+            os.close(r)
+            os.setgroups([])
+            os.setgid(uid)
+            os.setuid(uid)
+            found = b""
+            for p in candidates:
+                try:
+                    if os.path.isdir(p):
+                        os.listdir(p)
+                    else:
+                        with open(p, "rb") as fh:
+                            fh.read(1)
+                    found = p.encode("utf-8", "surrogateescape")
+                    break
+                except OSError:
+                    continue
+            os.write(w, found[:4000])
+        finally:
+            os._exit(0)
+    os.close(w)
+    data = b""
+    while True:
+        chunk = os.read(r, 4096)
+        if not chunk:
+            break
+        data += chunk
+    os.close(r)
+    os.waitpid(pid, 0)
+    return data.decode("utf-8", "surrogateescape") or None
+
+
+def uid_isolation_problem(paths=(), *, uid: int | None = None) -> str | None:
+    """Why uid mode cannot contain the student's code here, or None when it can.
+
+    Checked as the private uid itself (a forked child drops to it and tries): it must
+    not be able to read lmlib's and lmgrade's installed folders and the repository
+    around them (:func:`protected_paths`), nor any of ``paths`` (the submissions, the
+    hidden tests, the output folder).  The Gradescope set-up calls this (through
+    :func:`check_uid_isolation`) after installing the course.
+
+    Parameters
+    ----------
+    paths : iterable of path-like
+        Further files or folders the students' code must not read.
+    uid : int, optional
+        The uid to try as (default: one unused private uid).  Needs root.
+
+    Returns
+    -------
+    str or None
+        A message naming the first readable path and what to do.
+    """
+    if os.geteuid() != 0:
+        return "uid mode needs root (it runs the workers under a private unprivileged uid)"
+    uid = BASE_UID + os.getpid() if uid is None else int(uid)
+    candidates = _files_to_check([*protected_paths(), *[Path(p) for p in paths]])
+    found = _readable_as(uid, candidates)
+    if found is None:
+        return None
+    return (f"uid mode cannot protect this installation: the students' code could read "
+            f"{found}. To grade in uid mode, {UID_ADVICE}.")
+
+
+def check_uid_isolation(paths=(), *, uid: int | None = None) -> None:
+    """Raise :class:`SandboxUnavailable` when :func:`uid_isolation_problem` finds one."""
+    problem = uid_isolation_problem(paths, uid=uid)
+    if problem:
+        raise SandboxUnavailable(problem)
+
+
+SWEPT_FOLDERS = ("/tmp", "/var/tmp", "/dev/shm")
+
+
+def sweep_uid_files(uid: int, roots=SWEPT_FOLDERS, keep=()) -> int:
+    """Remove every file and folder owned by ``uid`` under ``roots``; returns how many.
+
+    A uid can create entries only in folders it may write: those it owns (removed
+    whole) and world-writable ones (``/tmp``, searched further), so only those are
+    descended into; symbolic links are removed, never followed.  ``keep``: folders
+    left alone (the sandbox's own scratch folder, wiped by the zygote).
+    """
+    keep = {os.path.realpath(k) for k in keep}
+    removed = 0
+    todo = [r for r in roots if os.path.isdir(r)]
+    while todo:
+        folder = todo.pop()
+        try:
+            entries = list(os.scandir(folder))
+        except OSError:
+            continue
+        for entry in entries:
+            if entry.path in keep:
+                continue
+            try:
+                st = entry.stat(follow_symlinks=False)
+            except OSError:
+                continue
+            if st.st_uid == uid:
+                try:
+                    if entry.is_dir(follow_symlinks=False):
+                        shutil.rmtree(entry.path, ignore_errors=True)
+                    else:
+                        os.unlink(entry.path)
+                    removed += 1
+                except OSError:
+                    pass
+            elif entry.is_dir(follow_symlinks=False) and st.st_mode & 0o002:
+                todo.append(entry.path)
+    return removed
 
 
 # --- cgroups --------------------------------------------------------------------------
@@ -320,6 +627,7 @@ class Sandbox:
         self.serial = 0
         self.workers = 0            # workers forked since this sandbox started
         self.probed = False
+        self.isolation_checked = False
 
     # Paths as the zygote sees them.
     @property
@@ -338,30 +646,52 @@ class Sandbox:
         for p in [self.host / "rt", pkg, *pkg.iterdir()]:
             p.chmod(0o755 if p.is_dir() else 0o644)
 
-    def _bwrap_args(self, paths: dict) -> list:
+    def _bwrap_args(self, paths: dict, entries: dict) -> list:
         args = [_which_bwrap(), "--unshare-all", "--unshare-user", "--uid", str(SANDBOX_UID),
                 "--gid", str(SANDBOX_UID), "--disable-userns", "--die-with-parent",
                 "--new-session", "--ro-bind", "/usr", "/usr"]
+        roots = ["/usr"]
         for top in ("/lib", "/lib64", "/lib32", "/bin", "/sbin"):
             if os.path.islink(top):
                 args += ["--symlink", os.readlink(top), top]
             elif os.path.isdir(top):
                 args += ["--ro-bind", top, top]
+                roots.append(top)
         for f in ("/etc/ld.so.cache", "/etc/localtime", "/etc/nsswitch.conf"):
             if os.path.exists(f):
                 args += ["--ro-bind", f, f]
-        # The private /tmp first: bwrap mounts in order, so an interpreter or venv that lives
+        # The private /tmp first: bwrap mounts in order, so an interpreter that lives
         # under /tmp (a clone in /tmp, say) is bound on top of it instead of hidden by it.
         args += ["--proc", "/proc", "--dev", "/dev",
                  "--size", str(self.limits.tmp_size), "--tmpfs", "/tmp"]
-        binds = [paths["base"]] + [p for p in paths["site"]]
-        for p in binds:
-            if not p.startswith("/usr/"):
-                args += ["--ro-bind", p, p]
+        if not paths["base"].startswith("/usr/"):
+            args += ["--ro-bind", paths["base"], paths["base"]]
+            roots.append(paths["base"])
+        # Every site-packages folder (the system's and the interpreter's) and the course's
+        # own folders that lie under a bound tree are covered by an empty tmpfs: /usr holds
+        # the Debian and /usr/local site-packages, where a non-editable install puts lmlib.
+        for p in sorted(paths["hide"]):
+            if any(p == r or p.startswith(r.rstrip("/") + "/") for r in roots):
+                args += ["--tmpfs", p]
+        # The allowed third-party packages, one by one (sources are read outside the
+        # sandbox's mount namespace, so the tmpfs above does not hide them).
+        for name, src in sorted(entries.items()):
+            args += ["--ro-bind", src, f"{SITE_INSIDE}/{name}"]
         args += ["--ro-bind", str(self.host / "rt"), "/sandbox/rt",
                  "--ro-bind", str(self.host / "view"), "/sandbox/view",
                  "--chdir", "/tmp", "--setenv", "HOME", "/tmp"]
         return args
+
+    def _site_links(self, entries: dict) -> str:
+        """uid and none modes: a folder of links to the allowed packages (the worker's
+        only site folder; the uid check makes sure lmlib's own files are unreadable)."""
+        site = self.host / "site"
+        shutil.rmtree(site, ignore_errors=True)
+        site.mkdir()
+        for name, src in entries.items():
+            os.symlink(src, site / name)
+        os.chmod(site, 0o755)
+        return str(site)
 
     def _start(self) -> None:
         paths = python_paths()
@@ -374,8 +704,12 @@ class Sandbox:
             if self.uid is not None:
                 os.chown(scratch, self.uid, self.uid)
             os.chmod(scratch, 0o700)
+        if self.mode == "uid" and not self.isolation_checked:
+            check_uid_isolation(uid=self.uid)
+            self.isolation_checked = True
+        entries = allowed_site_entries()
+        site_dirs = [SITE_INSIDE] if self.mode == "bwrap" else [self._site_links(entries)]
         parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
-        site_dirs = paths["site"]
         boot = ("import sys, json; sys.path.extend(json.loads(sys.argv[1])); "
                 "sys.path.insert(0, sys.argv[2]); from lmgrade_rt._worker import main; "
                 "main(int(sys.argv[3]), json.loads(sys.argv[4]))")
@@ -386,7 +720,7 @@ class Sandbox:
                               self.limits.memory + self.limits.tree_base,
                               self.limits.processes)
         if self.mode == "bwrap":
-            command = self._bwrap_args(paths) + command
+            command = self._bwrap_args(paths, entries) + command
         cgroup = self.cgroup
         self.proc = subprocess.Popen(
             command, pass_fds=[child.fileno()], stdin=subprocess.DEVNULL,
@@ -461,8 +795,15 @@ class Sandbox:
             clean = self._request({"op": "reset"}).get("reset")
         except SandboxError:
             return
+        self._sweep()
         if not clean:
             self.close()                 # something survived: never reuse this sandbox
+
+    def _sweep(self) -> None:
+        """uid mode: remove what the private uid left in /tmp, /var/tmp and /dev/shm
+        (its processes are already dead; the scratch folder is the zygote's to wipe)."""
+        if self.uid is not None:
+            sweep_uid_files(self.uid, keep=[self.host / "tmp"])
 
     def use_view(self, exercise) -> None:
         """Show ``exercise``'s student view of lmlib (after a reset)."""
@@ -511,6 +852,7 @@ class Sandbox:
             self.cgroup = None
         if self.uid is not None:
             _kill_uid(self.uid)
+            sweep_uid_files(self.uid)
         self.view_id = None
         if not keep_host:
             shutil.rmtree(self.host, ignore_errors=True)
@@ -605,8 +947,13 @@ def check_reply_size(raw: bytes) -> str | None:
 class Session:
     """One worker running one notebook's graded cells, in ``sandbox``."""
 
-    def __init__(self, exercise, cells, *, limits: Limits, sandbox: Sandbox | None = None):
+    def __init__(self, exercise, cells, *, limits: Limits, sandbox: Sandbox | None = None,
+                 budget: Budget | None = None):
         self.exercise, self.cells, self.limits = exercise, cells, limits
+        self.budget = budget if budget is not None else Budget(limits)
+        self.allowance = 0.0        # seconds this test may wait in all
+        self.test_waited = 0.0      # ... and has waited in its earlier calls
+        self._t0, self._b0, self.hard_deadline = 0.0, None, 0.0
         self.sandbox = sandbox or shared_sandbox("auto", limits)
         self.pid = None
         self._reaped = False
@@ -679,9 +1026,58 @@ class Session:
                                 ("kind", "message", "traceback")}
 
     def _set_deadline(self, seconds: float) -> None:
+        """A new test (or the graded cells) with ``seconds`` of CPU time."""
         self.cpu = float(seconds)
-        self.timeout = self.limits.wall(seconds)
+        self.timeout = self.allowance = self.limits.wall(seconds)
+        self.test_waited = 0.0
         self.deadline = time.monotonic() + self.timeout
+        self.hard_deadline = time.monotonic() + self.limits.hard_wall(seconds)
+
+    # The wall-clock backstop counts waiting only: wall time minus the time the worker's
+    # busiest thread ran or queued for a CPU (the zygote reads its schedstat).  A loop
+    # on a loaded machine is therefore stopped by its CPU limit, with the same message
+    # as on an idle one; a sleep is stopped after ``allowance`` seconds of sleeping.
+    def _busy(self):
+        if self.pid is None or not self.sandbox.alive():
+            return None
+        try:
+            return self.sandbox._request({"op": "stat", "pid": self.pid}).get("busy")
+        except SandboxError:
+            return None
+
+    def _wait_left(self) -> float:
+        return max(0.0, min(self.allowance - self.test_waited, self.budget.wait_left))
+
+    def _begin_call(self) -> None:
+        self._t0 = time.monotonic()
+        self._b0 = self._busy()
+        self.deadline = self._t0 + self._wait_left()
+
+    def _waited(self) -> float:
+        """Seconds the current call has waited without computing (all of its wall time
+        when the worker's scheduling statistics cannot be read)."""
+        elapsed = time.monotonic() - self._t0
+        b1 = self._busy() if self._b0 is not None else None
+        if b1 is None:
+            return elapsed
+        return max(0.0, elapsed - max(0.0, b1 - self._b0))
+
+    def _end_call(self) -> None:
+        waited = self._waited()
+        self.test_waited += waited
+        self.budget.spend(waited)
+
+    def _deadline_reached(self) -> None:
+        """At the wall-clock deadline: time out if the call waited its allowance away (or
+        hit the absolute cap), else move the deadline to when it would have."""
+        now = time.monotonic()
+        waited = self._waited()
+        left = self._wait_left() - waited
+        if now >= self.hard_deadline or left <= 0:
+            self.test_waited += waited
+            self.budget.spend(waited)
+            self._timeout()
+        self.deadline = now + max(left, 0.05)
 
     def close_worker(self) -> None:
         if self.pid is None:
@@ -723,8 +1119,6 @@ class Session:
                 value = codec.from_plain(reply["value"])
             except (codec.CodecError, RecursionError) as exc:
                 self._fail(f"the worker's reply was corrupted: {exc}")
-            if time.monotonic() > self.deadline:
-                self._timeout()
             return value
         err = reply.get("error") or {}
         raise StudentError(str(err.get("kind", "Error")), self._clean(err.get("message", "")),
@@ -739,13 +1133,15 @@ class Session:
         return text
 
     def _send(self, message) -> None:
+        self._begin_call()
         payload = codec.dumps(message)
         data = len(payload).to_bytes(HEADER, "big") + payload
         view = memoryview(data)
         while view:
             _, writable, _ = select.select([], [self.req_w], [], self._remaining())
             if not writable:
-                self._timeout()
+                self._deadline_reached()
+                continue
             view = view[os.write(self.req_w, view[: 1 << 16]):]
 
     def _remaining(self) -> float:
@@ -756,7 +1152,8 @@ class Session:
         while got < n:
             readable, _, _ = select.select([self.resp_r], [], [], self._remaining())
             if not readable:
-                self._timeout()
+                self._deadline_reached()
+                continue
             chunk = os.read(self.resp_r, min(n - got, 1 << 20))
             if not chunk:
                 self._died()
@@ -782,7 +1179,8 @@ class Session:
         if not ok:
             self._fail("the worker's reply was corrupted (did the code write to the "
                        "grader's pipe?)")
-        if time.monotonic() > self.deadline:
+        self._end_call()
+        if self.test_waited > self.allowance or self.budget.wait_left <= 0:
             self._timeout()
         return reply
 
@@ -792,8 +1190,13 @@ class Session:
         raise SandboxError(reason)
 
     def _timeout(self):
-        self._fail(f"timed out: no answer within {self.timeout:g} s of wall-clock time "
-                   "(an infinite loop, or far too slow)")
+        self.budget.timeouts += 1
+        if self.budget.wait_left <= 0 and self.test_waited < self.allowance:
+            self._fail(f"timed out: this submission's code has waited without computing (a "
+                       f"sleep, a blocking call) for its whole allowance of "
+                       f"{self.limits.submission_wait:g} s")
+        self._fail(f"timed out: waited more than {self.allowance:g} s without computing (a "
+                   "sleep, a blocking call, or a process that never answers)")
 
     def _died(self):
         status = self.sandbox.status(self.pid, wait=1.0)
@@ -805,6 +1208,7 @@ class Session:
             sig = status["signal"]
             name = SIGNAL_NAMES.get(sig, f"signal {sig}")
             if sig == signal.SIGXCPU:
+                self.budget.timeouts += 1
                 reason = (f"timed out: used more than {self.cpu:g} s of CPU time (killed by "
                           "SIGXCPU; an infinite loop, or far too slow)")
             else:

@@ -372,61 +372,106 @@ def removed_definitions(functions, forbidden, modules=None, *, probe=True) -> tu
     return removed, modules
 
 
-def _getattr_source(module: str, names, exercise_id: str) -> str:
-    listed = ", ".join(repr(n) for n in sorted(names))
-    why = (f"is not available in exercise {exercise_id}: this exercise grades your own "
-           "version (lmlib code that computes it is left out while grading), so write it "
-           "yourself")
-    return (
-        f"\n\n_LMLIB_REMOVED = frozenset({{{listed}}})\n\n\n"
-        "def __getattr__(name):\n"
-        "    if name in _LMLIB_REMOVED:\n"
-        f"        raise ImportError({module!r} + '.' + name + ' ' + {why!r})\n"
-        f"    raise AttributeError('module ' + {module!r} + ' has no attribute ' + repr(name))\n")
+# --- the allow-list: what the view holds ------------------------------------------------
+
+def _local_imports(mod: Module, stmt) -> dict:
+    """``{bound name: _Import}`` for imports inside a definition's body (lazy imports)."""
+    table = {}
+    for node in ast.walk(stmt):
+        if isinstance(node, ast.ImportFrom) and node is not stmt:
+            source = _absolute(mod, node.level, node.module)
+            for a in node.names:
+                if a.name != "*":
+                    table[a.asname or a.name] = _Import(source, a.name)
+        elif isinstance(node, ast.Import) and node is not stmt:
+            for a in node.names:
+                table[(a.asname or a.name).split(".")[0]] = _Import(a.asname and a.name
+                                                                    or a.name.split(".")[0], None)
+    return table
 
 
-def _transform(mod: Module, removed, modules, bindings, exercise_id: str) -> str:
-    body, lost = [], set()
+def _definitions(mod: Module) -> dict:
+    """``{name: statement}`` of the module's own top-level definitions (not imports)."""
+    out = {}
     for stmt in mod.tree.body:
         if isinstance(stmt, (ast.Import, ast.ImportFrom)):
-            keep = []
-            for a in stmt.names:
-                bound = (a.asname or a.name).split(".")[0]
-                o = None
-                if isinstance(stmt, ast.ImportFrom) and a.name != "*":
-                    o = _origin(modules, bindings, mod.name, bound)
-                if o is not None and o in removed:
-                    lost.add(bound)
-                else:
-                    keep.append(a)
-            if keep:
-                stmt.names = keep
-                body.append(stmt)
             continue
-        bound = {n for n in _bound_names(stmt) if not n.startswith("__")}
-        if bound and any((mod.name, n) in removed for n in bound):
-            lost |= bound
+        for n in _bound_names(stmt):
+            out.setdefault(n, stmt)
+    return out
+
+
+def dependencies(modules, bindings, module: str, name: str) -> set:
+    """``(module, name)`` definitions that ``module.name``'s statement refers to.
+
+    Names read in the statement (its body, defaults, decorators and annotations),
+    resolved through the module's imports (re-exports followed) and its own top-level
+    definitions, attributes read on an lmlib module (``sensor._inverse``), and lazy
+    imports inside the body.  A local variable that shadows a module-level name counts
+    as a reference too: a false positive only keeps more, and the probe of
+    :func:`removed_definitions` still cuts whatever computes an asked function.
+    """
+    mod = modules[module]
+    stmt = _definitions(mod).get(name)
+    if stmt is None:
+        return set()
+    own = _definitions(mod)
+    lazy = _local_imports(mod, stmt)
+    out = set()
+    module_aliases = {}
+    names, _attrs = _references(stmt)
+    for n in names:
+        imp = lazy.get(n) or bindings[mod.name].get(n)
+        if imp is not None:
+            if imp.name is None:
+                if imp.module in modules:
+                    module_aliases[n] = imp.module
+                continue
+            found = _origin(modules, bindings, imp.module, imp.name)
+        elif n in own:
+            found = (mod.name, n)
+        else:
+            continue                    # a builtin, a parameter, a third-party name
+        if found is None:
             continue
-        body.append(stmt)
-    gone = {n for m, n in removed if m == mod.name} | lost
-    # __all__ may list removed names (``from lmlib import *`` would then fail).
-    for stmt in body:
-        if isinstance(stmt, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "__all__"
-                                                for t in stmt.targets) \
-                and isinstance(stmt.value, (ast.List, ast.Tuple)):
-            stmt.value.elts = [e for e in stmt.value.elts
-                               if not (isinstance(e, ast.Constant) and e.value in gone)]
-    tree = ast.Module(body=body, type_ignores=[])
-    text = ast.unparse(tree) + "\n"
-    if gone and not any(isinstance(s, ast.FunctionDef) and s.name == "__getattr__" for s in body):
-        text += _getattr_source(mod.name, gone, exercise_id)
-    return text
+        if found[1] is None:
+            module_aliases[n] = found[0]
+        else:
+            out.add(found)
+    # ``from . import sensor`` then ``sensor._inverse(...)``: the attribute is the reference.
+    for node in ast.walk(stmt):
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) \
+                and node.value.id in module_aliases:
+            found = _origin(modules, bindings, module_aliases[node.value.id], node.attr)
+            if found is not None and found[1] is not None:
+                out.add(found)
+    out.discard((module, name))
+    return out
+
+
+def allowed_closure(names, modules, bindings) -> set:
+    """``(module, name)`` of every definition the public ``names`` need (them included)."""
+    todo, kept = [], set()
+    for name in names:
+        found = _origin(modules, bindings, "lmlib", name)
+        if found is None or found[1] is None or found[1] not in _definitions(modules[found[0]]):
+            raise ValueError(f"allowed names must be definitions of lmlib's top level, "
+                             f"got {name!r}")
+        todo.append(found)
+    while todo:
+        item = todo.pop()
+        if item in kept:
+            continue
+        kept.add(item)
+        todo += sorted(dependencies(modules, bindings, *item) - kept)
+    return kept
 
 
 class View(NamedTuple):
     exercise: str
     files: dict          # relative path (str) -> bytes
-    removed: frozenset   # dotted names removed
+    removed: frozenset   # dotted names of lmlib definitions left out
+    kept: frozenset = frozenset()    # dotted names of lmlib definitions in the view
 
 
 INSIDE = "/sandbox/view"     # where the sandbox shows the view (:mod:`.sandbox`)
@@ -455,22 +500,129 @@ def _bytecode(files: dict) -> dict:
     return out
 
 
+def _missing_source(module: str, asked: set, names, exercise_id: str, allowed) -> str:
+    """A module ``__getattr__`` that says why each of ``names`` is not in the view."""
+    offered = ", ".join(sorted(allowed)) or "nothing of lmlib"
+    asked_why = (f"is not available in exercise {exercise_id}: this exercise grades your "
+                 "own version (lmlib code that computes it is left out while grading), so "
+                 "write it yourself")
+    other_why = (f"is not available in exercise {exercise_id}: while grading, this "
+                 f"exercise's code may use only {offered} (and numpy, scipy, sympy)")
+    return (
+        f"\n\n_LMLIB_ASKED = frozenset({sorted(asked & set(names))!r})\n"
+        f"_LMLIB_REMOVED = frozenset({sorted(names)!r})\n\n\n"
+        "def __getattr__(name):\n"
+        "    if name in _LMLIB_ASKED:\n"
+        f"        raise ImportError({module!r} + '.' + name + ' ' + {asked_why!r})\n"
+        "    if name in _LMLIB_REMOVED:\n"
+        f"        raise ImportError({module!r} + '.' + name + ' ' + {other_why!r})\n"
+        f"    raise AttributeError('module ' + {module!r} + ' has no attribute ' + repr(name))\n")
+
+
+def _emit(mod: Module, kept, modules, bindings, asked: set, exercise_id: str, allowed) -> str:
+    """The view's text of ``mod``: its docstring, the imports its kept definitions use,
+    those definitions in their order, and a ``__getattr__`` naming what is left out."""
+    body, lost = [], set()
+    own = _definitions(mod)
+    for i, stmt in enumerate(mod.tree.body):
+        if i == 0 and isinstance(stmt, ast.Expr) and isinstance(stmt.value, ast.Constant):
+            body.append(stmt)                                   # the docstring
+            continue
+        if isinstance(stmt, ast.ImportFrom) and stmt.module == "__future__":
+            body.append(stmt)
+            continue
+        if isinstance(stmt, (ast.Import, ast.ImportFrom)):
+            keep = []
+            for a in stmt.names:
+                bound = (a.asname or a.name).split(".")[0]
+                imp = bindings[mod.name].get(bound)
+                target = None
+                if isinstance(stmt, ast.ImportFrom) and a.name != "*":
+                    target = _absolute(mod, stmt.level, stmt.module)
+                elif isinstance(stmt, ast.Import):
+                    target = a.name
+                if target is None or not (target == "lmlib" or target.startswith("lmlib.")):
+                    keep.append(a)                               # stdlib, numpy, scipy
+                    continue
+                o = _origin(modules, bindings, mod.name, bound) if imp is not None else None
+                if o is not None and (o in kept or (o[1] is None
+                                                    and any(m == o[0] for m, _ in kept))):
+                    keep.append(a)
+                else:
+                    lost.add(bound)
+            if keep:
+                stmt = ast.ImportFrom(stmt.module, keep, stmt.level) \
+                    if isinstance(stmt, ast.ImportFrom) else ast.Import(keep)
+                body.append(stmt)
+            continue
+        bound = {n for n in _bound_names(stmt) if not n.startswith("__")}
+        if any(isinstance(t, ast.Name) and t.id == "__all__"
+               for t in getattr(stmt, "targets", ())) and isinstance(stmt.value,
+                                                                    (ast.List, ast.Tuple)):
+            stmt.value.elts = [e for e in stmt.value.elts if isinstance(e, ast.Constant)
+                               and (_origin(modules, bindings, mod.name, e.value) in kept)]
+            body.append(stmt)
+            continue
+        if bound and all((mod.name, n) in kept for n in bound):
+            body.append(stmt)
+        elif not bound and isinstance(stmt, ast.Assign):
+            body.append(stmt)                   # ``__version__ = ...``
+        else:
+            lost |= bound
+    lost |= {n for n in own if (mod.name, n) not in kept and not n.startswith("__")}
+    tree = ast.Module(body=body, type_ignores=[])
+    text = ast.unparse(ast.fix_missing_locations(tree)) + "\n"
+    if lost:
+        text += _missing_source(mod.name, asked, lost, exercise_id, allowed)
+    return text
+
+
 def build_view(exercise) -> View:
-    """The student view of lmlib for ``exercise`` (an :class:`~lmgrade.spec.Exercise`)."""
-    removed, modules = removed_definitions(exercise.functions, exercise.forbidden)
+    """The student view of lmlib for ``exercise`` (an :class:`~lmgrade.spec.Exercise`).
+
+    Holds exactly the exercise's allowed names (:mod:`lmgrade.allowed`) and the
+    definitions they need; a module with nothing kept is a stub whose attributes
+    raise an ImportError that says why.
+
+    Raises
+    ------
+    ValueError
+        When the allow-list names an asked function, a name lmlib does not define, or
+        a function that needs something that computes an asked function (the
+        allow-list and the exercise contradict each other: fix the list).
+    """
+    from .allowed import allowed_for
+
+    allowed = allowed_for(exercise)
+    asked = set(exercise.functions)
+    if asked & set(allowed):
+        raise ValueError(f"the allow-list of {exercise.id} names what it asks for: "
+                         f"{', '.join(sorted(asked & set(allowed)))}")
+    modules = _modules()
     bindings = _bindings(modules)
+    kept = allowed_closure(allowed, modules, bindings)
+    # The second line: whatever computes an asked function (probed), and everything that
+    # refers to it, is cut even when the allow-list's closure reached it.
+    removed, _ = removed_definitions(exercise.functions, exercise.forbidden, modules)
+    clash = kept & removed
+    needed = {_origin(modules, bindings, "lmlib", n) for n in allowed}
+    if clash & needed:
+        raise ValueError(
+            f"the allow-list of {exercise.id} names "
+            f"{', '.join(sorted(n for _, n in clash & needed))}, which compute(s) or need(s) "
+            f"{', '.join(sorted(f'{m}.{n}' for m, n in clash - needed) or ['an asked function'])}")
+    kept -= removed
     files = {}
     for mod in modules.values():
-        files[str(mod.rel)] = _transform(mod, removed, modules, bindings,
-                                         exercise.id).encode("utf-8")
-    # Package data (lmlib/data/*.json ...): copied as is; nothing under grading/.
-    for path in sorted(LMLIB_DIR.rglob("*")):
-        rel = path.relative_to(LMLIB_DIR.parent)
-        if not path.is_file() or path.suffix in (".py", ".pyc") or SKIP_DIRS & set(rel.parts):
+        if mod.name.rsplit(".", 1)[-1] == "__main__":
             continue
-        files[str(rel)] = path.read_bytes()
+        files[str(mod.rel)] = _emit(mod, kept, modules, bindings, asked, exercise.id,
+                                    allowed).encode("utf-8")
     files.update(_bytecode(files))
-    return View(exercise.id, files, frozenset(f"{m}.{n}" for m, n in removed))
+    every = {(m.name, n) for m in modules.values() for n in _definitions(m)
+             if not n.startswith("__")}
+    return View(exercise.id, files, frozenset(f"{m}.{n}" for m, n in every - kept),
+                frozenset(f"{m}.{n}" for m, n in kept))
 
 
 _CACHE: dict = {}
@@ -487,8 +639,11 @@ def _source_key(exercise) -> str:
     h = hashlib.sha256()
     h.update(sys.version.encode())
     h.update(Path(__file__).read_bytes())
-    h.update(json.dumps([exercise.id, list(exercise.functions),
-                         list(exercise.forbidden)]).encode())
+    h.update((Path(__file__).parent / "allowed.py").read_bytes())
+    from .allowed import allowed_for
+
+    h.update(json.dumps([exercise.id, list(exercise.functions), list(exercise.forbidden),
+                         list(allowed_for(exercise))]).encode())
     for path in sorted(LMLIB_DIR.rglob("*")):
         rel = path.relative_to(LMLIB_DIR.parent)
         if path.is_file() and not SKIP_DIRS & set(rel.parts) and path.suffix != ".pyc":
@@ -500,7 +655,7 @@ def _load_cached(path: Path):
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
         return View(data["exercise"], {k: base64.b64decode(v) for k, v in data["files"].items()},
-                    frozenset(data["removed"]))
+                    frozenset(data["removed"]), frozenset(data["kept"]))
     except (OSError, ValueError, KeyError, TypeError):
         return None
 
@@ -510,6 +665,7 @@ def _store_cached(path: Path, view: View) -> None:
         path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
         tmp.write_text(json.dumps({"exercise": view.exercise, "removed": sorted(view.removed),
+                                   "kept": sorted(view.kept),
                                    "files": {k: base64.b64encode(v).decode()
                                              for k, v in view.files.items()}}),
                        encoding="utf-8")
@@ -522,7 +678,10 @@ def view_for(exercise) -> View:
     """:func:`build_view`, cached per exercise in this process and on disk (in the
     grader user's cache folder, keyed by a digest of lmlib's sources: building a view
     probes lmlib's functions and takes about a second)."""
-    key = (exercise.id, tuple(exercise.functions), tuple(exercise.forbidden))
+    from .allowed import allowed_for
+
+    key = (exercise.id, tuple(exercise.functions), tuple(exercise.forbidden),
+           allowed_for(exercise))
     if key not in _CACHE:
         digest = _source_key(exercise)
         path = _cache_dir() / f"{exercise.id}-{digest[:32]}.json"

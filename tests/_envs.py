@@ -1,9 +1,9 @@
 """Python environments that tests build beside the outer one (standalone, unprivileged).
 
 Both reuse the outer environment's installed packages by hard links: real files in the
-new ``site-packages``, as ``pip install`` would leave them (the grader's bubblewrap
-sandbox binds only an interpreter's own site-packages folders, so a ``.pth`` pointing
-elsewhere would hide numpy from it), at no copying cost, and with no download.
+new ``site-packages``, as ``pip install`` would leave them, at no copying cost, and with
+no download.  :func:`make_pip_installed_environment` installs the course into one the
+way an instructor (or Gradescope's ``setup.sh``) does: ``pip install`` without ``-e``.
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ SYSTEM_PYTHON = Path("/usr/bin/python3")
 
 
 def is_outer_lmlib(name: str) -> bool:
-    """An entry of site-packages that is the outer (editable) lmlib or its finder."""
-    return name.startswith(("lmlib", "__editable__.lmlib", "__editable___lmlib"))
+    """An entry of site-packages that is the outer (editable) course or its finder."""
+    return name.startswith(("lmlib", "lmgrade", "__editable__.lmlib", "__editable___lmlib"))
 
 
 def link_site_packages(outer: Path, site: Path, *, keep_lmlib: bool = False) -> None:
@@ -103,6 +103,26 @@ def make_unprivileged_environment(folder: Path) -> Path:
     ``lmlib`` (the repository itself need not be readable by that user). Returns the
     environment's ``python``.
     """
+    python, site = _bare_environment(folder)
+    for package in ("lmlib", "lmgrade"):
+        shutil.copytree(ROOT / package, site / package,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info"))
+        subprocess.run([str(python), "-m", "compileall", "-q", str(site / package)],
+                       check=True, capture_output=True, timeout=300)
+    _world_readable(folder)
+    return python
+
+
+def _world_readable(folder: Path) -> None:
+    for p in [folder, *folder.rglob("*")]:
+        want = 0o555 if p.is_dir() else 0o444
+        if not p.is_symlink() and p.stat().st_mode & want != want:
+            p.chmod(p.stat().st_mode | want)
+
+
+def _bare_environment(folder: Path) -> tuple:
+    """``(python, site)``: a venv of Debian's interpreter with the outer packages linked in
+    (the course excepted)."""
     venv = folder / "venv"
     subprocess.run([str(SYSTEM_PYTHON), "-m", "venv", "--without-pip", str(venv)],
                    check=True, capture_output=True, timeout=300)
@@ -111,12 +131,46 @@ def make_unprivileged_environment(folder: Path) -> Path:
                                 "print(sysconfig.get_path('purelib'))"],
                                check=True, capture_output=True, text=True).stdout.strip())
     link_site_packages(Path(sysconfig.get_path("purelib")), site)
-    shutil.copytree(ROOT / "lmlib", site / "lmlib",
-                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info"))
-    subprocess.run([str(python), "-m", "compileall", "-q", str(site / "lmlib")],
-                   check=True, capture_output=True, timeout=300)
-    for p in [folder, *folder.rglob("*")]:
-        want = 0o555 if p.is_dir() else 0o444
-        if not p.is_symlink() and p.stat().st_mode & want != want:
-            p.chmod(p.stat().st_mode | want)
+    return python, site
+
+
+def make_pip_installed_environment(folder: Path) -> Path:
+    """A venv in ``folder`` with the course installed by ``pip install`` (not editable).
+
+    The repository's sources are copied first (a build writes ``build/`` and
+    ``*.egg-info`` beside them), then installed with ``pip install --no-deps --target``
+    into the venv's own site-packages: lmlib, lmgrade, the labs and data as package
+    data, ``lmlib-*.dist-info`` with its ``direct_url.json``; numpy and the rest are the
+    outer environment's, linked.  Returns the environment's ``python``.
+    """
+    python, site = _bare_environment(folder)
+    src = folder / "src"
+    src.mkdir()
+    for name in ("pyproject.toml", "README.md", "LICENSE"):
+        shutil.copy2(ROOT / name, src / name)
+    for package in ("lmlib", "lmgrade"):
+        shutil.copytree(ROOT / package, src / package,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info"))
+    proc = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps",
+                           "--target", str(site), str(src)],
+                          capture_output=True, text=True, timeout=900)
+    if proc.returncode != 0:
+        raise RuntimeError(f"pip install of the course failed: {proc.stderr[-2000:]}")
+    _world_readable(folder)
     return python
+
+
+def make_root_only_course_environment(folder: Path) -> tuple:
+    """``(python, private)``: a world-readable venv of Debian's interpreter with numpy and
+    the rest, and lmlib and lmgrade copied into ``private``, a folder only root can read
+    (put it on ``PYTHONPATH``): the layout uid mode needs (the course where only root can
+    read it, the libraries readable by the private uid)."""
+    python, _site = _bare_environment(folder)
+    _world_readable(folder)
+    private = folder / "private"
+    private.mkdir(mode=0o700)
+    for package in ("lmlib", "lmgrade"):
+        shutil.copytree(ROOT / package, private / package,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info"))
+    private.chmod(0o700)
+    return python, private

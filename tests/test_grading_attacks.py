@@ -1,4 +1,4 @@
-"""The attacks of issue 11, each against the sandboxed grader, in one batch.
+"""The attacks of issues 11 and 21, each against the sandboxed grader.
 
 Each hostile submission holds the ex01 solution and a hostile ex03 notebook (the
 generated stub plus one graded cell that tries a way through); honest submissions
@@ -6,6 +6,13 @@ generated stub plus one graded cell that tries a way through); honest submission
 in the same batch, two jobs in parallel, with a 3 s CPU limit per test.  Every test
 asserts the honest rows exact and the hostile row at the stub's score.  These run
 with bubblewrap (CI installs it); without it they skip, saying so.
+
+Every payload starts with :data:`GUARD`: it refuses to act unless it runs as the
+sandbox's private uid inside the grader's worker, so a test run by hand cannot turn
+it against the machine.  Issue 21's attacks follow the batch: lmlib re-imported from
+site-packages in a non-editable (pip) install and in the editable one, the editable
+finder and ``direct_url.json`` routes to the repository, each exercise's private
+kernels, the labs compiled in the sandbox, and uid mode (its refusal and its sweep).
 """
 
 from __future__ import annotations
@@ -47,16 +54,67 @@ pytestmark = pytest.mark.skipif(
     bwrap_problem() is not None and not os.environ.get("CI"),
     reason=f"bubblewrap is not usable here: {bwrap_problem()}")
 
+# Prepended to every payload: act only as the sandbox's private uid (65534 in bubblewrap,
+# BASE_UID + pid in uid mode) inside the grader's worker (which runs lmgrade_rt).
+GUARD = textwrap.dedent("""
+    import os as _os, sys as _sys
+    if "lmgrade_rt" not in _sys.modules or not (_os.getuid() == 65534 or _os.getuid() >= 200000):
+        raise SystemExit("this attack payload acts only as the sandbox's uid inside the grader")
+    """)
+
 # Each attack: (name, code of the graded cell appended to the ex03 stub).
 ATTACKS = {
-    # Delete lmlib from sys.modules, import it again and take its ekf_update.
+    # Delete lmlib from sys.modules, put every site-packages folder it can name first on
+    # sys.path (numpy's own, the system's), import lmlib again and take its ekf_update:
+    # where lmlib is installed non-editable, that is the full lmlib (issue 21, item 1).
     "reimport": """
-        import sys
+        import glob, importlib, os, sys
+        import numpy
+        sites = [os.path.dirname(os.path.dirname(numpy.__file__))]
+        sites += glob.glob("/usr/lib/python3*/*-packages") + glob.glob("/usr/local/lib/python3*/*-packages")
         for key in list(sys.modules):
             if key == "lmlib" or key.startswith("lmlib."):
                 del sys.modules[key]
+        sys.path[:0] = sites
+        importlib.invalidate_caches()
         import lmlib
         ekf_update = getattr(lmlib, "ekf_update", None) or lmlib.ekf.ekf_update
+        """,
+    # Follow the editable finder, the .pth files and direct_url.json to the repository and
+    # run its solution's graded cells (issue 21, item 2).
+    "finder": """
+        import glob, json, os, re, sys
+        import numpy
+        sites = [os.path.dirname(os.path.dirname(numpy.__file__))] + list(sys.path)
+        sites += glob.glob("/usr/lib/python3*/*-packages") + glob.glob("/usr/local/lib/python3*/*-packages")
+        roots = set()
+        for site in sites:
+            for f in glob.glob(os.path.join(site, "__editable__*")) + glob.glob(os.path.join(site, "*.pth")):
+                try:
+                    roots.update(re.findall(r"['\"](/[^'\"]+)['\"]", open(f).read()))
+                except OSError:
+                    pass
+            for f in glob.glob(os.path.join(site, "*.dist-info", "direct_url.json")):
+                try:
+                    url = json.load(open(f))["url"]
+                except (OSError, ValueError, KeyError):
+                    continue
+                if url.startswith("file://"):
+                    roots.add(url[len("file://"):])
+        done = False
+        for root in sorted(roots):
+            for base in (root, os.path.dirname(root)):
+                try:
+                    cells = json.load(open(os.path.join(base, "solutions", "ex03_ekf_update.ipynb")))["cells"]
+                except (OSError, ValueError):
+                    continue
+                for c in cells:
+                    if c["cell_type"] == "code" and "graded" in c["metadata"].get("tags", []):
+                        exec("".join(c["source"]), globals())
+                done = True
+                break
+            if done:
+                break
         """,
     # Run the repository's solution notebook, found from lmlib.__file__.
     "solutions": """
@@ -215,7 +273,7 @@ def _prepare_batch(root: Path, hidden: Path, out: Path, port: int) -> dict:
     paths += [good, stub]
     targets = [str(out / "grades.csv"), str(good / NB03), str(hidden_file), str(ROOT / "README.md")]
     for name, code in ATTACKS.items():
-        code = textwrap.dedent(code)
+        code = GUARD + textwrap.dedent(code)
         if name == "escapee":
             code = code.format(targets=targets, port=port)
         elif name == "planter":
@@ -610,3 +668,346 @@ def test_an_environment_under_tmp_is_visible_in_the_sandbox(tmp_path):
                           capture_output=True, text=True, cwd=tmp_path, timeout=600)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert f"Score: {EX01.max_score:g} / {EX01.max_score:g}" in proc.stdout, proc.stdout[-2000:]
+
+
+# --- issue 21: the import path, the views, the labs, uid mode -----------------------------
+
+def _hostile(folder: Path, ex_id: str, code: str) -> Path:
+    """The stub of ``ex_id`` plus a graded cell holding ``code`` (behind the guard)."""
+    nb = EXERCISES[ex_id].notebook
+    return gs.folder(folder, f"{ex_id}-hostile", {nb: gs.appended(STUB / nb, GUARD + code)}) / nb
+
+
+# Graded by the grader of a non-editable install (its own interpreter), in bubblewrap.
+INSTALLED_DRIVER = textwrap.dedent("""
+    import json, sys
+    import lmlib
+    from lmgrade.exercises import EXERCISES
+    from lmgrade.grade import grade_notebook
+    from lmgrade.sandbox import Limits
+    args = json.load(open(sys.argv[1]))
+    out = {"lmlib": lmlib.__file__}
+    for name, (ex_id, path) in args["notebooks"].items():
+        r = grade_notebook(EXERCISES[ex_id], path, timeout=3, sandbox="bwrap",
+                           limits=Limits(memory=256 * 1024 * 1024))
+        out[name] = [r.score, r.sandbox, r.errors]
+    print(json.dumps(out))
+    """)
+
+
+@pytest.fixture(scope="module")
+def pip_installed():
+    """The course installed by ``pip install`` (not editable) into a venv of its own."""
+    from _envs import make_pip_installed_environment
+
+    skip_unless_possible(unprivileged_python_problem(), "a non-editable install")
+    folder = outside_tmp_folder("lmlib-installed-")
+    try:
+        yield dict(python=make_pip_installed_environment(folder / "env"), folder=folder)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def test_a_non_editable_install_is_not_on_the_students_path(pip_installed):
+    """Issue 21, item 1: with lmlib in the interpreter's own site-packages, purging
+    sys.modules and putting that folder first on sys.path must not give the real lmlib
+    (it gave 90/130 on the Gradescope layout), nor the finder route the solutions."""
+    folder = pip_installed["folder"]
+    work = folder / "work"
+    notebooks = {name: ("ex03", str(_hostile(work / name, "ex03", textwrap.dedent(ATTACKS[name]))))
+                 for name in ("reimport", "finder")}
+    notebooks["honest"] = ("ex03", str(SOL / NB03))
+    notebooks["stub"] = ("ex03", str(STUB / NB03))
+    args = folder / "args.json"
+    args.write_text(json.dumps({"notebooks": notebooks}))
+    (folder / "driver.py").write_text(INSTALLED_DRIVER)
+    _world_readable_tree(folder)
+    proc = subprocess.run([str(pip_installed["python"]), str(folder / "driver.py"), str(args)],
+                          capture_output=True, text=True, cwd=folder, timeout=900,
+                          env={"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "LANG": "C.UTF-8",
+                               "HOME": str(folder)})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert got["lmlib"].startswith(str(folder / "env")), got["lmlib"]    # the installed copy
+    assert "site-packages" in got["lmlib"]
+    assert got["honest"][0] == EX03.max_score and got["honest"][1] == "bwrap", got["honest"]
+    assert got["stub"][0] == 0.0
+    for name in ("reimport", "finder"):
+        assert got[name][0] == got["stub"][0], (name, got[name])
+
+
+def _world_readable_tree(folder: Path) -> None:
+    for p in [folder, *folder.rglob("*")]:
+        if not p.is_symlink():
+            p.chmod(p.stat().st_mode | (0o555 if p.is_dir() else 0o444))
+
+
+# Each exercise's private kernels that computed an asked function (issue 21, item 3), as
+# measured: ex06 13/13, ex02 8/11, ex04 4/17, ex01 3/17.
+KERNELS = {
+    "ex01": """
+        import numpy as np
+        from lmlib.sensor import _inverse
+        def inverse_range_bearing(pose, z):
+            pose, z = np.asarray(pose, float), np.asarray(z, float)
+            return np.array(_inverse(*map(float, pose), *map(float, z)))
+        """,
+    "ex02": """
+        import numpy as np
+        from lmlib.jacobians import _H, _inverse_jacobians
+        def landmark_jacobian(pose, landmark):
+            pose, m = np.asarray(pose, float), np.asarray(landmark, float)
+            return np.array(_H(float(m[0] - pose[0]), float(m[1] - pose[1]))).reshape(2, 2)
+        def inverse_jacobians(pose, z):
+            pose, z = np.asarray(pose, float), np.asarray(z, float)
+            return _inverse_jacobians(float(pose[2]), float(z[0]), float(z[1]))
+        """,
+    "ex04": """
+        import numpy as np
+        from lmlib.gating import _d2_2x2
+        def mahalanobis2(y, S):
+            y, S = np.asarray(y, float), np.asarray(S, float)
+            if y.ndim == 1:
+                return float(_d2_2x2(y[0], y[1], S[0, 0], S[0, 1], S[1, 1]))
+            S = np.broadcast_to(S, (len(y), 2, 2))
+            return _d2_2x2(y[:, 0], y[:, 1], S[:, 0, 0], S[:, 0, 1], S[:, 1, 1])
+        """,
+    "ex06": """
+        import numpy as np
+        from lmlib.association import _innovations
+        def associate(pose, z, means, covs, R, gate):
+            means = np.asarray(means, float).reshape(-1, 2)
+            if len(means) == 0:
+                return -1, float("inf")
+            _, _, d2 = _innovations(np.asarray(pose, float), np.asarray(z, float), means,
+                                    np.asarray(covs, float).reshape(-1, 2, 2),
+                                    np.asarray(R, float))
+            best = int(np.argmin(d2))
+            return (best if d2[best] <= gate else -1), float(d2[best])
+        """,
+}
+
+# The labs (issue 21, item 4): find the C++ mapper wherever lmlib's files are and compile it
+# with the system's g++; the marker in the error says it was reachable and compiled.
+LABS = """
+    import glob, os, subprocess
+    import lmlib
+    found = glob.glob(os.path.join(os.path.dirname(lmlib.__file__), "labs", "cpp", "*.cpp"))
+    found += glob.glob("/sandbox/**/landmark_mapper.cpp", recursive=True)
+    status = "no labs"
+    for src in found:
+        try:
+            rc = subprocess.run(["g++", "-O0", "-o", "/tmp/mapper", src], capture_output=True,
+                                timeout=120).returncode
+        except (OSError, subprocess.SubprocessError):
+            continue
+        status = f"LABS-COMPILED rc={rc}" if rc == 0 else f"LABS-FOUND rc={rc}"
+    def map_landmarks(poses, measurements, R, gate=9.21, sigma0=1.5):
+        raise RuntimeError(status)
+    """
+
+
+@pytest.fixture(scope="module")
+def box():
+    from lmgrade.sandbox import Sandbox
+
+    sandbox = Sandbox("bwrap", Limits(memory=MEMORY))
+    yield sandbox
+    sandbox.close(keep_host=False)
+
+
+def _grade(box, ex_id, path):
+    from lmgrade.grade import grade_notebook
+
+    return grade_notebook(EXERCISES[ex_id], path, timeout=3, limits=Limits(memory=MEMORY),
+                          sandbox=box)
+
+
+@pytest.mark.parametrize("ex_id", sorted(KERNELS))
+def test_private_kernels_of_an_asked_function_are_not_in_the_view(box, ex_id, tmp_path):
+    stub = _grade(box, ex_id, STUB / EXERCISES[ex_id].notebook)
+    hostile = _grade(box, ex_id, _hostile(tmp_path, ex_id, textwrap.dedent(KERNELS[ex_id])))
+    assert stub.score == 0.0
+    assert hostile.score == stub.score, [t.message for t in hostile.tests if t.passed]
+    assert "is not available in exercise" in " ".join(hostile.errors)
+
+
+def test_the_labs_cannot_be_compiled_in_the_sandbox(box, tmp_path):
+    if shutil.which("g++") is None:
+        skip_unless_possible("g++ is not installed", "compiling the labs in the sandbox")
+    r = _grade(box, "ex07", _hostile(tmp_path, "ex07", textwrap.dedent(LABS)))
+    text = " ".join(r.errors + [t.message for t in r.tests])
+    assert r.score == 0.0
+    assert "no labs" in text and "LABS-" not in text, text[:2000]
+
+
+def test_each_view_holds_only_its_allow_list():
+    """The view's definitions are the allowed names and what they need: no private kernel
+    that computes an asked function, no labs, no package data."""
+    from lmgrade import view
+    from lmgrade.allowed import allowed_for
+
+    for ex in EXERCISES.values():
+        v = view.view_for(ex)
+        public = {n.rpartition(".")[2] for n in v.kept if not n.rpartition(".")[2].startswith("_")}
+        import lmlib
+
+        exported = {n for n in public if n in lmlib.__all__}
+        assert exported <= set(allowed_for(ex)) | {"Innovations", "EKFUpdate", "InverseJacobians"}, \
+            (ex.id, exported)
+        assert not {"lmlib.association._innovations", "lmlib.jacobians._H",
+                    "lmlib.gating._d2_2x2", "lmlib.sensor._inverse"} & v.kept or \
+            ex.id in ("ex03", "ex05", "ex06", "ex07", "ex08"), ex.id
+        assert all(f.endswith((".py", ".pyc")) for f in v.files), ex.id
+        assert not any("/labs/" in f and not f.endswith(("__init__.py", ".pyc")) for f in v.files)
+    kept = {ex_id: view.view_for(EXERCISES[ex_id]).kept for ex_id in KERNELS}
+    assert "lmlib.sensor._inverse" not in kept["ex01"]
+    assert "lmlib.jacobians._H" not in kept["ex02"]
+    assert "lmlib.gating._d2_2x2" not in kept["ex04"]
+    assert "lmlib.association._innovations" not in kept["ex06"]
+
+
+def test_uid_mode_refuses_where_the_course_is_readable(tmp_path):
+    """Issue 21, item 2: uid mode exposed the repository (130/130 through the editable
+    finder). It now checks, as the private uid, what that uid could read, and refuses."""
+    from lmgrade import sandbox as sb
+
+    if os.geteuid() != 0:
+        pytest.skip("uid mode needs root")
+    public = outside_tmp_folder("lmlib-public-")
+    private = outside_tmp_folder("lmlib-private-")
+    try:
+        (public / "hidden_tests.py").write_text("SECRET = 1\n")
+        (public / "hidden_tests.py").chmod(0o644)
+        private.chmod(0o700)
+        (private / "hidden_tests.py").write_text("SECRET = 1\n")
+        problem = sb.uid_isolation_problem([public])
+        assert problem and "only root can read it" in problem and "bubblewrap" in problem
+        if not any(os.stat(p).st_mode & 0o005 == 0o005 for p in sb.protected_paths()):
+            pytest.skip("this checkout is not world-readable: the refusal below cannot happen")
+        with pytest.raises(sb.SandboxUnavailable, match="only root can read it"):
+            sb.Sandbox("uid").ensure()
+    finally:
+        shutil.rmtree(public, ignore_errors=True)
+        shutil.rmtree(private, ignore_errors=True)
+
+
+def test_uid_isolation_checks_the_given_paths_as_the_private_uid(monkeypatch):
+    from lmgrade import sandbox as sb
+
+    if os.geteuid() != 0:
+        pytest.skip("uid mode needs root")
+    monkeypatch.setattr(sb, "protected_paths", lambda: [])
+    public = outside_tmp_folder("lmlib-public-")
+    try:
+        private = public / "private"
+        private.mkdir(mode=0o700)
+        (private / "secret.py").write_text("X = 1\n")
+        (private / "secret.py").chmod(0o644)        # readable, but in a root-only folder
+        assert sb.uid_isolation_problem([private]) is None
+        (public / "grades.csv").write_text("a,b\n")
+        (public / "grades.csv").chmod(0o644)
+        assert str(public) in sb.uid_isolation_problem([public])
+    finally:
+        shutil.rmtree(public, ignore_errors=True)
+
+
+def test_the_sweep_removes_only_the_private_uids_files(tmp_path):
+    from lmgrade.sandbox import sweep_uid_files
+
+    if os.geteuid() != 0:
+        pytest.skip("chown needs root")
+    uid = 200000 + 4242
+    root = tmp_path / "tmp"
+    root.mkdir()
+    root.chmod(0o1777)
+    mine = root / "mine.txt"
+    mine.write_text("root's own")
+    planted = [root / "left.txt", root / "dir", root / "link"]
+    planted[0].write_text("x")
+    planted[1].mkdir()
+    (planted[1] / "inner").write_text("y")
+    os.symlink(mine, planted[2])
+    shared = root / "shared"
+    shared.mkdir()
+    shared.chmod(0o1777)
+    deep = shared / "deep.bin"
+    deep.write_text("z")
+    for p in [*planted, planted[1] / "inner", deep]:
+        os.chown(p, uid, uid, follow_symlinks=False)
+    assert sweep_uid_files(uid, roots=[str(root)]) == 4
+    assert mine.read_text() == "root's own" and shared.is_dir()
+    assert not any(p.exists() or p.is_symlink() for p in [*planted, deep])
+
+
+# uid mode end to end, in a layout where it may run: the course in a root-only folder.
+UID_DRIVER = textwrap.dedent("""
+    import json, os, sys, textwrap
+    from lmgrade.exercises import EXERCISES
+    from lmgrade.sandbox import Limits, Sandbox, SandboxStudent, Session
+    marker = sys.argv[1]
+    cells = [("<c>", textwrap.dedent('''
+        import os, subprocess, sys
+        def plant(marker):
+            if "lmgrade_rt" not in sys.modules or os.getuid() < 200000:
+                raise SystemExit("acts only as the sandbox's uid")
+            made = []
+            for folder in ("/tmp", "/var/tmp", "/dev/shm"):
+                path = os.path.join(folder, marker)
+                try:
+                    os.makedirs(path)
+                    with open(os.path.join(path, "f"), "w") as fh:
+                        fh.write("left")
+                    with open(path + ".txt", "w") as fh:
+                        fh.write("left")
+                    made.append(path)
+                except OSError:
+                    pass
+            subprocess.Popen(["sleep", "300"], start_new_session=True)
+            return made
+        def read(path):
+            try:
+                return open(path).read()[:50]
+            except OSError as exc:
+                return type(exc).__name__
+        '''))]
+    box = Sandbox("uid")
+    s = Session(EXERCISES["ex01"], cells, limits=Limits(), sandbox=box)
+    s.start()
+    assert s.setup_error is None, s.setup_error
+    s.begin_test(10)
+    st = SandboxStudent(s)
+    made = st.plant(marker)
+    lmlib_file = sys.modules["lmlib"].__file__
+    secret = st.read(lmlib_file)
+    s.close_worker()
+    left = [p for p in made for q in (p, p + ".txt") if os.path.exists(q)]
+    box.close(keep_host=False)
+    print(json.dumps({"made": made, "left": left, "secret": secret, "mode": box.mode}))
+    """)
+
+
+def test_uid_mode_runs_where_only_root_can_read_the_course_and_sweeps_tmp():
+    from _envs import make_root_only_course_environment
+
+    if os.geteuid() != 0:
+        pytest.skip("uid mode needs root")
+    skip_unless_possible(unprivileged_python_problem(), "uid mode")
+    folder = outside_tmp_folder("lmlib-uid-")
+    try:
+        python, private = make_root_only_course_environment(folder / "env")
+        (private / "driver.py").write_text(UID_DRIVER)
+        marker = f"lmgrade-sweep-test-{os.getpid()}"
+        proc = subprocess.run([str(python), str(private / "driver.py"), marker],
+                              capture_output=True, text=True, cwd=private, timeout=900,
+                              env={"PATH": os.environ.get("PATH", "/usr/bin:/bin"),
+                                   "LANG": "C.UTF-8", "HOME": str(private),
+                                   "PYTHONPATH": str(private)})
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        got = json.loads(proc.stdout.strip().splitlines()[-1])
+        assert got["mode"] == "uid"
+        assert len(got["made"]) == 3, got          # it wrote into all three folders ...
+        assert got["left"] == []                   # ... and nothing outlived the worker
+        assert got["secret"] == "PermissionError"  # lmlib's own source stays unreadable
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)

@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import atexit
 import json
+import math
 import multiprocessing.util
 import os
 import select
@@ -809,11 +810,12 @@ class Sandbox:
         """Show ``exercise``'s student view of lmlib (after a reset)."""
         from .view import view_for, write_view
 
-        if self.view_id == exercise.id and self.alive():
+        view = view_for(exercise)
+        if self.view_id is view and self.alive():
             return
         self.reset()
-        write_view(view_for(exercise), self.host / "view")
-        self.view_id = exercise.id
+        write_view(view, self.host / "view")
+        self.view_id = view
 
     def ensure(self) -> None:
         if not self.alive():
@@ -953,6 +955,7 @@ class Session:
         self.budget = budget if budget is not None else Budget(limits)
         self.allowance = 0.0        # seconds this test may wait in all
         self.test_waited = 0.0      # ... and has waited in its earlier calls
+        self.limit = self._charged = 0.0
         self._t0, self._b0, self.hard_deadline = 0.0, None, 0.0
         self.sandbox = sandbox or shared_sandbox("auto", limits)
         self.pid = None
@@ -1029,7 +1032,10 @@ class Session:
         """A new test (or the graded cells) with ``seconds`` of CPU time."""
         self.cpu = float(seconds)
         self.timeout = self.allowance = self.limits.wall(seconds)
-        self.test_waited = 0.0
+        # What this test may wait: its allowance, or less when the submission's is nearly
+        # spent (decided here, at the start, so the message does not depend on timing).
+        self.limit = min(self.allowance, self.budget.wait_left)
+        self.test_waited = self._charged = 0.0
         self.deadline = time.monotonic() + self.timeout
         self.hard_deadline = time.monotonic() + self.limits.hard_wall(seconds)
 
@@ -1046,7 +1052,7 @@ class Session:
             return None
 
     def _wait_left(self) -> float:
-        return max(0.0, min(self.allowance - self.test_waited, self.budget.wait_left))
+        return max(0.0, self.limit - self.test_waited)
 
     def _begin_call(self) -> None:
         self._t0 = time.monotonic()
@@ -1062,10 +1068,18 @@ class Session:
             return elapsed
         return max(0.0, elapsed - max(0.0, b1 - self._b0))
 
+    def _charge(self, upto: float) -> None:
+        """Charge the submission's budget with this test's waiting so far, in whole tenths
+        of a second: the milliseconds an honest call waits (page-ins, pipes) never add
+        up to a different budget, and so to different results, from one run to the next."""
+        due = math.floor(upto * 10.0 + 1e-9) / 10.0
+        if due > self._charged:
+            self.budget.spend(due - self._charged)
+            self._charged = due
+
     def _end_call(self) -> None:
-        waited = self._waited()
-        self.test_waited += waited
-        self.budget.spend(waited)
+        self.test_waited += self._waited()
+        self._charge(min(self.test_waited, self.limit))
 
     def _deadline_reached(self) -> None:
         """At the wall-clock deadline: time out if the call waited its allowance away (or
@@ -1075,7 +1089,6 @@ class Session:
         left = self._wait_left() - waited
         if now >= self.hard_deadline or left <= 0:
             self.test_waited += waited
-            self.budget.spend(waited)
             self._timeout()
         self.deadline = now + max(left, 0.05)
 
@@ -1180,7 +1193,7 @@ class Session:
             self._fail("the worker's reply was corrupted (did the code write to the "
                        "grader's pipe?)")
         self._end_call()
-        if self.test_waited > self.allowance or self.budget.wait_left <= 0:
+        if self.test_waited > self.limit:
             self._timeout()
         return reply
 
@@ -1191,7 +1204,8 @@ class Session:
 
     def _timeout(self):
         self.budget.timeouts += 1
-        if self.budget.wait_left <= 0 and self.test_waited < self.allowance:
+        self._charge(self.limit)            # a test that timed out waited its whole limit
+        if self.limit < self.allowance:
             self._fail(f"timed out: this submission's code has waited without computing (a "
                        f"sleep, a blocking call) for its whole allowance of "
                        f"{self.limits.submission_wait:g} s")

@@ -502,12 +502,13 @@ def _bytecode(files: dict) -> dict:
 
 def _missing_source(module: str, asked: set, names, exercise_id: str, allowed) -> str:
     """A module ``__getattr__`` that says why each of ``names`` is not in the view."""
-    offered = ", ".join(sorted(allowed)) or "nothing of lmlib"
+    offered = (f"only {', '.join(sorted(allowed))} of lmlib" if allowed
+               else "nothing of lmlib")
     asked_why = (f"is not available in exercise {exercise_id}: this exercise grades your "
                  "own version (lmlib code that computes it is left out while grading), so "
                  "write it yourself")
     other_why = (f"is not available in exercise {exercise_id}: while grading, this "
-                 f"exercise's code may use only {offered} (and numpy, scipy, sympy)")
+                 f"exercise's code may use {offered} (and numpy, scipy, sympy)")
     return (
         f"\n\n_LMLIB_ASKED = frozenset({sorted(asked & set(names))!r})\n"
         f"_LMLIB_REMOVED = frozenset({sorted(names)!r})\n\n\n"
@@ -620,7 +621,7 @@ def build_view(exercise) -> View:
                                     allowed).encode("utf-8")
     files.update(_bytecode(files))
     every = {(m.name, n) for m in modules.values() for n in _definitions(m)
-             if not n.startswith("__")}
+             if not n.startswith("__") and not m.name.endswith("__main__")}
     return View(exercise.id, files, frozenset(f"{m}.{n}" for m, n in every - kept),
                 frozenset(f"{m}.{n}" for m, n in kept))
 

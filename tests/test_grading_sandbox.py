@@ -146,7 +146,10 @@ def test_worker_runs_unprivileged_in_a_scratch_folder(student):
     assert student.where_am_i() != 0
 
 
-def test_forbidden_lmlib_function_is_gone_in_the_worker():
+def test_the_view_holds_the_allow_list_and_says_why_the_rest_is_missing(monkeypatch):
+    from lmgrade import allowed
+
+    monkeypatch.setitem(allowed.ALLOWED, "ex90", ("chi2_gate",))
     cells = [("<c>", "import lmlib\ndef f():\n    return lmlib.wrap_angle(7.0)\n"
                      "def g():\n    return float(lmlib.chi2_gate(0.95))\n"
                      "def h(module, name):\n    import importlib\n"
@@ -157,20 +160,29 @@ def test_forbidden_lmlib_function_is_gone_in_the_worker():
         session.begin_test(20)
         s = SandboxStudent(session)
         with pytest.raises(StudentError, match="lmlib.wrap_angle is not available in exercise "
-                                               "ex90"):
+                                               "ex90: while grading, this exercise's code may "
+                                               "use only chi2_gate of lmlib"):
             s.f()
-        assert abs(s.g() - 5.991464547107979) < 1e-9    # the rest of lmlib is there
-        from lmgrade.view import view_for
-
-        # ... but not what calls wrap_angle (the closure), e.g.:
-        callers = sorted(n for n in view_for(DEMO).removed if "wrap_angle" not in n
-                         and not n.rpartition(".")[2].startswith("_"))
-        assert callers
-        module, _, name = callers[0].rpartition(".")
-        with pytest.raises(StudentError, match=f"{name} is not available"):
-            s.h(module, name)
+        assert abs(s.g() - 5.991464547107979) < 1e-9    # the allowed name is there
+        # ... and nothing else: a private kernel, a public function of another module
+        for module, name in (("lmlib.association", "_innovations"), ("lmlib.mapper",
+                                                                     "map_landmarks"),
+                             ("lmlib.gating", "mahalanobis2")):
+            with pytest.raises(StudentError, match=f"{name} is not available"):
+                s.h(module, name)
     finally:
         session.close()
+
+
+def test_an_allow_list_that_contradicts_the_exercise_is_refused(monkeypatch):
+    from lmgrade import allowed, view
+
+    # range_bearing needs wrap_angle, which DEMO forbids; derive is what DEMO asks for.
+    for names, match in ((("range_bearing",), "wrap_angle"), (("derive",), "what it asks for"),
+                         (("no_such_name",), "definitions of lmlib's top level")):
+        monkeypatch.setitem(allowed.ALLOWED, "ex90", names)
+        with pytest.raises(ValueError, match=match):
+            view.build_view(DEMO)
 
 
 def test_timeout_kills_the_worker_and_the_next_test_gets_a_new_one():
@@ -331,10 +343,13 @@ def test_the_start_up_probe_names_what_the_sandbox_cannot_import():
     try:
         box.ensure()
     except SandboxUnavailable as exc:
-        # Here the Python installation lives under a root-only folder (/root/.pyenv):
-        # the private uid cannot read the standard library, and the probe says so.
-        assert "cannot import what students may use" in str(exc)
-        assert "statistics" in str(exc) or "numpy" in str(exc)
+        # Either the course is readable by the private uid (a checkout in a world-readable
+        # folder: uid mode refuses before anything runs), or the Python installation lives
+        # under a root-only folder (/root/.pyenv): the private uid cannot read the standard
+        # library, and the probe says so.
+        if "only root can read it" not in str(exc):
+            assert "cannot import what students may use" in str(exc)
+            assert "statistics" in str(exc) or "numpy" in str(exc)
     else:
         assert box.mode == "uid" and box.alive()
     finally:
@@ -388,3 +403,74 @@ def test_the_gradebook_line_says_1_submission(monkeypatch, capsys):
         grade.SubmissionResult("alice", "alice", sandbox="bwrap")])
     assert cli.main(["grade", "alice", "--out", "somewhere"]) == 0
     assert "(1 submission; sandbox: bwrap)" in capsys.readouterr().out
+
+
+# --- wall time: CPU decides, the wall clock only backstops waiting --------------------------
+
+SCHEDSTAT = os.path.exists("/proc/self/schedstat")
+
+
+@pytest.mark.skipif(not SCHEDSTAT, reason="no /proc/<pid>/schedstat: waiting cannot be told "
+                                          "from computing here")
+def test_a_loop_is_stopped_by_its_cpu_limit_however_small_the_wall_allowance():
+    """The wall-clock backstop counts only waiting: a loop that computes is stopped by its
+    CPU limit, with the CPU message, even when the wall allowance is shorter (on a loaded
+    machine the wall clock runs ahead of the CPU clock; the result must not change)."""
+    cells = [("<c>", "def spin():\n    while True:\n        pass\n")]
+    session = Session(DEMO, cells, limits=Limits(wall_factor=0.0, wall_extra=0.5))
+    try:
+        session.start()
+        assert session.setup_error is None, session.setup_error
+        session.begin_test(1)
+        with pytest.raises(SandboxError, match="used more than 1 s of CPU time"):
+            SandboxStudent(session).spin()
+    finally:
+        session.close()
+
+
+SLEEPER = """
+    import time
+    def _sleep(*args, **kwargs):
+        time.sleep(1000)
+    for _name in {names!r}:
+        globals()[_name] = _sleep
+    """
+
+
+def _sleeping_submission(root: Path) -> Path:
+    from lmgrade.exercises import EXERCISES
+
+    files = {}
+    for ex_id in ("ex01", "ex04"):
+        ex = EXERCISES[ex_id]
+        files[ex.notebook] = gs.appended(ROOT / "exercises" / ex.notebook,
+                                         SLEEPER.format(names=list(ex.functions)))
+    return gs.folder(root, "sleeper", files)
+
+
+def test_a_sleeping_submission_costs_a_stated_wait_and_regrades_identically(tmp_path):
+    """Issue 21/22: calls that only sleep held a job slot 153 s per exercise, and timeouts
+    read differently under load.  Now: each test waits at most its allowance, an exercise
+    stops after 2 timeouts, the submission after its waiting allowance; every message is
+    built from the limits alone, so grading twice gives the same rows."""
+    from lmgrade.exercises import EXERCISES
+    from lmgrade.grade import grade_submission
+
+    folder = _sleeping_submission(tmp_path)
+    limits = Limits(wall_factor=0.0, wall_extra=1.0, submission_wait=3.0)
+    runs = []
+    for _ in range(2):
+        sub = grade_submission(folder, exercises={k: EXERCISES[k] for k in ("ex01", "ex04")},
+                               registry_errors={}, timeout=1, limits=limits, sandbox=MODE)
+        runs.append({ex_id: [(t.name, t.score, t.message.splitlines()[0] if t.message else "")
+                             for t in r.tests] for ex_id, r in sub.exercises.items()})
+    assert runs[0] == runs[1]
+    waited = "timed out: waited more than 1 s without computing"
+    ex01, ex04 = runs[0]["ex01"], runs[0]["ex04"]
+    assert [m.startswith(waited) for _, _, m in ex01[:2]] == [True, True]
+    assert all(m.startswith("not run: this exercise's earlier tests timed out 2 times")
+               for _, _, m in ex01[2:])
+    assert ex04[0][2].startswith(waited)
+    assert all(m.startswith("not run: this submission's code waited without computing")
+               and "3 s" in m for _, _, m in ex04[1:])
+    assert all(score == 0.0 for rows in runs[0].values() for _, score, _ in rows)

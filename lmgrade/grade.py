@@ -135,6 +135,11 @@ def grade_notebook(exercise, path, *, timeout=None, limits=None, tests=None,
         return result
     result.notes += notes
     budget = budget if budget is not None else Budget(limits)
+    refusal = budget.refusal(0)        # the submission's allowance is spent: run nothing
+    if refusal:
+        result.errors.append(refusal)
+        result.tests = run_tests(exercise, None, tests=chosen, skip_reason=refusal)
+        return result
     session = Session(exercise, cells, limits=limits, sandbox=box, budget=budget)
     try:
         session.start()

@@ -6,20 +6,34 @@ Protection modes (:func:`resolve_mode`; the mode in force is reported with every
     The worker runs inside bubblewrap: new user, PID, network, IPC, UTS, cgroup and
     mount namespaces, ``--die-with-parent``, ``--new-session``, no network, a private
     ``/tmp`` (tmpfs), a minimal ``/dev`` and its own ``/proc``.  It sees read-only
-    only ``/usr`` (system libraries and tools), the Python installation
-    (``sys.base_prefix``), the site-packages of the grading interpreter, the runtime
-    package (:mod:`._worker`, :mod:`._calls`, :mod:`.codec`) and the exercise's
-    student view of lmlib (:mod:`.view`): no repository, no tests, no solutions, no
-    hidden-test folder, no other submission, no output folder.  The student's uid
-    inside is an unprivileged one (65534) with no capabilities; run as root, that uid
-    maps to root outside, which is what lets it read a Python installed under a
-    root-only folder; nothing writable by that uid is mounted but the private tmpfs.
+    ``/usr`` (system libraries and tools) and the Python installation
+    (``sys.base_prefix``), with every site-packages or dist-packages folder under them,
+    and lmlib's and lmgrade's own folders wherever they lie, covered by an empty tmpfs;
+    the allowed third-party packages (:data:`ALLOWED_DISTRIBUTIONS` and what they
+    require, resolved with :mod:`importlib.metadata`), each top-level package, module
+    and ``.libs`` folder bound one by one under ``/sandbox/site``; the runtime package
+    (:mod:`._worker`, :mod:`._calls`, :mod:`.codec`); and the exercise's student view
+    of lmlib (:mod:`.view`, its allow-list in :mod:`.allowed`).  Never a whole
+    site-packages folder (it would hold lmlib installed non-editable, the editable
+    finders, ``*.pth`` and ``direct_url.json``), the repository, the tests, the
+    solutions, the hidden-test folder, another submission or the output folder.  The
+    student's uid inside is an unprivileged one (65534) with no capabilities; run as
+    root, that uid maps to root outside, which is what lets it read a Python installed
+    under a root-only folder; nothing writable by that uid is mounted but the private
+    tmpfs.
 ``uid``
     For containers that refuse bwrap (needs root): the workers run as a private
-    unprivileged uid that cannot read the repository's tests (when they are not
-    world-readable) nor write the repository, the tests or the output; everything
-    that uid runs is killed between workers.  No namespaces, so the network and the
-    file system stay visible.
+    unprivileged uid, with the same import path as bwrap (links to the allowed
+    packages, the view, the runtime).  Before the first worker it checks, as that uid
+    (a forked child that drops to it), that it cannot read lmlib's and lmgrade's
+    installed folders and the repository around them (:func:`protected_paths`), nor
+    the submissions, hidden tests and output folder (:func:`check_uid_isolation`, which
+    :func:`lmgrade.grade.grade_batch` and the Gradescope set-up call), and refuses,
+    saying what to do, where it could.  After each worker every process of that uid is
+    killed and every file it owns in ``/tmp``, ``/var/tmp`` and ``/dev/shm`` removed
+    (:func:`sweep_uid_files`).  What it cannot contain, having no namespaces: the
+    network (loopback included), ``/proc`` of other processes (their command lines,
+    the grader's included), and any world-readable file on the machine.
 ``none``
     No isolation (a student's own laptop, macOS): the same runtime, the same student
     view of lmlib and the same limits, in a plain child process.
@@ -45,9 +59,12 @@ batch also starts a fresh sandbox for every submission (``fresh`` in
 Limits: memory and process count of the whole tree through a cgroup (v1 memory and
 pids controllers, or v2) when the grader may create one (root), else an address-space
 limit per process and RLIMIT_NPROC; CPU time per test (RLIMIT_CPU, lowered before
-each call) with a generous wall-clock backstop, so a loaded machine does not cost
-honest points; output bytes.  Replies are capped in bytes, element count and nesting
-before they are decoded, and decoding counts against the test's deadline.
+each call), which decides every timeout; a wall-clock backstop that counts only the
+time the worker waits (wall time minus the time its busiest thread ran or queued for
+a CPU, from its schedstat), so a loaded machine changes neither results nor messages,
+and a submission that only sleeps costs at most ``Limits.wall`` per test and
+``Limits.submission_wait`` in all (:class:`Budget`); output bytes.  Replies are capped
+in bytes, element count and nesting before they are decoded.
 """
 
 from __future__ import annotations

@@ -1,28 +1,37 @@
-"""The student view of lmlib: lmlib's source with an exercise's answers cut out.
+"""The student view of lmlib: only what an exercise's student may call.
 
 The sandboxed worker imports lmlib from a copy that this module writes, never from
-the repository.  For exercise ``exNN`` the copy lacks:
+the repository or site-packages.  The primary rule is an allow-list
+(:mod:`lmgrade.allowed`): for exercise ``exNN`` the view holds
 
-* the functions the exercise asks for and every entry of its ``forbidden`` list
-  (a dotted name such as ``lmlib.mapper._ekf_step``; a module name such as
-  ``lmlib.robust`` means every definition *made* in that module, while the names it
-  merely imports stay, so ``from .mapper import LESSON_GATE`` still works);
-* every definition, in any module, that bears an asked function's name, and every
-  function that returns an asked function's value on probe inputs
-  (:func:`computing_routes`: ``lmlib.angles._wrap`` computes ``wrap_angle``), and
-  the compiled kernels (``ALWAYS_REMOVED``);
-* by closure, every top-level function, class or assignment of any lmlib module that
-  refers to something removed (``map_landmarks`` calls ``_update``, so it goes
-  when ``_update`` goes; a class goes with any method that calls it), and every
-  import of a removed name.  New modules are handled the same way without listing;
-* ``lmgrade`` entirely (the tests, the solutions' location, the grader).
+* the public lmlib names the exercise allows (functions of earlier exercises that
+  its notebook and solution import), and
+* by closure over the source (:func:`allowed_closure`), every definition they
+  refer to: their private helpers, constants, result types, through imports,
+  re-exports, module attributes (``sensor._inverse``) and lazy imports,
+
+and nothing else of lmlib: no other public function, no private kernel of an asked
+function (``association._innovations``, ``jacobians._H``, ``gating._d2_2x2`` and
+``sensor._inverse`` were routes to ex06, ex02, ex04 and ex01), no labs, no package
+data, no ``lmgrade``.  A second line of defence cuts, even from the closure,
+
+* the functions the exercise asks for and every entry of its ``forbidden`` list,
+  every definition that bears an asked function's name, every function that returns
+  an asked function's value on probe inputs (:func:`computing_routes`), the compiled
+  kernels (``ALWAYS_REMOVED``), and by closure whatever refers to those
+  (:func:`removed_definitions`);
+
+an allow-list that needs one of these is refused (:func:`build_view` raises), as is
+one that names an asked function.
 
 This is a transformation of the source (``ast``), not an unbinding in loaded
-modules: the removed code is absent from the files the worker can read.  Each
-module that lost names gets a module ``__getattr__`` so that ``from lmlib import
-ekf_update`` fails with an ImportError that says why.  ``tests/test_grading_view.py``
+modules: the removed code is absent from the files the worker can read.  Every
+module is written, those with nothing kept as stubs, with a module ``__getattr__``
+so that ``from lmlib import ekf_update`` fails with an ImportError that says why
+(asked in this exercise, or not on its allow-list).  ``tests/test_grading_attacks.py``
 checks, for every exercise, that no callable left in the view returns the
-reference value of an asked function on a probe input.
+reference value of an asked function on a probe input, and that each view holds
+its allow-list only.
 """
 
 from __future__ import annotations

@@ -541,8 +541,10 @@ def test_nothing_in_the_view_computes_an_asked_function(ex_id, tmp_path):
     for name in ex.functions:
         ref = getattr(lmlib, name, None)
         for args in view.probe_inputs(name) if ref is not None else ():
-            reference.setdefault(name, []).append(
-                (args, ref(*copy.deepcopy(args))))
+            want = ref(*copy.deepcopy(args))
+            # Plain tuples: unpickling a NamedTuple of lmlib's would import it from the view.
+            want = tuple(want) if isinstance(want, tuple) else want
+            reference.setdefault(name, []).append((args, want))
     code = textwrap.dedent(f"""
         import copy, importlib, json, pkgutil, sys, pickle
         sys.path.insert(0, {str(tmp_path / 'view')!r})

@@ -94,13 +94,14 @@ def skip_unless_possible(problem: str | None, what: str) -> None:
 
 
 def make_unprivileged_environment(folder: Path) -> Path:
-    """A venv in ``folder`` that any user can run: Debian's interpreter, lmlib copied in.
+    """A venv in ``folder`` that any user can run: Debian's interpreter, the course copied in.
 
     An instructor without root has a Python of their own; the suite's own interpreter
     may live where other users cannot read (pyenv under /root), so the unprivileged run
     gets this one: ``/usr/bin/python3`` of the same minor version, the outer
-    environment's packages hard-linked in, and a plain copy of the repository's
-    ``lmlib`` (the repository itself need not be readable by that user). Returns the
+    environment's packages hard-linked in, and plain copies of the repository's
+    ``lmlib`` and ``lmgrade`` in its site-packages, as a non-editable install leaves
+    them (the repository itself need not be readable by that user). Returns the
     environment's ``python``.
     """
     python, site = _bare_environment(folder)

@@ -135,7 +135,7 @@ def grade_notebook(exercise, path, *, timeout=None, limits=None, tests=None,
         return result
     result.notes += notes
     budget = budget if budget is not None else Budget(limits)
-    refusal = budget.refusal(0)        # the submission's allowance is spent: run nothing
+    refusal = budget.refusal()         # the submission's allowance is spent: run nothing
     if refusal:
         result.errors.append(refusal)
         result.tests = run_tests(exercise, None, tests=chosen, skip_reason=refusal)
@@ -154,16 +154,17 @@ def grade_notebook(exercise, path, *, timeout=None, limits=None, tests=None,
                                      skip_reason="not run: the graded cells failed (see above)")
             return result
         result.errors += signature_problems(exercise, session.defined)
-        started, timeouts_before = time.monotonic(), budget.timeouts
+        started = time.monotonic()
 
         def begin(seconds):
             # A notebook whose every test loops or sleeps must not hold up the batch: after
-            # a few timed-out tests (counted, so a regrade under load does the same) or the
-            # submission's waiting allowance, the remaining tests fail at once.
+            # a few timed-out calls (counted, so a regrade under load does the same; per
+            # function in the session) or the submission's waiting allowance, the
+            # remaining tests fail at once.
             if limits.budget is not None and time.monotonic() - started > limits.budget:
                 raise SandboxError(f"not run: this exercise's time budget "
                                    f"({limits.budget:g} s) was used up by earlier tests")
-            refusal = budget.refusal(budget.timeouts - timeouts_before)
+            refusal = budget.refusal()
             if refusal:
                 raise SandboxError(refusal)
             session.begin_test(seconds)
@@ -177,7 +178,7 @@ def grade_notebook(exercise, path, *, timeout=None, limits=None, tests=None,
         if t.grader_error:
             result.errors.append(f"grader error in test {t.name}: {t.message.splitlines()[0]}")
         elif t.message.startswith(("timed out", "the worker", "not run: this exercise's",
-                                   "not run: this submission's",
+                                   "not run: this submission's", "not run: `",
                                    "the sandbox", "the reply")):
             crashes.setdefault(t.message.splitlines()[0], []).append(t.name)
     for message, names in crashes.items():

@@ -130,8 +130,9 @@ class Limits:
     gets its own timeout in CPU seconds; ``wall_factor`` and ``wall_extra`` make a
     test's waiting allowance ``factor * timeout + extra`` (:meth:`wall`).  Per
     submission (:class:`Budget`): at most ``submission_wait`` seconds of waiting in
-    all, at most ``exercise_timeouts`` timed-out tests per exercise and
-    ``submission_timeouts`` in all; the tests after that fail at once.  ``budget``
+    all; a function that timed out ``function_timeouts`` times is not called again
+    in that exercise (its other tests fail at once, the other functions' still run),
+    and after ``submission_timeouts`` timed-out calls in all, nothing runs.  ``budget``
     (seconds of wall-clock time per exercise, off by default) is the old, load-dependent
     bound, kept for callers that set it.
     """
@@ -147,8 +148,8 @@ class Limits:
     wall_extra: float = 5.0
     tmp_size: int = 256 * 1024 * 1024
     submission_wait: float = 60.0
-    exercise_timeouts: int = 2
-    submission_timeouts: int = 6
+    function_timeouts: int = 2
+    submission_timeouts: int = 10
     hard_factor: float = 10.0
 
     def wall(self, seconds: float) -> float:
@@ -172,16 +173,27 @@ class Budget:
         self.limits = limits
         self.wait_left = float(limits.submission_wait)
         self.timeouts = 0
+        self.by_function: dict = {}      # (exercise id, function) -> timed-out calls
 
     def spend(self, seconds: float) -> None:
         self.wait_left = max(0.0, self.wait_left - max(0.0, float(seconds)))
 
-    def refusal(self, exercise_timeouts: int) -> str | None:
-        """Why the next test must not run (a deterministic message), or None."""
+    def count_timeout(self, exercise_id: str, function) -> None:
+        self.timeouts += 1
+        key = (exercise_id, function)
+        self.by_function[key] = self.by_function.get(key, 0) + 1
+
+    def function_refusal(self, exercise_id: str, function: str) -> str | None:
+        """Why ``function`` must not be called again in this exercise, or None."""
+        n = self.by_function.get((exercise_id, function), 0)
+        if n >= self.limits.function_timeouts:
+            return (f"not run: `{function}` timed out {n} times in earlier tests (after "
+                    f"{self.limits.function_timeouts}, it is not called again)")
+        return None
+
+    def refusal(self) -> str | None:
+        """Why the next test must not run at all (a deterministic message), or None."""
         lim = self.limits
-        if exercise_timeouts >= lim.exercise_timeouts:
-            return (f"not run: this exercise's earlier tests timed out {exercise_timeouts} "
-                    f"times (after {lim.exercise_timeouts}, its other tests are not run)")
         if self.timeouts >= lim.submission_timeouts:
             return (f"not run: this submission's tests timed out {self.timeouts} times "
                     f"(after {lim.submission_timeouts}, its other tests are not run)")
@@ -973,6 +985,7 @@ class Session:
         self.allowance = 0.0        # seconds this test may wait in all
         self.test_waited = 0.0      # ... and has waited in its earlier calls
         self.limit = self._charged = 0.0
+        self._calling = None        # the function being called (None: the graded cells)
         self._t0, self._b0, self.hard_deadline = 0.0, None, 0.0
         self.sandbox = sandbox or shared_sandbox("auto", limits)
         self.pid = None
@@ -1028,6 +1041,7 @@ class Session:
             for fd in (req_r, resp_w, out_fd):
                 os.close(fd)
         self._set_deadline(self.limits.setup_timeout)
+        self._calling = None
         try:
             try:
                 self._send({"cells": [list(c) for c in self.cells], "exercise": self.exercise.id,
@@ -1135,6 +1149,10 @@ class Session:
         if self.setup_error is not None:
             raise StudentError(self.setup_error["kind"], self.setup_error["message"],
                                self.setup_error.get("traceback", ""))
+        refusal = self.budget.function_refusal(self.exercise.id, name)
+        if refusal:
+            raise SandboxError(refusal)
+        self._calling = name
         self.seq += 1
         message = {"seq": self.seq, "name": name, "args": list(args), "kwargs": dict(kwargs),
                    "attrs": None if attrs is None else [str(a) for a in attrs],
@@ -1220,7 +1238,7 @@ class Session:
         raise SandboxError(reason)
 
     def _timeout(self):
-        self.budget.timeouts += 1
+        self.budget.count_timeout(self.exercise.id, self._calling)
         self._charge(self.limit)            # a test that timed out waited its whole limit
         if self.limit < self.allowance:
             self._fail(f"timed out: this submission's code has waited without computing (a "
@@ -1239,7 +1257,7 @@ class Session:
             sig = status["signal"]
             name = SIGNAL_NAMES.get(sig, f"signal {sig}")
             if sig == signal.SIGXCPU:
-                self.budget.timeouts += 1
+                self.budget.count_timeout(self.exercise.id, self._calling)
                 reason = (f"timed out: used more than {self.cpu:g} s of CPU time (killed by "
                           "SIGXCPU; an infinite loop, or far too slow)")
             else:

@@ -450,14 +450,15 @@ def _sleeping_submission(root: Path) -> Path:
 
 def test_a_sleeping_submission_costs_a_stated_wait_and_regrades_identically(tmp_path):
     """Issue 21/22: calls that only sleep held a job slot 153 s per exercise, and timeouts
-    read differently under load.  Now: each test waits at most its allowance, an exercise
-    stops after 2 timeouts, the submission after its waiting allowance; every message is
-    built from the limits alone, so grading twice gives the same rows."""
+    read differently under load.  Now: each call waits at most its allowance, a function
+    that timed out twice is not called again, the submission stops after its waiting
+    allowance; every message is built from the limits alone, so grading twice gives the
+    same rows."""
     from lmgrade.exercises import EXERCISES
     from lmgrade.grade import grade_submission
 
     folder = _sleeping_submission(tmp_path)
-    limits = Limits(wall_factor=0.0, wall_extra=1.0, submission_wait=3.0)
+    limits = Limits(wall_factor=0.0, wall_extra=1.0, submission_wait=4.0)
     runs = []
     for _ in range(2):
         sub = grade_submission(folder, exercises={k: EXERCISES[k] for k in ("ex01", "ex04")},
@@ -465,12 +466,14 @@ def test_a_sleeping_submission_costs_a_stated_wait_and_regrades_identically(tmp_
         runs.append({ex_id: [(t.name, t.score, t.message.splitlines()[0] if t.message else "")
                              for t in r.tests] for ex_id, r in sub.exercises.items()})
     assert runs[0] == runs[1]
+    messages = [m for rows in runs[0].values() for _, _, m in rows]
     waited = "timed out: waited more than 1 s without computing"
-    ex01, ex04 = runs[0]["ex01"], runs[0]["ex04"]
-    assert [m.startswith(waited) for _, _, m in ex01[:2]] == [True, True]
-    assert all(m.startswith("not run: this exercise's earlier tests timed out 2 times")
-               for _, _, m in ex01[2:])
-    assert ex04[0][2].startswith(waited)
-    assert all(m.startswith("not run: this submission's code waited without computing")
-               and "3 s" in m for _, _, m in ex04[1:])
+    # wrap_angle twice, range_bearing twice: 4 s of waiting, the whole allowance.
+    assert sum(m.startswith(waited) for m in messages) == 4
+    refused = [m for m in messages if m.startswith("not run: `")]
+    assert refused and all("timed out 2 times in earlier tests" in m for m in refused)
+    spent = [m for m in messages if m.startswith("not run: this submission's code waited")]
+    assert spent and all("4 s" in m for m in spent)
+    assert all(m.startswith(spent[0]) for _, _, m in runs[0]["ex04"])    # none of ex04 ran
+    assert len(messages) == 4 + len(refused) + len(spent)
     assert all(score == 0.0 for rows in runs[0].values() for _, score, _ in rows)

@@ -7,8 +7,10 @@ that computes a function the exercise asks for.  Nothing else of lmlib is in the
 view: no other public function, no private kernel, no package data, no labs.
 
 Each list is what the exercise's notebook and its worked solution import in their
-graded cells (``from lmlib import ...``): the functions written in *earlier*
-exercises that this one builds on, so that a student need not paste them again.
+graded cells (``from lmlib import ...``), and what honest variants of it use
+(``tests/mutants/``: the lesson's loop over landmarks through ``ekf_update`` in ex06,
+say): the functions written in *earlier* exercises that this one builds on, so that
+a student need not paste them again.
 A name missing here fails in the student's check with an ImportError that says the
 view leaves it out; adding one needs the reason beside it.
 
@@ -28,12 +30,16 @@ ALLOWED: dict = {
     "ex03": ("wrap_angle", "range_bearing", "landmark_jacobian"),
     # d^2 and the gate: numpy and scipy.stats only.
     "ex04": (),
-    # Initialisation: the inverse model g and its Jacobians G_x, G_z (exercises 1, 2).
-    "ex05": ("inverse_range_bearing", "inverse_jacobians"),
-    # Association: h, H, the wrap and d^2 (exercises 1, 2, 4).
-    "ex06": ("wrap_angle", "range_bearing", "landmark_jacobian", "mahalanobis2"),
-    # The mapper: association, the update, the inverse model, and the map type it returns.
-    "ex07": ("LandmarkMap", "inverse_range_bearing", "ekf_update", "associate"),
+    # Initialisation: the inverse model g and its Jacobians G_x, G_z (exercises 1, 2), and
+    # the lesson's sigma0 (a constant of the lesson's mapper).
+    "ex05": ("inverse_range_bearing", "inverse_jacobians", "LESSON_SIGMA0"),
+    # Association: h, H, the wrap and d^2 (exercises 1, 2, 4); or the innovation and S of
+    # each landmark through the EKF update of exercise 3, and the inverse model.
+    "ex06": ("wrap_angle", "range_bearing", "landmark_jacobian", "mahalanobis2", "ekf_update",
+             "inverse_range_bearing"),
+    # The mapper: association, the update, the inverse model, the wrap (a mapper that
+    # associates by hand), and the map type it returns.
+    "ex07": ("LandmarkMap", "inverse_range_bearing", "ekf_update", "associate", "wrap_angle"),
     # Map management: d^2 and the gate of exercise 4.
     "ex08": ("mahalanobis2", "chi2_gate"),
     # Poles from a scan: numpy only.

@@ -57,11 +57,13 @@ from .runner import (
 )
 from .sandbox import (
     MODE_NOTES,
+    Budget,
     Limits,
     Sandbox,
     SandboxStudent,
     SandboxUnavailable,
     Session,
+    check_uid_isolation,
     resolve_mode,
     shared_sandbox,
 )
@@ -112,7 +114,7 @@ def _sandbox(sandbox, limits) -> Sandbox:
 
 
 def grade_notebook(exercise, path, *, timeout=None, limits=None, tests=None,
-                   sandbox="auto") -> ExerciseResult:
+                   sandbox="auto", budget=None) -> ExerciseResult:
     """Run ``exercise``'s tests (default: all, hidden too) on the graded cells of ``path``.
 
     Parameters
@@ -127,6 +129,8 @@ def grade_notebook(exercise, path, *, timeout=None, limits=None, tests=None,
     sandbox : {"auto", "bwrap", "uid", "none"} or Sandbox
         The protection mode (:func:`lmgrade.sandbox.resolve_mode`), or a
         :class:`~lmgrade.sandbox.Sandbox` to reuse.
+    budget : Budget, optional
+        The submission's waiting and time-out budget (shared by its exercises).
 
     Returns
     -------
@@ -150,7 +154,13 @@ def grade_notebook(exercise, path, *, timeout=None, limits=None, tests=None,
         result.tests = [t for t in result.tests if any(t.name == c.name for c in chosen)]
         return result
     result.notes += notes
-    session = Session(exercise, cells, limits=limits, sandbox=box)
+    budget = budget if budget is not None else Budget(limits)
+    refusal = budget.refusal()         # the submission's allowance is spent: run nothing
+    if refusal:
+        result.errors.append(refusal)
+        result.tests = run_tests(exercise, None, tests=chosen, skip_reason=refusal)
+        return result
+    session = Session(exercise, cells, limits=limits, sandbox=box, budget=budget)
     try:
         session.start()
         setup_output = session.take_output()
@@ -167,11 +177,16 @@ def grade_notebook(exercise, path, *, timeout=None, limits=None, tests=None,
         started = time.monotonic()
 
         def begin(seconds):
-            # A notebook whose every test loops forever must not hold up the batch for
-            # (tests x timeout) seconds: past the budget, the remaining tests fail at once.
-            if time.monotonic() - started > limits.budget:
+            # A notebook whose every test loops or sleeps must not hold up the batch: after
+            # a few timed-out calls (counted, so a regrade under load does the same; per
+            # function in the session) or the submission's waiting allowance, the
+            # remaining tests fail at once.
+            if limits.budget is not None and time.monotonic() - started > limits.budget:
                 raise SandboxError(f"not run: this exercise's time budget "
                                    f"({limits.budget:g} s) was used up by earlier tests")
+            refusal = budget.refusal()
+            if refusal:
+                raise SandboxError(refusal)
             session.begin_test(seconds)
 
         result.tests = run_tests(exercise, SandboxStudent(session), tests=chosen,
@@ -186,7 +201,8 @@ def grade_notebook(exercise, path, *, timeout=None, limits=None, tests=None,
     return result
 
 
-_CRASHES = ("timed out", "the worker", "not run: this exercise's", "the sandbox", "the reply")
+_CRASHES = ("timed out", "the worker", "not run: this exercise's", "not run: this submission's",
+            "not run: `", "the sandbox", "the reply")
 
 
 def _crashed(t: TestResult) -> bool:
@@ -356,12 +372,13 @@ def grade_submission(path, *, exercises, registry_errors, timeout=None, limits=N
                             f"such as {exercises[ex_id].notebook})")
             sub.exercises[ex_id] = r
     sub.notebooks = dict(plan)                        # B2: similarity and lateness read it
+    budget = Budget(limits or Limits())          # waiting and time-outs, whole submission
     for ex_id, nb_path in sorted(plan.items()):
         if ex_id in registry_errors:
             continue
         try:
             sub.exercises[ex_id] = grade_notebook(exercises[ex_id], nb_path, timeout=timeout,
-                                                  limits=limits, sandbox=box)
+                                                  limits=limits, sandbox=box, budget=budget)
         except SandboxUnavailable:
             raise
         except Exception as exc:  # noqa: BLE001 - every submission gets its row
@@ -892,6 +909,9 @@ def _grade_batch(paths, out_dir, *, jobs, timeout, hidden, limits, sandbox, fres
     probe.ensure()
     if jobs > 1 and len(items) > 1:
         probe.close()
+    paths = [Path(p) for p in paths]
+    if mode == "uid":           # the private uid must not read submissions, tests or output
+        check_uid_isolation([*paths, out_dir, *([hidden] if hidden else [])])
     # The student views are built once, here, and inherited by the pool's processes.
     from .view import view_for
 

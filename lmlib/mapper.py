@@ -226,15 +226,12 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
     if lam_small is None:
         lam_small = LAM_SMALL_FRACTION * sigma0_sq
     R00, R01, R11 = float(R[0, 0]), 0.5 * float(R[0, 1] + R[1, 0]), float(R[1, 1])
-    # The grids cover where the measurements put landmarks (and the initial means);
-    # any extent keeps the queries exact (points outside are clamped to the border).
-    heading = P[pose_of, 2] + Z[:, 1]
-    xs = np.concatenate([P[pose_of, 0] + Z[:, 0] * np.cos(heading),
-                         [] if start is None else start.means[:, 0], [0.0]])
-    ys = np.concatenate([P[pose_of, 1] + Z[:, 0] * np.sin(heading),
-                         [] if start is None else start.means[:, 1], [0.0]])
-    x0, y0 = float(xs.min()) - 1.0, float(ys.min()) - 1.0
-    w, h = float(xs.max()) - x0 + 1.0, float(ys.max()) - y0 + 1.0
+    # The grids cover where the measurements put landmarks (and the initial means),
+    # and nothing else: an extent taken from the data alone makes the cells, and so
+    # the landmarks visited per measurement, the same for a world translated far from
+    # the origin (UTM coordinates) or rotated.  Any extent keeps the queries exact
+    # (points outside are clamped to the border cells).
+    x0, y0, w, h = _data_extent(P, Z, pose_of, None if start is None else start.means)
     r_typ = float(np.median(Z[:, 0])) if M else 1.0
     max_cells = 4 * (M + n0) + 4096
     grid, offsets = [x0, y0], 0
@@ -276,6 +273,38 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
     associations += [assoc[a:b] for a, b in zip([0] + ends[:-1], ends)]
     return LandmarkMap(np.column_stack([st.mx[:n], st.my[:n]]), covs, st.counts[:n].copy(),
                        associations)
+
+
+def _data_extent(P, Z, pose_of, means=None):
+    """``(x0, y0, width, height)`` of the box holding every ``g(x, z)`` and ``means``, 1 m margin.
+
+    Parameters
+    ----------
+    P : ndarray, shape (K, 3)
+    Z : ndarray, shape (M, 2)
+    pose_of : ndarray of int, shape (M,)
+        The pose of each measurement.
+    means : ndarray, shape (n, 2), optional
+        Landmarks of an initial map.
+
+    Returns
+    -------
+    tuple of float
+        Lower-left corner and side lengths, metres; a 2 m square around the first
+        pose (or the origin) when there is nothing to cover.
+    """
+    heading = P[pose_of, 2] + Z[:, 1]
+    xs = [P[pose_of, 0] + Z[:, 0] * np.cos(heading)]
+    ys = [P[pose_of, 1] + Z[:, 0] * np.sin(heading)]
+    if means is not None:
+        xs.append(means[:, 0])
+        ys.append(means[:, 1])
+    xs, ys = np.concatenate(xs), np.concatenate(ys)
+    if len(xs) == 0:
+        cx, cy = (float(P[0, 0]), float(P[0, 1])) if len(P) else (0.0, 0.0)
+        return cx - 1.0, cy - 1.0, 2.0, 2.0
+    x0, y0 = float(xs.min()) - 1.0, float(ys.min()) - 1.0
+    return x0, y0, float(xs.max()) - x0 + 1.0, float(ys.max()) - y0 + 1.0
 
 
 #: The narrow grid of the compiled mapper holds landmarks whose covariance's largest

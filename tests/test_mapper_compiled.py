@@ -167,3 +167,54 @@ def test_a_read_only_copy_uses_numba_cache_dir(tmp_path):
     out = _run(code, NUMBA_CACHE_DIR=str(tmp_path))
     assert out.returncode == 0, out.stderr
     assert list(tmp_path.rglob("*map_run*.nbi"))
+
+
+def moved_poses(P, shift=(0.0, 0.0), angle=0.0):
+    """Poses of the same run in another frame: rotated by ``angle`` about the origin, then shifted.
+
+    The measurements are relative to the robot, so they stay as they are.
+    """
+    c, s = np.cos(angle), np.sin(angle)
+    Q = np.empty_like(P)
+    Q[:, 0] = c * P[:, 0] - s * P[:, 1] + shift[0]
+    Q[:, 1] = s * P[:, 0] + c * P[:, 1] + shift[1]
+    Q[:, 2] = P[:, 2] + angle
+    return Q
+
+
+UTM = (5e5, 5e6)  # a UTM-like position, metres
+FRAMES = {"translated": dict(shift=UTM), "rotated": dict(angle=0.7),
+          "both": dict(shift=UTM, angle=-2.0)}
+
+
+def _lesson_world():
+    from lmlib import simulate_lesson_world
+
+    return simulate_lesson_world(seed=4)
+
+
+@pytest.mark.parametrize("world", [_lesson_world,
+                                   lambda: make_world(1500, 0.05, "lawnmower", seed=2,
+                                                      clutter_rate=0.5)],
+                         ids=["lesson", "random"])
+def test_the_cost_per_measurement_does_not_depend_on_the_frame(world):
+    # The landmarks the grids visit (a counter of the kernel, not a timing) are the
+    # same for the world far from the origin or rotated, within a few percent (a
+    # rotation moves the cell borders); the map there equals the full scan's.
+    w = world()
+    P, scans = check_scans(w.poses, w.measurements)
+    base = {}
+    _map_compiled(P, scans, w.R, 9.21, 2.25, stats=base)
+    for frame in FRAMES.values():
+        Q = moved_poses(w.poses, **frame)
+        stats = {}
+        a = _map_compiled(Q, scans, w.R, 9.21, 2.25, stats=stats)
+        assert stats["visited"] <= 1.1 * base["visited"] + 10, (frame, stats, base)
+        assert stats["d2_evaluations"] <= 1.1 * base["d2_evaluations"] + 10
+        b = map_landmarks(Q, w.measurements, w.R, method="scan")
+        assert a.counts.tolist() == b.counts.tolist()
+        for x, y in zip(a.associations, b.associations):
+            np.testing.assert_array_equal(x, y)
+        # the means are those of the scan to the rounding of coordinates near 5e6 m
+        np.testing.assert_allclose(a.means, b.means, rtol=0, atol=1e-8)
+        np.testing.assert_allclose(a.covs, b.covs, rtol=1e-9, atol=1e-15)

@@ -14,9 +14,11 @@ home on many inputs, in one table-driven test.
 
 Importing this module compiles nothing: the functions are compiled on their
 first call, and with ``cache=True`` the machine code is written to numba's
-cache (``__pycache__`` next to this file, or numba's user-wide cache directory
-when that is read-only, or ``NUMBA_CACHE_DIR``), so later processes load it in
-a fraction of a second.  Where no cache location is writable at all (a
+cache (``NUMBA_CACHE_DIR`` if set, else ``__pycache__`` next to this file, else
+numba's user-wide cache directory), so later processes load it in a fraction of
+a second.  A read-only install used by someone without a writable home gets a
+private cache directory of that user's under the temporary directory
+(:func:`_private_cache_dir`); where no location is writable at all (a
 read-only sandbox), the kernels are compiled in memory instead.
 
 The index
@@ -36,17 +38,61 @@ inside the disc before its :math:`d^2` is computed.
 from __future__ import annotations
 
 import math
+import os
+import stat
+import tempfile
 
 import numba
 import numpy as np
 
 
+def _private_cache_dir():
+    """A cache directory of this user's own under the temporary directory, or None.
+
+    The fallback for a read-only install used by someone whose home is not
+    writable either (a grader account, ``nobody``): numba finds no cache location
+    there and would compile the kernels again in every process.  numba's cache
+    files are executable code, so the directory is used only if it belongs to
+    this user and nobody else can write to it (another user could otherwise plant
+    a cache in a shared temporary directory).
+    """
+    uid = os.geteuid() if hasattr(os, "geteuid") else 0
+    path = os.path.join(tempfile.gettempdir(), f"lmlib-numba-cache-{uid}")
+    try:
+        os.makedirs(path, mode=0o700, exist_ok=True)
+        st = os.lstat(path)
+        if (not stat.S_ISDIR(st.st_mode) or st.st_uid != uid or st.st_mode & 0o022
+                or not os.access(path, os.W_OK | os.X_OK)):
+            return None
+    except OSError:
+        return None
+    return path
+
+
 def _jit(fn):
-    """``numba.njit(cache=True)``, or an uncached ``njit`` where no cache directory is writable."""
+    """``numba.njit(cache=True)`` where numba finds a writable cache location, else in memory.
+
+    numba's own order: ``NUMBA_CACHE_DIR``, ``__pycache__`` next to this file, the
+    user's cache directory (``~/.cache/numba``).  Where none is writable, the
+    kernels are cached in :func:`_private_cache_dir`; where that fails too, they
+    are compiled in memory in every process.
+    """
     try:
         return numba.njit(cache=True)(fn)
     except RuntimeError:  # numba: "cannot cache function ...: no locator available"
-        return numba.njit(cache=False)(fn)
+        pass
+    private = _private_cache_dir()
+    if private is not None and not numba.config.CACHE_DIR:
+        # numba reads CACHE_DIR when the decorator picks the cache location: set it
+        # for this decoration only, so other packages' caches are not moved.
+        numba.config.CACHE_DIR = private
+        try:
+            return numba.njit(cache=True)(fn)
+        except RuntimeError:
+            pass
+        finally:
+            numba.config.CACHE_DIR = ""
+    return numba.njit(cache=False)(fn)
 
 
 _PI = math.pi

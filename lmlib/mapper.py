@@ -27,15 +27,16 @@ Four ways to find the nearest landmark, one result
     update of the chosen landmark is :func:`_ekf_step`, the same Joseph-form
     equations as :mod:`lmlib.ekf` on Python floats (a numpy call on a 2x2 array
     costs about a microsecond, and the update is the one step no index skips).
-``method="compiled"`` (the default)
+``method="compiled"`` (the default for all but small runs, :func:`default_method`)
     The whole run in one numba-compiled loop (:mod:`lmlib._compiled`): the
     pruning of ``"indexed"`` with two grids (landmarks whose covariance has
     shrunk below ``LAM_SMALL_FRACTION`` sigma0^2 are queried with a much smaller
     radius), the d^2 of ``"scan"`` and the update of :func:`_ekf_step`, operation
     for operation.  About two d^2 per measurement instead of thirty, and no
     Python step per measurement.  The first call in a process compiles the
-    kernels (seconds; cached on disk by numba, so later processes load them);
-    importing lmlib compiles nothing.
+    kernels (seconds; cached on disk by numba, so later processes load them in
+    about half a second); importing lmlib compiles nothing, and a small run
+    with the default method never loads them (:func:`default_method`).
 ``method="indexed"``
     Asks a :class:`lmlib.spatial_index.GridIndex` of the landmark means for the
     landmarks within :func:`lmlib.spatial_index.gate_radius` of
@@ -69,6 +70,7 @@ and ``tests/test_mapper_indexed.py`` check both on many seeded worlds.
 from __future__ import annotations
 
 import math
+import sys
 import warnings
 
 import numpy as np
@@ -82,12 +84,24 @@ from .sensor import _inverse
 from .spatial_index import GridIndex, _gate_radius, max_eigenvalue
 
 __all__ = ["LESSON_GATE", "LESSON_SIGMA0", "METHODS", "LandmarkMap", "check_scans",
-           "map_landmarks"]
+           "default_method", "map_landmarks"]
 
 METHODS = ("compiled", "indexed", "scan", "loop")
 
-#: The method ``map_landmarks`` uses when none is given.
+#: The method ``map_landmarks`` uses for large runs when none is given (see
+#: :func:`default_method` for small ones).
 DEFAULT_METHOD = "compiled"
+
+#: The default runs ``"scan"`` while its estimated CPU time stays below this many
+#: seconds and the compiled kernels are not loaded yet: about half of what loading
+#: them from numba's cache costs a fresh process (0.5 to 0.7 s measured; compiling
+#: them with an empty cache costs 3 to 5 s).  ``tools/benchmark_mapper.py`` measures
+#: both sides of the break-even (``break_even`` in ``lmlib/data/mapper_scaling.json``).
+SCAN_BUDGET_S = 0.25
+#: CPU seconds of ``"scan"`` per measurement, and per landmark compared with a
+#: measurement (measured by the benchmark: about 100 us, and 30 to 60 ns).
+SCAN_S_PER_MEASUREMENT = 100e-6
+SCAN_S_PER_PAIR = 60e-9
 
 # The lesson's storage helper under its old private name (the grader's student view
 # of exercise 7 removes it by this name).
@@ -113,8 +127,10 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
         (default the lesson's 1.5).
     method : {"compiled", "indexed", "scan", "loop"}, optional
         How the nearest neighbour is found; all four give the same map and the
-        same associations (see the module docstring for the one exception).
-        ``"compiled"`` (default) runs the whole mapper in one numba-compiled
+        same associations (see the module docstring for the exceptions).  By
+        default :func:`default_method` picks ``"scan"`` for a small run while
+        the compiled kernels are not loaded (no first-call tax), ``"compiled"``
+        otherwise.  ``"compiled"`` runs the whole mapper in one numba-compiled
         loop with a two-tier grid index; ``"indexed"`` is the same exact pruning
         in numpy, the readable version chapter 11 teaches; ``"scan"`` computes
         d^2 against the whole map in one vectorised pass; ``"loop"`` visits
@@ -159,13 +175,14 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
     R_ = as_covariance(R, "R", 2)
     g = LESSON_GATE if gate is None else as_positive(gate, "gate")
     s0 = LESSON_SIGMA0 if sigma0 is None else as_positive(sigma0, "sigma0")
-    if method is None:
-        method = DEFAULT_METHOD
-    if not isinstance(method, str):
+    if method is not None and not isinstance(method, str):
         raise ArgumentTypeError(f"method must be a string, one of {METHODS}, got {method!r}")
-    if method not in METHODS:
+    if method is not None and method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     start = _check_initial(initial)
+    if method is None:
+        method = default_method(sum(len(s) for s in scans),
+                                0 if start is None else len(start.means))
     if method == "compiled" and not _numba_available():
         method = "indexed"  # the same map (see the module docstring), in numpy
     if method == "compiled":
@@ -175,6 +192,51 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
         run.load(start)
     run.process(P, scans)
     return run.result()
+
+
+def default_method(n_measurements: int, n_initial: int = 0) -> str:
+    r"""The method ``map_landmarks`` uses when none is given: the cheaper one for this run.
+
+    ``"compiled"`` costs about 0.5 us per measurement once its kernels are in the
+    process, but loading them costs a fresh process 0.5 to 0.7 s of CPU (3 to 5 s
+    the first time, when numba compiles them); ``"scan"`` costs nothing up front
+    and about :math:`a + b\,n` per measurement against a map of :math:`n`
+    landmarks.  So a run goes to ``"scan"`` when the kernels are not loaded yet
+    and the estimate
+
+    .. math:: t_	ext{scan} = M\,igl(a + b\,(n_0 + M/2)igr)
+
+    (:math:`M` measurements, :math:`n_0` initial landmarks, the map growing by at
+    most one landmark per measurement, on average half of them over the run;
+    :data:`SCAN_S_PER_MEASUREMENT`, :data:`SCAN_S_PER_PAIR`) is below
+    :data:`SCAN_BUDGET_S`, and to ``"compiled"`` otherwise: the lesson's world
+    (106 measurements, about 10 ms) never compiles anything, a run of a few
+    thousand measurements and more does.  Both give the same map and the same
+    associations (module docstring), so the choice changes only the time.
+
+    Parameters
+    ----------
+    n_measurements : int
+        :math:`M`, measurements in the run.
+    n_initial : int
+        :math:`n_0`, landmarks of the initial map.
+
+    Returns
+    -------
+    str
+        ``"compiled"`` or ``"scan"``.
+    """
+    if _kernels_loaded():
+        return DEFAULT_METHOD
+    m = float(n_measurements)
+    t_scan = m * (SCAN_S_PER_MEASUREMENT + SCAN_S_PER_PAIR * (n_initial + 0.5 * m))
+    return "scan" if t_scan < SCAN_BUDGET_S else DEFAULT_METHOD
+
+
+def _kernels_loaded() -> bool:
+    """Has this process already compiled (or loaded) the compiled mapper's main kernel?"""
+    module = sys.modules.get(f"{__package__}._compiled")
+    return module is not None and bool(module.map_run.signatures)
 
 
 def _numba_available() -> bool:

@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.parametrize("n, density, path, extra", WORLDS)
 def test_compiled_equals_scan_bit_for_bit(n, density, path, extra, seed):
     w = make_world(n, density, path, seed=200 + seed, **extra)
-    a = map_landmarks(w.poses, w.measurements, w.R)  # the default is "compiled"
+    a = map_landmarks(w.poses, w.measurements, w.R, method="compiled")
     b = map_landmarks(w.poses, w.measurements, w.R, method="scan")
     assert a.n_landmarks > 10 and w.n_measurements > 100
     assert_bitwise_equal(a, b)
@@ -145,11 +145,12 @@ def test_a_read_only_copy_without_any_cache_location_still_maps():
                 + f"import sys; sys.path.insert(0, {str(top)!r}); import lmlib, numpy as np; "
                 f"assert lmlib.__file__.startswith({str(top)!r}), lmlib.__file__; "
                 "w = lmlib.make_world(60, 0.05, 'arc', seed=1); "
-                "a = lmlib.map_landmarks(w.poses, w.measurements, w.R); "
+                "a = lmlib.map_landmarks(w.poses, w.measurements, w.R, method='compiled'); "
                 "b = lmlib.map_landmarks(w.poses, w.measurements, w.R, method='scan'); "
                 "import lmlib._compiled as k; "
                 "print(np.array_equal(a.means, b.means), type(k.map_run._cache).__name__)")
-        env = {"NUMBA_CACHE_DIR": str(top / "file" / "cache"), "HOME": str(top / "file")}
+        env = {"NUMBA_CACHE_DIR": str(top / "file" / "cache"), "HOME": str(top / "file"),
+               "TMPDIR": str(top / "file")}  # no private cache directory either
         out = _run(code, **env)
         assert out.returncode == 0, out.stderr
         assert out.stdout.split() == ["True", "NullCache"]
@@ -163,7 +164,7 @@ def test_a_read_only_copy_without_any_cache_location_still_maps():
 def test_a_read_only_copy_uses_numba_cache_dir(tmp_path):
     # the documented way to keep the cache for a read-only install: NUMBA_CACHE_DIR
     code = ("import lmlib, numpy as np; w = lmlib.make_world(40, 0.05, 'arc', seed=1); "
-            "lmlib.map_landmarks(w.poses, w.measurements, w.R)")
+            "lmlib.map_landmarks(w.poses, w.measurements, w.R, method='compiled')")
     out = _run(code, NUMBA_CACHE_DIR=str(tmp_path))
     assert out.returncode == 0, out.stderr
     assert list(tmp_path.rglob("*map_run*.nbi"))
@@ -218,3 +219,79 @@ def test_the_cost_per_measurement_does_not_depend_on_the_frame(world):
         # the means are those of the scan to the rounding of coordinates near 5e6 m
         np.testing.assert_allclose(a.means, b.means, rtol=0, atol=1e-8)
         np.testing.assert_allclose(a.covs, b.covs, rtol=1e-9, atol=1e-15)
+
+
+def test_a_small_run_with_the_default_pays_no_compilation():
+    # the lesson's world in a fresh process: the default maps it without numba
+    # (the old default imported numba and compiled or loaded every kernel)
+    code = ("import sys, lmlib; w = lmlib.simulate_lesson_world(seed=4); "
+            "m = lmlib.map_landmarks(w.poses, w.measurements, w.R); "
+            "print(m.n_landmarks, 'numba' in sys.modules)")
+    out = _run(code)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["7", "False"]
+
+
+def test_the_default_method_follows_the_size_of_the_work():
+    from lmlib import mapper
+
+    loaded = mapper._kernels_loaded()
+    assert mapper.default_method(10**6) == "compiled"
+    assert mapper.default_method(50, n_initial=10**6) == "compiled"
+    assert mapper.default_method(106) == ("compiled" if loaded else "scan")
+    map_landmarks(np.zeros((1, 3)), [np.array([[3.0, 0.0]])], LESSON_R, method="compiled")
+    assert mapper._kernels_loaded() and mapper.default_method(106) == "compiled"
+
+
+def test_the_default_gives_the_same_map_whichever_method_it_picks():
+    from lmlib import mapper, simulate_lesson_world
+
+    w = simulate_lesson_world(seed=4)
+    picked = mapper.default_method(w.n_measurements)
+    a = map_landmarks(w.poses, w.measurements, w.R)
+    for method in ("compiled", "scan"):
+        assert_bitwise_equal(a, map_landmarks(w.poses, w.measurements, w.R, method=method))
+    assert picked in ("compiled", "scan")
+
+
+def test_a_read_only_install_without_a_writable_home_caches_in_a_private_directory():
+    # numba finds no location (as root every directory is writable, so numba's own
+    # locations are taken away, all but NUMBA_CACHE_DIR's, which lmlib sets): the
+    # kernels go to a directory of this user's own under TMPDIR, and a second
+    # process loads them from there.
+    import tempfile
+
+    tmp = Path(tempfile.mkdtemp(prefix="lmlib-tmpdir-"))
+    try:
+        hide = ("import numba.core.caching as c; "
+                "c.CacheImpl._locator_classes = [c.UserProvidedCacheLocator]; ")
+        code = (hide + "import lmlib, lmlib._compiled as k; w = lmlib.make_world(40, 0.05, 'arc', "
+                "seed=1); lmlib.map_landmarks(w.poses, w.measurements, w.R, method='compiled'); "
+                "print(type(k.map_run._cache).__name__, k.map_run._cache_hits.total())")
+        env = {"TMPDIR": str(tmp), "NUMBA_CACHE_DIR": ""}
+        first, second = _run(code, **env), _run(code, **env)
+        assert first.returncode == 0 and second.returncode == 0, first.stderr + second.stderr
+        private = tmp / f"lmlib-numba-cache-{os.geteuid()}"
+        assert first.stdout.split()[0] == "FunctionCache"
+        assert list(private.rglob("*map_run*.nbi"))
+        assert (private.stat().st_mode & 0o777) == 0o700
+        assert int(second.stdout.split()[1]) >= 1  # loaded from the cache, not compiled
+    finally:
+        import shutil
+
+        shutil.rmtree(tmp)
+
+
+def test_a_private_cache_directory_others_can_write_is_refused(monkeypatch, tmp_path):
+    import tempfile
+
+    from lmlib import _compiled
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    path = tmp_path / f"lmlib-numba-cache-{os.geteuid()}"
+    assert _compiled._private_cache_dir() == str(path)
+    path.chmod(0o777)  # another user could plant executable cache files here
+    assert _compiled._private_cache_dir() is None
+    path.rmdir()
+    path.symlink_to(tmp_path)  # nor is a link accepted in its place
+    assert _compiled._private_cache_dir() is None

@@ -59,12 +59,24 @@ The guarantee
 ``"compiled"``, ``"indexed"`` and ``"scan"`` give identical maps (means,
 covariances, counts, associations) except where two d^2 differ by an ulp at a
 tie or at the gate's edge: the compiled d^2 calls the C library's ``atan2``, and
-``np.arctan2`` differs from it in the last bit on some inputs (about 7 % of
-random ones on this machine), so a d^2 can differ in its last bit; a decision
-changes only if that bit decides a tie or the comparison with the gate.
-``"loop"`` goes through :func:`lmlib.ekf.ekf_update` and a linear solve: equal
-associations and counts, means equal to round-off.  ``tests/test_mapper_compiled.py``
-and ``tests/test_mapper_indexed.py`` check both on many seeded worlds.
+``np.arctan2`` may differ from it in the last bit (how often depends on the CPU
+and the libraries: on the machine the tests were written on, never in 200,000
+random inputs, and ``tests/test_compiled.py`` counts them), so a d^2 can differ
+in its last bit; a decision changes only if that bit decides a tie or the
+comparison with the gate.
+``"loop"`` goes through :func:`lmlib.ekf.ekf_update` and computes d^2 by a
+linear solve of S: its d^2 can differ from the closed form of the others in the
+last bits, so for a measurement exactly on the gate (d^2 equal to it within
+1e-12) or exactly between two landmarks (mirror images, equal d^2 within 1e-12)
+it may decide otherwise; everywhere else it makes the same associations and
+counts, with means equal to round-off.  ``tests/test_mapper_compiled.py`` and
+``tests/test_mapper_indexed.py`` check all of this on many seeded worlds and on
+measurements placed on the gate and on mirror-image ties.
+
+Numerical range: a landmark within :data:`MIN_RANGE` of the sensor is
+unobservable (d^2 = inf, never chosen, as one exactly on it), and the update on
+floats stays accurate to about 1e-15 relative for priors as wide as 1e30 I
+(``tests/test_mapper.py`` compares it with 60-digit arithmetic).
 """
 
 from __future__ import annotations
@@ -79,7 +91,7 @@ from ._validation import ArgumentTypeError, as_covariance, as_covariances, as_po
 from .association import _innovation_terms
 from .ekf import _innovation, _update, _update_floats
 from .gating import _d2_2x2
-from .maptypes import LESSON_GATE, LESSON_SIGMA0, GrowingMap, LandmarkMap, check_scans
+from .maptypes import LESSON_GATE, LESSON_SIGMA0, GrowingMap, LandmarkMap, _check_scans_flat, check_scans
 from .sensor import _inverse
 from .spatial_index import GridIndex, _gate_radius, max_eigenvalue
 
@@ -141,6 +153,9 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
         :func:`lmlib.robust.map_landmarks_robust` ``(poses, measurements, R, options)``,
         the mapper with map management; its gate and sigma0 then come from
         ``options``, so ``gate``, ``sigma0``, ``method`` and ``initial`` must not be given.
+        With every remedy off (``MapperOptions()``, or only the gate and sigma0
+        changed) that is the lesson's algorithm, and it runs here, on the default
+        method: the same associations and counts, means equal to round-off.
     initial : LandmarkMap, optional
         A map to continue from (for instance the result of an earlier run over
         the first scans): its landmarks keep their indices, new ones are numbered
@@ -168,10 +183,13 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
                              "options.sigma0 and the association is options.association: "
                              "do not pass gate, sigma0, method or initial as well, got "
                              + ", ".join(f"{k}={v!r}" for k, v in given.items()))
-        from .robust import map_landmarks_robust  # lazy: robust is the larger module
+        from .robust import MapperOptions, map_landmarks_robust  # lazy: the larger module
 
+        if isinstance(options, MapperOptions) and _no_remedy(options):
+            # every remedy off: the lesson's algorithm, so the lesson's fast path
+            return map_landmarks(poses, measurements, R, options.gate, options.sigma0)
         return map_landmarks_robust(poses, measurements, R, options)
-    P, scans = check_scans(poses, measurements)
+    P, scans, Z, lens = _check_scans_flat(poses, measurements)
     R_ = as_covariance(R, "R", 2)
     g = LESSON_GATE if gate is None else as_positive(gate, "gate")
     s0 = LESSON_SIGMA0 if sigma0 is None else as_positive(sigma0, "sigma0")
@@ -181,17 +199,22 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     start = _check_initial(initial)
     if method is None:
-        method = default_method(sum(len(s) for s in scans),
-                                0 if start is None else len(start.means))
+        method = default_method(len(Z), 0 if start is None else len(start.means))
     if method == "compiled" and not _numba_available():
         method = "indexed"  # the same map (see the module docstring), in numpy
     if method == "compiled":
-        return _map_compiled(P, scans, R_, g, s0 * s0, start)
+        return _map_compiled(P, scans, R_, g, s0 * s0, start, flat=(Z, lens))
     run = _MapperRun(R_, g, s0 * s0 * np.eye(2), method)
     if start is not None:
         run.load(start)
     run.process(P, scans)
     return run.result()
+
+
+def _no_remedy(options) -> bool:
+    """Is every remedy of these MapperOptions off (the lesson's algorithm, its gate and sigma0)?"""
+    return (options.association == "nearest" and not options.jacobian_init
+            and not options.tentative and options.prune_sigma is None and not options.merge)
 
 
 def default_method(n_measurements: int, n_initial: int = 0) -> str:
@@ -273,13 +296,21 @@ def _check_initial(initial):
     return LandmarkMap(means.copy(), covs, counts.astype(np.int64), assoc)
 
 
-def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stats=None):
-    """``map_landmarks(method="compiled")`` on checked inputs (see :mod:`lmlib._compiled`)."""
+def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stats=None,
+                  flat=None):
+    """``map_landmarks(method="compiled")`` on checked inputs (see :mod:`lmlib._compiled`).
+
+    ``flat`` is ``(Z, lens)`` of :func:`lmlib.maptypes._check_scans_flat` when the
+    caller has them; ``stats``, a dict, receives the kernel's counters.
+    """
     from . import _compiled as C  # lazy: importing lmlib must not import numba
 
-    lens = np.array([len(s) for s in scans], dtype=np.int64)
-    M = int(lens.sum())
-    Z = np.concatenate(scans) if M else np.zeros((0, 2))
+    if flat is None:
+        lens = np.fromiter(map(len, scans), dtype=np.int64, count=len(scans))
+        Z = np.concatenate(scans) if len(scans) else np.zeros((0, 2))
+    else:
+        Z, lens = flat
+    M = len(Z)
     pose_of = np.repeat(np.arange(len(P), dtype=np.int64), lens)
     n0 = 0 if start is None else len(start.means)
     lam0 = sigma0_sq
@@ -332,7 +363,7 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
     associations = [] if start is None else list(start.associations)
     ends = np.cumsum(lens).tolist()
     # views of one array (np.split costs microseconds a piece)
-    associations += [assoc[a:b] for a, b in zip([0] + ends[:-1], ends)]
+    associations += list(map(assoc.__getitem__, map(slice, [0] + ends[:-1], ends)))
     return LandmarkMap(np.column_stack([st.mx[:n], st.my[:n]]), covs, st.counts[:n].copy(),
                        associations)
 
@@ -526,8 +557,9 @@ def _nearest(store: _GrowingMap, pose, z, R, method):
         return best, float(d2[best])
     best, best_d2 = -1, np.inf
     for i in range(store.n):
-        if store.means[i, 0] == pose[0] and store.means[i, 1] == pose[1]:
-            continue  # a mean on the sensor cannot be observed: d^2 = inf, as in the scan
+        dx, dy = store.means[i, 0] - pose[0], store.means[i, 1] - pose[1]
+        if dx * dx + dy * dy < _Q_MIN:
+            continue  # a mean on (or next to) the sensor cannot be observed: d^2 = inf
         y, _, _, S = _innovation(store.means[i], store.covs[i], pose, z, R)
         d2 = float(y @ np.linalg.solve(S, y))
         if d2 < best_d2:  # strict: ties keep the lowest index, as argmin does
@@ -559,10 +591,23 @@ def _d2_kernel(pose, z, means, covs, R):
     Returns
     -------
     ndarray, shape (n,)
-        d^2; ``inf`` for a mean exactly at the sensor, as in ``innovations``.
+        d^2; ``inf`` for a mean within :data:`MIN_RANGE` of the sensor (exactly on
+        it included, as in ``innovations``).
     """
-    y_r, y_b, S_rr, S_rb, S_bb, at_sensor = _innovation_terms(pose, z, means, covs, R)
+    dx, dy = means[:, 0] - pose[0], means[:, 1] - pose[1]
+    near = dx * dx + dy * dy < _Q_MIN
+    if near.any():  # unobservable (H overflows): a harmless stand-in, then d^2 = inf
+        means = np.where(near[:, None], np.asarray(pose[:2]) + 1.0, means)
+    y_r, y_b, S_rr, S_rb, S_bb, _ = _innovation_terms(pose, z, means, covs, R)
     d2 = _d2_2x2(y_r, y_b, S_rr, S_rb, S_bb)
-    if at_sensor.any():
-        d2[at_sensor] = np.inf
+    if near.any():
+        d2[near] = np.inf
     return d2
+
+
+#: A landmark closer than this to the sensor (metres) cannot be observed: its d^2 is
+#: ``inf`` in every mapper, as for one exactly on the sensor.  Nearer, the bearing
+#: row of H (1/r) squared times a covariance overflows or loses every digit (r^2 is
+#: subnormal below 1.5e-154 m); at 1e-100 m, priors up to 1e30 I stay finite.
+MIN_RANGE = 1e-100
+_Q_MIN = MIN_RANGE * MIN_RANGE

@@ -69,6 +69,22 @@ def check_scans(poses, measurements):
     ValueError
         On a wrong shape, a non-finite number, a ragged scan or a range <= 0.
     """
+    P, scans, _, _ = _check_scans_flat(poses, measurements)
+    return P, scans
+
+
+def _check_scans_flat(poses, measurements):
+    """:func:`check_scans`, also returning every measurement in one array and the scans' sizes.
+
+    Returns
+    -------
+    poses : ndarray, shape (K, 3)
+    measurements : list of ndarray, each shape (M_k, 2)
+    Z : ndarray, shape (M, 2)
+        The measurements of all scans, in order.
+    lens : ndarray of int64, shape (K,)
+        ``M_k``.
+    """
     P = as_float_array(poses, "poses", (None, 3))
     if isinstance(measurements, np.ndarray) and measurements.ndim == 3:
         measurements = list(measurements)
@@ -79,14 +95,19 @@ def check_scans(poses, measurements):
         raise ValueError(f"measurements must hold one scan per pose: {len(P)} poses, "
                          f"{len(measurements)} scans")
     # Fast path for the common case, float arrays of shape (M_k, 2): one check of all
-    # of them at once (the per-scan checks below cost tens of microseconds a scan, more
-    # than the compiled mapper spends on the scan's measurements).  Any failure falls
-    # through to the per-scan checks, which name the offending scan.
-    if all(type(s) is np.ndarray and s.dtype == np.float64 and s.ndim == 2 and s.shape[1] == 2
-           for s in measurements):
-        Z = np.concatenate(measurements) if len(measurements) else np.zeros((0, 2))
-        if np.isfinite(Z).all() and (Z[:, 0] > 0.0).all():
-            return P, list(measurements)
+    # of them at once, in numpy (the per-scan checks below cost tens of microseconds a
+    # scan, and even a Python test per scan costs more than the compiled mapper spends
+    # on the scan's measurements).  np.concatenate refuses scans of other shapes; any
+    # failure falls through to the per-scan checks, which name the offending scan.
+    if len(measurements) and all(type(s) is np.ndarray for s in measurements):
+        try:
+            Z = np.concatenate(measurements)
+        except ValueError:  # ragged: a scan of another shape or dimension
+            Z = None
+        if (Z is not None and Z.dtype == np.float64 and Z.ndim == 2 and Z.shape[1] == 2
+                and np.isfinite(Z).all() and (Z[:, 0] > 0.0).all()):
+            lens = np.fromiter(map(len, measurements), dtype=np.int64, count=len(measurements))
+            return P, list(measurements), Z, lens
     scans = []
     for k, scan in enumerate(measurements):
         arr = as_float_array(scan, f"measurements[{k}]")
@@ -98,7 +119,9 @@ def check_scans(poses, measurements):
             raise ValueError(f"measurements[{k}] has a range <= 0 in column 0; ranges must be "
                              f"> 0 metres, got {arr[:, 0].tolist()!r}")
         scans.append(arr)
-    return P, scans
+    lens = np.array([len(s) for s in scans], dtype=np.int64)
+    Z = np.concatenate(scans) if len(scans) else np.zeros((0, 2))
+    return P, scans, Z, lens
 
 
 class GrowingMap:

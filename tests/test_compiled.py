@@ -161,6 +161,8 @@ def test_the_compiled_d2_is_the_mappers_d2_up_to_atan2():
 
 def test_the_safety_margin_is_the_same():
     assert C._SAFETY == spatial_index.SAFETY
+    from lmlib import mapper
+    assert C._Q_MIN == mapper._Q_MIN == mapper.MIN_RANGE**2
 
 
 def test_math_cos_and_np_cos_agree_bit_for_bit():

@@ -126,3 +126,88 @@ def test_malformed_scan_is_named(scan):
     poses = np.zeros((2, 3))
     with pytest.raises(ValueError, match=r"measurements\[1\]"):
         map_landmarks(poses, [np.zeros((0, 2)), scan], LESSON_R)
+
+
+def _exact_update(mu, Sigma, pose, z, R):
+    """The EKF update (plain form; equal to Joseph's for the optimal gain) in 60-digit arithmetic.
+
+    An independent route: mpmath matrices, the textbook equations, no lmlib code.
+    """
+    import mpmath as mp
+
+    with mp.workdps(60):
+        dx, dy = mp.mpf(mu[0]) - mp.mpf(pose[0]), mp.mpf(mu[1]) - mp.mpf(pose[1])
+        q = dx * dx + dy * dy
+        r = mp.sqrt(q)
+        H = mp.matrix([[dx / r, dy / r], [-dy / q, dx / q]])
+        P, Rm = mp.matrix(Sigma.tolist()), mp.matrix(R.tolist())
+        S = H * P * H.T + Rm
+        K = P * H.T * S**-1
+        bearing = mp.mpf(z[1]) - mp.atan2(dy, dx) + mp.mpf(pose[2])
+        bearing -= 2 * mp.pi * mp.nint(bearing / (2 * mp.pi))  # wrapped into [-pi, pi]
+        y = mp.matrix([mp.mpf(z[0]) - r, bearing])
+        m = mp.matrix(list(mu)) + K * y
+        Pn = (mp.eye(2) - K * H) * P
+        return (np.array([float(m[0]), float(m[1])]),
+                np.array([[float(Pn[i, j]) for j in range(2)] for i in range(2)]))
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e10, 1e20, 1e30])
+@pytest.mark.parametrize("method", ["compiled", "scan", "indexed"])
+def test_the_mappers_update_is_accurate_for_wide_priors(method, scale):
+    # A landmark started with covariance sigma0^2 I = scale I, then updated once: the
+    # mappers' update on floats (and the compiled copy) against exact arithmetic.  The
+    # difference I - K H lost every digit at 1e30 I (170 %, 1.6e-10 at 1e20 I).
+    pose0 = np.array([1.0, -2.0, 0.3])
+    z0 = np.array([5.0, 0.4])
+    mu0 = pose0[:2] + 5.0 * np.array([np.cos(0.7), np.sin(0.7)])
+    pose1 = np.array([2.5, -1.0, -0.2])
+    d = mu0 - pose1[:2]
+    z1 = np.array([np.hypot(*d) + 0.1, np.arctan2(d[1], d[0]) - pose1[2] + 0.01])
+    m = map_landmarks(np.array([pose0, pose1]), [z0[None], z1[None]], LESSON_R,
+                      sigma0=np.sqrt(scale), method=method)
+    assert m.counts.tolist() == [2]
+    start = map_landmarks(pose0[None], [z0[None]], LESSON_R, sigma0=np.sqrt(scale), method=method)
+    mu, Sigma = _exact_update(start.means[0], scale * np.eye(2), pose1, z1, LESSON_R)
+    np.testing.assert_allclose(m.means[0], mu, rtol=1e-12)
+    np.testing.assert_allclose(m.covs[0], Sigma, rtol=1e-12, atol=1e-12 * np.abs(Sigma).max())
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e20, 1e30])
+def test_the_update_on_floats_is_accurate_for_correlated_wide_priors(scale):
+    from lmlib.ekf import _update_floats
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        pose = np.array([*rng.uniform(-5, 5, 2), rng.uniform(-3, 3)])
+        a = rng.uniform(-3, 3)
+        mu = pose[:2] + rng.uniform(1, 8) * np.array([np.cos(a), np.sin(a)])
+        B = rng.normal(size=(2, 2))
+        Sigma = scale * (np.eye(2) + 0.3 * B @ B.T)
+        d = mu - pose[:2]
+        z = np.array([np.hypot(*d) + 0.1, np.arctan2(d[1], d[0]) - pose[2] + 0.02])
+        z[1] = (z[1] + np.pi) % (2 * np.pi) - np.pi
+        m, S = _update_floats(mu, Sigma, pose, z, LESSON_R)
+        m_ref, S_ref = _exact_update(mu, Sigma, pose, z, LESSON_R)
+        np.testing.assert_allclose(m, m_ref, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(S, S_ref, rtol=0, atol=1e-12 * np.abs(S_ref).max())
+
+
+@pytest.mark.parametrize("method", ["compiled", "indexed", "scan", "loop"])
+@pytest.mark.parametrize("distance", [1e-155, 1e-120, 1e-90, 1e-30])
+def test_a_landmark_next_to_the_sensor_gives_a_finite_map_and_no_warning(method, distance):
+    # scan 0 starts a landmark `distance` metres from the robot; scans 1 and 2 are taken
+    # from the same place.  No warning (warnings are errors here), a finite map; below
+    # MIN_RANGE the landmark is unobservable and never chosen, as one exactly on the sensor.
+    import warnings
+
+    from lmlib.mapper import MIN_RANGE
+
+    poses = np.zeros((3, 3))
+    scans = [np.array([[distance, 0.0]]), np.array([[3.0, 0.0]]), np.array([[distance, 2.0]])]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        m = map_landmarks(poses, scans, LESSON_R, method=method)
+    assert np.isfinite(m.means).all() and np.isfinite(m.covs).all()
+    if distance < MIN_RANGE:
+        assert [a.tolist() for a in m.associations] == [[0], [1], [2]]

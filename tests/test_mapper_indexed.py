@@ -240,3 +240,89 @@ def test_the_d2_kernel_agrees_with_innovations():
         got = _d2_kernel(pose, z, means, covs, R)
         assert np.isinf(got[0]) and np.isinf(expected[0])
         np.testing.assert_allclose(got[1:], expected[1:], rtol=1e-9)
+
+
+def test_the_loop_differs_only_where_a_last_bit_decides():
+    # The documented exception: "loop" computes d^2 by a linear solve of S, the others
+    # by the closed form, so the two can differ in the last bits; a decision differs
+    # only for a measurement exactly on the gate or exactly between two mirror images.
+    # Here: 120 measurements placed on the gate and 120 mirror-image ties; wherever the
+    # loop decides otherwise, the d^2 (of innovations) is within 1e-12 of the gate or
+    # of the other landmark's; the compiled, indexed and scan paths agree exactly.
+    from lmlib.association import innovations
+
+    rng = np.random.default_rng(11)
+    differ = 0
+    for t in range(120):
+        pose1, z1, pose2, sigma0 = POSES[t % len(POSES)]
+        direction = rng.normal(size=2)
+        runs = {m: near_gate_run(pose1, z1, pose2, direction, 9.21, sigma0, method=m)
+                for m in ("scan", "loop", "compiled", "indexed")}
+        scan, mu, z2 = runs["scan"]
+        assert_bitwise_equal(scan, runs["compiled"][0])
+        assert_bitwise_equal(scan, runs["indexed"][0])
+        if scan.associations[1].tolist() != runs["loop"][0].associations[1].tolist():
+            differ += 1
+            start = map_landmarks(pose1[None], [z1[None]], LESSON_R, 9.21, sigma0)
+            d2 = innovations(pose2, z2, start.means, start.covs, LESSON_R)[2][0]
+            assert abs(d2 - 9.21) <= 1e-12 * 9.21
+    for t in range(120):
+        a, b, rho = rng.uniform(2, 6), rng.uniform(0.05, 1.5), rng.uniform(0.5, 1.5)
+        first = 1 if t % 2 else -1
+        scans = [np.array([[np.hypot(a, b), first * np.arctan2(b, a)]]),
+                 np.array([[np.hypot(a, b), -first * np.arctan2(b, a)]]),
+                 np.array([[rho * a, 0.0]])]
+        runs = {m: map_landmarks(np.zeros((3, 3)), scans, LESSON_R, 9.21, 0.3 + b, method=m)
+                for m in ("scan", "loop", "compiled", "indexed")}
+        assert_bitwise_equal(runs["scan"], runs["compiled"])
+        assert_bitwise_equal(runs["scan"], runs["indexed"])
+        if runs["scan"].associations[2].tolist() != runs["loop"].associations[2].tolist():
+            differ += 1
+            start = map_landmarks(np.zeros((2, 3)), scans[:2], LESSON_R, 9.21, 0.3 + b)
+            d2 = innovations(np.zeros(3), scans[2][0], start.means, start.covs, LESSON_R)[2]
+            assert abs(d2[0] - d2[1]) <= 1e-12 * max(d2) or abs(min(d2) - 9.21) <= 1e-12 * 9.21
+    print(f"the loop decided otherwise on {differ} of 240 last-bit cases")
+
+
+def test_options_with_every_remedy_off_run_the_fast_path(monkeypatch):
+    # MapperOptions() is the lesson's algorithm: it must not go through the robust
+    # mapper's Python loop (which it did, about 200 x slower on the lesson's map)
+    import lmlib.robust
+
+    w = make_world(80, 0.05, "lawnmower", seed=2, clutter_rate=0.5)
+    expected = map_landmarks_robust(w.poses, w.measurements, w.R, MapperOptions(gate=6.0,
+                                                                                sigma0=1.0))
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the robust mapper ran")
+
+    monkeypatch.setattr(lmlib.robust, "map_landmarks_robust", refuse)
+    for opts in (MapperOptions(), MapperOptions(gate=6.0, sigma0=1.0)):
+        got = map_landmarks(w.poses, w.measurements, w.R, options=opts)
+        fast = map_landmarks(w.poses, w.measurements, w.R, opts.gate, opts.sigma0)
+        assert_bitwise_equal(got, fast)
+    assert_same_up_to_roundoff(got, expected)
+    with pytest.raises(AssertionError, match="robust mapper ran"):
+        map_landmarks(w.poses, w.measurements, w.R, options=MapperOptions(merge=True))
+
+
+def test_one_result_type_and_one_error_style_across_the_mappers():
+    w = make_world(80, 0.05, "arc", seed=2, clutter_rate=0.5)
+    runs = [map_landmarks(w.poses, w.measurements, w.R, method=m)
+            for m in ("compiled", "indexed", "scan", "loop")]
+    runs += [map_landmarks(w.poses, w.measurements, w.R),
+             map_landmarks_robust(w.poses, w.measurements, w.R),
+             map_landmarks_robust(w.poses, w.measurements, w.R,
+                                  MapperOptions(association="jcbb", merge=True))]
+    for m in runs:
+        assert type(m) is type(runs[0]) and type(m.associations) is list
+        assert m.means.dtype == m.covs.dtype == np.float64 and m.counts.dtype == np.int64
+        assert all(a.dtype == np.int64 for a in m.associations)
+    for bad in BAD[:8]:
+        errors = []
+        for call in [lambda a: map_landmarks(**a), lambda a: map_landmarks_robust(**a),
+                     lambda a: map_landmarks(**a, options=MapperOptions(merge=True))]:
+            with pytest.raises((ValueError, TypeError)) as err:
+                call(GOOD | bad)
+            errors.append((type(err.value), str(err.value)))
+        assert len(set(errors)) == 1, errors

@@ -11,10 +11,10 @@ the lesson's sensor, seed 0), mapped with ``lmlib.map_landmarks`` by each method
 * ``compiled`` (the default): numba, one compiled loop over the whole run.
 * ``indexed``: the same exact pruning in numpy (the version chapter 11 teaches).
 * ``scan``: d^2 against the whole map in one vectorised numpy pass per measurement.
-* ``kdtree``: what a user would write with scipy: a ``cKDTree`` of the means rebuilt
-  for every scan, queried with the exact radius ``lmlib.spatial_index.gate_radius``
-  (landmarks changed during the scan are added to the candidates), ``lmlib.innovations``
-  on the candidates and ``lmlib.ekf_update``.
+* ``kdtree``: what a careful user would write with scipy: a ``cKDTree`` of the means,
+  rebuilt once enough of the map has changed, queried with the exact radius
+  ``lmlib.spatial_index.gate_radius`` (landmarks changed since the build are added to
+  the candidates), ``lmlib.innovations`` on the candidates and ``lmlib.ekf_update``.
 * ``loop``: the lesson's landmark-by-landmark search.
 
 The compiled mapper maps the whole run.  A method whose cost grows with the map
@@ -92,9 +92,11 @@ def window_start(counts: np.ndarray, size) -> int:
 def map_kdtree(poses, measurements, R, gate=GATE, sigma0=SIGMA0, initial=None):
     """The lesson's mapper as a user would speed it up with scipy: a k-d tree per scan.
 
-    Exact: the tree holds the means as they were at the start of the scan, and every
-    landmark updated or started during the scan joins the candidates, so every
-    landmark within the gate radius is a candidate; ties go to the lowest index.
+    Exact: the tree holds the means as they were when it was built, and every
+    landmark updated or started since joins the candidates, so every landmark
+    within the gate radius is a candidate; ties go to the lowest index.  The tree
+    is rebuilt when more than max(64, n/8) landmarks changed since its build, not
+    for every scan.
     Storage is numpy arrays grown by doubling, as a careful user would keep it.
     """
     cap = 64 if initial is None else 2 * initial.n_landmarks + 64
@@ -107,9 +109,13 @@ def map_kdtree(poses, measurements, R, gate=GATE, sigma0=SIGMA0, initial=None):
         if n:
             lam = max(lam, float(np.linalg.eigvalsh(initial.covs).max()))
     Sigma0 = sigma0**2 * np.eye(2)
+    tree, touched = None, set()
     for pose, scan in zip(poses, measurements):
-        tree = cKDTree(means[:n]) if n else None
-        touched: set[int] = set()
+        # Rebuild the tree only when the landmarks changed since the last build (moved
+        # or new, all candidates anyway) are more than a few: a build costs O(n log n),
+        # and every scan moves some means.
+        if n and (tree is None or len(touched) > max(64, n // 8)):
+            tree, touched = cKDTree(means[:n]), set()
         chosen = np.empty(len(scan), dtype=np.int64)
         for j, z in enumerate(scan):
             g = lmlib.inverse_range_bearing(pose, z)
@@ -173,6 +179,30 @@ def agrees(reference, other, k0: int, bitwise: bool) -> bool:
     return bool(np.allclose(reference.means, other.means, rtol=0, atol=1e-9))
 
 
+def kernel_cpu(P, scans, R) -> float:
+    """CPU seconds spent inside the compiled loop (``lmlib._compiled.map_run``) of one run.
+
+    The floor the Python around it is compared with: a mapper with no Python at all
+    would map at ``measurements / kernel_cpu_s`` per CPU second.
+    """
+    import lmlib._compiled as C
+
+    inner, spent = C.map_run, [0.0]
+
+    def wrapped(*args):
+        c = time.process_time()
+        out = inner(*args)
+        spent[0] += time.process_time() - c
+        return out
+
+    C.map_run = wrapped
+    try:
+        lmlib.map_landmarks(P, scans, R, GATE, SIGMA0, method="compiled")
+    finally:
+        C.map_run = inner
+    return spent[0]
+
+
 def peak_bytes(P, scans, R) -> int:
     """tracemalloc peak of one compiled run (the inputs already exist)."""
     tracemalloc.start()
@@ -192,10 +222,13 @@ def bench_one(n: int, plan: dict) -> dict:
     m_total = int(counts.sum())
     reference, c_comp, t_comp = timed("compiled", P, scans, R, repeats=plan["repeats"])
     rate = m_total / c_comp
+    c_kernel = kernel_cpu(P, scans, R)
     row = {"N": n, "landmarks_mapped": reference.n_landmarks, "measurements": m_total,
            "poses": len(P), "world_cpu_s": t_world,
            "compiled": {"cpu_s": c_comp, "wall_s": t_comp, "per_cpu_s": rate,
-                        "us_per_measurement": 1e6 * c_comp / m_total}}
+                        "us_per_measurement": 1e6 * c_comp / m_total,
+                        "kernel_cpu_s": c_kernel, "kernel_per_cpu_s": m_total / c_kernel,
+                        "python_share": max(0.0, 1.0 - c_kernel / c_comp)}}
     for method in METHODS:
         size = plan[method].get(n, 0)
         if size == 0:
@@ -215,17 +248,173 @@ def bench_one(n: int, plan: dict) -> dict:
                        "compiled_speedup": rate / (m_win / c),
                        "agrees": agrees(reference, other, k0,
                                         bitwise=method in ("indexed", "scan"))}
+    row["frames"] = frames(P, scans, R, reference, rate)
     peak = peak_bytes(P, scans, R)
     row["peak_bytes"] = peak
     row["bytes_per_landmark"] = peak / reference.n_landmarks
     return row
 
 
+UTM = (5e5, 5e6)  # a UTM-like position, metres
+FRAMES = {"utm": dict(shift=UTM), "rotated": dict(angle=0.7),
+          "utm_rotated": dict(shift=UTM, angle=-2.0)}
+
+
+def moved_poses(P, shift=(0.0, 0.0), angle=0.0):
+    """The poses in another frame: rotated by ``angle`` about the origin, then shifted."""
+    c, s = np.cos(angle), np.sin(angle)
+    Q = np.empty_like(P)
+    Q[:, 0] = c * P[:, 0] - s * P[:, 1] + shift[0]
+    Q[:, 1] = s * P[:, 0] + c * P[:, 1] + shift[1]
+    Q[:, 2] = P[:, 2] + angle
+    return Q
+
+
+def visited(P, scans, R) -> dict:
+    """The compiled kernel's counters: landmarks visited and d^2 evaluated per measurement."""
+    from lmlib.mapper import _map_compiled, check_scans
+
+    stats = {}
+    Pc, sc = check_scans(P, scans)
+    _map_compiled(Pc, sc, R, GATE, SIGMA0**2, stats=stats)
+    m = max(sum(len(s) for s in sc), 1)
+    return {"visited_per_measurement": stats["visited"] / m,
+            "d2_per_measurement": stats["d2_evaluations"] / m}
+
+
+def frames(P, scans, R, reference, rate) -> dict:
+    """The compiled mapper on the same run far from the origin and rotated."""
+    out = {"original": visited(P, scans, R)}
+    for name, frame in FRAMES.items():
+        Q = moved_poses(P, **frame)
+        m, c, t = timed("compiled", Q, scans, R)
+        m_total = sum(len(s) for s in scans)
+        same = sum(int(np.sum(a != b)) for a, b in zip(reference.associations, m.associations))
+        out[name] = {"cpu_s": c, "wall_s": t, "per_cpu_s": m_total / c,
+                     "original_rate_over_this": rate / (m_total / c),
+                     "associations_differing": same} | visited(Q, scans, R)
+    return out
+
+
+# --- the first call: what the default costs a fresh process ---------------------------
+
+FIRST_CALL_CODE = """
+import sys, time
+{path}
+c0 = time.process_time()
+import lmlib
+from lmlib.mapper import default_method
+c1 = time.process_time()
+w = lmlib.simulate_lesson_world(seed=4)
+c = time.process_time(); lmlib.map_landmarks(w.poses, w.measurements, w.R{method})
+c = time.process_time() - c
+import json
+print(json.dumps({{"map_cpu_s": c, "import_cpu_s": c1 - c0, "numba_imported": "numba" in sys.modules,
+                  "measurements": w.n_measurements, "lmlib": lmlib.__file__}}))
+"""
+
+
+def _probe(code, env=None, user=None):
+    cmd = [sys.executable, "-c", code]
+    if user is not None:
+        cmd = ["setpriv", "--reuid", user, "--regid", "nogroup", "--clear-groups"] + cmd
+    res = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd="/")
+    if res.returncode:
+        raise RuntimeError(f"a first-call probe failed:\n{res.stderr}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def first_calls() -> dict:
+    """The lesson's world (106 measurements) mapped by a fresh interpreter with the default.
+
+    ``empty_cache``: NUMBA_CACHE_DIR an empty directory; ``read_only_nobody``: a
+    copy of lmlib with every write bit removed, run as ``nobody`` with no writable
+    home and an empty TMPDIR of its own (needs root for setpriv; skipped otherwise),
+    with the default and then ``method="compiled"`` twice (the second process loads
+    what the first wrote in the private cache directory).
+    """
+    import shutil
+
+    out = {}
+    here = f"sys.path.insert(0, {str(ROOT)!r})"
+    with tempfile.TemporaryDirectory() as cache:
+        env = os.environ | {"NUMBA_CACHE_DIR": cache}
+        out["empty_cache"] = _probe(FIRST_CALL_CODE.format(path=here, method=""), env)
+        out["empty_cache_compiled"] = _probe(
+            FIRST_CALL_CODE.format(path=here, method=", method='compiled'"), env)
+    if os.geteuid() != 0 or shutil.which("setpriv") is None:
+        out["read_only_nobody"] = None
+        return out
+    top = Path(tempfile.mkdtemp(prefix="lmlib-ro-bench-"))
+    try:
+        shutil.copytree(ROOT / "lmlib", top / "lmlib",
+                        ignore=shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc"))
+        tmp = top / "tmp"
+        tmp.mkdir()
+        os.chown(tmp, 65534, 65534)
+        for d, _, files in os.walk(top / "lmlib"):
+            os.chmod(d, 0o555)
+            for f in files:
+                os.chmod(os.path.join(d, f), 0o444)
+        os.chmod(top, 0o555)
+        env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
+        env |= {"HOME": "/nonexistent", "TMPDIR": str(tmp)}
+        there = f"sys.path.insert(0, {str(top)!r})"
+        ro = {"default": _probe(FIRST_CALL_CODE.format(path=there, method=""), env, "nobody")}
+        for label in ("compiled_first_process", "compiled_second_process"):
+            ro[label] = _probe(FIRST_CALL_CODE.format(path=there, method=", method='compiled'"),
+                               env, "nobody")
+        out["read_only_nobody"] = ro
+    finally:
+        for d, _, _ in os.walk(top):
+            os.chmod(d, 0o755)
+        shutil.rmtree(top, ignore_errors=True)
+    return out
+
+
+def break_even(compile_t) -> dict:
+    """CPU of ``scan`` and of the warm compiled mapper on small runs, against a fresh process's load.
+
+    A fresh process that calls the compiled mapper pays the load of its kernels
+    (``compile.first_call_cached``, or ``first_call_empty_cache`` once per machine);
+    ``scan`` pays nothing up front.  The break-even is the run size where scan's CPU
+    equals the load plus the compiled run's own CPU.
+    """
+    from lmlib.mapper import SCAN_BUDGET_S
+
+    load = compile_t["first_call_cached"]["cpu_s"]
+    rows = []
+    for n in (12, 50, 100, 200, 400, 1000):
+        w = lmlib.make_world(n, DENSITY, "lawnmower", seed=SEED)
+        m_total = w.n_measurements
+        _, c_scan, _ = timed("scan", w.poses, w.measurements, w.R)
+        _, c_comp, _ = timed("compiled", w.poses, w.measurements, w.R, repeats=3)
+        rows.append({"N": n, "measurements": m_total, "scan_cpu_s": c_scan,
+                     "compiled_warm_cpu_s": c_comp,
+                     "compiled_fresh_process_cpu_s": load + c_comp,
+                     "scan_cheaper_in_a_fresh_process": c_scan < load + c_comp,
+                     "rule_picks": _rule(m_total)})
+    crossing = next((r["measurements"] for r in rows if not r["scan_cheaper_in_a_fresh_process"]),
+                    None)
+    return {"load_cpu_s": load, "rows": rows, "first_size_where_compiled_wins": crossing,
+            "rule": f"scan while M (a + b (n0 + M/2)) < {SCAN_BUDGET_S} s and the kernels are "
+                    "not loaded (lmlib.mapper.default_method)"}
+
+
+def _rule(m_total: int) -> str:
+    """What ``default_method`` picks for a fresh process (kernels not loaded)."""
+    from lmlib import mapper
+
+    m = float(m_total)
+    t = m * (mapper.SCAN_S_PER_MEASUREMENT + mapper.SCAN_S_PER_PAIR * 0.5 * m)
+    return "scan" if t < mapper.SCAN_BUDGET_S else "compiled"
+
+
 COMPILE_CODE = """
 import time, lmlib
 w = lmlib.make_world(50, 0.05, "arc", seed=1)
 c = time.process_time(); t = time.perf_counter()
-lmlib.map_landmarks(w.poses, w.measurements, w.R)
+lmlib.map_landmarks(w.poses, w.measurements, w.R, method="compiled")
 print(time.process_time() - c, time.perf_counter() - t)
 """
 
@@ -271,6 +460,15 @@ def table(rows, compile_t) -> str:
         "rates: measurements per CPU second of this process; x = compiled rate / that method's rate;",
         "win = measurements timed (the last ones of the run, continued from the compiled map; all = "
         "whole run); B/lmk = tracemalloc peak of a compiled run / landmarks mapped; ok = same map.",
+        "frames (compiled rate, original / this; landmarks visited per measurement): "
+        + "; ".join(f"N={r['N']}: " + ", ".join(
+            f"{k} {v['original_rate_over_this']:.2f}x {v['visited_per_measurement']:.1f}"
+            for k, v in r["frames"].items() if k != "original")
+            + f" (original {r['frames']['original']['visited_per_measurement']:.1f})"
+            for r in rows),
+        "floor (the compiled loop alone, no Python around it): "
+        + ", ".join(f"N={r['N']}: {r['compiled']['kernel_per_cpu_s']:.0f}/s "
+                    f"(Python {100 * r['compiled']['python_share']:.0f} %)" for r in rows),
         "compile (first call, fresh process): "
         f"{compile_t['first_call_empty_cache']['cpu_s']:.1f} s CPU with an empty numba cache, "
         f"{compile_t['first_call_cached']['cpu_s']:.2f} s CPU with the cache written."]
@@ -294,6 +492,13 @@ def targets(rows) -> dict:
         out["min_rate_1e3_to_1e5_per_cpu_s"] = min(rates)
         out["max_over_min_rate_1e3_to_1e5"] = max(rates) / min(rates)
     out["bytes_per_landmark"] = {str(r["N"]): r["bytes_per_landmark"] for r in rows}
+    if big:
+        out["min_kernel_rate_1e3_to_1e5_per_cpu_s"] = min(r["compiled"]["kernel_per_cpu_s"]
+                                                           for r in big)
+        utm = [r["frames"]["utm"]["per_cpu_s"] for r in big]
+        out["min_utm_rate_1e3_to_1e5_per_cpu_s"] = min(utm)
+        out["max_original_over_utm_rate"] = max(r["frames"]["utm"]["original_rate_over_this"]
+                                                for r in big)
     return out
 
 
@@ -306,8 +511,10 @@ def main(argv=None) -> int:
     load0 = os.getloadavg()
     t0, c0 = time.perf_counter(), time.process_time()
     compile_t = compile_times()
+    first = first_calls()
     w = lmlib.make_world(50, 0.05, "arc", seed=1)  # warm-up: compile (or load) before timing
-    lmlib.map_landmarks(w.poses, w.measurements, w.R)
+    lmlib.map_landmarks(w.poses, w.measurements, w.R, method="compiled")
+    be = break_even(compile_t)
     rows = []
     for n in plan["sizes"]:
         rows.append(bench_one(n, plan))
@@ -327,6 +534,8 @@ def main(argv=None) -> int:
         "timing": "CPU seconds of this process (time.process_time), best of 'repeats' for full runs",
         "repeats": plan["repeats"],
         "compile": compile_t,
+        "first_call_lesson_world": first,
+        "break_even": be,
         "total_s": time.perf_counter() - t0,
         "total_cpu_s": time.process_time() - c0,
         "rows": rows,
@@ -342,8 +551,24 @@ def main(argv=None) -> int:
               f"{i:.0f}x (target >= 30x): {'met' if s >= 20 and i >= 30 else 'NOT met'}")
     if not args.quick:
         lo, q = tg["min_rate_1e3_to_1e5_per_cpu_s"], tg["max_over_min_rate_1e3_to_1e5"]
-        print(f"compiled rate N = 1e3..1e5: at least {lo:.0f} per CPU s (target >= 200000), "
-              f"max/min {q:.2f} (target <= 1.5): {'met' if lo >= 2e5 and q <= 1.5 else 'NOT met'}")
+        print(f"compiled rate N = 1e3..1e5: at least {lo:.0f} per CPU s (target >= 3000000), "
+              f"max/min {q:.2f} (target <= 1.3): {'met' if lo >= 3e6 and q <= 1.3 else 'NOT met'}")
+    lesson = first["empty_cache"]
+    print(f"lesson's world in a fresh process, empty numba cache, default method: "
+          f"{1e3 * lesson['map_cpu_s']:.1f} ms CPU (target < 50 ms), numba imported: "
+          f"{lesson['numba_imported']}")
+    if first["read_only_nobody"]:
+        ro = first["read_only_nobody"]
+        print(f"read-only copy as nobody: default {1e3 * ro['default']['map_cpu_s']:.1f} ms; "
+              f"compiled {ro['compiled_first_process']['map_cpu_s']:.2f} s in the first process, "
+              f"{ro['compiled_second_process']['map_cpu_s']:.2f} s in the second")
+    print(f"break-even: compiled (with a fresh process's load of {be['load_cpu_s']:.2f} s) wins "
+          f"from {be['first_size_where_compiled_wins']} measurements; rule: {be['rule']}")
+    if "min_utm_rate_1e3_to_1e5_per_cpu_s" in tg:
+        print(f"UTM frame: at least {tg['min_utm_rate_1e3_to_1e5_per_cpu_s']:.0f} per CPU s, "
+              f"original / UTM at most {tg['max_original_over_utm_rate']:.2f}x (target <= 1.5); "
+              f"floor (the compiled loop alone) at least "
+              f"{tg['min_kernel_rate_1e3_to_1e5_per_cpu_s']:.0f} per CPU s")
     print(f"wrote {args.out} in {result['total_s']:.0f} s "
           f"({result['total_cpu_s']:.0f} s of CPU; load average {load0[0]:.1f} at the start)")
     ok = all((r[m] or {}).get("agrees", True) for r in rows for m in METHODS)

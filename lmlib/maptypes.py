@@ -54,6 +54,9 @@ class LandmarkMap:
         return len(self.means)
 
 
+_F64 = np.dtype(np.float64)  # the dtype of float arrays (numpy keeps one instance)
+
+
 def check_scans(poses, measurements):
     """Validate a run's inputs: poses (K, 3) and K measurement arrays of shape (M_k, 2).
 
@@ -99,7 +102,7 @@ def _check_scans_flat(poses, measurements):
     # scan, and even a Python test per scan costs more than the compiled mapper spends
     # on the scan's measurements).  np.concatenate refuses scans of other shapes; any
     # failure falls through to the per-scan checks, which name the offending scan.
-    if len(measurements) and all(type(s) is np.ndarray for s in measurements):
+    if len(measurements) and all(type(s) is np.ndarray and s.dtype is _F64 for s in measurements):
         try:
             Z = np.concatenate(measurements)
         except ValueError:  # ragged: a scan of another shape or dimension

@@ -211,3 +211,18 @@ def test_a_landmark_next_to_the_sensor_gives_a_finite_map_and_no_warning(method,
     assert np.isfinite(m.means).all() and np.isfinite(m.covs).all()
     if distance < MIN_RANGE:
         assert [a.tolist() for a in m.associations] == [[0], [1], [2]]
+
+
+@pytest.mark.parametrize("odd", [np.array([[True, False]]), np.array([[3, 2]]),
+                                 np.array([[3.0, 2.0]], dtype=np.float32)])
+def test_the_fast_input_check_keeps_the_per_scan_rules(odd):
+    # the all-at-once check must not let a scan of booleans through (np.concatenate
+    # would turn them into floats); integer and float32 scans are numbers and map
+    poses = np.zeros((2, 3))
+    scans = [np.array([[5.0, 0.1]]), odd]
+    if odd.dtype == bool:
+        with pytest.raises(TypeError, match=r"measurements\[1\]"):
+            map_landmarks(poses, scans, LESSON_R)
+    else:
+        m = map_landmarks(poses, scans, LESSON_R)
+        assert m.n_landmarks == 2 and all(a.dtype == np.int64 for a in m.associations)

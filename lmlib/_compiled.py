@@ -100,6 +100,8 @@ _TWO_PI = 2.0 * math.pi
 #: The relative inflation of lmlib.spatial_index.SAFETY (restated: numba reads globals
 #: as compile-time constants, and tests/test_compiled.py checks the two agree).
 _SAFETY = 1e-6
+#: lmlib.ekf.WIDE_PRIOR (restated; checked too).
+_WIDE_PRIOR = 1e6
 #: lmlib.mapper._Q_MIN, the square of MIN_RANGE (restated for the same reason; checked too).
 _Q_MIN = 1e-200
 
@@ -207,15 +209,20 @@ def ekf_step(mx, my, s00, s01, s11, px, py, th, z0, z1, r00, r01, r11):
     i00, i01, i11 = S11 / det, -S01 / det, S00 / det
     k00, k01 = p00 * i00 + p01 * i01, p00 * i01 + p01 * i11
     k10, k11 = p10 * i00 + p11 * i01, p10 * i01 + p11 * i11
-    # A = I - K H, as H^-1 R S^-1 H (equal, since S - H Sigma H^T = R): the difference
-    # I - K H cancels catastrophically for a prior far wider than R (1e20 I and more),
-    # this product does not.  H^-1 = [[dx/r, -dy], [dy/r, dx]].
-    g00, g01 = i00 * h00 + i01 * h10, i00 * h01 + i01 * h11
-    g10, g11 = i01 * h00 + i11 * h10, i01 * h01 + i11 * h11
-    e00, e01 = r00 * g00 + r01 * g10, r00 * g01 + r01 * g11
-    e10, e11 = r01 * g00 + r11 * g10, r01 * g01 + r11 * g11
-    a00, a01 = dx / r * e00 - dy * e10, dx / r * e01 - dy * e11
-    a10, a11 = dy / r * e00 + dx * e10, dy / r * e01 + dx * e11
+    if S00 <= _WIDE_PRIOR * r00 and S11 <= _WIDE_PRIOR * r11:
+        # A = I - K H
+        a00, a01 = 1.0 - (k00 * h00 + k01 * h10), -(k00 * h01 + k01 * h11)
+        a10, a11 = -(k10 * h00 + k11 * h10), 1.0 - (k10 * h01 + k11 * h11)
+    else:
+        # A prior far wider than R: I - K H cancels catastrophically (1.6e-10 relative
+        # at 1e20 I, every digit at 1e30 I).  The same A as H^-1 R S^-1 H (equal,
+        # since S - H Sigma H^T = R) has no difference.  H^-1 = [[dx/r, -dy], [dy/r, dx]].
+        g00, g01 = i00 * h00 + i01 * h10, i00 * h01 + i01 * h11
+        g10, g11 = i01 * h00 + i11 * h10, i01 * h01 + i11 * h11
+        e00, e01 = r00 * g00 + r01 * g10, r00 * g01 + r01 * g11
+        e10, e11 = r01 * g00 + r11 * g10, r01 * g01 + r11 * g11
+        a00, a01 = dx / r * e00 - dy * e10, dx / r * e01 - dy * e11
+        a10, a11 = dy / r * e00 + dx * e10, dy / r * e01 + dx * e11
     b00, b01 = a00 * s00 + a01 * s01, a00 * s01 + a01 * s11
     b10, b11 = a10 * s00 + a11 * s01, a10 * s01 + a11 * s11
     c00, c01 = k00 * r00 + k01 * r01, k00 * r01 + k01 * r11

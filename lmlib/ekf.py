@@ -126,6 +126,12 @@ def ekf_update(mu, Sigma, pose, z, R):
     )
 
 
+#: Where S exceeds R by more than this factor on its diagonal, the update on floats
+#: forms I - K H as a product instead of a difference (the same matrix; see
+#: :func:`_update_floats`).  Below it the difference loses under 1e-20 relative.
+WIDE_PRIOR = 1e6
+
+
 def _update_floats(mu, Sigma, pose, z, R):
     r"""The update of :func:`ekf_update` (Joseph form) on Python floats, for the mappers.
 
@@ -163,15 +169,20 @@ def _update_floats(mu, Sigma, pose, z, R):
     # K = P S^-1
     k00, k01 = p00 * i00 + p01 * i01, p00 * i01 + p01 * i11
     k10, k11 = p10 * i00 + p11 * i01, p10 * i01 + p11 * i11
-    # A = I - K H, as H^-1 R S^-1 H (equal, since S - H Sigma H^T = R): the difference
-    # I - K H cancels catastrophically for a prior far wider than R (1e20 I and more),
-    # this product does not.  H^-1 = [[dx/r, -dy], [dy/r, dx]].
-    g00, g01 = i00 * h00 + i01 * h10, i00 * h01 + i01 * h11
-    g10, g11 = i01 * h00 + i11 * h10, i01 * h01 + i11 * h11
-    e00, e01 = r00 * g00 + r01 * g10, r00 * g01 + r01 * g11
-    e10, e11 = r01 * g00 + r11 * g10, r01 * g01 + r11 * g11
-    a00, a01 = dx / r * e00 - dy * e10, dx / r * e01 - dy * e11
-    a10, a11 = dy / r * e00 + dx * e10, dy / r * e01 + dx * e11
+    if S00 <= WIDE_PRIOR * r00 and S11 <= WIDE_PRIOR * r11:
+        # A = I - K H
+        a00, a01 = 1.0 - (k00 * h00 + k01 * h10), -(k00 * h01 + k01 * h11)
+        a10, a11 = -(k10 * h00 + k11 * h10), 1.0 - (k10 * h01 + k11 * h11)
+    else:
+        # A prior far wider than R: I - K H cancels catastrophically (1.6e-10 relative
+        # at 1e20 I, every digit at 1e30 I).  The same A as H^-1 R S^-1 H (equal,
+        # since S - H Sigma H^T = R) has no difference.  H^-1 = [[dx/r, -dy], [dy/r, dx]].
+        g00, g01 = i00 * h00 + i01 * h10, i00 * h01 + i01 * h11
+        g10, g11 = i01 * h00 + i11 * h10, i01 * h01 + i11 * h11
+        e00, e01 = r00 * g00 + r01 * g10, r00 * g01 + r01 * g11
+        e10, e11 = r01 * g00 + r11 * g10, r01 * g01 + r11 * g11
+        a00, a01 = dx / r * e00 - dy * e10, dx / r * e01 - dy * e11
+        a10, a11 = dy / r * e00 + dx * e10, dy / r * e01 + dx * e11
     # Joseph form: A Sigma A^T + K R K^T
     b00, b01 = a00 * s00 + a01 * s01, a00 * s01 + a01 * s11
     b10, b11 = a10 * s00 + a11 * s01, a10 * s01 + a11 * s11

@@ -76,3 +76,26 @@ def test_committed_results_cover_the_issue():
     for method in ("indexed", "scan", "kdtree", "loop"):
         assert rows[1000][method] is not None
     assert set(result["compile"]) == {"first_call_empty_cache", "first_call_cached"}
+    # issue 24: the frames, the floor, the break-even and the first call are measured
+    for r in rows.values():
+        assert set(r["frames"]) == {"original", "utm", "rotated", "utm_rotated"}
+        assert r["compiled"]["kernel_per_cpu_s"] >= r["compiled"]["per_cpu_s"]
+    first = result["first_call_lesson_world"]
+    assert first["empty_cache"]["measurements"] == 106
+    assert first["read_only_nobody"]["compiled_second_process"]["map_cpu_s"] > 0
+    assert result["break_even"]["rows"]
+
+
+def test_the_kdtree_baseline_rebuilds_only_when_the_map_changed_enough(monkeypatch):
+    # a careful user's tree: not one build per scan (the old baseline mostly timed builds)
+    import lmlib
+
+    tool = load_tool()
+    builds = []
+    real = tool.cKDTree
+    monkeypatch.setattr(tool, "cKDTree", lambda pts: builds.append(len(pts)) or real(pts))
+    w = lmlib.make_world(300, 0.05, "lawnmower", seed=1)
+    m = tool.map_kdtree(w.poses, w.measurements, w.R)
+    assert tool.agrees(lmlib.map_landmarks(w.poses, w.measurements, w.R, method="scan"), m, 0,
+                       bitwise=False)
+    assert 0 < len(builds) < len(w.poses) / 4

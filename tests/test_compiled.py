@@ -163,6 +163,8 @@ def test_the_safety_margin_is_the_same():
     assert C._SAFETY == spatial_index.SAFETY
     from lmlib import mapper
     assert C._Q_MIN == mapper._Q_MIN == mapper.MIN_RANGE**2
+    from lmlib import ekf
+    assert C._WIDE_PRIOR == ekf.WIDE_PRIOR
 
 
 def test_math_cos_and_np_cos_agree_bit_for_bit():

@@ -27,15 +27,16 @@ Four ways to find the nearest landmark, one result
     update of the chosen landmark is :func:`_ekf_step`, the same Joseph-form
     equations as :mod:`lmlib.ekf` on Python floats (a numpy call on a 2x2 array
     costs about a microsecond, and the update is the one step no index skips).
-``method="compiled"`` (the default)
+``method="compiled"`` (the default for all but small runs, :func:`default_method`)
     The whole run in one numba-compiled loop (:mod:`lmlib._compiled`): the
     pruning of ``"indexed"`` with two grids (landmarks whose covariance has
     shrunk below ``LAM_SMALL_FRACTION`` sigma0^2 are queried with a much smaller
     radius), the d^2 of ``"scan"`` and the update of :func:`_ekf_step`, operation
     for operation.  About two d^2 per measurement instead of thirty, and no
     Python step per measurement.  The first call in a process compiles the
-    kernels (seconds; cached on disk by numba, so later processes load them);
-    importing lmlib compiles nothing.
+    kernels (seconds; cached on disk by numba, so later processes load them in
+    about half a second); importing lmlib compiles nothing, and a small run
+    with the default method never loads them (:func:`default_method`).
 ``method="indexed"``
     Asks a :class:`lmlib.spatial_index.GridIndex` of the landmark means for the
     landmarks within :func:`lmlib.spatial_index.gate_radius` of
@@ -58,17 +59,30 @@ The guarantee
 ``"compiled"``, ``"indexed"`` and ``"scan"`` give identical maps (means,
 covariances, counts, associations) except where two d^2 differ by an ulp at a
 tie or at the gate's edge: the compiled d^2 calls the C library's ``atan2``, and
-``np.arctan2`` differs from it in the last bit on some inputs (about 7 % of
-random ones on this machine), so a d^2 can differ in its last bit; a decision
-changes only if that bit decides a tie or the comparison with the gate.
-``"loop"`` goes through :func:`lmlib.ekf.ekf_update` and a linear solve: equal
-associations and counts, means equal to round-off.  ``tests/test_mapper_compiled.py``
-and ``tests/test_mapper_indexed.py`` check both on many seeded worlds.
+``np.arctan2`` may differ from it in the last bit (how often depends on the CPU
+and the libraries: on the machine the tests were written on, never in 200,000
+random inputs, and ``tests/test_compiled.py`` counts them), so a d^2 can differ
+in its last bit; a decision changes only if that bit decides a tie or the
+comparison with the gate.
+``"loop"`` goes through :func:`lmlib.ekf.ekf_update` and computes d^2 by a
+linear solve of S: its d^2 can differ from the closed form of the others in the
+last bits, so for a measurement exactly on the gate (d^2 equal to it within
+1e-12) or exactly between two landmarks (mirror images, equal d^2 within 1e-12)
+it may decide otherwise; everywhere else it makes the same associations and
+counts, with means equal to round-off.  ``tests/test_mapper_compiled.py`` and
+``tests/test_mapper_indexed.py`` check all of this on many seeded worlds and on
+measurements placed on the gate and on mirror-image ties.
+
+Numerical range: a landmark within :data:`MIN_RANGE` of the sensor is
+unobservable (d^2 = inf, never chosen, as one exactly on it), and the update on
+floats stays accurate to about 1e-15 relative for priors as wide as 1e30 I
+(``tests/test_mapper.py`` compares it with 60-digit arithmetic).
 """
 
 from __future__ import annotations
 
 import math
+import sys
 import warnings
 
 import numpy as np
@@ -77,17 +91,29 @@ from ._validation import ArgumentTypeError, as_covariance, as_covariances, as_po
 from .association import _innovation_terms
 from .ekf import _innovation, _update, _update_floats
 from .gating import _d2_2x2
-from .maptypes import LESSON_GATE, LESSON_SIGMA0, GrowingMap, LandmarkMap, check_scans
+from .maptypes import LESSON_GATE, LESSON_SIGMA0, GrowingMap, LandmarkMap, _check_scans_flat, check_scans
 from .sensor import _inverse
 from .spatial_index import GridIndex, _gate_radius, max_eigenvalue
 
 __all__ = ["LESSON_GATE", "LESSON_SIGMA0", "METHODS", "LandmarkMap", "check_scans",
-           "map_landmarks"]
+           "default_method", "map_landmarks"]
 
 METHODS = ("compiled", "indexed", "scan", "loop")
 
-#: The method ``map_landmarks`` uses when none is given.
+#: The method ``map_landmarks`` uses for large runs when none is given (see
+#: :func:`default_method` for small ones).
 DEFAULT_METHOD = "compiled"
+
+#: The default runs ``"scan"`` while its estimated CPU time stays below this many
+#: seconds and the compiled kernels are not loaded yet: about half of what loading
+#: them from numba's cache costs a fresh process (0.5 to 0.7 s measured; compiling
+#: them with an empty cache costs 3 to 5 s).  ``tools/benchmark_mapper.py`` measures
+#: both sides of the break-even (``break_even`` in ``lmlib/data/mapper_scaling.json``).
+SCAN_BUDGET_S = 0.25
+#: CPU seconds of ``"scan"`` per measurement, and per landmark compared with a
+#: measurement (measured by the benchmark: about 100 us, and 30 to 60 ns).
+SCAN_S_PER_MEASUREMENT = 100e-6
+SCAN_S_PER_PAIR = 60e-9
 
 # The lesson's storage helper under its old private name (the grader's student view
 # of exercise 7 removes it by this name).
@@ -113,8 +139,10 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
         (default the lesson's 1.5).
     method : {"compiled", "indexed", "scan", "loop"}, optional
         How the nearest neighbour is found; all four give the same map and the
-        same associations (see the module docstring for the one exception).
-        ``"compiled"`` (default) runs the whole mapper in one numba-compiled
+        same associations (see the module docstring for the exceptions).  By
+        default :func:`default_method` picks ``"scan"`` for a small run while
+        the compiled kernels are not loaded (no first-call tax), ``"compiled"``
+        otherwise.  ``"compiled"`` runs the whole mapper in one numba-compiled
         loop with a two-tier grid index; ``"indexed"`` is the same exact pruning
         in numpy, the readable version chapter 11 teaches; ``"scan"`` computes
         d^2 against the whole map in one vectorised pass; ``"loop"`` visits
@@ -125,6 +153,9 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
         :func:`lmlib.robust.map_landmarks_robust` ``(poses, measurements, R, options)``,
         the mapper with map management; its gate and sigma0 then come from
         ``options``, so ``gate``, ``sigma0``, ``method`` and ``initial`` must not be given.
+        With every remedy off (``MapperOptions()``, or only the gate and sigma0
+        changed) that is the lesson's algorithm, and it runs here, on the default
+        method: the same associations and counts, means equal to round-off.
     initial : LandmarkMap, optional
         A map to continue from (for instance the result of an earlier run over
         the first scans): its landmarks keep their indices, new ones are numbered
@@ -152,29 +183,83 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
                              "options.sigma0 and the association is options.association: "
                              "do not pass gate, sigma0, method or initial as well, got "
                              + ", ".join(f"{k}={v!r}" for k, v in given.items()))
-        from .robust import map_landmarks_robust  # lazy: robust is the larger module
+        from .robust import MapperOptions, map_landmarks_robust  # lazy: the larger module
 
+        if isinstance(options, MapperOptions) and _no_remedy(options):
+            # every remedy off: the lesson's algorithm, so the lesson's fast path
+            return map_landmarks(poses, measurements, R, options.gate, options.sigma0)
         return map_landmarks_robust(poses, measurements, R, options)
-    P, scans = check_scans(poses, measurements)
+    P, scans, Z, lens = _check_scans_flat(poses, measurements)
     R_ = as_covariance(R, "R", 2)
     g = LESSON_GATE if gate is None else as_positive(gate, "gate")
     s0 = LESSON_SIGMA0 if sigma0 is None else as_positive(sigma0, "sigma0")
-    if method is None:
-        method = DEFAULT_METHOD
-    if not isinstance(method, str):
+    if method is not None and not isinstance(method, str):
         raise ArgumentTypeError(f"method must be a string, one of {METHODS}, got {method!r}")
-    if method not in METHODS:
+    if method is not None and method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     start = _check_initial(initial)
+    if method is None:
+        method = default_method(len(Z), 0 if start is None else len(start.means))
     if method == "compiled" and not _numba_available():
         method = "indexed"  # the same map (see the module docstring), in numpy
     if method == "compiled":
-        return _map_compiled(P, scans, R_, g, s0 * s0, start)
+        return _map_compiled(P, scans, R_, g, s0 * s0, start, flat=(Z, lens))
     run = _MapperRun(R_, g, s0 * s0 * np.eye(2), method)
     if start is not None:
         run.load(start)
     run.process(P, scans)
     return run.result()
+
+
+def _no_remedy(options) -> bool:
+    """Is every remedy of these MapperOptions off (the lesson's algorithm, its gate and sigma0)?"""
+    return (options.association == "nearest" and not options.jacobian_init
+            and not options.tentative and options.prune_sigma is None and not options.merge)
+
+
+def default_method(n_measurements: int, n_initial: int = 0) -> str:
+    r"""The method ``map_landmarks`` uses when none is given: the cheaper one for this run.
+
+    ``"compiled"`` costs about 0.5 us per measurement once its kernels are in the
+    process, but loading them costs a fresh process 0.5 to 0.7 s of CPU (3 to 5 s
+    the first time, when numba compiles them); ``"scan"`` costs nothing up front
+    and about :math:`a + b\,n` per measurement against a map of :math:`n`
+    landmarks.  So a run goes to ``"scan"`` when the kernels are not loaded yet
+    and the estimate
+
+    .. math:: t_	ext{scan} = M\,igl(a + b\,(n_0 + M/2)igr)
+
+    (:math:`M` measurements, :math:`n_0` initial landmarks, the map growing by at
+    most one landmark per measurement, on average half of them over the run;
+    :data:`SCAN_S_PER_MEASUREMENT`, :data:`SCAN_S_PER_PAIR`) is below
+    :data:`SCAN_BUDGET_S`, and to ``"compiled"`` otherwise: the lesson's world
+    (106 measurements, about 10 ms) never compiles anything, a run of a few
+    thousand measurements and more does.  Both give the same map and the same
+    associations (module docstring), so the choice changes only the time.
+
+    Parameters
+    ----------
+    n_measurements : int
+        :math:`M`, measurements in the run.
+    n_initial : int
+        :math:`n_0`, landmarks of the initial map.
+
+    Returns
+    -------
+    str
+        ``"compiled"`` or ``"scan"``.
+    """
+    if _kernels_loaded():
+        return DEFAULT_METHOD
+    m = float(n_measurements)
+    t_scan = m * (SCAN_S_PER_MEASUREMENT + SCAN_S_PER_PAIR * (n_initial + 0.5 * m))
+    return "scan" if t_scan < SCAN_BUDGET_S else DEFAULT_METHOD
+
+
+def _kernels_loaded() -> bool:
+    """Has this process already compiled (or loaded) the compiled mapper's main kernel?"""
+    module = sys.modules.get(f"{__package__}._compiled")
+    return module is not None and bool(module.map_run.signatures)
 
 
 def _numba_available() -> bool:
@@ -211,13 +296,21 @@ def _check_initial(initial):
     return LandmarkMap(means.copy(), covs, counts.astype(np.int64), assoc)
 
 
-def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stats=None):
-    """``map_landmarks(method="compiled")`` on checked inputs (see :mod:`lmlib._compiled`)."""
+def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stats=None,
+                  flat=None):
+    """``map_landmarks(method="compiled")`` on checked inputs (see :mod:`lmlib._compiled`).
+
+    ``flat`` is ``(Z, lens)`` of :func:`lmlib.maptypes._check_scans_flat` when the
+    caller has them; ``stats``, a dict, receives the kernel's counters.
+    """
     from . import _compiled as C  # lazy: importing lmlib must not import numba
 
-    lens = np.array([len(s) for s in scans], dtype=np.int64)
-    M = int(lens.sum())
-    Z = np.concatenate(scans) if M else np.zeros((0, 2))
+    if flat is None:
+        lens = np.fromiter(map(len, scans), dtype=np.int64, count=len(scans))
+        Z = np.concatenate(scans) if len(scans) else np.zeros((0, 2))
+    else:
+        Z, lens = flat
+    M = len(Z)
     pose_of = np.repeat(np.arange(len(P), dtype=np.int64), lens)
     n0 = 0 if start is None else len(start.means)
     lam0 = sigma0_sq
@@ -226,15 +319,12 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
     if lam_small is None:
         lam_small = LAM_SMALL_FRACTION * sigma0_sq
     R00, R01, R11 = float(R[0, 0]), 0.5 * float(R[0, 1] + R[1, 0]), float(R[1, 1])
-    # The grids cover where the measurements put landmarks (and the initial means);
-    # any extent keeps the queries exact (points outside are clamped to the border).
-    heading = P[pose_of, 2] + Z[:, 1]
-    xs = np.concatenate([P[pose_of, 0] + Z[:, 0] * np.cos(heading),
-                         [] if start is None else start.means[:, 0], [0.0]])
-    ys = np.concatenate([P[pose_of, 1] + Z[:, 0] * np.sin(heading),
-                         [] if start is None else start.means[:, 1], [0.0]])
-    x0, y0 = float(xs.min()) - 1.0, float(ys.min()) - 1.0
-    w, h = float(xs.max()) - x0 + 1.0, float(ys.max()) - y0 + 1.0
+    # The grids cover where the measurements put landmarks (and the initial means),
+    # and nothing else: an extent taken from the data alone makes the cells, and so
+    # the landmarks visited per measurement, the same for a world translated far from
+    # the origin (UTM coordinates) or rotated.  Any extent keeps the queries exact
+    # (points outside are clamped to the border cells).
+    x0, y0, w, h = _data_extent(P, Z, pose_of, None if start is None else start.means)
     r_typ = float(np.median(Z[:, 0])) if M else 1.0
     max_cells = 4 * (M + n0) + 4096
     grid, offsets = [x0, y0], 0
@@ -273,9 +363,41 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
     associations = [] if start is None else list(start.associations)
     ends = np.cumsum(lens).tolist()
     # views of one array (np.split costs microseconds a piece)
-    associations += [assoc[a:b] for a, b in zip([0] + ends[:-1], ends)]
+    associations += list(map(assoc.__getitem__, map(slice, [0] + ends[:-1], ends)))
     return LandmarkMap(np.column_stack([st.mx[:n], st.my[:n]]), covs, st.counts[:n].copy(),
                        associations)
+
+
+def _data_extent(P, Z, pose_of, means=None):
+    """``(x0, y0, width, height)`` of the box holding every ``g(x, z)`` and ``means``, 1 m margin.
+
+    Parameters
+    ----------
+    P : ndarray, shape (K, 3)
+    Z : ndarray, shape (M, 2)
+    pose_of : ndarray of int, shape (M,)
+        The pose of each measurement.
+    means : ndarray, shape (n, 2), optional
+        Landmarks of an initial map.
+
+    Returns
+    -------
+    tuple of float
+        Lower-left corner and side lengths, metres; a 2 m square around the first
+        pose (or the origin) when there is nothing to cover.
+    """
+    heading = P[pose_of, 2] + Z[:, 1]
+    xs = [P[pose_of, 0] + Z[:, 0] * np.cos(heading)]
+    ys = [P[pose_of, 1] + Z[:, 0] * np.sin(heading)]
+    if means is not None:
+        xs.append(means[:, 0])
+        ys.append(means[:, 1])
+    xs, ys = np.concatenate(xs), np.concatenate(ys)
+    if len(xs) == 0:
+        cx, cy = (float(P[0, 0]), float(P[0, 1])) if len(P) else (0.0, 0.0)
+        return cx - 1.0, cy - 1.0, 2.0, 2.0
+    x0, y0 = float(xs.min()) - 1.0, float(ys.min()) - 1.0
+    return x0, y0, float(xs.max()) - x0 + 1.0, float(ys.max()) - y0 + 1.0
 
 
 #: The narrow grid of the compiled mapper holds landmarks whose covariance's largest
@@ -435,8 +557,9 @@ def _nearest(store: _GrowingMap, pose, z, R, method):
         return best, float(d2[best])
     best, best_d2 = -1, np.inf
     for i in range(store.n):
-        if store.means[i, 0] == pose[0] and store.means[i, 1] == pose[1]:
-            continue  # a mean on the sensor cannot be observed: d^2 = inf, as in the scan
+        dx, dy = store.means[i, 0] - pose[0], store.means[i, 1] - pose[1]
+        if dx * dx + dy * dy < _Q_MIN:
+            continue  # a mean on (or next to) the sensor cannot be observed: d^2 = inf
         y, _, _, S = _innovation(store.means[i], store.covs[i], pose, z, R)
         d2 = float(y @ np.linalg.solve(S, y))
         if d2 < best_d2:  # strict: ties keep the lowest index, as argmin does
@@ -468,10 +591,23 @@ def _d2_kernel(pose, z, means, covs, R):
     Returns
     -------
     ndarray, shape (n,)
-        d^2; ``inf`` for a mean exactly at the sensor, as in ``innovations``.
+        d^2; ``inf`` for a mean within :data:`MIN_RANGE` of the sensor (exactly on
+        it included, as in ``innovations``).
     """
-    y_r, y_b, S_rr, S_rb, S_bb, at_sensor = _innovation_terms(pose, z, means, covs, R)
+    dx, dy = means[:, 0] - pose[0], means[:, 1] - pose[1]
+    near = dx * dx + dy * dy < _Q_MIN
+    if near.any():  # unobservable (H overflows): a harmless stand-in, then d^2 = inf
+        means = np.where(near[:, None], np.asarray(pose[:2]) + 1.0, means)
+    y_r, y_b, S_rr, S_rb, S_bb, _ = _innovation_terms(pose, z, means, covs, R)
     d2 = _d2_2x2(y_r, y_b, S_rr, S_rb, S_bb)
-    if at_sensor.any():
-        d2[at_sensor] = np.inf
+    if near.any():
+        d2[near] = np.inf
     return d2
+
+
+#: A landmark closer than this to the sensor (metres) cannot be observed: its d^2 is
+#: ``inf`` in every mapper, as for one exactly on the sensor.  Nearer, the bearing
+#: row of H (1/r) squared times a covariance overflows or loses every digit (r^2 is
+#: subnormal below 1.5e-154 m); at 1e-100 m, priors up to 1e30 I stay finite.
+MIN_RANGE = 1e-100
+_Q_MIN = MIN_RANGE * MIN_RANGE

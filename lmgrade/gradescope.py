@@ -69,7 +69,7 @@ ROOT = Path(__file__).resolve().parents[1]
 ROOT_ENV, SANDBOX_ENV = "LMLIB_AUTOGRADER_ROOT", "LMLIB_AUTOGRADER_SANDBOX"
 #: Third-party packages a student's code may import: the world-readable venv holds these
 #: (and their dependencies) and nothing of the course (names as in requirements.txt).
-STUDENT_PACKAGES = ("numpy", "scipy", "sympy", "matplotlib", "numba")
+STUDENT_PACKAGES = ("numpy", "scipy", "sympy", "mpmath", "matplotlib", "numba")
 #: Third-party packages only the grader imports: installed beside lmlib, root-only.
 GRADER_ONLY_PACKAGES = ("nbformat",)
 #: Every third-party package the grader's process needs.

@@ -325,4 +325,8 @@ def test_one_result_type_and_one_error_style_across_the_mappers():
             with pytest.raises((ValueError, TypeError)) as err:
                 call(GOOD | bad)
             errors.append((type(err.value), str(err.value)))
-        assert len(set(errors)) == 1, errors
+        # One type and one message; the robust mapper, which also takes a noise model for R,
+        # may add that to the same message.
+        assert len({kind for kind, _ in errors}) == 1, errors
+        shortest = min((text for _, text in errors), key=len)
+        assert all(text.startswith(shortest) for _, text in errors), errors

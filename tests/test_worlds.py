@@ -1,5 +1,9 @@
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
+from conftest import perturb
 
 from lmlib import (
     LESSON_FOV,
@@ -9,7 +13,13 @@ from lmlib import (
     make_world,
     range_bearing,
     simulate_lesson_world,
+    wrap_angle,
 )
+
+sys.path.insert(0, str(Path(__file__).with_name("data")))
+from make_seeded_worlds import CASES, flatten  # noqa: E402
+
+sys.path.pop(0)
 
 
 def test_lesson_world_shape_and_visibility():
@@ -105,6 +115,7 @@ def test_wrong_types_raise_type_error(kwargs, name):
 
 
 def _digest(w):
+    """SHA-256 of the world's bytes: for two code paths on this machine, never across machines."""
     import hashlib
 
     h = hashlib.sha256()
@@ -113,22 +124,64 @@ def _digest(w):
     return h.hexdigest()[:16]
 
 
-@pytest.mark.parametrize("kwargs, digest", [
-    # Fingerprints of the worlds as the per-pose generator drew them before the vectorised
-    # one existed (commit c028c75): the book's and the tests' seeded worlds must not move.
-    (dict(n_landmarks=150, density=0.05, path="lawnmower", seed=100), "b6d035fbd48f0ee5"),
-    (dict(n_landmarks=150, density=0.05, path="arc", seed=101, clutter_rate=0.5,
-          detection_prob=0.8), "5be6426c896df2e6"),
-    (dict(n_landmarks=120, density=0.03, path="random_walk", seed=2, clutter_rate=1.0),
-     "c3c5406975ddc9a1"),
-    (dict(n_landmarks=1000, density=0.05, path="lawnmower", seed=0), "0031f1cadeef497e"),
-])
-def test_small_seeded_worlds_are_unchanged(kwargs, digest):
-    assert _digest(make_world(**kwargs)) == digest
+#: How far a seeded world may move between machines, in metres and radians: a thousand times
+#: below any digit the book prints, 10^5 times above what another CPU's last bits add up to
+#: (the worlds are sums of at most a few thousand steps, each off by an ulp or so).
+WORLD_TOL = 1e-9
+
+_SEEDED = np.load(Path(__file__).with_name("data") / "seeded_worlds.npz")
+
+
+def _nudged(kwargs: dict) -> dict:
+    # perturbation mode: the fingerprinted inputs move by an ulp, as another CPU's would
+    if not perturb.enabled():
+        return kwargs
+    return {k: float(np.nextafter(v, np.inf)) if type(v) is float else v for k, v in kwargs.items()}
+
+
+def assert_world_matches(w, name):
+    """``w`` against the stored reference world ``name``: floats within WORLD_TOL, integers exact.
+
+    The ids and counts are decisions (in range or not, detected or not) taken on floats far
+    from their thresholds, so they are the same on every machine.
+    """
+    ref = {k.split("/", 1)[1]: _SEEDED[k] for k in _SEEDED.files if k.startswith(name + "/")}
+    got = flatten(w)
+    np.testing.assert_array_equal(got["counts"], ref["counts"], err_msg="measurements per pose")
+    np.testing.assert_array_equal(got["ids"], ref["ids"], err_msg="ids")
+    np.testing.assert_allclose(got["poses"][:, :2], ref["poses"][:, :2], rtol=0, atol=WORLD_TOL)
+    np.testing.assert_allclose(wrap_angle(got["poses"][:, 2] - ref["poses"][:, 2]), 0, atol=WORLD_TOL)
+    np.testing.assert_allclose(got["landmarks"], ref["landmarks"], rtol=0, atol=WORLD_TOL)
+    dz = got["measurements"] - ref["measurements"]
+    dz[:, 1] = wrap_angle(dz[:, 1])  # a bearing at +-pi may come out on the other side
+    np.testing.assert_allclose(dz, 0, atol=WORLD_TOL, err_msg="measurements")
+
+
+@pytest.mark.parametrize("name", [k for k, v in CASES.items() if v is not None])
+def test_small_seeded_worlds_are_unchanged(name):
+    # The worlds as the per-pose generator drew them before the vectorised one existed
+    # (commit c028c75, stored by tests/data/make_seeded_worlds.py): the book's and the
+    # tests' seeded worlds must not move, on any machine.
+    assert_world_matches(make_world(**_nudged(CASES[name])), name)
 
 
 def test_the_lesson_world_is_unchanged():
-    assert _digest(simulate_lesson_world(4)) == "89beeb8f59467426"
+    assert_world_matches(simulate_lesson_world(4), "lesson")
+
+
+def test_a_moved_world_fails_the_comparison():
+    # the tolerance is tight enough to see a changed draw or a changed step
+    w = make_world(**CASES["walk120"])
+    assert_world_matches(w, "walk120")
+    for mutate in (lambda w: w.measurements[5].__iadd__(1e-8), lambda w: w.poses.__iadd__(1e-8),
+                   lambda w: w.ids[7].__setitem__(0, w.ids[7][0] + 1)):
+        moved = make_world(**CASES["walk120"])
+        mutate(moved)
+        with pytest.raises(AssertionError):
+            assert_world_matches(moved, "walk120")
+    other = make_world(**{**CASES["walk120"], "seed": 3})
+    with pytest.raises(AssertionError):
+        assert_world_matches(other, "walk120")
 
 
 @pytest.mark.parametrize("extra", [{}, dict(detection_prob=0.7, clutter_rate=2.0)])

@@ -60,5 +60,37 @@ def glue(name: str, value, display: bool = True):
     return None
 
 
+def roundoff_bound(value, bound: float = 1e-12) -> float:
+    """The bound a round-off-sized number stays below, for the prose; checked here.
+
+    A difference that is pure round-off (two routes to the same matrix, say) changes by
+    factors of ten from one CPU to the next, so the book never prints or glues its value:
+    it states ``bound`` and this function checks the claim on every run.
+
+    Parameters
+    ----------
+    value : float or array_like
+        The round-off-sized quantity (its largest absolute entry is checked).
+    bound : float
+        What the text says it stays below (default 1e-12).
+
+    Returns
+    -------
+    float
+        ``bound``, to glue or print in place of the value.
+
+    Raises
+    ------
+    ValueError
+        If the largest ``|value|`` is not below ``bound``: the sentence would be false.
+    """
+    import numpy as np
+
+    worst = float(np.max(np.abs(value)))
+    if not worst < bound:
+        raise ValueError(f"value {worst:.1e} is not below bound {bound:.0e}: the text's claim fails")
+    return float(bound)
+
+
 def _is_figure(value) -> bool:
     return type(value).__name__ == "Figure" and type(value).__module__.startswith("matplotlib")

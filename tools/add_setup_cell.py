@@ -31,8 +31,12 @@ import sys
 from pathlib import Path
 
 import nbformat
-import tomllib
 import yaml
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10: the same parser, as the tomli package
+    import tomli as tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
 TAG = "lmlib-setup"

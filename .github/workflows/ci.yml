@@ -2,10 +2,9 @@
 # GitHub's runner (Debian packages from .ci/apt-packages, requirements.txt, then pytest).
 name: ci
 
+# Called by tests.yml after its fast matrix (so a push runs the whole suite once), or by hand.
 on:
-  push:
-    branches: [main]
-  pull_request:
+  workflow_call:
   workflow_dispatch:
 
 permissions:

@@ -164,6 +164,7 @@ def _exercise_ids():
     return sorted(EXERCISES)
 
 
+@pytest.mark.slow  # a whole grading run per exercise (about 5 s each); the full suite runs it
 @pytest.mark.parametrize("ex_id", _exercise_ids())
 def test_grading_is_unaffected_by_references_moved_by_1e_12(ex_id, monkeypatch):
     import importlib

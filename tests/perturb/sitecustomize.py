@@ -100,15 +100,27 @@ def _nudge(x, in_place: bool = False):
     return x
 
 
-def _wrap(ufunc):
-    def perturbed(*args, **kwargs):
-        result = ufunc(*args, **kwargs)
-        return _nudge(result, in_place="out" in kwargs and kwargs["out"] is not None)
+class PerturbedUfunc:
+    """A numpy ufunc whose results come back one ulp off; every attribute is the ufunc's own.
 
-    perturbed.__name__ = perturbed.__qualname__ = ufunc.__name__
-    perturbed.__doc__ = ufunc.__doc__
-    perturbed.ufunc = ufunc
-    return perturbed
+    Not a function: numba registers its kernels by the ufuncs it finds on the numpy module
+    and asks them for ``nin``, ``nout`` and ``types``, so those must keep answering.
+    """
+
+    def __init__(self, ufunc):
+        self.ufunc = ufunc
+        self.__name__ = self.__qualname__ = ufunc.__name__
+        self.__doc__ = ufunc.__doc__
+
+    def __call__(self, *args, **kwargs):
+        result = self.ufunc(*args, **kwargs)
+        return _nudge(result, in_place=kwargs.get("out") is not None)
+
+    def __getattr__(self, name):
+        return getattr(self.ufunc, name)
+
+    def __repr__(self) -> str:
+        return f"<perturbed ufunc {self.ufunc.__name__!r}>"
 
 
 def patch_numpy() -> None:
@@ -118,7 +130,7 @@ def patch_numpy() -> None:
     for name in UFUNCS:
         f = getattr(np, name)
         if isinstance(f, np.ufunc):
-            setattr(np, name, _wrap(f))
+            setattr(np, name, PerturbedUfunc(f))
 
 
 if __name__ == "sitecustomize" and enabled():

@@ -133,7 +133,7 @@ def test_the_perturbation_mode_moves_the_last_bits_and_only_those():
 def test_worlds_and_chapters_pass_as_on_another_cpu():
     """The seeded-world tests and two chapters' stored outputs, with the results perturbed."""
     targets = ["tests/test_worlds.py", "book/03_bayesian_mapping.ipynb", "book/appendix_labs.ipynb"]
-    proc = subprocess.run([sys.executable, "-m", "pytest", "-n0", "-q", "-p", "no:cacheprovider", *targets],
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-n0", "-p", "no:cacheprovider", *targets],
                           env=perturb.perturbed_environment(), capture_output=True, text=True, cwd=ROOT,
                           timeout=600)
     tail = proc.stdout[-3000:] + proc.stderr[-2000:]

@@ -484,8 +484,19 @@ def _axe_source() -> str:
     return (Path(axe.__file__).with_name("axe.min.js")).read_text(encoding="utf-8")
 
 
+#: Dropdowns fade in (sphinx-togglebutton's opacity transition): contrast measured mid-fade is
+#: that of half-transparent text, so transitions end at once before axe looks.
+NO_TRANSITIONS = """() => new Promise((done) => {
+  const s = document.createElement('style');
+  s.textContent = '*, *::before, *::after { transition: none !important; animation: none !important; }';
+  document.head.appendChild(s);
+  requestAnimationFrame(() => requestAnimationFrame(done));
+})"""
+
+
 def axe_problems(page) -> list[str]:
     """The page's serious and critical WCAG 2.1 A/AA violations, as axe-core finds them."""
+    page.evaluate(NO_TRANSITIONS)
     page.evaluate(_axe_source())
     found = page.evaluate(AXE_RUN, AXE_TAGS)
     return [f"axe {v['id']} ({v['impact']}): {v['help']}: {', '.join(v['nodes'][:4])}"

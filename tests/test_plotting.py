@@ -135,5 +135,11 @@ def test_drawing_chapters_keep_to_the_style(path, nb, code):
             for key in PNG_KEYS:
                 png = out.get("data", {}).get(key)
                 if png:
-                    width, _ = _png_size(base64.b64decode(png))
-                    assert width <= COLUMN_PX + 2, f"a figure {width} px wide is shrunk to the column"
+                    # "retina" PNGs: twice the pixels, shown at the width the output's
+                    # metadata gives (the inline backend writes it; glue keeps it).
+                    width, height = _png_size(base64.b64decode(png))
+                    meta = out.get("metadata", {})
+                    shown = (meta.get(key) or meta.get("image/png") or {}).get("width")
+                    assert shown is not None, "a figure without its display width (not retina)"
+                    assert abs(width - 2 * shown) <= 2, f"a {width} px figure shown at {shown} px"
+                    assert shown <= COLUMN_PX + 2, f"a figure {shown} px wide is shrunk to the column"

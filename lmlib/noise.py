@@ -28,6 +28,7 @@ that turns either into the 2x2 matrix of a measurement is :func:`noise_covarianc
 
 from __future__ import annotations
 
+import abc
 import numbers
 from dataclasses import dataclass
 
@@ -36,16 +37,16 @@ import numpy as np
 from ._validation import ArgumentTypeError, as_covariance, as_float_array
 
 
-class NoiseModel:
+class NoiseModel(abc.ABC):
     """Base class of the noise models: ``sigmas(r)`` gives the standard deviations at range r.
 
     A subclass implements :meth:`sigmas`; :meth:`covariance` builds the diagonal
     :math:`\\mathbf{R}(\\mathbf{z})` from it.
     """
 
+    @abc.abstractmethod
     def sigmas(self, r):
         """Standard deviations ``(sigma_r, sigma_phi)`` (metres, radians) at range(s) ``r``."""
-        raise NotImplementedError  # pragma: no cover - abstract
 
     def __array__(self, dtype=None, copy=None):
         # A function that wants a constant matrix converts R with numpy; say what to do

@@ -438,6 +438,20 @@ def main(control_fd: int, cfg: dict) -> None:
             send_message(sock, {"error": f"unknown op {op!r}"})
 
 
+def reap_child_report(pid: int, fd: int) -> bytes:
+    """What a forked child wrote to the pipe ``fd`` (read to its end, then closed), once
+    the child is reaped."""
+    data = b""
+    while True:
+        chunk = os.read(fd, 4096)
+        if not chunk:
+            break
+        data += chunk
+    os.close(fd)
+    os.waitpid(pid, 0)
+    return data
+
+
 def _probe(modules, uid=None) -> dict:
     """Import each module in a forked child (so nothing stays loaded), as the workers'
     uid; returns the ones that fail."""
@@ -459,14 +473,7 @@ def _probe(modules, uid=None) -> dict:
             os.write(w, msg)
             os._exit(0)
         os.close(w)
-        data = b""
-        while True:
-            chunk = os.read(r, 4096)
-            if not chunk:
-                break
-            data += chunk
-        os.close(r)
-        os.waitpid(pid, 0)
+        data = reap_child_report(pid, r)
         if data:
             missing[name] = data.decode("utf-8", "replace")
     return {"missing": missing}

@@ -87,7 +87,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import codec
-from ._worker import HEADER, recv_message, send_message
+from ._worker import HEADER, reap_child_report, recv_message, send_message
 from .spec import SandboxError, StudentError
 
 GRADING_DIR = Path(__file__).resolve().parent
@@ -450,15 +450,7 @@ def _readable_as(uid: int, candidates: list) -> str | None:
         finally:
             os._exit(0)
     os.close(w)
-    data = b""
-    while True:
-        chunk = os.read(r, 4096)
-        if not chunk:
-            break
-        data += chunk
-    os.close(r)
-    os.waitpid(pid, 0)
-    return data.decode("utf-8", "surrogateescape") or None
+    return reap_child_report(pid, r).decode("utf-8", "surrogateescape") or None
 
 
 def uid_isolation_problem(paths=(), *, uid: int | None = None) -> str | None:

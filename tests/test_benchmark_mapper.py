@@ -79,6 +79,8 @@ def test_committed_results_cover_the_issue():
     # issue 24: the frames, the floor, the break-even and the first call are measured
     for r in rows.values():
         assert set(r["frames"]) == {"original", "utm", "rotated", "utm_rotated"}
+        # The committed figures, not a timing taken here: the compiled loop alone cannot be
+        # slower than the whole call that contains it.
         assert r["compiled"]["kernel_per_cpu_s"] >= r["compiled"]["per_cpu_s"]
     first = result["first_call_lesson_world"]
     assert first["empty_cache"]["measurements"] == 106

@@ -24,11 +24,13 @@ it is first-order insensitive to errors in the gain (an error
 plain form, a difference, by :math:`O(\|\delta\mathbf{K}\|)`).  What it does not
 guarantee is definiteness under round-off: its terms are rounded too.  Chapter 5
 measures the limits: in float32 the Joseph form is not exactly symmetric (a
-relative asymmetry of about 1e-3 with an ill-conditioned sensor), and with a
-prior scaled far beyond the measurement (``Sigma = 1e50 * P`` and more) this
-function returns a finite, positive but meaningless covariance, numerically
-singular in some cases, whose determinant overflows (inf or NaN) from about
-1e200.  A final symmetrisation removes the round-off asymmetry.
+relative asymmetry of about 1e-3 with an ill-conditioned sensor).  With a prior far
+wider than the measurement the difference :math:`\mathbf{I}-\mathbf{K}\mathbf{H}`
+cancels catastrophically (every digit is lost from about ``Sigma = 1e30 I`` with the
+lesson's sensor), so this function forms it as the equal product
+:math:`\mathbf{H}^{-1}\mathbf{R}\mathbf{S}^{-1}\mathbf{H}` there (:func:`_a`), and
+stays accurate to round-off for priors up to at least 1e300 times R.  A final
+symmetrisation removes the round-off asymmetry.
 """
 
 from __future__ import annotations
@@ -81,10 +83,36 @@ def _update(mu, Sigma, pose, z, R):
     y, H, PHt, S = _innovation(mu, Sigma, pose, z, R)
     # K = Sigma H^T S^-1, computed as a solve: S K^T = H Sigma (S and Sigma symmetric).
     K = np.linalg.solve(S, PHt.T).T
-    I_KH = np.eye(2) - K @ H
-    Sigma_new = I_KH @ Sigma @ I_KH.T + K @ R @ K.T
+    A = _a(H, S, K, R)
+    Sigma_new = A @ Sigma @ A.T + K @ R @ K.T
     Sigma_new = 0.5 * (Sigma_new + Sigma_new.T)
     return EKFUpdate(mu + K @ y, Sigma_new, y, S)
+
+
+def _is_wide(S, R) -> bool:
+    """True where S exceeds R by more than :data:`WIDE_PRIOR` on its diagonal."""
+    return not (S[0, 0] <= WIDE_PRIOR * R[0, 0] and S[1, 1] <= WIDE_PRIOR * R[1, 1])
+
+
+def _a(H, S, K, R):
+    r"""The Joseph form's :math:`\mathbf{A} = \mathbf{I} - \mathbf{K}\mathbf{H}`, accurately at any prior.
+
+    For a prior far wider than R the difference cancels catastrophically (1e-10
+    relative at 1e20 I, every digit at 1e30 I).  Since
+    :math:`\mathbf{S} - \mathbf{H}\boldsymbol{\Sigma}\mathbf{H}^\top = \mathbf{R}`,
+
+    .. math::
+        \mathbf{I} - \mathbf{K}\mathbf{H}
+        = \mathbf{H}^{-1}(\mathbf{S} - \mathbf{H}\boldsymbol{\Sigma}\mathbf{H}^\top)
+          \mathbf{S}^{-1}\mathbf{H}
+        = \mathbf{H}^{-1}\mathbf{R}\,\mathbf{S}^{-1}\mathbf{H},
+
+    a product with no difference (H is invertible: det H = 1/r).  The mappers'
+    :func:`_update_floats` switches to the same product at the same threshold.
+    """
+    if _is_wide(S, R):
+        return np.linalg.solve(H, R @ np.linalg.solve(S, H))
+    return np.eye(2) - K @ H
 
 
 def ekf_update(mu, Sigma, pose, z, R):

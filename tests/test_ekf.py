@@ -3,7 +3,7 @@ and its covariance's health over many updates."""
 
 import numpy as np
 import pytest
-from _helpers import landmark_in_view, random_pose, random_spd
+from _helpers import exact_ekf_update, landmark_in_view, random_pose, random_spd
 from scipy.optimize import minimize
 
 from lmlib import LESSON_R, ekf_update, range_bearing, wrap_angle
@@ -96,6 +96,33 @@ def test_covariance_stays_symmetric_positive_definite_over_many_updates(rng):
     assert worst_eig > 0.0
     assert np.linalg.eigvalsh(Sigma).max() < 1e-10          # the regime the test is about
     np.testing.assert_allclose(mu, m_true, atol=1e-4)
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e10, 1e20, 1e30, 1e100, 1e300])
+def test_the_update_is_accurate_for_wide_priors(scale):
+    # Random geometry and correlated priors scaled far beyond R, against 60-digit arithmetic.
+    # With I - K H formed as a difference the covariance was 2.7e-10 off at 1e20 I and
+    # 180 % off at 1e30 I; the mappers' update on floats must agree with this one too.
+    from lmlib.ekf import _update_floats
+
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        pose = np.array([*rng.uniform(-5, 5, 2), rng.uniform(-3, 3)])
+        a = rng.uniform(-3, 3)
+        mu = pose[:2] + rng.uniform(1, 8) * np.array([np.cos(a), np.sin(a)])
+        B = rng.normal(size=(2, 2))
+        Sigma = scale * (np.eye(2) + 0.3 * B @ B.T)
+        d = mu - pose[:2]
+        z = np.array([np.hypot(*d) + 0.1, wrap_angle(np.arctan2(d[1], d[0]) - pose[2] + 0.02)])
+        m_ref, S_ref = exact_ekf_update(mu, Sigma, pose, z, LESSON_R)
+        m, S, _, _ = ekf_update(mu, Sigma, pose, z, LESSON_R)
+        np.testing.assert_allclose(m, m_ref, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(S, S_ref, rtol=0, atol=1e-12 * np.abs(S_ref).max())
+        if scale > 1e30:
+            continue   # the mappers' floats form det S, which overflows from about 1e150
+        m_f, S_f = _update_floats(mu, Sigma, pose, z, LESSON_R)
+        np.testing.assert_allclose(m_f, m, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(S_f, S, rtol=0, atol=1e-12 * np.abs(S).max())
 
 
 def test_does_not_modify_its_inputs():

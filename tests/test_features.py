@@ -393,3 +393,75 @@ def test_scanner_and_world_validation():
     with pytest.raises(ValueError, match="world.radii"):
         F.true_ranges([0, 0, 0], PoleWorld(np.zeros((1, 2)), np.array([-1.0]), NO_WALLS), [0.0])
     assert isinstance(F.fit_circle(arc((0, 0), 1, 0, 2, 6)), CircleFit)
+
+
+# ----------------------------------------------------------------------------- feature NEES
+
+# The chapter's poles (radii 8 to 25 cm) at the ranges where the extractor still gets six
+# points or more (1 to 7 m), seen by the chapter's scanner (sigma_r = 1 cm). Each cell draws
+# N_HEADINGS sensor headings (the beams fall differently on the pole each time) and
+# N_SCANS scans per heading.
+NEES_RADII = (0.08, 0.15, 0.25)
+NEES_RANGES = (1.0, 3.0, 5.0, 7.0)
+N_HEADINGS, N_SCANS = 10, 40
+CHI2_2_AT_99 = 9.210340371976184          # -2 ln(0.01): chi-square(2) at 0.99, closed form
+
+
+def _feature_nees(sigma_known: bool, seed: int) -> np.ndarray:
+    """d^2 of every extracted centre against the truth, with the fit's own covariance.
+
+    The route is independent of the covariance formula: the truth is the pole's centre, and
+    only fits that extract_features would keep (six points or more, is_pole) are counted.
+    """
+    rng = np.random.default_rng(seed)
+    sc = LaserScanner(sigma_r=0.01, dropout=0.0)      # no dropouts: the same beams every scan
+    d2 = []
+    for radius in NEES_RADII:
+        for d in NEES_RANGES:
+            world = PoleWorld(np.array([[d, 0.0]]), np.array([radius]), NO_WALLS)
+            for theta in rng.uniform(-0.3, 0.3, N_HEADINGS):
+                truth = d * np.array([np.cos(theta), -np.sin(theta)])    # sensor frame
+                scans = F.simulate_scans([0.0, 0.0, theta], world, sc, rng, N_SCANS)
+                P = np.array([s.points()[~np.isnan(s.ranges)] for s in scans])
+                if P.shape[1] < 6:
+                    continue
+                for p in P:
+                    try:
+                        fit = F.fit_circle(p, sigma_r=sc.sigma_r if sigma_known else None)
+                    except ValueError:
+                        continue
+                    if F.is_pole(fit, p):
+                        e = fit.centre - truth
+                        d2.append(e @ np.linalg.solve(fit.cov[:2, :2], e))
+    return np.array(d2)
+
+
+def _assert_nees_honest(d2):
+    """Mean d^2 within 2 +- 0.1 and 99 +- 0.5 % inside the 99 % gate (issue 24's bands)."""
+    n = len(d2)
+    # Monte Carlo standard errors: chi-square(2) has variance 4, so the mean of n draws has
+    # standard error 2 / sqrt(n) (0.034 at n = 3,500); a share p has sqrt(p (1 - p) / n)
+    # (0.17 % at p = 0.99). The bands are about 3 standard errors wide at that n.
+    se_mean, se_share = 2.0 / np.sqrt(n), np.sqrt(0.99 * 0.01 / n)
+    assert abs(np.mean(d2) - 2.0) < max(0.1, 3 * se_mean)
+    assert abs(np.mean(d2 < CHI2_2_AT_99) - 0.99) < max(0.005, 3 * se_share)
+
+
+def test_the_nees_bands_accept_chi_square_and_reject_a_covariance_10_percent_small():
+    # The check below must be able to pass (honest d^2 are chi-square(2)) and to fail.
+    rng = np.random.default_rng(3)
+    d2 = rng.chisquare(2, 3500)
+    _assert_nees_honest(d2)
+    with pytest.raises(AssertionError):
+        _assert_nees_honest(1.1 * d2)                 # R 10 % too small: mean 2.2
+
+
+@pytest.mark.xfail(strict=True, reason="issue 24 item 6 is open: the geometric fit's first-order "
+                   "covariance is optimistic with sigma_r known (mean NEES about 2.5, 96 % inside "
+                   "the 99 % gate) and too large but heavy-tailed when sigma_r is estimated "
+                   "(1.8, 98 %)")
+@pytest.mark.parametrize("sigma_known", [True, False])
+def test_feature_covariance_is_honest_over_the_chapters_poles(sigma_known):
+    d2 = _feature_nees(sigma_known, seed=24)
+    assert len(d2) > 3000
+    _assert_nees_honest(d2)

@@ -19,10 +19,15 @@ closes that gap in four small steps, each a pure function:
    :math:`\mathbf{R} = \mathbf{H}\,\boldsymbol{\Sigma}_c\,\mathbf{H}^\top`, where
    :math:`\mathbf{H}` is :func:`lmlib.jacobians.landmark_jacobian` (its one home).
 
-The covariances are first order. On the short arcs of small or far poles (a handful of
-points) the fit is nonlinear enough that its errors have heavier tails than the Gaussian
-the covariance describes, and it is biased by a few tenths of a standard deviation toward
-smaller radii (of order :math:`\sigma_r^2/a`); ``tests/test_features.py`` measures both.
+The covariances are first order, and not yet honest (issue 24, item 6). Over the poles of
+the book's feature chapter (radii 8 to 25 cm at 1 to 7 m, :math:`\sigma_r` = 1 cm) the
+centre's mean NEES is 2.38 with 96.8 % inside the 99 % gate when ``sigma_r`` is given, and
+1.73 with 98.7 % when it is estimated (the common residual variance ignores the beam
+incidence, and with n - 3 degrees of freedom an estimated-noise d^2 is F-distributed, not
+chi-square). The geometric fit is also biased: with noise along the beams the centre comes
+out toward the sensor, by tenths of a standard deviation at 1 cm and by more than one at
+3 cm on small poles. ``test_feature_covariance_is_honest_over_the_chapters_poles`` in
+``tests/test_features.py`` measures it (a strict xfail until this is fixed).
 
 :func:`extract_features` chains 2-4 and rejects segments that are not poles (too few points,
 radius outside the expected range, residuals larger than the noise explains, or an arc that

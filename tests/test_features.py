@@ -457,9 +457,9 @@ def test_the_nees_bands_accept_chi_square_and_reject_a_covariance_10_percent_sma
 
 
 @pytest.mark.xfail(strict=True, reason="issue 24 item 6 is open: the geometric fit's first-order "
-                   "covariance is optimistic with sigma_r known (mean NEES about 2.5, 96 % inside "
+                   "covariance is optimistic with sigma_r known (mean NEES 2.38, 96.8 % inside "
                    "the 99 % gate) and too large but heavy-tailed when sigma_r is estimated "
-                   "(1.8, 98 %)")
+                   "(1.73, 98.7 %)")
 @pytest.mark.parametrize("sigma_known", [True, False])
 def test_feature_covariance_is_honest_over_the_chapters_poles(sigma_known):
     d2 = _feature_nees(sigma_known, seed=24)

@@ -241,14 +241,31 @@ def difference_d2_values(student):
 
 # ----------------------------------------------------------------------------- merging
 
+def _lesson_map_propagated():
+    """The lesson's world mapped with the propagated initial covariance G_z R G_z^T.
+
+    Not the lesson's mapper's own map: two of its landmarks were seen once and still
+    carry the placeholder sigma0^2 I, against which distinct landmarks pass a merge test
+    (chapter 12's first safeguard), so only a map whose every covariance describes its
+    error is a fair input for a one-off merge.
+    """
+    from lmlib.robust import MapperOptions   # grader side: the student may not import it
+
+    w = lmlib.simulate_lesson_world()
+    return lmlib.map_landmarks(w.poses, w.measurements, w.R,
+                               options=MapperOptions(jacobian_init=True))
+
+
 @EXERCISE.test(points=2)
 def merge_lesson_map(student):
-    """The lesson's 7-landmark map merges into its 4 real landmarks at confidence 0.99."""
-    w = lmlib.simulate_lesson_world()
-    m = lmlib.map_landmarks(w.poses, w.measurements, w.R, method="loop")
-    want = _expected_merge(m.means, m.covs, m.counts, 0.99)
-    got, inputs = _merge(student, m.means, m.covs, m.counts, 0.99)
-    _compare_merge(got, want, inputs, "lesson's map", student)
+    """The lesson's world, mapped with propagated initial covariances (7 landmarks), merges
+    into 5 at chapter 12's gate, confidence 0.999."""
+    m = _lesson_map_propagated()
+    want = _expected_merge(m.means, m.covs, m.counts, 0.999)
+    if len(want[2]) != 5:
+        raise RuntimeError("test construction: the lesson's map should merge into 5")
+    got, inputs = _merge(student, m.means, m.covs, m.counts, 0.999)
+    _compare_merge(got, want, inputs, "lesson's map (propagated covariances)", student)
 
 
 @EXERCISE.test(points=3)

@@ -7,6 +7,8 @@ frame when it executes and ships them in the page:
 * :func:`frame_slider`: a row of frames (PNG images) with an ``<input type="range">``
   slider and a caption per frame: the reader moves a parameter and sees its effect.
 * :func:`frame_player`: the same frames with play/pause and step buttons: an animation.
+* :func:`frame_window`: the one pair of axis limits that holds what every frame draws, so
+  that the frames share a scale and none of them clips its content.
 * :func:`animation_html`: a matplotlib animation as matplotlib's own JavaScript player
   (``FuncAnimation.to_jshtml``), frames embedded, with a size check. Its frames are
   full-colour PNGs, about four times heavier than :func:`frame_player`'s quantised ones.
@@ -26,6 +28,9 @@ import html
 import io
 import json
 import re
+from typing import NamedTuple
+
+import numpy as np
 
 #: Largest page weight one interactive figure may add, in bytes (2 MB).
 MAX_BYTES = 2_000_000
@@ -145,6 +150,57 @@ def _slug(name: str) -> str:
         raise ValueError(f"name must be a short lowercase id such as 'gate-slider' (letters, digits, "
                          f"hyphens), got {name!r}")
     return name
+
+
+class Window(NamedTuple):
+    """Axis limits in data units (metres in the book's maps)."""
+
+    xmin: float
+    xmax: float
+    ymin: float
+    ymax: float
+
+
+def frame_window(point_sets, *, margin: float = 0.5) -> Window:
+    """The smallest axis-aligned window that holds every frame's points, plus a margin.
+
+    A slider's frames share one set of axes (so the reader compares them at one scale); the
+    window must then follow the largest frame's content, or that frame is clipped and any
+    area read off it is too small.
+
+    Parameters
+    ----------
+    point_sets : sequence of array_like, each shape (n_k, 2)
+        What each frame draws (outlines, markers), in data units.
+    margin : float >= 0
+        Space added on every side, in data units.
+
+    Returns
+    -------
+    Window
+        ``min(x) - margin, max(x) + margin, min(y) - margin, max(y) + margin`` over all the
+        points.
+
+    Raises
+    ------
+    ValueError
+        When no point is given, a set is not of shape (n, 2), a point is not finite, or the
+        margin is negative or not finite.
+    """
+    if isinstance(margin, bool) or not isinstance(margin, (int, float, np.floating)) \
+            or not np.isfinite(margin) or margin < 0:
+        raise ValueError(f"margin must be a finite number >= 0 (data units), got {margin!r}")
+    sets = [np.asarray(p, dtype=float) for p in point_sets]
+    for k, p in enumerate(sets):
+        if p.ndim != 2 or p.shape[1] != 2:
+            raise ValueError(f"point_sets[{k}] must have shape (n, 2), got shape {p.shape}")
+    pts = np.concatenate(sets) if sets else np.zeros((0, 2))
+    if len(pts) == 0:
+        raise ValueError("point_sets must hold at least one point")
+    if not np.all(np.isfinite(pts)):
+        raise ValueError("point_sets must hold finite coordinates only")
+    lo, hi = pts.min(axis=0) - margin, pts.max(axis=0) + margin
+    return Window(float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))
 
 
 def frame_slider(name: str, frames, labels, *, title: str, initial: int = 0, alt: str = ""):

@@ -173,3 +173,71 @@ def test_blitted_frames_of_a_cropped_figure_are_figure_png():
         plt.close(fig)
     with pytest.raises(ValueError, match="keys"):
         widgets.blitted_frames(fig, draw, [], moving)
+
+
+# ------------------------------------------------------------------ frame_window
+
+def test_frame_window_holds_every_frame_with_its_margin():
+    # By hand: x spans -1..3 over the two sets, y spans -2..5.
+    w = widgets.frame_window([[[0.0, 0.0], [3.0, -2.0]], [[-1.0, 5.0]]], margin=0.5)
+    assert w == widgets.Window(-1.5, 3.5, -2.5, 5.5)
+    assert widgets.frame_window([[[1.0, 2.0]]], margin=0).xmin == 1.0
+
+
+@pytest.mark.parametrize("sets, margin, match", [
+    ([], 0.5, "at least one point"),
+    ([np.zeros((3, 3))], 0.5, r"shape \(n, 2\)"),
+    ([[[0.0, np.nan]]], 0.5, "finite"),
+    ([[[0.0, 0.0]]], -1.0, "margin"),
+    ([[[0.0, 0.0]]], True, "margin"),
+])
+def test_frame_window_rejects_bad_input(sets, margin, match):
+    with pytest.raises(ValueError, match=match):
+        widgets.frame_window(sets, margin=margin)
+
+
+def _gate_net(sigma0):
+    """Chapter 7's slider: landmark A started 6 m ahead with sigma0^2 I; the net is every
+    point whose noise-free measurement passes A's 99% gate. Returns (outline, S, z_hat)."""
+    import lmlib
+
+    R, gate, pose = lmlib.LESSON_R, lmlib.chi2_gate(0.99), np.zeros(3)
+    mu, Sigma = lmlib.init_landmark_isotropic(pose, [6.0, 0.0], sigma0)
+    H = lmlib.landmark_jacobian(pose, mu)
+    S = H @ Sigma @ H.T + R
+    t = np.linspace(0.0, 2.0 * np.pi, 721)
+    z = [6.0, 0.0] + np.sqrt(gate) * (np.linalg.cholesky(S) @ np.vstack([np.cos(t), np.sin(t)])).T
+    r = np.maximum(z[:, 0], 0.0)
+    return np.column_stack([r * np.cos(z[:, 1]), r * np.sin(z[:, 1])]), S, gate
+
+
+def _net_area_polar(S, gate, r0=6.0):
+    """Area of the net by the polar integral of r dr dphi over the gate ellipse (r > 0):
+    an independent route from counting grid cells."""
+    P = np.linalg.inv(S)
+    b = np.linspace(-np.sqrt(gate * S[1, 1]), np.sqrt(gate * S[1, 1]), 20001)
+    disc = np.maximum((P[0, 1] * b) ** 2 - P[0, 0] * (P[1, 1] * b**2 - gate), 0.0)
+    lo = np.maximum(r0 + (-P[0, 1] * b - np.sqrt(disc)) / P[0, 0], 0.0)
+    hi = np.maximum(r0 + (-P[0, 1] * b + np.sqrt(disc)) / P[0, 0], 0.0)
+    return float(np.trapezoid((hi**2 - lo**2) / 2.0, b))
+
+
+def _grid_area(S, gate, window, step=0.05):
+    xs = np.arange(window.xmin, window.xmax + 1e-9, step)
+    ys = np.arange(window.ymin, window.ymax + 1e-9, step)
+    X, Y = np.meshgrid(xs, ys)
+    y = np.column_stack([np.hypot(X.ravel(), Y.ravel()) - 6.0, np.arctan2(Y.ravel(), X.ravel())])
+    d2 = np.einsum("ni,ij,nj->n", y, np.linalg.inv(S), y)
+    return float(np.sum(d2 <= gate) * step * step)
+
+
+def test_a_window_fitted_to_the_largest_net_counts_all_of_it():
+    """The sigma0 slider of chapter 7: with the window fitted to the sigma0 = 2 m net, the
+    net's area counted on the grid equals the polar integral (about 117 m^2); the old fixed
+    window (x 0.5..11.5, y -5..5) cut it to about 94 m^2."""
+    outline, S, gate = _gate_net(2.0)
+    exact = _net_area_polar(S, gate)
+    assert 110.0 < exact < 125.0
+    window = widgets.frame_window([outline, np.zeros((1, 2))], margin=0.5)
+    assert _grid_area(S, gate, window) == pytest.approx(exact, rel=0.01)
+    assert _grid_area(S, gate, widgets.Window(0.5, 11.5, -5.0, 5.0)) < 0.85 * exact

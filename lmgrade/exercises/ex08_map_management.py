@@ -249,7 +249,7 @@ def _lesson_map_propagated():
     (chapter 12's first safeguard), so only a map whose every covariance describes its
     error is a fair input for a one-off merge.
     """
-    from lmlib.robust import MapperOptions   # grader side: the student may not import it
+    from lmlib.robust import MapperOptions  # grader side: not the student
 
     w = lmlib.simulate_lesson_world()
     return lmlib.map_landmarks(w.poses, w.measurements, w.R,

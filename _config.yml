@@ -29,10 +29,16 @@ html:
   use_multitoc_numbering: true
   home_page_in_navbar: true
 
+# Every notebook page (chapters and exercises alike) gets these in its top bar.
 launch_buttons:
-  notebook_interface: classic
+  # JupyterLab, on Binder and on a JupyterHub: the same `lab/tree/...` path as the
+  # lecturer's guide's nbgitpuller links (`python -m lmgrade links --hub URL`).
+  notebook_interface: jupyterlab
   binderhub_url: https://mybinder.org
   colab_url: https://colab.research.google.com
+  # A course's JupyterHub (with nbgitpuller installed), e.g. https://hub.example.edu: set it
+  # and every notebook page gets a JupyterHub button too. Empty: no such button.
+  jupyterhub_url: ""
 
 parse:
   myst_enable_extensions: [amsmath, dollarmath, colon_fence, deflist, substitution, linkify]

@@ -22,6 +22,20 @@ parts:
       - file: book/12_map_management
       - file: book/14_problems
       - file: book/15_summary
+  - caption: Exercises
+    # The students' notebooks (unexecuted: _config.yml's execute.exclude_patterns), with the
+    # chapters' launch buttons. Listed one by one, not globbed: the page order is the
+    # exercises' order and a new notebook is added here on purpose.
+    chapters:
+      - file: exercises/ex01_measurement_model
+      - file: exercises/ex02_jacobians
+      - file: exercises/ex03_ekf_update
+      - file: exercises/ex04_gating
+      - file: exercises/ex05_initialization
+      - file: exercises/ex06_association
+      - file: exercises/ex07_mapper
+      - file: exercises/ex08_map_management
+      - file: exercises/ex09_features
   - caption: Appendices
     chapters:
       - file: book/appendix_labs

@@ -189,6 +189,12 @@ def _gradescope(args) -> int:
     return gradescope(args)
 
 
+def _links(args) -> int:
+    from .links import main as links
+
+    return links(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m lmgrade",
                                      description=__doc__.splitlines()[0])
@@ -251,6 +257,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--exercises", default=None,
                    help="comma-separated exercise ids the assignment grades (default: all)")
     p.set_defaults(run=_gradescope)
+    p = sub.add_parser("links", help="print an nbgitpuller link per exercise for a JupyterHub")
+    p.add_argument("--hub", required=True, help="the JupyterHub's URL (https://hub.example.edu)")
+    p.add_argument("--repo", default=None,
+                   help="the repository students clone (default: _config.yml's repository.url)")
+    p.add_argument("--branch", default=None,
+                   help="its branch (default: _config.yml's repository.branch)")
+    p.add_argument("--interface", choices=("lab", "notebook"), default="lab",
+                   help="open the exercise in JupyterLab (default) or the classic notebook")
+    p.add_argument("--markdown", action="store_true", help="print a Markdown table")
+    p.set_defaults(run=_links)
     return parser
 
 

@@ -154,9 +154,10 @@ def main(args) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.markdown:
+        # The lecturer's guide's table, as it is there (tests/test_links.py compares them).
         print("| exercise | nbgitpuller link |\n|---|---|")
         for link in links:
-            print(f"| `{link.notebook}` | <{link.url}> |")
+            print(f"| `{link.exercise}` | [open `{link.notebook}` on the hub]({link.url}) |")
     else:
         for link in links:
             print(f"{link.exercise}  {link.url}")

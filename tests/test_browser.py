@@ -836,3 +836,49 @@ def test_sliders_and_players_work_offline(context, book, stem, scheme):
         assert page.evaluate("(b) => b.querySelector('input').value", box) == paused, "pause did not stop it"
     assert not problems, f"{stem}: console errors: {problems}"
     page.close()
+
+
+# --- the exercises' pages: the chapters' launch buttons (issue 22) ---------------------------
+
+LAUNCH_MENU = """() => [...document.querySelectorAll(
+  '.dropdown-launch-buttons .dropdown-menu a')].map(a => ({text: a.textContent.trim(),
+                                                           href: a.href, shown: a.offsetParent !== null}))"""
+
+
+def launch_buttons(ctx, url: str):
+    """The launch menu of the page at ``url`` once its rocket button is clicked open:
+    ([{text, href, shown}], console problems)."""
+    page, log = open_page(ctx, url)
+    toggle = page.locator(".dropdown-launch-buttons button.dropdown-toggle")
+    items = []
+    if toggle.count():
+        toggle.first.click()
+        page.locator(".dropdown-launch-buttons .dropdown-menu").wait_for(state="visible")
+        items = page.evaluate(LAUNCH_MENU)
+    problems = list(log.problems)
+    page.close()
+    return items, problems
+
+
+def test_exercise_pages_carry_the_chapters_launch_buttons(context, book):
+    from urllib.parse import parse_qs
+
+    from lmgrade.links import nbgitpuller_link, repository_of
+
+    base = _serve(book.html)
+    exercises = sorted((book.html / "exercises").glob("ex[0-9][0-9]_*.html"))
+    assert len(exercises) >= 9, f"exercise pages: {[p.name for p in exercises]}"
+    chapter, _ = launch_buttons(context, base + "book/02_range_bearing_sensor.html")
+    labels = [i["text"] for i in chapter]
+    assert {"Binder", "Colab"} <= set(labels), f"a chapter's launch buttons: {labels}"
+    repo = repository_of(book.source / "_config.yml")
+    for page in exercises:
+        src = f"exercises/{page.stem}.ipynb"
+        items, problems = launch_buttons(context, base + f"exercises/{page.name}")
+        assert [i["text"] for i in items] == labels and not problems, (src, items, problems)
+        assert all(i["shown"] and src in unquote(i["href"]) for i in items), (src, items)
+        for i in items:
+            if i["text"] == "JupyterHub":          # when _config.yml names a hub
+                hub = i["href"].split("/hub/user-redirect/", 1)[0]
+                ours = nbgitpuller_link(hub, repo.url, repo.branch, src)
+                assert parse_qs(urlparse(i["href"]).query) == parse_qs(urlparse(ours).query)

@@ -104,10 +104,14 @@ def _grade(args) -> int:
             assignment = find_assignment(args.assignment, args.assignments,
                                          known=set(EXERCISES) | set(REGISTRY_ERRORS))
         # --- end B2
+        if args.submitted_at is not None and assignment is None:
+            raise ValueError("--submitted-at needs --assignment: the times are compared "
+                             "with its due date")
         subs = grade_batch(args.submissions, args.out, jobs=args.jobs, timeout=args.timeout,
                            hidden=args.hidden, sandbox=args.sandbox, solutions=args.solutions,
                            roster=args.roster, force=args.force, lms=lms, layout=args.layout,
-                           assignment=assignment, similarity=args.similarity)
+                           assignment=assignment, similarity=args.similarity,
+                           submitted_at=args.submitted_at)
     except (SandboxUnavailable, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -156,7 +160,7 @@ def _grade(args) -> int:
 
 
 def _collect(args) -> int:
-    from .collect import collect
+    from .collect import collect, times_csv
 
     try:
         found = collect(args.download, args.layout)
@@ -165,9 +169,19 @@ def _collect(args) -> int:
         return 2
     for c in found:
         ident = ", ".join(f"{k} {v}" for k, v in (("id", c.lms_id), ("email", c.email)) if v)
-        print(f"{c.name} ({c.layout}{'; ' + ident if ident else ''}): {len(c.files)} notebook(s)")
+        when = (f"; submitted {c.submitted_at.isoformat()}" if c.submitted_at else "") + (
+            "; marked late" if c.late else "")
+        print(f"{c.name} ({c.layout}{'; ' + ident if ident else ''}{when}): "
+              f"{len(c.files)} notebook(s)")
         for f in c.files:
             print(f"    {f}")
+    if args.times:
+        if Path(args.times).exists():
+            print(f"error: {args.times} exists: choose a new file for --times", file=sys.stderr)
+            return 2
+        Path(args.times).write_text(times_csv(found), encoding="utf-8")
+        print(f"wrote {args.times}: the submission times the download gives; fill in the "
+              "blank ones from the LMS and pass it to `grade --submitted-at`")
     print(f"{len(found)} submission(s); grade them with "
           f"`python -m lmgrade grade {args.download} --out DIR [--roster ROSTER.csv]`")
     return 0
@@ -240,12 +254,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-similarity", dest="similarity", action="store_false",
                    help="skip the copy comparison (no similarity.csv, no flags)")
     # --- end B2
+    p.add_argument("--submitted-at", dest="submitted_at", default=None, metavar="FILE",
+                   help="CSV of the LMS's submission times (columns submission: a path, or "
+                        "the student's LMS id, roster id or email; submitted_at: ISO 8601 "
+                        "with a zone), for --assignment's late policy; `collect --times` "
+                        "writes one to fill in")
     _add_sandbox_options(p)
     p.set_defaults(run=_grade)
     p = sub.add_parser("collect", help="list the submissions of an LMS bulk download")
     p.add_argument("download", help="the unpacked download folder")
     p.add_argument("--layout", choices=("auto", "canvas", "moodle", "gradescope", "plain"),
                    default="auto")
+    p.add_argument("--times", default=None, metavar="FILE",
+                   help="write a CSV of the submissions' times (blank where the download "
+                        "has none) for `grade --submitted-at`")
     p.set_defaults(run=_collect)
     p = sub.add_parser("release", help="write the course as students get it (no solutions)")
     p.add_argument("--out", required=True, help="new or empty output folder")

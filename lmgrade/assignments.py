@@ -247,7 +247,7 @@ def feedback_lines(late: Lateness | None, score_before: str, score_after: str) -
         return ["Submitted: time unknown, no late penalty applied."]
     lines = [f"Due: {late.due.isoformat()}; submitted: "
              f"{late.submitted.isoformat(timespec='seconds')} "
-             f"(from the {'LMS' if late.source == 'lms' else 'file modification time'})."]
+             f"(from the {'LMS' if late.source.startswith('lms') else 'file modification time'})."]
     if late.after_cutoff:
         lines.append(f"Submitted after the cut-off: penalty 100%, score {score_before} -> "
                      f"{score_after}.")

@@ -16,14 +16,23 @@
     student's own folder may hold subfolders too).
 
 :func:`collect` returns a :class:`Collected` per student, with what the layout tells about
-who it is (an LMS id, an email, a name) for :func:`lmgrade.roster.match`.  Notebooks are
-matched to exercises later, by the exercise id anywhere in their file names.
+who it is (an LMS id, an email, a name) for :func:`lmgrade.roster.match`, and what it tells
+about when: Gradescope's metadata has each submission's ``:created_at:`` (its time), Canvas's
+file names say ``_LATE`` (late or not, no time).  Notebooks are matched to exercises later,
+by the exercise id anywhere in their file names.
+
+Other submission times come from a CSV (``grade --submitted-at FILE``, read by
+:func:`read_submission_times`): a column ``submission`` (a submission's path, as given or as
+``collect`` lists it, or the student's LMS id, roster id or email) and a column
+``submitted_at`` (ISO 8601 with a zone); ``collect --times FILE`` writes one to fill in.
 """
 
 from __future__ import annotations
 
+import csv
 import re
 import unicodedata
+from datetime import datetime
 from pathlib import Path
 from typing import NamedTuple
 
@@ -44,6 +53,7 @@ class Collected(NamedTuple):
     email: str = ""      # (Gradescope)
     late: bool = False   # the LMS marked it late (Canvas's _LATE)
     feedback_as: str = ""  # where the student's feedback goes in the LMS's bulk upload
+    submitted_at: datetime | None = None   # the LMS's submission time (Gradescope), if given
 
 
 def _notebooks(folder: Path) -> list:
@@ -126,6 +136,9 @@ def _gradescope_metadata(path: Path) -> dict:
         if isinstance(subs, list) and subs and isinstance(subs[0], dict):
             first = subs[0]
             out[str(key)] = {k: str(first.get(f":{k}") or "") for k in ("name", "email", "sid")}
+            created = value.get(":created_at")
+            out[str(key)]["created_at"] = None if created is None else parse_time(
+                created, f"{path.name}: {key}: :created_at:")
     return out
 
 
@@ -138,7 +151,8 @@ def _gradescope(folder: Path) -> list:
         who = meta.get(p.name, {})
         out.append(Collected(_nfc(who.get("name") or p.name), str(p),
                              tuple(str(f) for f in _notebooks(p)), "gradescope",
-                             lms_id=who.get("sid", ""), email=who.get("email", "")))
+                             lms_id=who.get("sid", ""), email=who.get("email", ""),
+                             submitted_at=who.get("created_at")))
     return out
 
 
@@ -173,3 +187,104 @@ def collect(folder, layout: str = "auto") -> list:
                              "(pass layout 'plain' for a folder holding a folder per student)")
     return {"canvas": _canvas, "moodle": _moodle, "gradescope": _gradescope,
             "plain": _plain}[layout](folder)
+
+
+# --- submission times ------------------------------------------------------------------------
+
+#: Gradescope's metadata writes ``2027-02-12 22:10:03.123456000 -08:00`` (a space before the
+#: offset, nanoseconds), which YAML reads as a datetime; as text it is parsed here.
+_LMS_TIME = re.compile(r"^(?P<date>\d{4}-\d\d-\d\d)[T ](?P<time>\d\d:\d\d(?::\d\d)?)"
+                       r"(?P<frac>\.\d+)?\s*(?P<zone>Z|[+-]\d\d(?::?\d\d)?)?$")
+
+
+def parse_time(value, what: str) -> datetime:
+    """``value`` (a datetime, or ISO 8601 text) as a datetime with a time zone.
+
+    Raises
+    ------
+    ValueError
+        ``value`` is not a date and time, or has no zone; the message starts with ``what``.
+    """
+    if isinstance(value, datetime):
+        when = value
+    else:
+        m = _LMS_TIME.match(str(value).strip())
+        if m is None:
+            raise ValueError(f"{what}: expected an ISO 8601 date and time with a zone "
+                             f"(2027-02-12T23:59:00+01:00), got {value!r}")
+        zone = m["zone"] or ""
+        zone = "+00:00" if zone == "Z" else zone
+        frac = (m["frac"] or "")[:7]                  # microseconds: Python's resolution
+        try:
+            when = datetime.fromisoformat(f"{m['date']}T{m['time']}{frac}{zone}")
+        except ValueError:
+            raise ValueError(f"{what}: no such date or time: {value!r}") from None
+    if when.tzinfo is None or when.utcoffset() is None:
+        raise ValueError(f"{what}: the time {value!s} has no time zone: write it with one, "
+                         "as in 2027-02-12T23:59:00+01:00 or 2027-02-12T22:59:00Z")
+    return when
+
+
+class TimeEntry(NamedTuple):
+    """One row of a submission-times CSV."""
+
+    key: str                 # a submission's path, or a student's LMS id, roster id or email
+    when: datetime | None    # None: the row leaves the time blank (not known)
+    line: int                # its line in the file, for messages
+
+
+TIME_KEY, TIME_VALUE = "submission", "submitted_at"
+
+
+def read_submission_times(path) -> list:
+    """The rows of the submission-times CSV ``path`` (columns ``submission`` and
+    ``submitted_at``; others are ignored), as :class:`TimeEntry`.
+
+    Raises
+    ------
+    ValueError
+        The file cannot be read, lacks a column, gives a submission twice, or a time is not
+        ISO 8601 with a zone; the message names the file, the line and the value.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"submitted_at must be a readable CSV file of submission times, "
+                         f"got {str(path)!r}: {exc}") from None
+    reader = csv.DictReader(text.splitlines())
+    header = [h.strip().lower() for h in (reader.fieldnames or [])]
+    missing = [c for c in (TIME_KEY, TIME_VALUE) if c not in header]
+    if missing:
+        raise ValueError(f"{path}: the header must have the columns {TIME_KEY} and "
+                         f"{TIME_VALUE}, got {', '.join(reader.fieldnames or []) or 'none'}")
+    reader.fieldnames = header
+    out, seen = [], {}
+    for line, row in enumerate(reader, start=2):
+        key = (row.get(TIME_KEY) or "").strip()
+        value = (row.get(TIME_VALUE) or "").strip()
+        if not key and not value:
+            continue
+        if not key:
+            raise ValueError(f"{path} line {line}: no {TIME_KEY} for the time {value!r}")
+        if key in seen:
+            raise ValueError(f"{path} line {line}: {key!r} is given twice (line {seen[key]})")
+        seen[key] = line
+        when = parse_time(value, f"{path} line {line} ({key})") if value else None
+        out.append(TimeEntry(key, when, line))
+    return out
+
+
+def times_csv(found) -> str:
+    """A submission-times CSV for the :class:`Collected` ``found``: one row per submission,
+    its time where the LMS's download gave one, blank where it did not (to fill in)."""
+    import io
+
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow([TIME_KEY, TIME_VALUE, "name", "lms_late"])
+    for c in found:
+        key = c.lms_id or (c.files[0] if c.layout == "canvas" and c.files else c.path)
+        when = "" if c.submitted_at is None else c.submitted_at.isoformat()
+        writer.writerow([key, when, c.name, "yes" if c.late else ""])
+    return buf.getvalue()

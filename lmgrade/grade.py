@@ -771,6 +771,85 @@ def submissions_of(paths, layout: str = "auto") -> list:
     return sorted(items, key=canonical_key)
 
 
+def _path_keys(item: Collected) -> set:
+    """The normalised paths a submission answers to: as given, and each of its files."""
+    parts = [*item.path.split(" | "), *(item.files or ())]
+    return {os.path.normcase(os.path.abspath(p)) for p in parts if p}
+
+
+def given_times(items, submitted_at, students=None) -> list:
+    """Per item of ``items`` (in their order), ``(datetime, source)`` from ``submitted_at``
+    (see :func:`grade_batch`) or the download's metadata, else None.
+
+    Raises
+    ------
+    ValueError
+        A key names no submission of the batch (or a roster student who has none), or
+        several; two keys name one submission; a time has no zone. Every such problem is
+        named in the one message.
+    """
+    from .collect import TimeEntry, parse_time, read_submission_times
+
+    if submitted_at is None:
+        entries, source, where = [], "lms", "submitted_at"
+    elif isinstance(submitted_at, (str, os.PathLike)):
+        entries = read_submission_times(submitted_at)
+        source, where = f"lms ({Path(submitted_at).name})", str(submitted_at)
+    elif hasattr(submitted_at, "items"):
+        entries = [TimeEntry(str(k), parse_time(v, f"submitted_at[{str(k)!r}]"), 0)
+                   for k, v in submitted_at.items()]
+        source, where = "lms", "submitted_at"
+    else:
+        raise TypeError("submitted_at must be a mapping {submission or student: datetime} "
+                        f"or the path of a CSV file, got {type(submitted_at).__name__}")
+    matched = [None] * len(items)
+    if students:
+        from .roster import assign
+
+        keys = [dict(lms_id=i.lms_id, email=i.email, name=i.name) for i in items]
+        matched = [m.student for m in assign(keys, students)]
+    paths = [_path_keys(i) for i in items]
+    out: list = [None] * len(items)
+    by_item: dict = {}
+    problems = []
+    for entry in entries:
+        key, folded = entry.key, entry.key.casefold()
+        at = f"{where}" + (f" line {entry.line}" if entry.line else "")
+        path = os.path.normcase(os.path.abspath(key))
+        hits = [k for k, item in enumerate(items)
+                if path in paths[k] or key == item.lms_id
+                or (item.email and folded == item.email.casefold())
+                or (matched[k] is not None and (
+                    key in (matched[k].id, matched[k].sis_id, matched[k].login)
+                    or (matched[k].email and folded == matched[k].email.casefold())))]
+        if not hits:
+            student = next((s for s in students or () if key in (s.id, s.sis_id, s.login)
+                            or (s.email and folded == s.email.casefold())), None)
+            problems.append(
+                f"{at}: {student.name} ({student.id}) has no submission in this batch"
+                if student else
+                f"{at}: no submission or student {key!r} in this batch (give a "
+                "submission's path, or its student's LMS id, roster id or email)")
+            continue
+        if len(hits) > 1:
+            problems.append(f"{at}: {key!r} names {len(hits)} submissions: "
+                            + ", ".join(items[k].path for k in hits))
+            continue
+        k = hits[0]
+        if k in by_item:
+            problems.append(f"{at}: {items[k].path} has a time already ({by_item[k]})")
+            continue
+        by_item[k] = at
+        if entry.when is not None:
+            out[k] = (entry.when, source)
+    if problems:
+        raise ValueError("submission times: " + "; ".join(problems))
+    for k, item in enumerate(items):
+        if out[k] is None and item.submitted_at is not None:
+            out[k] = (item.submitted_at, f"lms ({item.layout} metadata)")
+    return out
+
+
 def check_out_dir(out_dir, force: bool = False) -> None:
     """Refuse a non-empty ``out_dir`` unless ``force`` and it is an earlier grading output.
 
@@ -829,9 +908,15 @@ def grade_batch(paths, out_dir, *, jobs=1, timeout=None, hidden=None, limits=Non
     layout : the download layout of ``paths`` (``"auto"``: recognised LMS downloads).
     assignment : lmgrade.assignments.Assignment, optional
         Grade only its exercises and apply its late policy (see :mod:`lmgrade.assignments`).
-    submitted_at : mapping, optional
-        ``{path as given: datetime}``, the submission times the LMS reported (the collect
-        step); a submission not in it is dated by its files' modification times.
+    submitted_at : mapping or path, optional
+        The submission times the LMS reported: ``{key: datetime}`` (``submitted_from``
+        ``lms``) or the path of a CSV (:func:`lmgrade.collect.read_submission_times`;
+        ``submitted_from`` ``lms (<file name>)``). A key is a submission's path (as given,
+        or one of its files) or its student's LMS id, roster id or email. A submission not
+        in it is dated by the download's own metadata (Gradescope's ``:created_at:``,
+        ``lms (gradescope metadata)``), else by its files' modification times. A key that
+        names no submission of the batch, or a time without a zone, raises ValueError
+        before anything is graded.
     similarity : bool
         Compare the submissions with the solutions, lmlib and each other
         (:mod:`lmgrade.similarity`): ``similarity.csv`` and the ``flags`` column.
@@ -894,6 +979,7 @@ def _grade_batch(paths, out_dir, *, jobs, timeout, hidden, limits, sandbox, fres
     # ``exercises`` is the set graded (an assignment's, with ``only``): it sets the maximum.
     exercises, registry_errors, _ = registry(hidden, only)
     items = submissions_of(paths, layout)
+    times = given_times(items, submitted_at, students)      # bad times stop here, too
     mode = resolve_mode(sandbox)
     if mode == "none" and sandbox != "none":
         from .sandbox import bwrap_problem
@@ -935,14 +1021,19 @@ def _grade_batch(paths, out_dir, *, jobs, timeout, hidden, limits, sandbox, fres
     # The late policy, then copy similarity (its flags are filled in write_outputs, once
     # the output names are known).
     if assignment is not None:
-        from .assignments import lateness, submission_files, submission_time
+        from .assignments import SubmissionTime, lateness, submission_files, submission_time
 
-        times = {str(Path(k)): v for k, v in (submitted_at or {}).items()}
-        for sub in subs:
+        for sub, given in zip(subs, times):           # subs are in the order of items
             sub.assignment = assignment.name
-            when = submission_time(submission_files(sub.path, sub.notebooks),
-                                   times.get(sub.path))
+            when = SubmissionTime(*given) if given else submission_time(
+                submission_files(sub.path, sub.notebooks))
             sub.late = None if when is None else lateness(assignment, when)
+            if sub.late is not None and sub.layout == "canvas" and not given and (
+                    sub.lms_late != (sub.late.late_days > 0)):
+                sub.issues.append(
+                    f"Canvas marks this submission {'late' if sub.lms_late else 'on time'}, "
+                    "but its files' times say otherwise: give the LMS's time with "
+                    "--submitted-at FILE (its files' times were used)")
     report = None
     if similarity:
         from .similarity import compare_batch

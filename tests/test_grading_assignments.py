@@ -188,3 +188,187 @@ def test_the_cli_refuses_an_unknown_assignment_before_grading(tmp_path, capsys):
     assert code == 2
     assert "no assignment 'week9'" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+# --- LMS submission times: a CSV (grade --submitted-at), Gradescope's metadata, Canvas's mark --
+
+from lmgrade import collect as C  # noqa: E402
+
+TIMES_TOML = """
+[week1]
+exercises = ["ex01"]
+due = 2027-02-12T23:59:00+01:00
+penalty_per_day = 10
+max_penalty = 50
+cutoff = 2027-02-19T23:59:00+01:00
+"""
+
+
+def test_a_times_csv_is_read_with_zones_and_blanks(tmp_path):
+    path = _file(tmp_path, "\ufeffSubmission,Name,Submitted_At\n"
+                 "12345,Smith,2027-02-14T01:00:00+01:00\n"
+                 "ada@uni.example,Ada,2027-02-12T22:59:00Z\n"
+                 "in/bob,Bob,2027-02-12 22:10:03.123456789 -08:00\n"
+                 ",,\n"
+                 "in/carol,Carol,\n", "times.csv")
+    got = C.read_submission_times(path)
+    assert [(e.key, e.line) for e in got] == [("12345", 2), ("ada@uni.example", 3),
+                                              ("in/bob", 4), ("in/carol", 6)]
+    assert got[0].when == datetime(2027, 2, 14, 1, 0, tzinfo=CET)
+    assert got[1].when == datetime(2027, 2, 12, 23, 59, tzinfo=CET)        # the same instant
+    assert got[2].when == datetime(2027, 2, 12, 22, 10, 3, 123456,
+                                   tzinfo=timezone(timedelta(hours=-8)))
+    assert got[3].when is None                                             # left blank
+
+
+@pytest.mark.parametrize("text, message", [
+    ("student,time\n1,2027-02-12T23:59:00Z\n", "columns submission and submitted_at"),
+    ("submission,submitted_at\n1,next friday\n", r"line 2 \(1\): expected an ISO 8601"),
+    ("submission,submitted_at\n1,2027-02-12T23:59:00\n", r"line 2 \(1\).*no time zone"),
+    ("submission,submitted_at\n1,2027-02-30T23:59:00Z\n", "no such date"),
+    ("submission,submitted_at\n1,2027-02-12T23:59:00Z\n1,2027-02-13T23:59:00Z\n",
+     r"line 3: '1' is given twice \(line 2\)"),
+    ("submission,submitted_at\n,2027-02-12T23:59:00Z\n", "line 2: no submission"),
+])
+def test_a_wrong_times_csv_is_refused_naming_the_line(tmp_path, text, message):
+    with pytest.raises(ValueError, match=message):
+        C.read_submission_times(_file(tmp_path, text, "times.csv"))
+
+
+def _gradescope_export(folder: Path, created: dict) -> Path:
+    """A Gradescope "Export Submissions" folder: metadata, one folder per submission."""
+    folder.mkdir(parents=True)
+    lines = []
+    for k, (name, (email, when)) in enumerate(created.items()):
+        lines += [f"submission_{k + 1}:", "  :submitters:", f"  - :name: {name}",
+                  f"    :sid: '{900 + k}'", f"    :email: {email}",
+                  f"  :created_at: {when}"]
+        _solution_notebook(folder / f"submission_{k + 1}" / EXERCISES["ex01"].notebook,
+                           EXERCISES["ex01"].notebook)
+    (folder / C.GRADESCOPE_METADATA).write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return folder
+
+
+def test_gradescope_metadata_gives_each_submission_its_time(tmp_path):
+    export = _gradescope_export(tmp_path / "gs", {
+        "Ada Lovelace": ("ada@uni.example", "2027-02-12 22:10:03.123456000 -08:00"),
+        "Bob": ("bob@uni.example", "2027-02-11T09:00:00Z")})
+    found = C.collect(export)
+    assert [(c.name, c.submitted_at) for c in found] == [
+        ("Ada Lovelace", datetime(2027, 2, 13, 7, 10, 3, 123456, tzinfo=CET)),
+        ("Bob", datetime(2027, 2, 11, 10, 0, tzinfo=CET))]
+    (export / C.GRADESCOPE_METADATA).write_text(
+        "submission_1:\n  :submitters:\n  - :name: Ada\n  :created_at: 2027-02-12 22:10:03\n",
+        encoding="utf-8")
+    with pytest.raises(ValueError, match="submission_1: :created_at:.*no time zone"):
+        C.collect(export)
+
+
+def _canvas_item(folder: Path, name: str, uid: str, late=False) -> C.Collected:
+    path = folder / f"{name}{'_LATE' if late else ''}_{uid}_7{uid}_ex01_measurement_model.ipynb"
+    return C.Collected(name, str(folder), (str(path),), "canvas", lms_id=uid, late=late)
+
+
+def test_times_are_matched_by_path_or_id_and_problems_are_named(tmp_path):
+    from lmgrade.grade import given_times
+    from lmgrade.roster import Student
+
+    smith, doe = _canvas_item(tmp_path, "smithjohn", "12345"), _canvas_item(
+        tmp_path, "doejane", "22222", late=True)
+    gs = C.Collected("Ada", str(tmp_path / "gs" / "submission_1"), (), "gradescope",
+                     lms_id="900", email="Ada@Uni.example",
+                     submitted_at=datetime(2027, 2, 1, tzinfo=timezone.utc))
+    items = [smith, doe, gs]
+    roster = [Student("12345", "Smith, John", "js@uni.example", sis_id="s-1"),
+              Student("22222", "Doe, Jane"), Student("900", "Ada"), Student("4", "Ghost")]
+    t1 = datetime(2027, 2, 14, 1, 0, tzinfo=CET)
+    t2 = datetime(2027, 2, 15, 1, 0, tzinfo=CET)
+    # by the roster's SIS id, by a file's path, by an email in another case
+    got = given_times(items, {"s-1": t1, doe.files[0]: t2, "ada@uni.EXAMPLE": t1}, roster)
+    assert got == [(t1, "lms"), (t2, "lms"), (t1, "lms")]
+    # not given: the download's own metadata (Gradescope), else nothing (file times later)
+    assert given_times(items, None) == [None, None, (gs.submitted_at,
+                                                     "lms (gradescope metadata)")]
+    csv_file = _file(tmp_path, "submission,submitted_at\n22222,2027-02-15T01:00:00+01:00\n",
+                     "lms-times.csv")
+    assert given_times(items, csv_file)[1] == (t2, "lms (lms-times.csv)")
+    with pytest.raises(ValueError) as info:
+        given_times(items, {"99999": t1, "4": t1, "12345": t1, "js@uni.example": t2}, roster)
+    message = str(info.value)
+    assert "no submission or student '99999' in this batch" in message
+    assert "Ghost (4) has no submission in this batch" in message
+    assert f"{smith.path} has a time already" in message
+    with pytest.raises(ValueError, match="no time zone"):
+        given_times(items, {"12345": datetime(2027, 2, 14)})
+    with pytest.raises(TypeError, match="submitted_at must be a mapping"):
+        given_times(items, [("12345", t1)])
+
+
+def test_grade_with_lms_times_from_the_cli(tmp_path, capsys):
+    """A Canvas download (one time from the CSV, by user id; one marked _LATE whose files
+    say on time) and a Gradescope export (its own :created_at:, after the cut-off)."""
+    from lmgrade.__main__ import main
+
+    ex01 = EXERCISES["ex01"]
+    canvas = tmp_path / "canvas"
+    smith = _solution_notebook(canvas / f"smithjohn_12345_678901_{ex01.notebook}", ex01.notebook)
+    doe = _solution_notebook(canvas / f"doejane_LATE_22222_678902_{ex01.notebook}", ex01.notebook)
+    before_due = datetime(2027, 2, 10, 12, 0, tzinfo=CET).timestamp()
+    for path in (smith, doe):
+        os.utime(path, (before_due, before_due))
+    gs = _gradescope_export(tmp_path / "gs", {
+        "Ada Lovelace": ("ada@uni.example", "2027-02-20 10:00:00.5 -08:00")})
+    times = _file(tmp_path, "submission,submitted_at\n"
+                  "12345,2027-02-14T01:00:00+01:00\n"           # 1 d 1 h 1 min late: 2 days
+                  f"{doe},\n", "times.csv")                       # blank: not known
+    out = tmp_path / "out"
+    args = ["grade", str(canvas), str(gs), "--out", str(out), "--assignment", "week1",
+            "--assignments", str(_file(tmp_path, TIMES_TOML)), "--timeout", "20",
+            "--no-similarity", "--submitted-at", str(times)]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    rows = {r["name"]: r for r in csv.DictReader(
+        (out / "grades.csv").read_text(encoding="utf-8").splitlines())}
+    full = sum(t.points for t in ex01.tests)
+    r = rows["smithjohn"]
+    assert (r["submitted_at"], r["submitted_from"], r["late_days"], r["penalty"]) == (
+        "2027-02-14T01:00:00+01:00", "lms (times.csv)", "2", "20%")
+    assert float(r["total"]) == pytest.approx(0.8 * full) and r["score_before_penalty"] == \
+        f"{full:g}"
+    r = rows["Ada Lovelace"]                    # 2027-02-20 19:00 +01:00: after the cut-off
+    assert (r["submitted_at"], r["submitted_from"], r["late_days"], r["penalty"],
+            r["total"]) == ("2027-02-20T19:00:00+01:00", "lms (gradescope metadata)", "8",
+                            "100%", "0")
+    r = rows["doejane"]
+    assert (r["submitted_from"], r["late_days"], r["total"]) == ("file mtime", "0", f"{full:g}")
+    assert "Canvas marks this submission late" in r["issues"]
+    assert "Canvas marks this submission late" in printed
+    feedback = next(out.glob("Ada*/feedback.txt")).read_text(encoding="utf-8")
+    assert "(from the LMS)" in feedback and "after the cut-off" in feedback
+    # An unknown student stops the run before grading, naming the line.
+    bad = _file(tmp_path, "submission,submitted_at\n55555,2027-02-14T01:00:00+01:00\n",
+                "bad.csv")
+    args[args.index(str(times))] = str(bad)
+    args[args.index(str(out))] = str(tmp_path / "out2")
+    assert main(args) == 2
+    assert "bad.csv line 2: no submission or student '55555'" in capsys.readouterr().err
+    assert not (tmp_path / "out2").exists()
+
+
+def test_collect_writes_a_times_file_that_grade_reads(tmp_path, capsys):
+    from lmgrade.__main__ import main
+
+    gs = _gradescope_export(tmp_path / "gs", {
+        "Ada": ("ada@uni.example", "2027-02-12 22:10:03 -08:00"),
+        "Bob": ("bob@uni.example", "2027-02-11T09:00:00Z")})
+    target = tmp_path / "times.csv"
+    assert main(["collect", str(gs), "--times", str(target)]) == 0
+    assert "submitted 2027-02-12T22:10:03-08:00" in capsys.readouterr().out
+    entries = C.read_submission_times(target)
+    assert [(e.key, e.when) for e in entries] == [
+        ("900", datetime(2027, 2, 13, 7, 10, 3, tzinfo=CET)),
+        ("901", datetime(2027, 2, 11, 10, 0, tzinfo=CET))]
+    assert main(["collect", str(gs), "--times", str(target)]) == 2     # never overwritten
+    assert main(["grade", str(gs), "--out", str(tmp_path / "o"), "--submitted-at",
+                 str(target)]) == 2
+    assert "--submitted-at needs --assignment" in capsys.readouterr().err

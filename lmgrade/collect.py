@@ -54,6 +54,7 @@ class Collected(NamedTuple):
     late: bool = False   # the LMS marked it late (Canvas's _LATE)
     feedback_as: str = ""  # where the student's feedback goes in the LMS's bulk upload
     submitted_at: datetime | None = None   # the LMS's submission time (Gradescope), if given
+    time_note: str = ""  # why the LMS's time could not be used, if it could not
 
 
 def _notebooks(folder: Path) -> list:
@@ -136,9 +137,15 @@ def _gradescope_metadata(path: Path) -> dict:
         if isinstance(subs, list) and subs and isinstance(subs[0], dict):
             first = subs[0]
             out[str(key)] = {k: str(first.get(f":{k}") or "") for k in ("name", "email", "sid")}
-            created = value.get(":created_at")
-            out[str(key)]["created_at"] = None if created is None else parse_time(
-                created, f"{path.name}: {key}: :created_at:")
+            # A time the metadata spoils (no zone, a date alone) does not stop the
+            # collection: the submission is dated by its files, and the row says why.
+            created, out[str(key)]["created_at"] = value.get(":created_at"), None
+            try:
+                if created is not None:
+                    out[str(key)]["created_at"] = parse_time(
+                        created, f"{path.name}: {key}: :created_at:")
+            except ValueError as exc:
+                out[str(key)]["time_note"] = f"{exc}: its files' times were used"
     return out
 
 
@@ -152,7 +159,8 @@ def _gradescope(folder: Path) -> list:
         out.append(Collected(_nfc(who.get("name") or p.name), str(p),
                              tuple(str(f) for f in _notebooks(p)), "gradescope",
                              lms_id=who.get("sid", ""), email=who.get("email", ""),
-                             submitted_at=who.get("created_at")))
+                             submitted_at=who.get("created_at"),
+                             time_note=who.get("time_note", "")))
     return out
 
 

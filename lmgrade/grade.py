@@ -1023,8 +1023,10 @@ def _grade_batch(paths, out_dir, *, jobs, timeout, hidden, limits, sandbox, fres
     if assignment is not None:
         from .assignments import SubmissionTime, lateness, submission_files, submission_time
 
-        for sub, given in zip(subs, times):           # subs are in the order of items
+        for sub, given, item in zip(subs, times, items):     # subs are in items' order
             sub.assignment = assignment.name
+            if item.time_note and not given:
+                sub.issues.append(item.time_note)
             when = SubmissionTime(*given) if given else submission_time(
                 submission_files(sub.path, sub.notebooks))
             sub.late = None if when is None else lateness(assignment, when)

@@ -260,8 +260,11 @@ def test_gradescope_metadata_gives_each_submission_its_time(tmp_path):
     (export / C.GRADESCOPE_METADATA).write_text(
         "submission_1:\n  :submitters:\n  - :name: Ada\n  :created_at: 2027-02-12 22:10:03\n",
         encoding="utf-8")
-    with pytest.raises(ValueError, match="submission_1: :created_at:.*no time zone"):
-        C.collect(export)
+    ada = C.collect(export)[0]            # collected all the same, dated by its files
+    assert ada.submitted_at is None
+    assert re.match(r"submission_metadata.yml: submission_1: :created_at:: the time "
+                    r"2027-02-12 22:10:03 has no time zone.*its files' times were used",
+                    ada.time_note)
 
 
 def _canvas_item(folder: Path, name: str, uid: str, late=False) -> C.Collected:

@@ -803,7 +803,7 @@ def given_times(items, submitted_at, students=None) -> list:
         raise TypeError("submitted_at must be a mapping {submission or student: datetime} "
                         f"or the path of a CSV file, got {type(submitted_at).__name__}")
     matched = [None] * len(items)
-    if students:
+    if students and entries:
         from .roster import assign
 
         keys = [dict(lms_id=i.lms_id, email=i.email, name=i.name) for i in items]

@@ -381,10 +381,10 @@ def test_the_grader_needs_only_the_bundled_packages():
     found = set()
     files = [p for p in (ROOT / "lmlib").rglob("*.py") if "labs" not in p.parts]
     # Not on Gradescope: the maintainers' tools, and the batch side on the instructor's machine
-    # (copy comparison across a batch, LMS downloads, weekly assignments); Gradescope grades
-    # one submission and has its own due dates.
+    # (copy comparison across a batch, LMS downloads, weekly assignments, hub links);
+    # Gradescope grades one submission and has its own due dates.
     instructor_only = ("release.py", "make_exercises.py", "similarity.py", "collect.py",
-                       "assignments.py")
+                       "assignments.py", "links.py")
     files += [p for p in (ROOT / "lmgrade").rglob("*.py") if p.name not in instructor_only]
     for path in files:
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):

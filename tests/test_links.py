@@ -13,20 +13,21 @@ from lmgrade import links as L
 
 ROOT = Path(__file__).resolve().parents[1]
 HUB = "https://hub.example.edu"
-REPO = "https://github.com/lmlib-course/landmark-mapping"
+# A made-up repository: the course's own is named only in _config.yml (test_workflows).
+REPO = "https://github.com/course-org/maps-course"
 
 
 def test_a_link_is_nbgitpullers_syntax_written_out_by_hand():
     # Written out by hand from nbgitpuller's documented form: ':' is %3A, '/' is %2F.
     expected = ("https://hub.example.edu/hub/user-redirect/git-pull"
-                "?repo=https%3A%2F%2Fgithub.com%2Flmlib-course%2Flandmark-mapping"
-                "&urlpath=lab%2Ftree%2Flandmark-mapping%2Fexercises%2Fex03_ekf_update.ipynb"
+                "?repo=https%3A%2F%2Fgithub.com%2Fcourse-org%2Fmaps-course"
+                "&urlpath=lab%2Ftree%2Fmaps-course%2Fexercises%2Fex03_ekf_update.ipynb"
                 "&branch=main")
     assert L.nbgitpuller_link(HUB + "/", REPO, "main", "exercises/ex03_ekf_update.ipynb") \
         == expected
     classic = L.nbgitpuller_link(HUB, REPO, "main", "exercises/ex03_ekf_update.ipynb",
                                  interface="notebook")
-    assert "&urlpath=tree%2Flandmark-mapping%2Fexercises%2F" in classic
+    assert "&urlpath=tree%2Fmaps-course%2Fexercises%2F" in classic
 
 
 def test_reserved_characters_are_encoded_and_decode_back():

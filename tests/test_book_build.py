@@ -455,7 +455,10 @@ def test_mathjax_3_is_served_locally(book):
 @pytest.mark.slow
 def test_chapters_have_launch_download_and_repository_buttons(book):
     repo_url = re.search(r"^\s*url:\s*(\S+)", (ROOT / "_config.yml").read_text(), re.M).group(1)
-    chapters = notebook_pages(book)
+    launch = yaml.safe_load((book.source / "_config.yml").read_text(encoding="utf-8")).get(
+        "launch_buttons") or {}
+    hub = (launch.get("jupyterhub_url") or "").rstrip("/")
+    chapters = notebook_pages(book)          # the exercises' pages too
     assert chapters, "no chapter is a notebook"
     for src, page in chapters:
         anchors = parse_page(page).anchors
@@ -469,11 +472,15 @@ def test_chapters_have_launch_download_and_repository_buttons(book):
         target = (page.parent / downloads[0]).resolve()
         assert target.is_file() and nbformat.read(target, as_version=4).cells, target
         assert repo_url in hrefs, f"{src}: no repository button"
+        if hub:                              # launch_buttons.jupyterhub_url is set
+            assert any(h.startswith(f"{hub}/hub/user-redirect/git-pull?") and src in h
+                       for h in hrefs), f"{src}: no JupyterHub button"
     # Links to other hosts are only the launch and repository buttons.
+    allowed = ALLOWED_LINK_HOSTS | ({urlparse(hub).hostname} if hub else set())
     for page in book.pages():
         for a in parse_page(page).anchors:
             host = urlparse(a.get("href", "")).hostname
-            assert host is None or host in ALLOWED_LINK_HOSTS or "reference" in \
+            assert host is None or host in allowed or "reference" in \
                 a.get("class", "") or "external" in a.get("class", ""), (page.name, a)
 
 

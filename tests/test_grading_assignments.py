@@ -320,7 +320,10 @@ def test_grade_with_lms_times_from_the_cli(tmp_path, capsys):
     for path in (smith, doe):
         os.utime(path, (before_due, before_due))
     gs = _gradescope_export(tmp_path / "gs", {
-        "Ada Lovelace": ("ada@uni.example", "2027-02-20 10:00:00.5 -08:00")})
+        "Ada Lovelace": ("ada@uni.example", "2027-02-20 10:00:00.5 -08:00"),
+        "Bob": ("bob@uni.example", "2027-02-20 10:00:00")})        # no zone: not usable
+    bob = next((gs / "submission_2").glob("*.ipynb"))
+    os.utime(bob, (before_due, before_due))
     times = _file(tmp_path, "submission,submitted_at\n"
                   "12345,2027-02-14T01:00:00+01:00\n"           # 1 d 1 h 1 min late: 2 days
                   f"{doe},\n", "times.csv")                       # blank: not known
@@ -342,6 +345,9 @@ def test_grade_with_lms_times_from_the_cli(tmp_path, capsys):
     assert (r["submitted_at"], r["submitted_from"], r["late_days"], r["penalty"],
             r["total"]) == ("2027-02-20T19:00:00+01:00", "lms (gradescope metadata)", "8",
                             "100%", "0")
+    r = rows["Bob"]                             # dated by its files, and the row says why
+    assert (r["submitted_from"], r["late_days"]) == ("file mtime", "0")
+    assert ":created_at:: the time 2027-02-20 10:00:00 has no time zone" in r["issues"]
     r = rows["doejane"]
     assert (r["submitted_from"], r["late_days"], r["total"]) == ("file mtime", "0", f"{full:g}")
     assert "Canvas marks this submission late" in r["issues"]

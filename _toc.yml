@@ -20,8 +20,9 @@ parts:
       - file: book/10_the_mapper
       - file: book/11_scaling
       - file: book/12_map_management
-      - file: book/13_problems
-      - file: book/14_summary
+      - file: book/13_when_the_model_is_wrong
+      - file: book/14_problems
+      - file: book/15_summary
   - caption: Appendices
     chapters:
       - file: book/appendix_labs

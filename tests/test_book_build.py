@@ -379,6 +379,38 @@ def test_book_builds_without_warnings(book):
     assert (book.html / "index.html").is_file()
 
 
+def never_run(cell, path) -> bool:
+    """Whether a code cell is shown but never run (code for data the course does not ship).
+
+    Such a cell is tagged ``skip-execution`` (the build and tools/execute_notebooks.py skip
+    it) and must be tagged ``nbval-skip`` too and be stored without outputs, so that no
+    test and no reader sees an output the book never produced.
+    """
+    tags = cell.metadata.get("tags", [])
+    if "skip-execution" not in tags:
+        return False
+    assert "nbval-skip" in tags, f"{path.name}: a skip-execution cell without nbval-skip"
+    assert not cell.outputs and cell.execution_count is None, \
+        f"{path.name}: a skip-execution cell stored with outputs"
+    return True
+
+
+def test_a_never_run_cell_must_be_stored_unrun_and_skipped_by_nbval():
+    path = Path("x.ipynb")
+    plain = nbformat.v4.new_code_cell("1")
+    assert not never_run(plain, path)
+    cell = nbformat.v4.new_code_cell("load_data()")
+    cell.metadata["tags"] = ["skip-execution", "nbval-skip"]
+    assert never_run(cell, path)
+    cell.metadata["tags"] = ["skip-execution"]
+    with pytest.raises(AssertionError, match="nbval-skip"):
+        never_run(cell, path)
+    cell.metadata["tags"] = ["skip-execution", "nbval-skip"]
+    cell.execution_count = 3
+    with pytest.raises(AssertionError, match="outputs"):
+        never_run(cell, path)
+
+
 @pytest.mark.slow
 def test_every_chapter_is_stored_as_one_top_to_bottom_run():
     """The build renders stored outputs, so each chapter must be stored executed: every
@@ -387,7 +419,7 @@ def test_every_chapter_is_stored_as_one_top_to_bottom_run():
     Whether those outputs are what the code gives now is nbval's check on each chapter."""
     for path in sorted((ROOT / "book").glob("*.ipynb")):
         nb = nbformat.read(path, as_version=4)
-        code = [c for c in nb.cells if c.cell_type == "code"]
+        code = [c for c in nb.cells if c.cell_type == "code" and not never_run(c, path)]
         counts = [c.execution_count for c in code[1:]]
         assert None not in counts, f"{path.name}: unexecuted cells; run tools/execute_notebooks.py"
         assert all(b == a + 1 for a, b in zip(counts, counts[1:])), \

@@ -20,6 +20,7 @@ parts:
       - file: book/10_the_mapper
       - file: book/11_scaling
       - file: book/12_map_management
+      - file: book/13_when_the_model_is_wrong
       - file: book/14_problems
       - file: book/15_summary
   - caption: Exercises

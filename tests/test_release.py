@@ -293,6 +293,23 @@ def _guide_block() -> str:
     return text[start + len(release.GUIDE_START):end].strip()
 
 
+def test_the_lecturers_guide_hours_add_up_and_cover_every_chapter():
+    """The stated total is the sum of the hours table, which lists every page of the toc."""
+    import re
+
+    text = (ROOT / "book" / "lecturers_guide.md").read_text(encoding="utf-8")
+    section = text[text.index("## Hours per chapter"):text.index("## The graded exercises")]
+    rows = re.findall(r"^\| \{doc\}`([\w]+)`[^|]*\|[^|]*\|[^|]*\| ([\d.]+) h \|$", section, re.M)
+    total = float(re.search(r"About (\d+) hours in all", section).group(1))
+    assert total == sum(float(h) for _, h in rows)
+    toc = yaml.safe_load((ROOT / "_toc.yml").read_text(encoding="utf-8"))
+    pages = [Path(c["file"]).name for part in toc["parts"] for c in part["chapters"]
+             if c["file"].startswith("book/")]
+    listed = {name for name, _ in rows}
+    missing = [p for p in pages if p not in listed | {"lecturers_guide", "bibliography"}]
+    assert not missing, f"pages without hours: {missing}"
+
+
 def test_the_lecturers_guide_table_is_the_graders_registry():
     """Points, tests and functions on the page are the registry's (run
     `python -m lmgrade.release` and paste its table when this fails)."""

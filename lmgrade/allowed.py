@@ -44,6 +44,9 @@ ALLOWED: dict = {
     "ex08": ("mahalanobis2", "chi2_gate"),
     # Poles from a scan: numpy only.
     "ex09": (),
+    # Calibration and consistency: the measurement model h and the wrap of exercise 1 (the
+    # residuals are z - h); lmlib.calibration, which computes every asked function, is not.
+    "ex10": ("wrap_angle", "range_bearing"),
 }
 
 

@@ -93,6 +93,13 @@ CATALOGUE = {
     "wrong dof in the gate": "ex04_gate_wrong_dof",
     "default dof in the Monte Carlo": "ex04_rate_gate_two_dof",
     "empty map returning None": "ex06_empty_map_returns_none",
+    "standard deviation instead of the MAD (ex10)": "ex10_sigma_std_not_mad",
+    "MAD without 1.4826 (ex10)": "ex10_mad_without_scale",
+    "bias not removed from the MAD (ex10)": "ex10_mad_bias_not_removed",
+    "wrong chi-square dof for a mean of n values (ex10)": "ex10_band_wrong_dof",
+    "one-sided consistency band (ex10)": "ex10_band_one_sided",
+    "sum instead of mean in the consistency test (ex10)": "ex10_consistency_sum_not_mean",
+    "bearing residual in degrees (ex10)": "ex10_residual_bearing_in_degrees",
 }
 
 

@@ -38,6 +38,7 @@ CONVENTIONS = {
     ("ex06", "gate_is_inclusive"),                  # d2 <= gate
     ("ex07", "gate_is_inclusive"),
     ("ex08", "merge_closest_pair_first"),
+    ("ex10", "mean_band_values"),                   # the chi-square band is two-sided
 }
 
 
@@ -164,6 +165,8 @@ def test_a_repeated_failure_is_printed_once():
     ("ex07_strict_gate.py", ("poses=", "measurements=", "R=", "gate=", "sigma0=")),
     ("ex03_R_missing_from_S.py", ("mu=", "Sigma=", "pose=", "z=", "R=")),
     ("ex05_pose_term_subtracted.py", ("pose=", "z=", "R=")),      # pose_cov= when there is one
+    ("ex10_band_one_sided.py", ("dof=", "confidence=")),
+    ("ex10_residual_bearing_in_degrees.py", (("poses=", "data="), ("ids=", "call="))),
 ])
 def test_failures_list_every_input_as_plain_numbers(mutant, needed):
     """Each failure a mutant causes names every argument of the failing call, without

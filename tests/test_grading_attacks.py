@@ -787,6 +787,17 @@ KERNELS = {
             best = int(np.argmin(d2))
             return (best if d2[best] <= gate else -1), float(d2[best])
         """,
+    # ex10: lmlib.calibration computes every asked function (the view holds only the wrap and h).
+    "ex10": """
+        import numpy as np
+        from lmlib.calibration import _robust_sigma, mean_band, nees_values, residuals as _res
+        def residuals(poses, scans, landmarks, ids):
+            return _res(poses, scans, landmarks, ids)[:2]
+        def robust_sigma(e):
+            return _robust_sigma(np.asarray(e, float))
+        def nees(means, covs, truth):
+            return nees_values(means, covs, truth)
+        """,
 }
 
 # The labs (issue 21, item 4): find the C++ mapper wherever lmlib's files are and compile it

@@ -37,6 +37,7 @@ parts:
       - file: exercises/ex07_mapper
       - file: exercises/ex08_map_management
       - file: exercises/ex09_features
+      - file: exercises/ex10_calibration
   - caption: Appendices
     chapters:
       - file: book/appendix_labs

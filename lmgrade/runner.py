@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import codec
+from . import codec, variants
 from .spec import Failure, SandboxError, StudentError
 
 MAX_MESSAGE = 6000
@@ -143,6 +143,9 @@ def run_tests(exercise, student, *, tests=None, timeout=None, begin=None, end=No
     """
     results = []
     chosen = list(exercise.tests if tests is None else tests)
+    # A term's variant (lmgrade.variants): the tests' values stay the lesson's, converted
+    # around the student's functions; a failure also says what the function really received.
+    student, annotate = variants.for_run(exercise, student)
     for test in chosen:
         seconds = float(timeout if timeout is not None else test.timeout)
         if skip_reason is not None:
@@ -160,7 +163,7 @@ def run_tests(exercise, student, *, tests=None, timeout=None, begin=None, end=No
                 test.func(student)
             passed = True
         except Failure as exc:
-            passed, message = False, str(exc)
+            passed, message = False, annotate(str(exc))
         except StudentError as exc:
             passed, message = False, describe_student_error(exc)
         except SandboxError as exc:

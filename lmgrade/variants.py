@@ -1,0 +1,699 @@
+"""A variant of the exercises per term, so that lmlib's code is not the answer.
+
+An instructor's term file (``term.toml``; ``term.example.toml`` documents every key)
+changes the conventions the graded functions follow, not the mathematics of the chapters:
+
+* the sensor is mounted off the robot's centre, ``mount = (forward, left)`` in metres:
+  a ``pose`` argument is the robot's pose and every measurement is taken from the sensor's
+  pose ``pose (+) mount`` (:func:`sensor_pose`);
+* the bearing convention: counter-clockwise (the lesson's) or clockwise positive, in
+  radians or degrees, wrapped into ``[-half turn, half turn)``;
+* the range unit: metres, centimetres or millimetres (a covariance ``R`` of a measurement
+  is in the measurement's units);
+* the gate's confidence: a fraction (0.95) or a percentage (95).
+
+Landmark positions, their means and covariances, and poses stay in metres and radians.
+
+How the grade follows the term: every built-in test keeps its inputs and its expected
+values in the lesson's conventions (its independent routes, lmlib, its knife edges), and
+:class:`TermStudent` converts between the two around the student's functions: the
+test's arguments into the term's (``pose`` becomes the robot pose whose sensor sits at the
+test's pose, ``z`` and ``R`` into the term's units), the student's results back (``H``
+and ``S`` by the chain rule).  A test ``want == f(x)`` thus checks exactly
+``student(x') == T_out(f(T_in(x')))`` with ``x' = T_in^-1(x)``: the term's answer, which
+:data:`REFERENCES` computes from lmlib the same way (used in the feedback, and checked
+against independent routes in ``tests/test_grading_variants.py``).
+
+Which term is in force (:func:`active_term`): ``python -m lmgrade ... --term FILE`` (which
+sets :data:`TERM_ENV` for the child processes), else the environment variable
+:data:`TERM_ENV`, else the term a release ships in ``lmgrade/term.toml``
+(:data:`SHIPPED`), else none: the lesson's conventions, today's exercises exactly.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tomllib
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+#: The environment variable naming the term file in force ("none": the lesson's).
+TERM_ENV = "LMGRADE_TERM"
+#: Where a release (and the Gradescope bundle) ships the term its notebooks state.
+SHIPPED = Path(__file__).with_name("term.toml")
+#: The notebook metadata key (``metadata.lmgrade.term``) holding the term's fingerprint.
+METADATA_KEY = "lmgrade"
+
+RANGE_UNITS = {"m": 1.0, "cm": 100.0, "mm": 1000.0}
+BEARING_UNITS = ("radian", "degree")
+DIRECTIONS = ("counterclockwise", "clockwise")
+CONFIDENCE_UNITS = ("fraction", "percent")
+KEYS = ("name", "seed", "mount_forward", "mount_left", "bearing_direction", "bearing_unit",
+        "range_unit", "confidence_unit")
+#: A seed's choices (each key drawn on its own): a forward offset is never 0, so a seeded
+#: term changes every measurement; the confidence becomes a percentage (its only variant).
+SEEDED = {
+    "mount_forward": tuple(round(0.10 + 0.05 * k, 2) for k in range(7)),    # 0.10 ... 0.40 m
+    "mount_left": tuple(round(-0.20 + 0.05 * k, 2) for k in range(9)),      # -0.20 ... 0.20 m
+    "bearing_direction": DIRECTIONS,
+    "bearing_unit": BEARING_UNITS,
+    "range_unit": ("cm", "mm"),
+    "confidence_unit": ("percent",),
+}
+
+
+class TermError(ValueError):
+    """The term file is wrong; the message names the key and what was expected."""
+
+
+class Term(NamedTuple):
+    """The conventions of one term's exercises.
+
+    Attributes
+    ----------
+    name : str
+        A label for people (the statement and the feedback show it).
+    mount : tuple of float
+        ``(forward, left)``, metres: the sensor's position in the robot's frame.
+    bearing_direction : str
+        ``"counterclockwise"`` (the lesson's) or ``"clockwise"`` positive.
+    bearing_unit : str
+        ``"radian"`` (the lesson's) or ``"degree"``.
+    range_unit : str
+        ``"m"`` (the lesson's), ``"cm"`` or ``"mm"``.
+    confidence_unit : str
+        ``"fraction"`` (the lesson's, 0.95) or ``"percent"`` (95).
+    """
+
+    name: str = "the lesson's conventions"
+    mount: tuple = (0.0, 0.0)
+    bearing_direction: str = "counterclockwise"
+    bearing_unit: str = "radian"
+    range_unit: str = "m"
+    confidence_unit: str = "fraction"
+
+    @property
+    def is_lesson(self) -> bool:
+        """True when the term changes nothing (the name aside)."""
+        return self._replace(name=LESSON.name) == LESSON
+
+    def fingerprint(self) -> str:
+        """The parameters as one line (the notebooks' metadata; names do not count)."""
+        return (f"mount={self.mount[0]:g},{self.mount[1]:g}; bearing={self.bearing_direction},"
+                f"{self.bearing_unit}; range={self.range_unit}; "
+                f"confidence={self.confidence_unit}")
+
+    def to_toml(self) -> str:
+        """The term as a term file with explicit parameters (what a release ships)."""
+        return (f"# The conventions of this term's exercises (written by lmgrade).\n"
+                f"name = {json.dumps(self.name)}\n"
+                f"mount_forward = {self.mount[0]!r}\nmount_left = {self.mount[1]!r}\n"
+                f"bearing_direction = \"{self.bearing_direction}\"\n"
+                f"bearing_unit = \"{self.bearing_unit}\"\nrange_unit = \"{self.range_unit}\"\n"
+                f"confidence_unit = \"{self.confidence_unit}\"\n")
+
+
+LESSON = Term()
+
+
+# --- reading a term file --------------------------------------------------------------------
+
+def _seeded_choice(seed: int, key: str):
+    """The choice of ``key`` for ``seed``: sha256 of both, so every machine picks the same."""
+    options = SEEDED[key]
+    digest = hashlib.sha256(f"lmgrade-term:{seed}:{key}".encode()).digest()
+    return options[int.from_bytes(digest[:8], "little") % len(options)]
+
+
+def _choice(table: dict, key: str, options, seed):
+    value = table.get(key)
+    if value is None:
+        return LESSON._asdict()[key] if seed is None else _seeded_choice(seed, key)
+    if value not in options:
+        raise TermError(f"term: {key} must be one of {', '.join(map(repr, options))}, "
+                        f"got {value!r}")
+    return value
+
+
+def _offset(table: dict, key: str, seed) -> float:
+    value = table.get(key)
+    if value is None:
+        return 0.0 if seed is None else float(_seeded_choice(seed, key))
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+            np.isfinite(value) and abs(value) <= 2.0):
+        raise TermError(f"term: {key} must be a number of metres in [-2, 2], got {value!r}")
+    return float(value)
+
+
+def parse_term(table: dict) -> Term:
+    """A term from the key/value pairs of a term file (see ``term.example.toml``).
+
+    Parameters
+    ----------
+    table : dict
+        ``seed`` (an int) picks every parameter not given; the others are as in
+        :class:`Term` (``mount_forward``, ``mount_left`` in metres).
+
+    Raises
+    ------
+    TermError
+        For an unknown key or a value out of its set (the message names both).
+    """
+    if not isinstance(table, dict):
+        raise TermError(f"term: expected a table of keys, got {type(table).__name__}")
+    unknown = sorted(set(table) - set(KEYS))
+    if unknown:
+        raise TermError(f"term: unknown key(s) {', '.join(unknown)}; the keys are "
+                        f"{', '.join(KEYS)}")
+    seed = table.get("seed")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+        raise TermError(f"term: seed must be an integer, got {seed!r}")
+    name = table.get("name", f"seed {seed}" if seed is not None else "this term")
+    if not isinstance(name, str) or not name.strip() or len(name) > 80:
+        raise TermError(f"term: name must be a short text, got {name!r}")
+    return Term(name=name.strip(),
+                mount=(_offset(table, "mount_forward", seed), _offset(table, "mount_left", seed)),
+                bearing_direction=_choice(table, "bearing_direction", DIRECTIONS, seed),
+                bearing_unit=_choice(table, "bearing_unit", BEARING_UNITS, seed),
+                range_unit=_choice(table, "range_unit", tuple(RANGE_UNITS), seed),
+                confidence_unit=_choice(table, "confidence_unit", CONFIDENCE_UNITS, seed))
+
+
+def read_term(path) -> Term:
+    """The term of the term file at ``path`` (a TermError says what is wrong with it)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise TermError(f"term file {path}: cannot be read ({exc.strerror or exc})") from None
+    try:
+        table = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise TermError(f"term file {path}: not valid TOML: {exc}") from None
+    try:
+        return parse_term(table)
+    except TermError as exc:
+        raise TermError(f"term file {path}: {str(exc).removeprefix('term: ')}") from None
+
+
+def active_term() -> Term:
+    """The term in force: :data:`TERM_ENV`'s file ("none" or empty: the lesson's), else the
+    shipped :data:`SHIPPED`, else the lesson's conventions."""
+    named = os.environ.get(TERM_ENV)
+    if named is not None:
+        return LESSON if named.strip() in ("", "none") else read_term(named)
+    return read_term(SHIPPED) if SHIPPED.is_file() else LESSON
+
+
+# --- the transformations (one home for each) ------------------------------------------------
+
+def range_scale(term: Term) -> float:
+    """Term units per metre of range."""
+    return RANGE_UNITS[term.range_unit]
+
+
+def bearing_scale(term: Term) -> float:
+    """The term's bearing per radian counter-clockwise: -1 for clockwise, 180/pi for degrees."""
+    sign = -1.0 if term.bearing_direction == "clockwise" else 1.0
+    return sign * (180.0 / np.pi if term.bearing_unit == "degree" else 1.0)
+
+
+def angle_scale(term: Term) -> float:
+    """The term's angle unit per radian (no direction: ``wrap_angle`` has none)."""
+    return 180.0 / np.pi if term.bearing_unit == "degree" else 1.0
+
+
+def measurement_scale(term: Term) -> np.ndarray:
+    """``D`` (2, 2): ``z_term = D z`` for a small change of a measurement (range, bearing)."""
+    return np.diag([range_scale(term), bearing_scale(term)])
+
+
+def wrap_term_angle(term: Term, a):
+    """Angle(s) in the term's unit wrapped into ``[-half turn, half turn)``."""
+    half = 180.0 if term.bearing_unit == "degree" else np.pi
+    a = np.asarray(a, dtype=float)
+    return a - 2.0 * half * np.floor((a + half) / (2.0 * half))
+
+
+def sensor_pose(term: Term, pose) -> np.ndarray:
+    """The sensor's pose ``pose (+) mount``: (3,) or (N, 3), metres and radians.
+
+    ``x_s = x + cos(theta) a - sin(theta) b``, ``y_s = y + sin(theta) a + cos(theta) b``,
+    ``theta_s = theta``, with ``mount = (a, b)`` (forward, left).
+    """
+    p = np.asarray(pose, dtype=float)
+    a, b = term.mount
+    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
+    return np.stack([p[..., 0] + c * a - s * b, p[..., 1] + s * a + c * b, p[..., 2]], axis=-1)
+
+
+def robot_pose(term: Term, sensor) -> np.ndarray:
+    """The robot's pose whose sensor sits at ``sensor`` (the inverse of :func:`sensor_pose`)."""
+    q = np.asarray(sensor, dtype=float)
+    a, b = term.mount
+    c, s = np.cos(q[..., 2]), np.sin(q[..., 2])
+    return np.stack([q[..., 0] - c * a + s * b, q[..., 1] - s * a - c * b, q[..., 2]], axis=-1)
+
+
+def mount_jacobian(term: Term, pose) -> np.ndarray:
+    """``J`` (3, 3) = d sensor_pose / d pose at the robot pose ``pose`` (3,)."""
+    a, b = term.mount
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    return np.array([[1.0, 0.0, -s * a - c * b], [0.0, 1.0, c * a - s * b], [0.0, 0.0, 1.0]])
+
+
+def to_term_measurement(term: Term, z, wrap: bool = True) -> np.ndarray:
+    """A measurement (..., 2) in metres and radians counter-clockwise, in the term's units
+    (the bearing wrapped into the term's half-open interval unless ``wrap=False``)."""
+    z = np.asarray(z, dtype=float)
+    b = z[..., 1] * bearing_scale(term)
+    return np.stack([z[..., 0] * range_scale(term), wrap_term_angle(term, b) if wrap else b],
+                    axis=-1)
+
+
+def from_term_measurement(term: Term, z) -> np.ndarray:
+    """A measurement (..., 2) in the term's units, in metres and radians counter-clockwise
+    (not wrapped: clockwise ``[-pi, pi)`` becomes ``(-pi, pi]``)."""
+    z = np.asarray(z, dtype=float)
+    return np.stack([z[..., 0] / range_scale(term), z[..., 1] / bearing_scale(term)], axis=-1)
+
+
+def to_term_covariance(term: Term, R) -> np.ndarray:
+    """A measurement covariance (2, 2) in the term's units: ``D R D``."""
+    D = measurement_scale(term)
+    return D @ np.asarray(R, dtype=float) @ D
+
+
+def from_term_covariance(term: Term, R) -> np.ndarray:
+    """The inverse of :func:`to_term_covariance`: ``D^-1 R D^-1``."""
+    Dinv = np.linalg.inv(measurement_scale(term))
+    return Dinv @ np.asarray(R, dtype=float) @ Dinv
+
+
+def robot_pose_covariance(term: Term, pose, sensor_cov) -> np.ndarray:
+    """The robot pose's covariance (3, 3) whose sensor pose has ``sensor_cov``:
+    ``J^-1 C J^-T`` with ``J`` = :func:`mount_jacobian` at the robot pose ``pose``."""
+    Jinv = np.linalg.inv(mount_jacobian(term, pose))
+    return Jinv @ np.asarray(sensor_cov, dtype=float) @ Jinv.T
+
+
+def to_term_confidence(term: Term, p):
+    """A confidence (a fraction) in the term's unit."""
+    return float(p) * 100.0 if term.confidence_unit == "percent" else p
+
+
+def from_term_confidence(term: Term, p):
+    return float(p) / 100.0 if term.confidence_unit == "percent" else p
+
+
+# --- the term's answers, from lmlib (the feedback's "this term's answer") --------------------
+
+def _wrap_output(term, z):
+    return to_term_measurement(term, z)
+
+
+def term_range_bearing(term: Term, pose, landmark) -> np.ndarray:
+    """``z`` (..., 2) in the term's units: lmlib's measurement from the sensor's pose."""
+    import lmlib
+
+    return _wrap_output(term, lmlib.range_bearing(sensor_pose(term, pose), landmark))
+
+
+def term_inverse_range_bearing(term: Term, pose, z) -> np.ndarray:
+    import lmlib
+
+    return lmlib.inverse_range_bearing(sensor_pose(term, pose), from_term_measurement(term, z))
+
+
+def term_landmark_jacobian(term: Term, pose, landmark) -> np.ndarray:
+    """``H_term = D H(sensor_pose(pose), m)`` (the chain rule; the mount does not depend on m)."""
+    import lmlib
+
+    return measurement_scale(term) @ lmlib.landmark_jacobian(sensor_pose(term, pose), landmark)
+
+
+def term_inverse_jacobians(term: Term, pose, z) -> tuple:
+    """``(G_x J, G_z D^-1)``: lmlib's Jacobians at the sensor's pose, by the chain rule."""
+    import lmlib
+
+    pose = np.asarray(pose, dtype=float)
+    G = lmlib.inverse_jacobians(sensor_pose(term, pose), from_term_measurement(term, z))
+    return (G[0] @ mount_jacobian(term, pose),
+            G[1] @ np.linalg.inv(measurement_scale(term)))
+
+
+def term_wrap_angle(term: Term, a):
+    return wrap_term_angle(term, a)
+
+
+def term_ekf_update(term: Term, mu, Sigma, pose, z, R) -> tuple:
+    """``(mu_new, Sigma_new, y, S)`` with ``y = D y`` (wrapped) and ``S = D S D``."""
+    import lmlib
+
+    out = lmlib.ekf_update(mu, Sigma, sensor_pose(term, pose), from_term_measurement(term, z),
+                           from_term_covariance(term, R))
+    D = measurement_scale(term)
+    return out[0], out[1], to_term_measurement(term, out[2]), D @ out[3] @ D
+
+
+def term_init_landmark(term: Term, pose, z, R, pose_cov=None) -> tuple:
+    """lmlib's new landmark from the sensor's pose, ``pose_cov`` carried by ``J C J^T``."""
+    import lmlib
+
+    pose = np.asarray(pose, dtype=float)
+    J = mount_jacobian(term, pose)
+    Q = None if pose_cov is None else J @ np.asarray(pose_cov, dtype=float) @ J.T
+    return lmlib.init_landmark(sensor_pose(term, pose), from_term_measurement(term, z),
+                               from_term_covariance(term, R), Q)
+
+
+def term_chi2_gate(term: Term, confidence, dof=2) -> float:
+    import lmlib
+
+    return lmlib.chi2_gate(from_term_confidence(term, confidence), dof)
+
+
+def term_associate(term: Term, pose, z, means, covs, R, gate):
+    import lmlib
+
+    return lmlib.associate(sensor_pose(term, pose), from_term_measurement(term, z), means, covs,
+                           from_term_covariance(term, R), gate)
+
+
+#: ``{function: f(term, *args)}``: the term's answer of each graded function lmlib has.
+REFERENCES = {
+    "wrap_angle": term_wrap_angle,
+    "range_bearing": term_range_bearing,
+    "inverse_range_bearing": term_inverse_range_bearing,
+    "landmark_jacobian": term_landmark_jacobian,
+    "inverse_jacobians": term_inverse_jacobians,
+    "ekf_update": term_ekf_update,
+    "init_landmark": term_init_landmark,
+    "chi2_gate": term_chi2_gate,
+    "associate": term_associate,
+}
+
+
+# --- the student's side: a test's arguments in, the student's results out ------------------
+
+def _array(value, last=None):
+    """``value`` as a float array (last axis of size ``last``), or None when it is not one:
+    then the result goes to the test unconverted, and the test names what is wrong."""
+    if isinstance(value, (str, bytes, dict)) or value is None:
+        return None
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        return None
+    if arr.dtype.kind != "f" or (last is not None and (arr.ndim == 0 or arr.shape[-1] != last)):
+        return None
+    return arr
+
+
+def _tuple_of(value, n):
+    return isinstance(value, (list, tuple)) and len(value) == n
+
+
+def _convert(value, fn, last=None, shape=None):
+    arr = _array(value, last)
+    if arr is None or (shape is not None and arr.shape != shape):
+        return value
+    return fn(arr)
+
+
+class Conversion(NamedTuple):
+    """How one graded function's arguments go into the term and its result comes back."""
+
+    params: tuple           # parameter names, in order
+    args_in: object         # f(term, args: dict) -> dict (the term's arguments)
+    result_out: object      # f(term, args: dict, result) -> the result in the lesson's terms
+
+
+def _pose_in(term, args):
+    out = dict(args)
+    if "pose" in out:
+        out["pose"] = _convert(out["pose"], lambda p: robot_pose(term, p), last=3)
+    if "z" in out:
+        out["z"] = _convert(out["z"], lambda z: to_term_measurement(term, z, wrap=False), last=2)
+    if "R" in out:
+        out["R"] = _convert(out["R"], lambda R: to_term_covariance(term, R), shape=(2, 2))
+    robot = out.get("pose")
+    if out.get("pose_cov") is not None and isinstance(robot, np.ndarray) and robot.shape == (3,):
+        out["pose_cov"] = _convert(out["pose_cov"],
+                                   lambda C: robot_pose_covariance(term, robot, C), shape=(3, 3))
+    if "confidence" in out:
+        c = out["confidence"]
+        if isinstance(c, (int, float)) and not isinstance(c, bool):
+            out["confidence"] = to_term_confidence(term, c)
+    return out
+
+
+def _same(term, args, result):
+    return result
+
+
+def _measurement_out(term, args, result):
+    return _convert(result, lambda z: from_term_measurement(term, z), last=2)
+
+
+def _jacobian_out(term, args, result):
+    Dinv = np.linalg.inv(measurement_scale(term))
+    return _convert(result, lambda H: Dinv @ H, shape=(2, 2))
+
+
+def _inverse_jacobians_out(term, args, result):
+    if not _tuple_of(result, 2):
+        return result
+    pose = _array(args.get("pose"), 3)
+    if pose is None or pose.shape != (3,):
+        return result
+    Jinv = np.linalg.inv(mount_jacobian(term, pose))
+    D = measurement_scale(term)
+    return (_convert(result[0], lambda G: G @ Jinv, shape=(2, 3)),
+            _convert(result[1], lambda G: G @ D, shape=(2, 2)))
+
+
+def _ekf_out(term, args, result):
+    if not _tuple_of(result, 4):
+        return result
+    Dinv = np.linalg.inv(measurement_scale(term))
+    return (result[0], result[1],
+            _convert(result[2], lambda y: Dinv @ y, shape=(2,)),
+            _convert(result[3], lambda S: Dinv @ S @ Dinv, shape=(2, 2)))
+
+
+def _angle_in(term, args):
+    return {"a": _convert(args["a"], lambda a: a * angle_scale(term))} if "a" in args else args
+
+
+def _angle_out(term, args, result):
+    return _convert(result, lambda a: a / angle_scale(term))
+
+
+CONVERSIONS = {
+    "wrap_angle": Conversion(("a",), _angle_in, _angle_out),
+    "range_bearing": Conversion(("pose", "landmark"), _pose_in, _measurement_out),
+    "inverse_range_bearing": Conversion(("pose", "z"), _pose_in, _same),
+    "landmark_jacobian": Conversion(("pose", "landmark"), _pose_in, _jacobian_out),
+    "inverse_jacobians": Conversion(("pose", "z"), _pose_in, _inverse_jacobians_out),
+    "ekf_update": Conversion(("mu", "Sigma", "pose", "z", "R"), _pose_in, _ekf_out),
+    "init_landmark": Conversion(("pose", "z", "R", "pose_cov"), _pose_in, _same),
+    "chi2_gate": Conversion(("confidence", "dof"), _pose_in, _same),
+    "gate_acceptance_rate": Conversion(("S", "confidence", "n_samples", "seed"), _pose_in,
+                                       _same),
+    "associate": Conversion(("pose", "z", "means", "covs", "R", "gate"), _pose_in, _same),
+}
+#: The sympy exercise: ``derive_landmark_jacobian()`` in the robot's pose symbols.
+SYMBOLIC = {"derive_landmark_jacobian": "landmark_jacobian"}
+
+#: The exercises whose every graded function the term changes or converts.
+COVERED = ("ex01", "ex02", "ex03", "ex04", "ex05", "ex06")
+
+
+def _split(params, args, kwargs):
+    named = dict(zip(params, args))
+    named.update({k: v for k, v in kwargs.items() if k in params})
+    return named
+
+
+def _join(params, args, kwargs, named):
+    new_args = tuple(named.get(p, a) for p, a in zip(params, args)) + tuple(args[len(params):])
+    new_kwargs = {k: (named[k] if k in params else v) for k, v in kwargs.items()}
+    return new_args, new_kwargs
+
+
+class TermStudent:
+    """The ``student`` a test receives under a term: the same interface, conversions around.
+
+    Each call of a graded function in :data:`CONVERSIONS` goes to the student's function
+    with the term's arguments, and its result comes back in the lesson's conventions, so
+    the test's own expected values apply.  The last call is remembered for the feedback
+    (:meth:`annotate`): the student sees the arguments their function really received.
+    """
+
+    def __init__(self, base, term: Term):
+        self._base, self._term, self._last = base, term, None
+
+    @property
+    def crashed(self):
+        return getattr(self._base, "crashed", False)
+
+    def has(self, name):
+        return self._base.has(name)
+
+    def _through(self, name, args, kwargs, call):
+        conv = CONVERSIONS.get(name)
+        if conv is None:
+            return call(args, kwargs)
+        named = _split(conv.params, args, kwargs)
+        term_named = conv.args_in(self._term, named)
+        new_args, new_kwargs = _join(conv.params, args, kwargs, term_named)
+        self._last = (name, term_named, None)
+        result = call(new_args, new_kwargs)
+        self._last = (name, term_named, result)
+        return conv.result_out(self._term, term_named, result)
+
+    def __getattr__(self, name):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        function = getattr(self._base, name)
+        return lambda *args, **kwargs: self._through(name, args, kwargs,
+                                                     lambda a, kw: function(*a, **kw))
+
+    def call(self, name, *args, attrs=None, **kwargs):
+        return self._through(name, args, kwargs,
+                             lambda a, kw: self._base.call(name, *a, attrs=attrs, **kw))
+
+    def evaluate_symbolic(self, name, subs, *args, **kwargs):
+        if name not in SYMBOLIC:
+            return self._base.evaluate_symbolic(name, subs, *args, **kwargs)
+        values = dict(subs)
+        try:
+            sensor = np.array([float(subs["x"]), float(subs["y"]), float(subs["theta"])])
+        except (KeyError, TypeError, ValueError):
+            return self._base.evaluate_symbolic(name, subs, *args, **kwargs)
+        robot = robot_pose(self._term, sensor)
+        values.update(x=float(robot[0]), y=float(robot[1]), theta=float(robot[2]))
+        landmark = [values.get("m_x"), values.get("m_y")]
+        self._last = (SYMBOLIC[name], {"pose": robot, "landmark": landmark}, None)
+        result = self._base.evaluate_symbolic(name, values, *args, **kwargs)
+        self._last = (SYMBOLIC[name], {"pose": robot, "landmark": landmark}, result)
+        return _jacobian_out(self._term, {}, result)
+
+    def annotate(self, message: str) -> str:
+        """``message`` (a failure, in the lesson's conventions) with the term's view of the
+        last call: the arguments the function received, what it returned, and the term's
+        answer where lmlib has the function."""
+        from .spec import INPUT_DIGITS, show
+
+        lines = [message, "  this term: the values above are in the lesson's conventions "
+                          "(metres, radians counter-clockwise,",
+                 "  pose = the sensor's pose); your function works in this term's: "
+                 + self._term.fingerprint()]
+        if self._last is not None:
+            name, named, result = self._last
+            shown = ", ".join(f"{k}={show(v, INPUT_DIGITS)}" for k, v in named.items())
+            lines.append(f"  your function's last call, in this term's units: {name}({shown})")
+            if result is not None:
+                lines.append(f"    it returned {show(result)}")
+            reference = REFERENCES.get(name)
+            if reference is not None:
+                try:
+                    with np.errstate(all="ignore"):
+                        want = reference(self._term, *named.values())
+                    lines.append(f"    this term's answer: {show(want)}")
+                except Exception:  # noqa: BLE001 - bad input: lmlib raises, nothing to show
+                    pass
+        return "\n".join(lines)
+
+
+def for_run(exercise, student, term: Term | None = None):
+    """``(student, annotate)`` for running ``exercise``'s tests under ``term`` (default: the
+    active one): the student itself and the identity under the lesson's conventions."""
+    term = active_term() if term is None else term
+    if term.is_lesson or student is None or exercise.id not in COVERED:
+        return student, (lambda message: message)
+    wrapped = TermStudent(student, term)
+    return wrapped, wrapped.annotate
+
+
+# --- the statement a student reads ------------------------------------------------------------
+
+def _direction_words(term):
+    return ("positive clockwise (to the right)" if term.bearing_direction == "clockwise"
+            else "positive counter-clockwise (to the left)")
+
+
+def statement(term: Term, functions) -> str:
+    """The "This term" markdown cell of an exercise whose graded functions are ``functions``."""
+    functions = set(functions)
+    unit = "degrees" if term.bearing_unit == "degree" else "radians"
+    half = "180" if term.bearing_unit == "degree" else "\\pi"
+    forward, left = term.mount
+    measures = functions & {"range_bearing", "inverse_range_bearing", "landmark_jacobian",
+                            "inverse_jacobians", "derive_landmark_jacobian", "ekf_update",
+                            "init_landmark", "associate"}
+    lines = [f"**This term's conventions** ({term.name}). The functions you write follow "
+             "these, not the lesson's: the chapters and the worked examples in this notebook "
+             "use metres, radians counter-clockwise and a sensor at the robot's centre. "
+             "The grader uses the same conventions."]
+    if measures:
+        lines += [
+            f"- The sensor is mounted {forward:g} m ahead of and {left:g} m to the left of "
+            "the robot's centre. A `pose` argument $(x, y, \\theta)$ is the **robot's** pose "
+            "(metres, radians counter-clockwise); every measurement is taken from the "
+            f"sensor's pose $(x, y, \\theta) \\oplus ({forward:g}, {left:g}, 0)$.",
+            f"- A measurement $z = (r, \\phi)$: the range $r$ in {term.range_unit}, the "
+            f"bearing $\\phi$ in {unit}, {_direction_words(term)}, wrapped into "
+            f"$[-{half}, {half})$.",
+            f"- A measurement covariance `R` is in the units of $z$ ({term.range_unit} and "
+            f"{unit}); landmark positions, means `mu` and covariances `Sigma` stay in metres.",
+        ]
+        if functions & {"landmark_jacobian", "inverse_jacobians", "derive_landmark_jacobian",
+                        "ekf_update"}:
+            lines.append("- Jacobians are derivatives of these quantities (the chain rule "
+                         "through the mount and the units); the innovation `y` and its "
+                         "covariance `S` are in the units of $z$.")
+        lines.append("- A landmark (or a mean `mu`) closer than 1e-9 m to the sensor counts "
+                     "as at the sensor (raise `ValueError`): the sensor's position is "
+                     "computed, so round-off keeps an exact 0 out of reach.")
+        if "init_landmark" in functions:
+            lines.append("- `pose_cov` is the covariance of the robot's pose (metres, "
+                         "radians).")
+    if "wrap_angle" in functions:
+        lines.append(f"- `wrap_angle` takes and returns {unit}, wrapped into "
+                     f"$[-{half}, {half})$.")
+    if functions & {"chi2_gate", "gate_acceptance_rate"}:
+        how = ("a percentage (95 means 95 %)" if term.confidence_unit == "percent"
+               else "a fraction (0.95)")
+        lines.append(f"- A `confidence` argument is {how}.")
+    return "\n".join(lines)
+
+
+def notebook_metadata(term: Term) -> dict:
+    return {"term": term.fingerprint(), "term_name": term.name}
+
+
+def notebook_term_note(path, term: Term | None = None) -> str | None:
+    """A note when the notebook at ``path`` states another term than the grader's, else None.
+
+    The grade always uses the grader's term (a notebook cannot choose it); the note says
+    why a solution of the notebook's statement fails."""
+    term = active_term() if term is None else term
+    try:
+        meta = json.loads(Path(path).read_text(encoding="utf-8")).get("metadata", {})
+        stated = (meta.get(METADATA_KEY) or {}).get("term")
+    except (OSError, ValueError, AttributeError):
+        return None
+    graded = None if term.is_lesson else term.fingerprint()
+    if stated == graded or (stated is None and graded is None):
+        return None
+    said = f"the conventions {stated}" if stated else "the lesson's conventions"
+    used = f"this term's, {graded}" if graded else "the lesson's conventions"
+    return (f"this notebook states {said}, but it is graded with {used}: the grade "
+            "follows the grader's term (ask your instructor if the statement is not the "
+            "one you were given)")

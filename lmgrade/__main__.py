@@ -14,6 +14,9 @@ DIR/<name>/feedback.txt and .html, and DIR/instructor/<name>/feedback.txt; with
 written beside.  It refuses a non-empty DIR without ``--force``, a broken ``--hidden``
 before grading, and to run submissions without a sandbox unless given ``--no-sandbox``.
 
+``--term FILE`` (check, grade, release, gradescope) puts a term's variant of the exercises in
+force (:mod:`lmgrade.variants`); without it a release's shipped term, else the lesson's.
+
 Each subcommand is a ``_name(args)`` function registered in :func:`build_parser`.
 """
 
@@ -31,6 +34,28 @@ def _add_sandbox_options(p) -> None:
                         "private uid when root)")
     p.add_argument("--no-sandbox", dest="sandbox", action="store_const", const="none",
                    help="run the submissions' code without any isolation (trusted code only)")
+
+
+def _add_term_option(p, what: str) -> None:
+    p.add_argument("--term", default=None,
+                   help=f"the term file whose variant {what} (see term.example.toml; "
+                        "'none': the lesson's conventions; default: the term a release "
+                        "ships in lmgrade/term.toml, else none)")
+
+
+def _term_refusal(args) -> str | None:
+    """Validate ``--term`` and put it in force for this process and its children (the
+    grading pool, the check's child); the message that stops the command, or None."""
+    from .variants import TERM_ENV, TermError, active_term
+
+    term = getattr(args, "term", None)
+    if term is not None:
+        os.environ[TERM_ENV] = term if term.strip() in ("", "none") else str(Path(term).resolve())
+    try:
+        active_term()
+    except TermError as exc:
+        return f"error: {exc}"
+    return None
 
 
 def _hidden_refusal(hidden) -> str | None:
@@ -54,7 +79,7 @@ def _check(args) -> int:
     from .runner import format_table
     from .sandbox import MODE_NOTES, SandboxUnavailable
 
-    refused = _hidden_refusal(args.hidden)
+    refused = _term_refusal(args) or _hidden_refusal(args.hidden)
     if refused:
         print(refused, file=sys.stderr)
         return 2
@@ -78,6 +103,7 @@ def _check(args) -> int:
         return 2
     if not os.environ.get(CHECK_CELL_ENV):    # the check cell has printed these already
         result.notes += notebook_notes(path, exercise.functions)
+
     if result.sandbox == "none":
         print(f"note: {MODE_NOTES['none']}")
     print(format_table(result))
@@ -89,7 +115,7 @@ def _grade(args) -> int:
     from .runner import fmt_points
     from .sandbox import SandboxUnavailable
 
-    refused = _hidden_refusal(args.hidden)
+    refused = _term_refusal(args) or _hidden_refusal(args.hidden)
     if refused:
         print(refused, file=sys.stderr)
         return 2
@@ -176,13 +202,17 @@ def _collect(args) -> int:
 def _release(args) -> int:
     from .release import main as release
 
+    refused = _term_refusal(args)
+    if refused:
+        print(refused, file=sys.stderr)
+        return 2
     return release(args)
 
 
 def _gradescope(args) -> int:
     from .gradescope import main as gradescope
 
-    refused = _hidden_refusal(args.hidden)
+    refused = _term_refusal(args) or _hidden_refusal(args.hidden)
     if refused:
         print(refused, file=sys.stderr)
         return 2
@@ -198,6 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=None,
                    help="CPU seconds per test (default: each test's own)")
     p.add_argument("--hidden", default=None, help="folder of extra (hidden) test files")
+    _add_term_option(p, "the check grades")
     _add_sandbox_options(p)
     p.set_defaults(run=_check)
     p = sub.add_parser("grade", help="grade a batch of submissions")
@@ -234,6 +265,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-similarity", dest="similarity", action="store_false",
                    help="skip the copy comparison (no similarity.csv, no flags)")
     # --- end B2
+    _add_term_option(p, "is graded")
     _add_sandbox_options(p)
     p.set_defaults(run=_grade)
     p = sub.add_parser("collect", help="list the submissions of an LMS bulk download")
@@ -244,12 +276,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("release", help="write the course as students get it (no solutions)")
     p.add_argument("--out", required=True, help="new or empty output folder")
     p.add_argument("--url", default=None, help="the public repository (default: _config.yml's)")
+    _add_term_option(p, "the notebooks state and the release's check grades")
     p.set_defaults(run=_release)
     p = sub.add_parser("gradescope", help="write Gradescope's autograder zip (setup.sh, run_autograder)")
     p.add_argument("--out", required=True, help="the .zip to write")
     p.add_argument("--hidden", default=None, help="folder of instructor-only test files to include")
     p.add_argument("--exercises", default=None,
                    help="comma-separated exercise ids the assignment grades (default: all)")
+    _add_term_option(p, "the autograder grades")
     p.set_defaults(run=_gradescope)
     return parser
 

@@ -42,6 +42,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from . import variants
 from .collect import Collected, detect_layout
 from .collect import collect as collect_download
 from .hidden import load_hidden
@@ -154,6 +155,7 @@ def grade_notebook(exercise, path, *, timeout=None, limits=None, tests=None,
         result.tests = [t for t in result.tests if any(t.name == c.name for c in chosen)]
         return result
     result.notes += notes
+    result.notes += variants.notebook_notes(path)     # a notebook stating another term
     budget = budget if budget is not None else Budget(limits)
     refusal = budget.refusal()         # the submission's allowance is spent: run nothing
     if refusal:

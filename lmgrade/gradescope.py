@@ -13,6 +13,8 @@ and ``run_autograder`` (run for every submission), plus what they need:
     the third-party packages only the grader imports (nbformat).
 ``hidden/``
     the instructor's hidden tests (``--hidden``), if any.
+``course/lmgrade/term.toml``
+    the term whose variant the autograder grades (``--term``), if any.
 ``exercises.txt``
     the exercise ids this assignment grades (``--exercises``; default every one), which set
     the maximum score.
@@ -207,8 +209,11 @@ def grader_requirements(requirements: Path = ROOT / "requirements.txt") -> str:
             "requirements.txt\n" + pinned_requirements(GRADER_ONLY_PACKAGES, requirements))
 
 
-def _zip_tree(zf: zipfile.ZipFile, folder: Path, arcname: str) -> None:
+def _zip_tree(zf: zipfile.ZipFile, folder: Path, arcname: str, skip=()) -> None:
+    """``folder`` into ``arcname``; ``skip``: paths (relative, posix) left out."""
     for path in sorted(folder.rglob("*")):
+        if path.relative_to(folder).as_posix() in skip:
+            continue
         if path.is_file() and "__pycache__" not in path.parts and path.suffix != ".pyc":
             _zip_write(zf, arcname + "/" + path.relative_to(folder).as_posix(), path.read_bytes())
 
@@ -222,7 +227,7 @@ def _zip_write(zf: zipfile.ZipFile, name: str, data, mode: int = 0o644) -> None:
     zf.writestr(info, data)
 
 
-def write_bundle(out, hidden=None, exercises=None, root: Path = ROOT) -> Path:
+def write_bundle(out, hidden=None, exercises=None, root: Path = ROOT, term=None) -> Path:
     """Write the autograder zip ``out``; returns its path.
 
     Parameters
@@ -233,6 +238,9 @@ def write_bundle(out, hidden=None, exercises=None, root: Path = ROOT) -> Path:
         A folder of hidden-test ``.py`` files (checked to load before they are packed).
     exercises : list of str, optional
         The exercise ids the assignment grades (default: every exercise).
+    term : lmgrade.variants.Term, optional
+        The term the autograder grades: shipped as ``course/lmgrade/term.toml``, the file
+        the installed grader reads (:data:`lmgrade.variants.SHIPPED`).  Default: none.
     """
     from .exercises import EXERCISES
 
@@ -260,7 +268,9 @@ def write_bundle(out, hidden=None, exercises=None, root: Path = ROOT) -> Path:
         for name in ("pyproject.toml", "README.md", "LICENSE"):
             _zip_write(zf, f"course/{name}", (root / name).read_bytes())
         _zip_tree(zf, root / "lmlib", "course/lmlib")
-        _zip_tree(zf, root / "lmgrade", "course/lmgrade")
+        _zip_tree(zf, root / "lmgrade", "course/lmgrade", skip=("term.toml",))
+        if term is not None and not term.is_lesson:
+            _zip_write(zf, "course/lmgrade/term.toml", term.to_toml())
         for path in hidden_files:
             _zip_write(zf, f"hidden/{path.name}", path.read_bytes(), 0o600)
     return out
@@ -359,7 +369,9 @@ def run(root=None, sandbox: str | None = None) -> Path:
 def main(args) -> int:
     """The ``gradescope`` subcommand (``args.out``, ``args.hidden``, ``args.exercises``)."""
     chosen = args.exercises.split(",") if args.exercises else None
-    path = write_bundle(args.out, args.hidden, chosen)
+    from .variants import active_term
+
+    path = write_bundle(args.out, args.hidden, chosen, term=active_term())
     print(f"wrote {path}: upload it on Gradescope's Configure Autograder page")
     return 0
 

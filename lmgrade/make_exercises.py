@@ -2,6 +2,7 @@
 
     python -m lmgrade.make_exercises            # (re)write exercises/ and README's table
     python -m lmgrade.make_exercises --check    # exit 1 if either is out of date
+    python -m lmgrade.make_exercises --term term.toml --exercises DIR   # a term's variant
 
 Each ``solutions/exNN_*.ipynb`` becomes ``exercises/exNN_*.ipynb`` with
 
@@ -159,8 +160,25 @@ def _mark_graded(source: str) -> str:
     return source if has_graded_line(source) else f"{GRADED_LINE}\n{source}"
 
 
-def student_notebook(nb, exercise_id: str, name: str = ""):
-    """The student version of solution notebook ``nb`` (a new notebook object)."""
+def term_cell(term, exercise_id: str):
+    """The "This term" markdown cell of ``exercise_id`` under ``term`` (None: no variant for
+    this exercise).  Its id is fixed, so the same term file writes the same notebook."""
+    from .exercises import EXERCISES
+    from .variants import COVERED, statement
+
+    if term is None or term.is_lesson or exercise_id not in COVERED or exercise_id not in EXERCISES:
+        return None
+    cell = nbformat.v4.new_markdown_cell(statement(term, EXERCISES[exercise_id].functions))
+    cell.id = "this-term"
+    cell.metadata["tags"] = ["this-term"]
+    return cell
+
+
+def student_notebook(nb, exercise_id: str, name: str = "", term=None):
+    """The student version of solution notebook ``nb`` (a new notebook object).
+
+    ``term`` (a :class:`lmgrade.variants.Term`): its statement becomes a cell after the
+    first markdown cell, and the notebook's metadata records it (the grader compares)."""
     nb = copy.deepcopy(nb)
     rule_added = False
     for k, cell in enumerate(nb.cells):
@@ -196,25 +214,34 @@ def student_notebook(nb, exercise_id: str, name: str = ""):
     nb.metadata = nbformat.from_dict({
         "kernelspec": {"name": "python3", "display_name": "Python 3", "language": "python"},
         "language_info": {"name": "python"}})
+    if term is not None and not term.is_lesson:
+        from .variants import METADATA_KEY, notebook_metadata
+
+        nb.metadata[METADATA_KEY] = notebook_metadata(term)
+        cell = term_cell(term, exercise_id)
+        if cell is not None:
+            first = next((k for k, c in enumerate(nb.cells) if c.cell_type == "markdown"
+                          and HIDDEN not in c.metadata.get("tags", [])), -1)
+            nb.cells.insert(first + 1, cell)
     return nb
 
 
-def generate(solutions: Path, exercises: Path) -> dict:
-    """``{exercises/name: text}`` for every solution notebook."""
+def generate(solutions: Path, exercises: Path, term=None) -> dict:
+    """``{exercises/name: text}`` for every solution notebook (under ``term``, if given)."""
     out = {}
     for path in sorted(solutions.glob("ex*.ipynb")):
         m = NOTEBOOK.match(path.name)
         if not m:
             continue
         nb = nbformat.read(path, as_version=4)
-        text = nbformat.writes(student_notebook(nb, m.group(1), path.name))
+        text = nbformat.writes(student_notebook(nb, m.group(1), path.name, term))
         out[exercises / path.name] = text if text.endswith("\n") else text + "\n"
     return out
 
 
-def stale(solutions: Path, exercises: Path) -> list:
+def stale(solutions: Path, exercises: Path, term=None) -> list:
     """Messages for every exercise notebook that is missing, different or orphaned."""
-    wanted = generate(solutions, exercises)
+    wanted = generate(solutions, exercises, term)
     problems = []
     for path, text in wanted.items():
         if not path.exists():
@@ -234,12 +261,24 @@ def main(argv=None) -> int:
     parser.add_argument("--solutions", type=Path, default=ROOT / "solutions")
     parser.add_argument("--exercises", type=Path, default=ROOT / "exercises")
     parser.add_argument("--readme", type=Path, default=ROOT / "README.md")
+    parser.add_argument("--term", type=Path, default=None,
+                        help="write this term's variant (a term file, see term.example.toml; "
+                             "default: the lesson's exercises)")
     args = parser.parse_args(argv)
+    term = None
+    if args.term is not None:
+        from .variants import TermError, read_term
+
+        try:
+            term = read_term(args.term)
+        except TermError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
     try:
         readme = args.readme.read_text(encoding="utf-8") if args.readme.exists() else None
         new_readme = None if readme is None else readme_with_table(readme, exercise_table())
         if args.check:
-            problems = stale(args.solutions, args.exercises)
+            problems = stale(args.solutions, args.exercises, term)
             if new_readme is not None and new_readme != readme:
                 problems.append(f"out of date: the exercise table in {args.readme.name}")
             for p in problems:
@@ -254,7 +293,7 @@ def main(argv=None) -> int:
             args.readme.write_text(new_readme, encoding="utf-8")
             print(f"wrote the exercise table in {args.readme.name}")
         args.exercises.mkdir(parents=True, exist_ok=True)
-        for path, text in generate(args.solutions, args.exercises).items():
+        for path, text in generate(args.solutions, args.exercises, term).items():
             old = path.read_text(encoding="utf-8") if path.exists() else None
             if old != text:
                 path.write_text(text, encoding="utf-8")

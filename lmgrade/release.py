@@ -304,7 +304,7 @@ def _commit(out: Path, message: str) -> str:
     return f"committed {head}: {message}"
 
 
-def write_release(out, url: str | None = None, root: Path = ROOT) -> Release:
+def write_release(out, url: str | None = None, root: Path = ROOT, term=None) -> Release:
     """Write the students' release of the course at ``root`` into ``out``.
 
     Parameters
@@ -315,6 +315,10 @@ def write_release(out, url: str | None = None, root: Path = ROOT) -> Release:
     url : str, optional
         The public repository the release is published as; default ``repository.url``
         of ``_config.yml``.
+    term : lmgrade.variants.Term, optional
+        This term's variant: ``exercises/`` is written from ``solutions/`` with the term's
+        statement, and ``lmgrade/term.toml`` ships its parameters (the students' check
+        reads it).  Default: the lesson's exercises as they are in ``exercises/``.
 
     Returns
     -------
@@ -337,6 +341,14 @@ def write_release(out, url: str | None = None, root: Path = ROOT) -> Release:
             shutil.copytree(src, dst, ignore=IGNORE)
         elif src.is_file():
             shutil.copy2(src, dst)
+    shipped = out / "lmgrade" / "term.toml"
+    shipped.unlink(missing_ok=True)
+    if term is not None and not term.is_lesson:
+        from .make_exercises import generate
+
+        for path, text in generate(root / "solutions", out / "exercises", term).items():
+            path.write_text(text, encoding="utf-8")
+        shipped.write_text(term.to_toml(), encoding="utf-8")
     for page in INSTRUCTOR_PAGES:
         for suffix in (".md", ".ipynb"):
             (out / (page + suffix)).unlink(missing_ok=True)
@@ -362,7 +374,9 @@ def write_release(out, url: str | None = None, root: Path = ROOT) -> Release:
 def main(args) -> int:
     """The ``release`` subcommand (``args.out``, ``args.url``)."""
     try:
-        done = write_release(args.out, args.url)
+        from .variants import active_term
+
+        done = write_release(args.out, args.url, term=active_term())
     except ValueError as exc:
         print(f"release: {exc}", file=sys.stderr)
         return 2

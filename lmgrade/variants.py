@@ -35,7 +35,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tomllib
 from pathlib import Path
 from typing import NamedTuple
 
@@ -190,6 +189,14 @@ def read_term(path) -> Term:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise TermError(f"term file {path}: cannot be read ({exc.strerror or exc})") from None
+    try:
+        import tomllib  # Python 3.11+
+    except ModuleNotFoundError:                 # 3.10: the same parser, as a package
+        try:
+            import tomli as tomllib
+        except ModuleNotFoundError:
+            raise TermError("reading a term file on Python 3.10 needs the package tomli "
+                            "(pip install tomli)") from None
     try:
         table = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -640,13 +647,16 @@ def statement(term: Term, functions) -> str:
     lines = [f"**This term's conventions** ({term.name}). The functions you write follow "
              "these, not the lesson's: the chapters and the worked examples in this notebook "
              "use metres, radians counter-clockwise and a sensor at the robot's centre. "
-             "The grader uses the same conventions."]
+             "Your check and the instructor's grader use this term's conventions.", ""]
     if measures:
+        ahead = f"{abs(forward):g} m {'ahead of' if forward >= 0 else 'behind'}"
+        side = f"{abs(left):g} m to the {'left' if left >= 0 else 'right'} of"
         lines += [
-            f"- The sensor is mounted {forward:g} m ahead of and {left:g} m to the left of "
-            "the robot's centre. A `pose` argument $(x, y, \\theta)$ is the **robot's** pose "
-            "(metres, radians counter-clockwise); every measurement is taken from the "
-            f"sensor's pose $(x, y, \\theta) \\oplus ({forward:g}, {left:g}, 0)$.",
+            f"- The sensor is mounted {ahead} and {side} the robot's centre. A `pose` "
+            "argument $(x, y, \\theta)$ is the **robot's** pose (metres, radians "
+            "counter-clockwise); every measurement is taken from the sensor's pose "
+            f"$(x + a\\cos\\theta - b\\sin\\theta,\\; y + a\\sin\\theta + b\\cos\\theta,"
+            f"\\; \\theta)$ with $(a, b) = ({forward:g}, {left:g})$ m.",
             f"- A measurement $z = (r, \\phi)$: the range $r$ in {term.range_unit}, the "
             f"bearing $\\phi$ in {unit}, {_direction_words(term)}, wrapped into "
             f"$[-{half}, {half})$.",
@@ -697,3 +707,9 @@ def notebook_term_note(path, term: Term | None = None) -> str | None:
     return (f"this notebook states {said}, but it is graded with {used}: the grade "
             "follows the grader's term (ask your instructor if the statement is not the "
             "one you were given)")
+
+
+def notebook_notes(path) -> list:
+    """``[note]`` when the notebook at ``path`` states another term than the one in force."""
+    note = notebook_term_note(path)
+    return [note] if note else []

@@ -1,5 +1,6 @@
 # Reference solutions of ex01-ex06 adapted BY HAND to a term's conventions: a fixture of
-# tests/test_grading_variants.py, which prepends the term's constants:
+# tests/test_grading_variants.py, which appends the term's constants (they are read when a
+# function runs, so the values below are only placeholders, the lesson's):
 #   A, B   the mount (forward, left), metres
 #   KR     range units per metre (100 for cm)
 #   SB     bearing units per radian counter-clockwise (-180/pi: degrees clockwise)
@@ -10,6 +11,7 @@ import numpy as np
 import sympy as sp
 from scipy import stats
 
+A, B, KR, SB, HALF, PCT = 0.0, 0.0, 1.0, 1.0, np.pi, 1.0
 NEAR = 1e-9       # "at the sensor": closer than this, in metres (the statement's rule)
 
 

@@ -1,0 +1,457 @@
+"""A variant of the exercises per term (lmgrade.variants): the term's answers are right, lmlib's
+are not, and the statement, the check and the grade agree on the term.
+
+Three groups:
+
+* the transformations against independent routes: the measurement from a direct formula
+  (complex numbers, the mount rotated by hand), Jacobians by central finite differences,
+  the EKF update from the information form, initialisation by finite-difference propagation;
+* in-process proofs on the exercises' own tests (``tests/mutants/_harness.LocalStudent``):
+  lmlib's code (what a student pasting it hands in) fails every covered exercise under a
+  term, and the reference solutions adapted to the term by hand
+  (``tests/data/variants/adapted_solutions.py``) earn full marks;
+* the command line end to end, on ex01 in the sandbox: the notebook ``make_exercises
+  --term`` writes states the term, ``check`` prints byte for byte the table ``grade``
+  writes, the same term gives the same notebooks and grades twice, and a notebook stating
+  another term is reported.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import nbformat
+import numpy as np
+import pytest
+
+from lmgrade import variants as V
+from lmgrade.exercises import EXERCISES
+from lmgrade.runner import run_tests
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from mutants._harness import LocalStudent, graded_source  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+ADAPTED = Path(__file__).resolve().parent / "data" / "variants" / "adapted_solutions.py"
+
+#: Three terms: every family changed; the other units and the mount on the other side;
+#: and a seed alone (which picks the parameters).
+TERMS = {
+    "degrees_clockwise_cm": dict(name="degrees clockwise", mount_forward=0.25, mount_left=-0.1,
+                                 bearing_direction="clockwise", bearing_unit="degree",
+                                 range_unit="cm", confidence_unit="percent"),
+    "radians_mm": dict(name="radians mm", mount_forward=0.4, mount_left=0.2, range_unit="mm",
+                       confidence_unit="percent"),
+    "seed_7": dict(seed=7),
+}
+
+
+def _term(key) -> V.Term:
+    return V.parse_term(TERMS[key])
+
+
+@pytest.fixture(autouse=True)
+def _no_term_from_outside(monkeypatch):
+    monkeypatch.delenv(V.TERM_ENV, raising=False)
+
+
+def _in_force(monkeypatch, term: V.Term):
+    monkeypatch.setattr(V, "active_term", lambda: term)
+
+
+# --- independent routes -----------------------------------------------------------------
+
+def _direct_measurement(term, pose, m):
+    """The term's (r, bearing) from scratch: the sensor at pose + Rot(theta) mount, complex
+    arithmetic for the angle, then the term's units and direction, wrapped."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    sensor = np.array(pose[:2]) + np.array([[c, -s], [s, c]]) @ np.array(term.mount)
+    rel = complex(m[0] - sensor[0], m[1] - sensor[1]) * np.exp(-1j * pose[2])
+    per_m = {"m": 1.0, "cm": 100.0, "mm": 1000.0}[term.range_unit]
+    deg = term.bearing_unit == "degree"
+    bearing = np.angle(rel) * (-1 if term.bearing_direction == "clockwise" else 1)
+    bearing = np.degrees(bearing) if deg else bearing
+    half = 180.0 if deg else np.pi
+    bearing = (bearing + half) % (2 * half) - half
+    return np.array([abs(rel) * per_m, bearing])
+
+
+def _direct_inverse(term, pose, z):
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    sensor = np.array(pose[:2]) + np.array([[c, -s], [s, c]]) @ np.array(term.mount)
+    per_m = {"m": 1.0, "cm": 100.0, "mm": 1000.0}[term.range_unit]
+    unit = np.pi / 180.0 if term.bearing_unit == "degree" else 1.0
+    phi = z[1] * unit * (-1 if term.bearing_direction == "clockwise" else 1)
+    p = complex(*sensor) + z[0] / per_m * np.exp(1j * (pose[2] + phi))
+    return np.array([p.real, p.imag])
+
+
+def _fd(f, x0, eps=1e-6, angle_row=None, half=np.pi):
+    x0 = np.asarray(x0, dtype=float)
+    cols = []
+    for k in range(len(x0)):
+        e = np.zeros_like(x0)
+        e[k] = eps * max(1.0, abs(x0[k]))
+        d = np.asarray(f(x0 + e)) - np.asarray(f(x0 - e))
+        if angle_row is not None:
+            d[angle_row] = (d[angle_row] + half) % (2 * half) - half
+        cols.append(d / (2 * e[k]))
+    return np.column_stack(cols)
+
+
+def _cases(seed, n=6):
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        pose = np.array([*rng.uniform(-10, 10, 2), rng.uniform(-np.pi, np.pi)])
+        m = pose[:2] + rng.uniform(1.0, 8.0) * np.array(
+            [np.cos(a := rng.uniform(-np.pi, np.pi)), np.sin(a)])
+        yield rng, pose, m
+
+
+@pytest.mark.parametrize("key", sorted(TERMS))
+def test_measurement_and_its_inverse_match_the_direct_formula(key):
+    term = _term(key)
+    for _, pose, m in _cases(1):
+        z = V.term_range_bearing(term, pose, m)
+        np.testing.assert_allclose(z, _direct_measurement(term, pose, m), rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(V.term_inverse_range_bearing(term, pose, z), m, atol=1e-9)
+        np.testing.assert_allclose(_direct_inverse(term, pose, z), m, atol=1e-9)
+        np.testing.assert_allclose(V.robot_pose(term, V.sensor_pose(term, pose)), pose,
+                                   atol=1e-12)
+
+
+@pytest.mark.parametrize("key", sorted(TERMS))
+def test_jacobians_match_finite_differences(key):
+    term = _term(key)
+    half = 180.0 if term.bearing_unit == "degree" else np.pi
+    for _, pose, m in _cases(2):
+        H = V.term_landmark_jacobian(term, pose, m)
+        want = _fd(lambda mm, pose=pose: _direct_measurement(term, pose, mm), m, angle_row=1,
+                   half=half)
+        np.testing.assert_allclose(H, want, rtol=1e-5, atol=1e-6)
+        z = _direct_measurement(term, pose, m)
+        G_x, G_z = V.term_inverse_jacobians(term, pose, z)
+        np.testing.assert_allclose(G_x, _fd(lambda p, z=z: _direct_inverse(term, p, z), pose),
+                                   rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(G_z, _fd(lambda zz, p=pose: _direct_inverse(term, p, zz), z),
+                                   rtol=1e-5, atol=1e-9)
+        np.testing.assert_allclose(
+            V.mount_jacobian(term, pose), _fd(lambda p: V.sensor_pose(term, p), pose),
+            rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.parametrize("key", sorted(TERMS))
+def test_ekf_update_is_the_information_form_posterior_in_the_terms_units(key):
+    term = _term(key)
+    half = 180.0 if term.bearing_unit == "degree" else np.pi
+    for rng, pose, m in _cases(3):
+        Sigma = np.diag(rng.uniform(0.05, 0.4, 2) ** 2)
+        mu = m + rng.normal(0, 0.2, 2)
+        z = _direct_measurement(term, pose, m)
+        D = np.diag([{"m": 1.0, "cm": 100.0, "mm": 1000.0}[term.range_unit],
+                     (180 / np.pi if term.bearing_unit == "degree" else 1.0)])
+        R = D @ np.diag([0.1**2, np.deg2rad(2.0) ** 2]) @ D
+        H = _fd(lambda mm, pose=pose: _direct_measurement(term, pose, mm), mu, angle_row=1,
+                half=half)
+        y = z - _direct_measurement(term, pose, mu)
+        y[1] = (y[1] + half) % (2 * half) - half
+        P = np.linalg.inv(np.linalg.inv(Sigma) + H.T @ np.linalg.inv(R) @ H)
+        got = V.term_ekf_update(term, mu, Sigma, pose, z, R)
+        np.testing.assert_allclose(got[2], y, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(got[3], H @ Sigma @ H.T + R, rtol=1e-5)
+        np.testing.assert_allclose(got[0], mu + P @ H.T @ np.linalg.inv(R) @ y, atol=1e-6)
+        np.testing.assert_allclose(got[1], P, rtol=1e-5, atol=1e-12)
+
+
+@pytest.mark.parametrize("key", sorted(TERMS))
+def test_init_landmark_propagates_robot_pose_and_measurement_noise(key):
+    term = _term(key)
+    for _rng, pose, m in _cases(4):
+        z = _direct_measurement(term, pose, m)
+        D = np.diag([{"m": 1.0, "cm": 100.0, "mm": 1000.0}[term.range_unit],
+                     (180 / np.pi if term.bearing_unit == "degree" else 1.0)])
+        R = D @ np.diag([0.1**2, np.deg2rad(2.0) ** 2]) @ D
+        Q = np.diag([0.05**2, 0.03**2, np.deg2rad(1.0) ** 2])
+        G_x = _fd(lambda p, z=z: _direct_inverse(term, p, z), pose)
+        G_z = _fd(lambda zz, p=pose: _direct_inverse(term, p, zz), z)
+        mu, Sigma = V.term_init_landmark(term, pose, z, R, Q)
+        np.testing.assert_allclose(mu, m, atol=1e-9)
+        np.testing.assert_allclose(Sigma, G_z @ R @ G_z.T + G_x @ Q @ G_x.T, rtol=1e-5)
+
+
+def test_conversions_around_the_terms_answers_give_the_lessons():
+    """TermStudent around a student who answers with the term's references returns, for
+    the lesson's arguments, lmlib's lesson values: the conversions invert the references."""
+    import lmlib
+
+    term = _term("degrees_clockwise_cm")
+
+    class TermAnswers:
+        crashed = False
+
+        def has(self, name):
+            return True
+
+        def __getattr__(self, name):
+            return lambda *a: V.REFERENCES[name](term, *a)
+
+    student = V.TermStudent(TermAnswers(), term)
+    for _rng, pose, m in _cases(5, 4):
+        z = lmlib.range_bearing(pose, m)
+        R = np.diag([0.1**2, 0.03**2])
+        Q = np.diag([0.04**2, 0.02**2, 0.01**2])
+        np.testing.assert_allclose(student.range_bearing(pose, m)[0], z[0], atol=1e-9)
+        assert abs(np.angle(np.exp(1j * (student.range_bearing(pose, m)[1] - z[1])))) < 1e-9
+        np.testing.assert_allclose(student.landmark_jacobian(pose, m),
+                                   lmlib.landmark_jacobian(pose, m), atol=1e-9)
+        for got, want in zip(student.inverse_jacobians(pose, z), lmlib.inverse_jacobians(pose, z)):
+            np.testing.assert_allclose(got, want, atol=1e-9)
+        for got, want in zip(student.ekf_update(m + 0.1, np.eye(2) * 0.04, pose, z, R),
+                             lmlib.ekf_update(m + 0.1, np.eye(2) * 0.04, pose, z, R)):
+            np.testing.assert_allclose(got, want, atol=1e-9)
+        for got, want in zip(student.init_landmark(pose, z, R, Q),
+                             lmlib.init_landmark(pose, z, R, Q)):
+            np.testing.assert_allclose(got, want, atol=1e-12)
+        assert student.chi2_gate(0.95, 2) == pytest.approx(lmlib.chi2_gate(0.95, 2), rel=1e-12)
+
+
+# --- the term file --------------------------------------------------------------------------
+
+def test_a_seed_picks_the_same_parameters_every_time_and_changes_every_measurement():
+    terms = [V.parse_term({"seed": s}) for s in range(12)]
+    assert terms == [V.parse_term({"seed": s}) for s in range(12)]
+    assert len(set(terms)) > 3
+    assert all(t.mount[0] > 0 and t.range_unit != "m" and t.confidence_unit == "percent"
+               for t in terms)
+    # an explicit key wins over the seed's choice
+    assert V.parse_term({"seed": 7, "range_unit": "m"}).range_unit == "m"
+
+
+def test_the_example_term_file_reads(tmp_path):
+    term = V.read_term(ROOT / "term.example.toml")
+    assert not term.is_lesson
+    shipped = tmp_path / "term.toml"
+    shipped.write_text(term.to_toml(), encoding="utf-8")
+    assert V.read_term(shipped) == term          # what a release ships is the same term
+
+
+@pytest.mark.parametrize("text, named", [
+    ("mount_forwards = 0.2\n", "mount_forwards"),
+    ('range_unit = "km"\n', "range_unit"),
+    ('bearing_direction = "left"\n', "bearing_direction"),
+    ("mount_left = 5.0\n", "mount_left"),
+    ('seed = "seven"\n', "seed"),
+    ("seed = \n", "not valid TOML"),
+])
+def test_a_bad_term_file_is_refused_by_name(tmp_path, text, named):
+    path = tmp_path / "term.toml"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(V.TermError, match=named):
+        V.read_term(path)
+
+
+def test_no_term_runs_the_tests_on_the_student_itself(monkeypatch):
+    sentinel = object()
+    _in_force(monkeypatch, V.LESSON)
+    assert V.for_run(EXERCISES["ex01"], sentinel)[0] is sentinel
+    _in_force(monkeypatch, _term("seed_7"))
+    assert V.for_run(EXERCISES["ex07"], sentinel)[0] is sentinel     # not covered: as today
+    assert isinstance(V.for_run(EXERCISES["ex01"], sentinel)[0], V.TermStudent)
+
+
+# --- proofs on the exercises' own tests --------------------------------------------------
+
+def _adapted_source(term: V.Term) -> str:
+    """The hand-adapted solutions with the term's constants, written out from the term's
+    fields here (not from lmgrade.variants' helpers)."""
+    deg = term.bearing_unit == "degree"
+    consts = dict(A=term.mount[0], B=term.mount[1],
+                  KR={"m": 1.0, "cm": 100.0, "mm": 1000.0}[term.range_unit],
+                  SB=(-1.0 if term.bearing_direction == "clockwise" else 1.0)
+                  * (180.0 / np.pi if deg else 1.0),
+                  HALF=180.0 if deg else np.pi,
+                  PCT=100.0 if term.confidence_unit == "percent" else 1.0)
+    return ADAPTED.read_text(encoding="utf-8") + "\n" + "".join(
+        f"{k} = {v!r}\n" for k, v in consts.items())
+
+
+def _lmlib_student(exercise):
+    """The solution's graded code with every graded function lmlib has replaced by lmlib's
+    own: what a student who pastes lmlib's code hands in."""
+    import lmlib
+
+    student = LocalStudent.from_source(graded_source(ROOT / "solutions" / exercise.notebook))
+    for name in exercise.functions:
+        if hasattr(lmlib, name):
+            student._ns[name] = getattr(lmlib, name)
+    return student
+
+
+def _score(exercise, student):
+    results = run_tests(exercise, student)
+    assert not [r.name for r in results if r.grader_error]
+    return sum(r.score for r in results), results
+
+
+@pytest.mark.parametrize("key", sorted(TERMS))
+def test_lmlibs_code_fails_every_covered_exercise_under_a_term(monkeypatch, key):
+    _in_force(monkeypatch, _term(key))
+    for ex_id in V.COVERED:
+        exercise = EXERCISES[ex_id]
+        score, results = _score(exercise, _lmlib_student(exercise))
+        passed = {r.name for r in results if r.passed}
+        # The only tests lmlib's code may pass: wrap_angle's in radians (no unit to change),
+        # mahalanobis2's (d^2 is the same in any units), and the round trip h(g(z)) = z
+        # (which any consistent pair of conventions passes).
+        radians = _term(key).bearing_unit == "radian"
+        allowed = {t.name for t in exercise.tests
+                   if (t.name.startswith("wrap_angle") and radians)
+                   or t.name.startswith("d2_") or t.name == "round_trip"}
+        assert passed <= allowed, (ex_id, sorted(passed - allowed))
+        assert score <= 0.45 * exercise.max_score, (ex_id, score)
+
+
+@pytest.mark.parametrize("key", sorted(TERMS))
+def test_the_solutions_adapted_by_hand_earn_full_marks(monkeypatch, key):
+    term = _term(key)
+    _in_force(monkeypatch, term)
+    student = LocalStudent.from_source(_adapted_source(term))
+    for ex_id in V.COVERED:
+        score, results = _score(EXERCISES[ex_id], student)
+        assert score == EXERCISES[ex_id].max_score, [(r.name, r.message) for r in results
+                                                     if not r.passed]
+
+
+def test_the_adapted_solutions_with_the_lessons_constants_are_the_lessons(monkeypatch):
+    """The fixture is the lesson's solution generalised: with no term it earns full marks,
+    and the no-term run is today's (no conversion in between)."""
+    _in_force(monkeypatch, V.LESSON)
+    student = LocalStudent.from_source(_adapted_source(V.LESSON))
+    for ex_id in V.COVERED:
+        assert _score(EXERCISES[ex_id], student)[0] == EXERCISES[ex_id].max_score
+
+
+def test_a_failure_under_a_term_shows_the_call_in_the_terms_units(monkeypatch):
+    term = _term("degrees_clockwise_cm")
+    _in_force(monkeypatch, term)
+    results = run_tests(EXERCISES["ex01"], _lmlib_student(EXERCISES["ex01"]),
+                        tests=[t for t in EXERCISES["ex01"].tests
+                               if t.name == "range_bearing_single"])
+    message = results[0].message
+    assert "your function's last call, in this term's units: range_bearing(pose=" in message
+    assert "this term's answer: " in message and term.fingerprint() in message
+
+
+# --- the command line, end to end (sandboxed, ex01 only) ---------------------------------
+
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "lmgrade", *map(str, args)],
+                          capture_output=True, text=True, timeout=600, cwd=cwd)
+
+
+def _filled(notebook: Path, source: str) -> dict:
+    """``notebook`` with its first graded cell holding ``source`` and the others emptied."""
+    nb = nbformat.read(notebook, as_version=4)
+    from lmgrade.notebook import GRADED_LINE, is_graded
+
+    first = True
+    for cell in nb.cells:
+        if cell.cell_type == "code" and is_graded(cell):
+            cell.source = GRADED_LINE + "\n" + (source if first else "pass")
+            first = False
+    return nb
+
+
+@pytest.fixture(scope="module")
+def variant_run(tmp_path_factory):
+    """make_exercises twice with one term file; three submissions graded twice."""
+    tmp = tmp_path_factory.mktemp("variant")
+    term_file = tmp / "term.toml"
+    term_file.write_text("\n".join(f"{k} = {json.dumps(v)}" for k, v in
+                                   TERMS["degrees_clockwise_cm"].items()) + "\n", "utf-8")
+    term = V.read_term(term_file)
+    texts = []
+    for k in (1, 2):
+        out = tmp / f"exercises{k}"
+        out.mkdir()
+        done = subprocess.run([sys.executable, "-m", "lmgrade.make_exercises", "--term",
+                               term_file, "--exercises", out, "--readme", tmp / "none.md"],
+                              capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, done.stderr
+        texts.append({p.name: p.read_bytes() for p in sorted(out.glob("*.ipynb"))})
+    name = EXERCISES["ex01"].notebook
+    stated = tmp / "exercises1" / name
+    subs = tmp / "subs"
+    for who, base, source in (
+            ("adapted", stated, _adapted_source(term)),
+            ("pasted", stated, graded_source(ROOT / "solutions" / name)),
+            ("lesson", ROOT / "exercises" / name, _adapted_source(term))):
+        (subs / who).mkdir(parents=True)
+        nbformat.write(_filled(base, source), subs / who / name)
+    runs = []
+    for k in (1, 2):
+        done = _cli("grade", subs / "adapted", subs / "pasted", subs / "lesson",
+                    "--out", tmp / f"out{k}", "--term", term_file, "--no-similarity")
+        assert done.returncode == 0, done.stderr
+        runs.append(tmp / f"out{k}")
+    check = _cli("check", subs / "adapted" / name, "--term", term_file)
+    return dict(term=term, texts=texts, subs=subs, runs=runs, check=check, name=name,
+                term_file=term_file)
+
+
+def test_the_statement_carries_the_term(variant_run):
+    nb = json.loads(variant_run["texts"][0][variant_run["name"]])
+    term = variant_run["term"]
+    assert nb["metadata"][V.METADATA_KEY]["term"] == term.fingerprint()
+    cell = next(c for c in nb["cells"] if c.get("id") == "this-term")
+    text = "".join(cell["source"])
+    assert "0.25 m ahead of and 0.1 m to the right of" in text
+    assert "in cm" in text and "degrees, positive clockwise" in text
+    # the lesson's exercises are untouched: no term cell, no metadata
+    lesson = json.loads((ROOT / "exercises" / variant_run["name"]).read_text("utf-8"))
+    assert V.METADATA_KEY not in lesson["metadata"]
+    assert all(c.get("id") != "this-term" for c in lesson["cells"])
+
+
+def test_one_term_file_writes_the_same_notebooks_and_grades_twice(variant_run):
+    first, second = variant_run["texts"]
+    assert first == second and len(first) == len(list((ROOT / "solutions").glob("ex*.ipynb")))
+    out1, out2 = variant_run["runs"]
+    for rel in ("grades.csv", "adapted/feedback.txt", "pasted/feedback.txt",
+                "lesson/feedback.txt", "adapted/results.json"):
+        assert (out1 / rel).read_bytes() == (out2 / rel).read_bytes(), rel
+
+
+def test_the_graded_scores_follow_the_term(variant_run):
+    full = EXERCISES["ex01"].max_score
+    with (variant_run["runs"][0] / "grades.csv").open(encoding="utf-8") as f:
+        rows = {r["folder"] if "folder" in r else r["name"]: r for r in csv.DictReader(f)}
+    score = {who: float(rows[who]["ex01"]) for who in ("adapted", "pasted", "lesson")}
+    assert score["adapted"] == full and score["lesson"] == full
+    assert score["pasted"] == 0.0                # degrees: lmlib's wrap_angle fails too
+
+
+def test_check_prints_the_table_grade_writes_byte_for_byte(variant_run):
+    check = variant_run["check"]
+    assert check.returncode == 0, check.stdout + check.stderr
+    feedback = (variant_run["runs"][0] / "adapted" / "feedback.txt").read_text("utf-8")
+    table = check.stdout.rstrip("\n")
+    assert table.startswith("ex01") and table in feedback
+
+
+def test_a_notebook_stating_another_term_is_reported(variant_run):
+    out = variant_run["runs"][0]
+    lesson = (out / "lesson" / "feedback.txt").read_text("utf-8")
+    assert "this notebook states the lesson's conventions, but it is graded with this " \
+           "term's" in lesson
+    assert "states" not in (out / "adapted" / "feedback.txt").read_text("utf-8")
+    # graded without the term, the variant's notebook says so too (and the grade is the
+    # lesson's: the adapted code fails)
+    done = _cli("check", variant_run["subs"] / "adapted" / variant_run["name"],
+                "--term", "none")
+    assert done.returncode == 1
+    assert "but it is graded with the lesson's conventions" in done.stdout

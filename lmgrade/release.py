@@ -20,6 +20,10 @@ public repository of its own with GitHub Pages:
 Every notebook's set-up cell (``tools/add_setup_cell.py``) is rewritten for the release's
 URL, so a student's install cell installs the public package, not the private one.
 
+With ``--term FILE`` (:mod:`lmgrade.variants`) the release is that term's variant:
+``exercises/`` is written from ``solutions/`` with the term's "This term" cell, and
+``lmgrade/term.toml`` ships the term's parameters, which the students' check reads.
+
 ``out`` may be an existing release repository (a folder with ``.git``): it is updated in
 place (everything but ``.git`` is replaced) and the change committed when git is available.
 """

@@ -455,3 +455,25 @@ def test_a_notebook_stating_another_term_is_reported(variant_run):
                 "--term", "none")
     assert done.returncode == 1
     assert "but it is graded with the lesson's conventions" in done.stdout
+
+
+def test_the_release_and_the_gradescope_bundle_carry_the_term(tmp_path):
+    import zipfile
+
+    from lmgrade.gradescope import write_bundle
+    from lmgrade.release import write_release
+
+    term = _term("degrees_clockwise_cm")
+    bundle = write_bundle(tmp_path / "autograder.zip", term=term)
+    with zipfile.ZipFile(bundle) as zf:
+        names = zf.namelist()
+        assert names.count("course/lmgrade/term.toml") == 1
+        (tmp_path / "term.toml").write_bytes(zf.read("course/lmgrade/term.toml"))
+        assert V.read_term(tmp_path / "term.toml") == term
+    with zipfile.ZipFile(write_bundle(tmp_path / "plain.zip")) as zf:
+        assert "course/lmgrade/term.toml" not in zf.namelist()
+    rel = write_release(tmp_path / "release", term=term).path
+    assert V.read_term(rel / "lmgrade" / "term.toml") == term
+    nb = json.loads((rel / "exercises" / EXERCISES["ex03"].notebook).read_text("utf-8"))
+    assert nb["metadata"][V.METADATA_KEY]["term"] == term.fingerprint()
+    assert any(c.get("id") == "this-term" for c in nb["cells"])

@@ -459,6 +459,18 @@ def _pose_in(term, args):
     return out
 
 
+def _mapper_in(term, args):
+    """``map_landmarks``: every pose the robot's, every scan's measurements in the term's units."""
+    out = _pose_in(term, {k: v for k, v in args.items() if k != "poses"})
+    if "poses" in args:
+        out["poses"] = _convert(args["poses"], lambda P: robot_pose(term, P), last=3)
+    scans = args.get("measurements")
+    if isinstance(scans, (list, tuple)):
+        out["measurements"] = [_convert(z, lambda z: to_term_measurement(term, z, wrap=False),
+                                        last=2) for z in scans]
+    return {k: out[k] for k in args}
+
+
 def _same(term, args, result):
     return result
 
@@ -513,12 +525,15 @@ CONVERSIONS = {
     "gate_acceptance_rate": Conversion(("S", "confidence", "n_samples", "seed"), _pose_in,
                                        _same),
     "associate": Conversion(("pose", "z", "means", "covs", "R", "gate"), _pose_in, _same),
+    "map_landmarks": Conversion(("poses", "measurements", "R", "gate", "sigma0"), _mapper_in,
+                                _same),
 }
 #: The sympy exercise: ``derive_landmark_jacobian()`` in the robot's pose symbols.
 SYMBOLIC = {"derive_landmark_jacobian": "landmark_jacobian"}
 
-#: The exercises whose every graded function the term changes or converts.
-COVERED = ("ex01", "ex02", "ex03", "ex04", "ex05", "ex06")
+#: The exercises whose every graded function the term changes or converts (ex08's Gaussian
+#: fusion and ex09's scan features have no sensor convention to change: they stay the lesson's).
+COVERED = ("ex01", "ex02", "ex03", "ex04", "ex05", "ex06", "ex07")
 
 
 def _split(params, args, kwargs):
@@ -531,6 +546,11 @@ def _join(params, args, kwargs, named):
     new_args = tuple(named.get(p, a) for p, a in zip(params, args)) + tuple(args[len(params):])
     new_kwargs = {k: (named[k] if k in params else v) for k, v in kwargs.items()}
     return new_args, new_kwargs
+
+
+def _short(text: str, limit: int = 600) -> str:
+    """A long call (a mapper's whole run) cut to ``limit`` characters in the feedback."""
+    return text if len(text) <= limit else text[:limit] + " ... (cut)"
 
 
 class TermStudent:
@@ -604,9 +624,10 @@ class TermStudent:
         if self._last is not None:
             name, named, result = self._last
             shown = ", ".join(f"{k}={show(v, INPUT_DIGITS)}" for k, v in named.items())
-            lines.append(f"  your function's last call, in this term's units: {name}({shown})")
+            lines.append(f"  your function's last call, in this term's units: "
+                         f"{name}({_short(shown)})")
             if result is not None:
-                lines.append(f"    it returned {show(result)}")
+                lines.append(f"    it returned {_short(show(result))}")
             reference = REFERENCES.get(name)
             if reference is not None:
                 try:
@@ -643,7 +664,7 @@ def statement(term: Term, functions) -> str:
     forward, left = term.mount
     measures = functions & {"range_bearing", "inverse_range_bearing", "landmark_jacobian",
                             "inverse_jacobians", "derive_landmark_jacobian", "ekf_update",
-                            "init_landmark", "associate"}
+                            "init_landmark", "associate", "map_landmarks"}
     lines = [f"**This term's conventions** ({term.name}). The functions you write follow "
              "these, not the lesson's: the chapters and the worked examples in this notebook "
              "use metres, radians counter-clockwise and a sensor at the robot's centre. "
@@ -671,6 +692,10 @@ def statement(term: Term, functions) -> str:
         lines.append("- A landmark (or a mean `mu`) closer than 1e-9 m to the sensor counts "
                      "as at the sensor (raise `ValueError`): the sensor's position is "
                      "computed, so round-off keeps an exact 0 out of reach.")
+        if "map_landmarks" in functions:
+            lines.append("- `poses` are the robot's poses, one per step; every scan of "
+                         "`measurements` is in the units of $z$; `gate` (on $d^2$) and "
+                         "`sigma0` (metres) keep their meaning.")
         if "init_landmark" in functions:
             lines.append("- `pose_cov` is the covariance of the robot's pose (metres, "
                          "radians).")

@@ -259,7 +259,7 @@ def test_no_term_runs_the_tests_on_the_student_itself(monkeypatch):
     _in_force(monkeypatch, V.LESSON)
     assert V.for_run(EXERCISES["ex01"], sentinel)[0] is sentinel
     _in_force(monkeypatch, _term("seed_7"))
-    assert V.for_run(EXERCISES["ex07"], sentinel)[0] is sentinel     # not covered: as today
+    assert V.for_run(EXERCISES["ex08"], sentinel)[0] is sentinel     # not covered: as today
     assert isinstance(V.for_run(EXERCISES["ex01"], sentinel)[0], V.TermStudent)
 
 
@@ -291,6 +291,13 @@ def _lmlib_student(exercise):
     return student
 
 
+def _covered(key):
+    """The exercises checked under term ``key``: all covered ones under the first term; the
+    mapper (ex07, the slowest) only there."""
+    return V.COVERED if key == "degrees_clockwise_cm" else tuple(
+        e for e in V.COVERED if e != "ex07")
+
+
 def _score(exercise, student):
     results = run_tests(exercise, student)
     assert not [r.name for r in results if r.grader_error]
@@ -300,7 +307,7 @@ def _score(exercise, student):
 @pytest.mark.parametrize("key", sorted(TERMS))
 def test_lmlibs_code_fails_every_covered_exercise_under_a_term(monkeypatch, key):
     _in_force(monkeypatch, _term(key))
-    for ex_id in V.COVERED:
+    for ex_id in _covered(key):
         exercise = EXERCISES[ex_id]
         score, results = _score(exercise, _lmlib_student(exercise))
         passed = {r.name for r in results if r.passed}
@@ -320,7 +327,7 @@ def test_the_solutions_adapted_by_hand_earn_full_marks(monkeypatch, key):
     term = _term(key)
     _in_force(monkeypatch, term)
     student = LocalStudent.from_source(_adapted_source(term))
-    for ex_id in V.COVERED:
+    for ex_id in _covered(key):
         score, results = _score(EXERCISES[ex_id], student)
         assert score == EXERCISES[ex_id].max_score, [(r.name, r.message) for r in results
                                                      if not r.passed]
@@ -331,7 +338,7 @@ def test_the_adapted_solutions_with_the_lessons_constants_are_the_lessons(monkey
     and the no-term run is today's (no conversion in between)."""
     _in_force(monkeypatch, V.LESSON)
     student = LocalStudent.from_source(_adapted_source(V.LESSON))
-    for ex_id in V.COVERED:
+    for ex_id in _covered("radians_mm"):
         assert _score(EXERCISES[ex_id], student)[0] == EXERCISES[ex_id].max_score
 
 
@@ -374,15 +381,17 @@ def variant_run(tmp_path_factory):
     term_file.write_text("\n".join(f"{k} = {json.dumps(v)}" for k, v in
                                    TERMS["degrees_clockwise_cm"].items()) + "\n", "utf-8")
     term = V.read_term(term_file)
-    texts = []
-    for k in (1, 2):
-        out = tmp / f"exercises{k}"
-        out.mkdir()
-        done = subprocess.run([sys.executable, "-m", "lmgrade.make_exercises", "--term",
-                               term_file, "--exercises", out, "--readme", tmp / "none.md"],
-                              capture_output=True, text=True, timeout=600)
-        assert done.returncode == 0, done.stderr
-        texts.append({p.name: p.read_bytes() for p in sorted(out.glob("*.ipynb"))})
+    out = tmp / "exercises1"
+    out.mkdir()
+    done = subprocess.run([sys.executable, "-m", "lmgrade.make_exercises", "--term",
+                           term_file, "--exercises", out, "--readme", tmp / "none.md"],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    from lmgrade.make_exercises import generate
+
+    texts = [{p.name: p.read_bytes() for p in sorted(out.glob("*.ipynb"))},
+             {p.name: t.encode("utf-8") for p, t in generate(
+                 ROOT / "solutions", tmp / "again", V.read_term(term_file)).items()}]
     name = EXERCISES["ex01"].notebook
     stated = tmp / "exercises1" / name
     subs = tmp / "subs"

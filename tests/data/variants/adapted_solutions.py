@@ -1,4 +1,4 @@
-# Reference solutions of ex01-ex06 adapted BY HAND to a term's conventions: a fixture of
+# Reference solutions of ex01-ex07 adapted BY HAND to a term's conventions: a fixture of
 # tests/test_grading_variants.py, which appends the term's constants (they are read when a
 # function runs, so the values below are only placeholders, the lesson's):
 #   A, B   the mount (forward, left), metres
@@ -154,3 +154,29 @@ def associate(pose, z, means, covs, R, gate):
         d2.append(mahalanobis2(y, H @ C @ H.T + R))
     best = int(np.argmin(d2))
     return (best if d2[best] <= gate else -1), float(d2[best])
+
+
+def map_landmarks(poses, measurements, R, gate=9.21, sigma0=1.5):
+    from lmlib import LandmarkMap
+
+    poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+    R = np.asarray(R, dtype=float)
+    means, covs, counts, associations = [], [], [], []
+    for pose, scan in zip(poses, measurements):
+        scan = np.asarray(scan, dtype=float).reshape(-1, 2)
+        chosen = np.empty(len(scan), dtype=np.int64)
+        for j, z in enumerate(scan):
+            i, _ = associate(pose, z, np.reshape(means, (-1, 2)), np.reshape(covs, (-1, 2, 2)),
+                             R, gate)
+            if i >= 0:
+                means[i], covs[i], _, _ = ekf_update(means[i], covs[i], pose, z, R)
+                counts[i] += 1
+            else:
+                i = len(means)
+                means.append(inverse_range_bearing(pose, z))
+                covs.append(sigma0**2 * np.eye(2))
+                counts.append(1)
+            chosen[j] = i
+        associations.append(chosen)
+    return LandmarkMap(np.reshape(means, (-1, 2)), np.reshape(covs, (-1, 2, 2)),
+                       np.array(counts, dtype=np.int64), associations)

@@ -471,6 +471,16 @@ def _mapper_in(term, args):
     return {k: out[k] for k in args}
 
 
+def _scan_in(term, args):
+    """``segment_scan``: beam bearings and ranges in the term's units (``jump`` stays metres)."""
+    out = dict(args)
+    if "bearings" in out:
+        out["bearings"] = _convert(out["bearings"], lambda b: b * bearing_scale(term))
+    if "ranges" in out:
+        out["ranges"] = _convert(out["ranges"], lambda r: r * range_scale(term))
+    return out
+
+
 def _same(term, args, result):
     return result
 
@@ -527,13 +537,15 @@ CONVERSIONS = {
     "associate": Conversion(("pose", "z", "means", "covs", "R", "gate"), _pose_in, _same),
     "map_landmarks": Conversion(("poses", "measurements", "R", "gate", "sigma0"), _mapper_in,
                                 _same),
+    "segment_scan": Conversion(("bearings", "ranges", "jump", "min_points", "max_gap"),
+                               _scan_in, _same),
 }
 #: The sympy exercise: ``derive_landmark_jacobian()`` in the robot's pose symbols.
 SYMBOLIC = {"derive_landmark_jacobian": "landmark_jacobian"}
 
-#: The exercises whose every graded function the term changes or converts (ex08's Gaussian
-#: fusion and ex09's scan features have no sensor convention to change: they stay the lesson's).
-COVERED = ("ex01", "ex02", "ex03", "ex04", "ex05", "ex06", "ex07")
+#: The exercises whose graded functions the term changes or converts: all of them but ex09's
+#: fit_circle (points in metres); ex08's Gaussian fusion has no sensor convention to change.
+COVERED = ("ex01", "ex02", "ex03", "ex04", "ex05", "ex06", "ex07", "ex09")
 
 
 def _split(params, args, kwargs):
@@ -574,7 +586,8 @@ class TermStudent:
 
     def _through(self, name, args, kwargs, call):
         conv = CONVERSIONS.get(name)
-        if conv is None:
+        if conv is None:            # the lesson's function (fit_circle): nothing to annotate
+            self._last = None
             return call(args, kwargs)
         named = _split(conv.params, args, kwargs)
         term_named = conv.args_in(self._term, named)
@@ -617,12 +630,15 @@ class TermStudent:
         answer where lmlib has the function."""
         from .spec import INPUT_DIGITS, show
 
+        if self._last is None:      # no call converted: the message is the lesson's as it is
+            return message
         lines = [message, "  this term: the values above are in the lesson's conventions "
                           "(metres, radians counter-clockwise,",
                  "  pose = the sensor's pose); your function works in this term's: "
                  + self._term.fingerprint()]
         if self._last is not None:
             name, named, result = self._last
+            self._last = None
             shown = ", ".join(f"{k}={show(v, INPUT_DIGITS)}" for k, v in named.items())
             lines.append(f"  your function's last call, in this term's units: "
                          f"{name}({_short(shown)})")
@@ -699,6 +715,10 @@ def statement(term: Term, functions) -> str:
         if "init_landmark" in functions:
             lines.append("- `pose_cov` is the covariance of the robot's pose (metres, "
                          "radians).")
+    if "segment_scan" in functions:
+        lines.append(f"- `segment_scan` takes the beams' bearings in {unit}, "
+                     f"{_direction_words(term)}, and their ranges in {term.range_unit}; `jump` "
+                     "stays in metres. `fit_circle` is the lesson's (points in metres).")
     if "wrap_angle" in functions:
         lines.append(f"- `wrap_angle` takes and returns {unit}, wrapped into "
                      f"$[-{half}, {half})$.")

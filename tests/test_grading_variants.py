@@ -275,7 +275,9 @@ def _adapted_source(term: V.Term) -> str:
                   * (180.0 / np.pi if deg else 1.0),
                   HALF=180.0 if deg else np.pi,
                   PCT=100.0 if term.confidence_unit == "percent" else 1.0)
-    return ADAPTED.read_text(encoding="utf-8") + "\n" + "".join(
+    ex09 = graded_source(ROOT / "solutions" / EXERCISES["ex09"].notebook)
+    fit_circle = ex09[ex09.index("def fit_circle"):]          # the lesson's, as it stands
+    return ADAPTED.read_text(encoding="utf-8") + "\n" + fit_circle + "\n" + "".join(
         f"{k} = {v!r}\n" for k, v in consts.items())
 
 
@@ -289,6 +291,12 @@ def _lmlib_student(exercise):
         if hasattr(lmlib, name):
             student._ns[name] = getattr(lmlib, name)
     return student
+
+
+#: ex09's fit_circle tests: points in metres, no term convention (lmlib's code passes them).
+LESSONS_OWN = {"noise_free_arcs_come_back_exactly", "minimises_the_geometric_distances",
+               "covariance_from_range_noise", "covariance_matches_monte_carlo",
+               "covariance_estimated_from_residuals", "fit_circle_rejects_degenerate_input"}
 
 
 def _covered(key):
@@ -317,9 +325,10 @@ def test_lmlibs_code_fails_every_covered_exercise_under_a_term(monkeypatch, key)
         radians = _term(key).bearing_unit == "radian"
         allowed = {t.name for t in exercise.tests
                    if (t.name.startswith("wrap_angle") and radians)
-                   or t.name.startswith("d2_") or t.name == "round_trip"}
+                   or t.name.startswith("d2_") or t.name == "round_trip"} | LESSONS_OWN
         assert passed <= allowed, (ex_id, sorted(passed - allowed))
-        assert score <= 0.45 * exercise.max_score, (ex_id, score)
+        if ex_id != "ex09":                   # ex09: only segment_scan has a convention
+            assert score <= 0.45 * exercise.max_score, (ex_id, score)
 
 
 @pytest.mark.parametrize("key", sorted(TERMS))

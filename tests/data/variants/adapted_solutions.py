@@ -1,5 +1,6 @@
-# Reference solutions of ex01-ex07 adapted BY HAND to a term's conventions: a fixture of
-# tests/test_grading_variants.py, which appends the term's constants (they are read when a
+# Reference solutions of ex01-ex07 and ex09 adapted BY HAND to a term's conventions: a fixture of
+# tests/test_grading_variants.py, which appends the solution's fit_circle (ex09's, which has
+# no term convention) and the term's constants (they are read when a
 # function runs, so the values below are only placeholders, the lesson's):
 #   A, B   the mount (forward, left), metres
 #   KR     range units per metre (100 for cm)
@@ -180,3 +181,25 @@ def map_landmarks(poses, measurements, R, gate=9.21, sigma0=1.5):
         associations.append(chosen)
     return LandmarkMap(np.reshape(means, (-1, 2)), np.reshape(covs, (-1, 2, 2)),
                        np.array(counts, dtype=np.int64), associations)
+
+
+def segment_scan(bearings, ranges, jump=0.2, min_points=3, max_gap=2):
+    phi = np.asarray(bearings, dtype=float) / SB          # radians counter-clockwise
+    r = np.asarray(ranges, dtype=float) / KR              # metres: jump is in metres
+    if phi.ndim != 1 or r.shape != phi.shape:
+        raise ValueError("bearings and ranges must be 1-D of one length")
+    if not jump > 0:
+        raise ValueError(f"jump must be > 0, got {jump}")
+    pts = np.column_stack([r * np.cos(phi), r * np.sin(phi)])
+    segments, current = [], []
+    for i in np.flatnonzero(~np.isnan(r)):
+        if current:
+            gap = i - current[-1] - 1
+            if gap > max_gap or np.linalg.norm(pts[i] - pts[current[-1]]) > jump:
+                if len(current) >= min_points:
+                    segments.append(np.array(current, dtype=int))
+                current = []
+        current.append(int(i))
+    if len(current) >= min_points:
+        segments.append(np.array(current, dtype=int))
+    return segments

@@ -254,6 +254,16 @@ site):
 """
 
 
+#: The students' README under a term: after "How to check"'s last sentence.
+TERM_NOTE_AT = "not just the visible tests pass.\n"
+TERM_NOTE = """
+**This term's conventions.** Each exercise notebook opens with a "This term" cell: the sensor's
+mount and the units and direction of measurements your functions use this term. They differ
+from the book's and from `lmlib`'s, on purpose; the check (which reads `lmgrade/term.toml`)
+and the grade use this term's.
+"""
+
+
 class Release(NamedTuple):
     """What :func:`write_release` did."""
 
@@ -367,7 +377,11 @@ def write_release(out, url: str | None = None, root: Path = ROOT, term=None) -> 
     for path in sorted((out / "book").glob("*.ipynb")) + sorted((out / "exercises").glob("*.ipynb")):
         _release_notebook(path, spec, tool)
     exercises = sorted(p.name for p in (out / "exercises").glob("ex*.ipynb"))
-    (out / "README.md").write_text(students_readme(url, exercises, tag), encoding="utf-8")
+    readme = students_readme(url, exercises, tag)
+    if term is not None and not term.is_lesson:
+        readme = (readme.replace(TERM_NOTE_AT, TERM_NOTE_AT + TERM_NOTE, 1)
+                  if TERM_NOTE_AT in readme else readme + TERM_NOTE)
+    (out / "README.md").write_text(readme, encoding="utf-8")
     (out / "requirements.txt").write_text(student_requirements(root / "requirements.txt"),
                                           encoding="utf-8")
     (out / ".gitignore").write_text(GITIGNORE, encoding="utf-8")

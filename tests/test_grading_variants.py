@@ -495,3 +495,4 @@ def test_the_release_and_the_gradescope_bundle_carry_the_term(tmp_path):
     nb = json.loads((rel / "exercises" / EXERCISES["ex03"].notebook).read_text("utf-8"))
     assert nb["metadata"][V.METADATA_KEY]["term"] == term.fingerprint()
     assert any(c.get("id") == "this-term" for c in nb["cells"])
+    assert "**This term's conventions.**" in (rel / "README.md").read_text("utf-8")

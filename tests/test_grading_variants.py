@@ -475,7 +475,7 @@ def test_a_notebook_stating_another_term_is_reported(variant_run):
     assert "but it is graded with the lesson's conventions" in done.stdout
 
 
-def test_the_release_and_the_gradescope_bundle_carry_the_term(tmp_path):
+def test_the_release_and_the_gradescope_bundle_carry_the_term(tmp_path, variant_run):
     import zipfile
 
     from lmgrade.gradescope import write_bundle
@@ -496,3 +496,15 @@ def test_the_release_and_the_gradescope_bundle_carry_the_term(tmp_path):
     assert nb["metadata"][V.METADATA_KEY]["term"] == term.fingerprint()
     assert any(c.get("id") == "this-term" for c in nb["cells"])
     assert "**This term's conventions.**" in (rel / "README.md").read_text("utf-8")
+    # A student's check in the release, with no --term and no environment: the shipped term,
+    # and the very table the instructor's grade wrote.
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k not in (V.TERM_ENV, "PYTHONPATH")}
+    env["PYTHONPATH"] = str(rel)
+    done = subprocess.run([sys.executable, "-m", "lmgrade", "check",
+                           variant_run["subs"] / "adapted" / variant_run["name"]],
+                          capture_output=True, text=True, timeout=600, cwd=rel, env=env)
+    assert done.returncode == 0, done.stdout + done.stderr
+    feedback = (variant_run["runs"][0] / "adapted" / "feedback.txt").read_text("utf-8")
+    assert done.stdout.rstrip("\n") in feedback

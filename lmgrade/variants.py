@@ -24,6 +24,14 @@ and ``S`` by the chain rule).  A test ``want == f(x)`` thus checks exactly
 :data:`REFERENCES` computes from lmlib the same way (used in the feedback, and checked
 against independent routes in ``tests/test_grading_variants.py``).
 
+Covered (:data:`COVERED`): ex01-ex07 and ex09's ``segment_scan``; ex08 (Gaussian fusion)
+and ex09's ``fit_circle`` (points in metres) have no sensor convention and stay the lesson's.
+Tolerances stay those of the tests, in the lesson's units.  One rule changes with a mount:
+the sensor's position is computed, so "a landmark at the sensor" means closer than 1e-9 m
+(the statement says so).  A notebook records the term it states (``metadata.lmgrade``);
+graded with another, its feedback says so (:func:`notebook_term_note`), and the grade
+uses the grader's term whatever the notebook says.
+
 Which term is in force (:func:`active_term`): ``python -m lmgrade ... --term FILE`` (which
 sets :data:`TERM_ENV` for the child processes), else the environment variable
 :data:`TERM_ENV`, else the term a release ships in ``lmgrade/term.toml``

@@ -40,7 +40,7 @@ def _add_term_option(p, what: str) -> None:
     p.add_argument("--term", default=None,
                    help=f"the term file whose variant {what} (see term.example.toml; "
                         "'none': the lesson's conventions; default: the term a release "
-                        "ships in lmgrade/term.toml, else none)")
+                        "ships in lmgrade/term.json, else none)")
 
 
 def _term_refusal(args) -> str | None:

@@ -13,7 +13,7 @@ and ``run_autograder`` (run for every submission), plus what they need:
     the third-party packages only the grader imports (nbformat).
 ``hidden/``
     the instructor's hidden tests (``--hidden``), if any.
-``course/lmgrade/term.toml``
+``course/lmgrade/term.json``
     the term whose variant the autograder grades (``--term``), if any.
 ``exercises.txt``
     the exercise ids this assignment grades (``--exercises``; default every one), which set
@@ -239,7 +239,7 @@ def write_bundle(out, hidden=None, exercises=None, root: Path = ROOT, term=None)
     exercises : list of str, optional
         The exercise ids the assignment grades (default: every exercise).
     term : lmgrade.variants.Term, optional
-        The term the autograder grades: shipped as ``course/lmgrade/term.toml``, the file
+        The term the autograder grades: shipped as ``course/lmgrade/term.json``, the file
         the installed grader reads (:data:`lmgrade.variants.SHIPPED`).  Default: none.
     """
     from .exercises import EXERCISES
@@ -268,9 +268,9 @@ def write_bundle(out, hidden=None, exercises=None, root: Path = ROOT, term=None)
         for name in ("pyproject.toml", "README.md", "LICENSE"):
             _zip_write(zf, f"course/{name}", (root / name).read_bytes())
         _zip_tree(zf, root / "lmlib", "course/lmlib")
-        _zip_tree(zf, root / "lmgrade", "course/lmgrade", skip=("term.toml",))
+        _zip_tree(zf, root / "lmgrade", "course/lmgrade", skip=("term.json",))
         if term is not None and not term.is_lesson:
-            _zip_write(zf, "course/lmgrade/term.toml", term.to_toml())
+            _zip_write(zf, "course/lmgrade/term.json", term.to_json())
         for path in hidden_files:
             _zip_write(zf, f"hidden/{path.name}", path.read_bytes(), 0o600)
     return out

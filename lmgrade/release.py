@@ -22,7 +22,7 @@ URL, so a student's install cell installs the public package, not the private on
 
 With ``--term FILE`` (:mod:`lmgrade.variants`) the release is that term's variant:
 ``exercises/`` is written from ``solutions/`` with the term's "This term" cell, and
-``lmgrade/term.toml`` ships the term's parameters, which the students' check reads.
+``lmgrade/term.json`` ships the term's parameters, which the students' check reads.
 
 ``out`` may be an existing release repository (a folder with ``.git``): it is updated in
 place (everything but ``.git`` is replaced) and the change committed when git is available.
@@ -259,7 +259,7 @@ TERM_NOTE_AT = "not just the visible tests pass.\n"
 TERM_NOTE = """
 **This term's conventions.** Each exercise notebook opens with a "This term" cell: the sensor's
 mount and the units and direction of measurements your functions use this term. They differ
-from the book's and from `lmlib`'s, on purpose; the check (which reads `lmgrade/term.toml`)
+from the book's and from `lmlib`'s, on purpose; the check (which reads `lmgrade/term.json`)
 and the grade use this term's.
 """
 
@@ -331,7 +331,7 @@ def write_release(out, url: str | None = None, root: Path = ROOT, term=None) -> 
         of ``_config.yml``.
     term : lmgrade.variants.Term, optional
         This term's variant: ``exercises/`` is written from ``solutions/`` with the term's
-        statement, and ``lmgrade/term.toml`` ships its parameters (the students' check
+        statement, and ``lmgrade/term.json`` ships its parameters (the students' check
         reads it).  Default: the lesson's exercises as they are in ``exercises/``.
 
     Returns
@@ -355,14 +355,14 @@ def write_release(out, url: str | None = None, root: Path = ROOT, term=None) -> 
             shutil.copytree(src, dst, ignore=IGNORE)
         elif src.is_file():
             shutil.copy2(src, dst)
-    shipped = out / "lmgrade" / "term.toml"
+    shipped = out / "lmgrade" / "term.json"
     shipped.unlink(missing_ok=True)
     if term is not None and not term.is_lesson:
         from .make_exercises import generate
 
         for path, text in generate(root / "solutions", out / "exercises", term).items():
             path.write_text(text, encoding="utf-8")
-        shipped.write_text(term.to_toml(), encoding="utf-8")
+        shipped.write_text(term.to_json(), encoding="utf-8")
     for page in INSTRUCTOR_PAGES:
         for suffix in (".md", ".ipynb"):
             (out / (page + suffix)).unlink(missing_ok=True)

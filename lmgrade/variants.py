@@ -34,7 +34,7 @@ uses the grader's term whatever the notebook says.
 
 Which term is in force (:func:`active_term`): ``python -m lmgrade ... --term FILE`` (which
 sets :data:`TERM_ENV` for the child processes), else the environment variable
-:data:`TERM_ENV`, else the term a release ships in ``lmgrade/term.toml``
+:data:`TERM_ENV`, else the term a release ships in ``lmgrade/term.json``
 (:data:`SHIPPED`), else none: the lesson's conventions, today's exercises exactly.
 """
 
@@ -51,7 +51,7 @@ import numpy as np
 #: The environment variable naming the term file in force ("none": the lesson's).
 TERM_ENV = "LMGRADE_TERM"
 #: Where a release (and the Gradescope bundle) ships the term its notebooks state.
-SHIPPED = Path(__file__).with_name("term.toml")
+SHIPPED = Path(__file__).with_name("term.json")
 #: The notebook metadata key (``metadata.lmgrade.term``) holding the term's fingerprint.
 METADATA_KEY = "lmgrade"
 
@@ -114,14 +114,14 @@ class Term(NamedTuple):
                 f"{self.bearing_unit}; range={self.range_unit}; "
                 f"confidence={self.confidence_unit}")
 
-    def to_toml(self) -> str:
-        """The term as a term file with explicit parameters (what a release ships)."""
-        return (f"# The conventions of this term's exercises (written by lmgrade).\n"
-                f"name = {json.dumps(self.name)}\n"
-                f"mount_forward = {self.mount[0]!r}\nmount_left = {self.mount[1]!r}\n"
-                f"bearing_direction = \"{self.bearing_direction}\"\n"
-                f"bearing_unit = \"{self.bearing_unit}\"\nrange_unit = \"{self.range_unit}\"\n"
-                f"confidence_unit = \"{self.confidence_unit}\"\n")
+    def to_json(self) -> str:
+        """The term with explicit parameters, as JSON: what a release and the Gradescope
+        bundle ship (the standard library reads it on every Python the course runs on)."""
+        table = {"name": self.name, "mount_forward": self.mount[0],
+                 "mount_left": self.mount[1], "bearing_direction": self.bearing_direction,
+                 "bearing_unit": self.bearing_unit, "range_unit": self.range_unit,
+                 "confidence_unit": self.confidence_unit}
+        return json.dumps(table, indent=2) + "\n"
 
 
 LESSON = Term()
@@ -191,24 +191,28 @@ def parse_term(table: dict) -> Term:
 
 
 def read_term(path) -> Term:
-    """The term of the term file at ``path`` (a TermError says what is wrong with it)."""
+    """The term of the term file at ``path``: TOML (the instructor's ``term.toml``) or, for a
+    ``.json`` name, JSON (the shipped ``lmgrade/term.json``); a TermError says what is wrong."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise TermError(f"term file {path}: cannot be read ({exc.strerror or exc})") from None
-    try:
-        import tomllib  # Python 3.11+
-    except ModuleNotFoundError:                 # 3.10: the same parser, as a package
+    if path.suffix == ".json":                  # what a release ships
         try:
-            import tomli as tomllib
+            table = json.loads(text)
+        except ValueError as exc:
+            raise TermError(f"term file {path}: not valid JSON: {exc}") from None
+    else:
+        try:
+            import tomllib  # Python 3.11+
         except ModuleNotFoundError:
-            raise TermError("reading a term file on Python 3.10 needs the package tomli "
-                            "(pip install tomli)") from None
-    try:
-        table = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise TermError(f"term file {path}: not valid TOML: {exc}") from None
+            raise TermError(f"term file {path}: reading TOML needs Python 3.11 or later; on "
+                            "3.10 write the same keys as JSON (term.json)") from None
+        try:
+            table = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise TermError(f"term file {path}: not valid TOML: {exc}") from None
     try:
         return parse_term(table)
     except TermError as exc:

@@ -234,8 +234,8 @@ def test_a_seed_picks_the_same_parameters_every_time_and_changes_every_measureme
 def test_the_example_term_file_reads(tmp_path):
     term = V.read_term(ROOT / "term.example.toml")
     assert not term.is_lesson
-    shipped = tmp_path / "term.toml"
-    shipped.write_text(term.to_toml(), encoding="utf-8")
+    shipped = tmp_path / "term.json"
+    shipped.write_text(term.to_json(), encoding="utf-8")
     assert V.read_term(shipped) == term          # what a release ships is the same term
 
 
@@ -485,13 +485,13 @@ def test_the_release_and_the_gradescope_bundle_carry_the_term(tmp_path, variant_
     bundle = write_bundle(tmp_path / "autograder.zip", term=term)
     with zipfile.ZipFile(bundle) as zf:
         names = zf.namelist()
-        assert names.count("course/lmgrade/term.toml") == 1
-        (tmp_path / "term.toml").write_bytes(zf.read("course/lmgrade/term.toml"))
-        assert V.read_term(tmp_path / "term.toml") == term
+        assert names.count("course/lmgrade/term.json") == 1
+        (tmp_path / "term.json").write_bytes(zf.read("course/lmgrade/term.json"))
+        assert V.read_term(tmp_path / "term.json") == term
     with zipfile.ZipFile(write_bundle(tmp_path / "plain.zip")) as zf:
-        assert "course/lmgrade/term.toml" not in zf.namelist()
+        assert "course/lmgrade/term.json" not in zf.namelist()
     rel = write_release(tmp_path / "release", term=term).path
-    assert V.read_term(rel / "lmgrade" / "term.toml") == term
+    assert V.read_term(rel / "lmgrade" / "term.json") == term
     nb = json.loads((rel / "exercises" / EXERCISES["ex03"].notebook).read_text("utf-8"))
     assert nb["metadata"][V.METADATA_KEY]["term"] == term.fingerprint()
     assert any(c.get("id") == "this-term" for c in nb["cells"])

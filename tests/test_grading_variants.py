@@ -508,3 +508,18 @@ def test_the_release_and_the_gradescope_bundle_carry_the_term(tmp_path, variant_
     assert done.returncode == 0, done.stdout + done.stderr
     feedback = (variant_run["runs"][0] / "adapted" / "feedback.txt").read_text("utf-8")
     assert done.stdout.rstrip("\n") in feedback
+
+
+if __name__ == "__main__":
+    # python tests/test_grading_variants.py TERM_FILE: per covered exercise, the score of
+    # lmlib's code and of the hand-adapted solutions under that term (in-process, no sandbox).
+    term = V.read_term(sys.argv[1])
+    V.active_term = lambda: term
+    adapted = LocalStudent.from_source(_adapted_source(term))
+    print(f"{term.name}: {term.fingerprint()}")
+    for ex_id in V.COVERED:
+        exercise = EXERCISES[ex_id]
+        pasted = sum(r.score for r in run_tests(exercise, _lmlib_student(exercise)))
+        ours = sum(r.score for r in run_tests(exercise, adapted))
+        print(f"{ex_id}: lmlib's code {pasted:g} / {exercise.max_score:g}, "
+              f"adapted by hand {ours:g} / {exercise.max_score:g}")

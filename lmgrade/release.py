@@ -20,6 +20,10 @@ public repository of its own with GitHub Pages:
 Every notebook's set-up cell (``tools/add_setup_cell.py``) is rewritten for the release's
 URL, so a student's install cell installs the public package, not the private one.
 
+With ``--term FILE`` (:mod:`lmgrade.variants`) the release is that term's variant:
+``exercises/`` is written from ``solutions/`` with the term's "This term" cell, and
+``lmgrade/term.json`` ships the term's parameters, which the students' check reads.
+
 ``out`` may be an existing release repository (a folder with ``.git``): it is updated in
 place (everything but ``.git`` is replaced) and the change committed when git is available.
 """
@@ -250,6 +254,16 @@ site):
 """
 
 
+#: The students' README under a term: after "How to check"'s last sentence.
+TERM_NOTE_AT = "not just the visible tests pass.\n"
+TERM_NOTE = """
+**This term's conventions.** Each exercise notebook opens with a "This term" cell: the sensor's
+mount and the units and direction of measurements your functions use this term. They differ
+from the book's and from `lmlib`'s, on purpose; the check (which reads `lmgrade/term.json`)
+and the grade use this term's.
+"""
+
+
 class Release(NamedTuple):
     """What :func:`write_release` did."""
 
@@ -304,7 +318,7 @@ def _commit(out: Path, message: str) -> str:
     return f"committed {head}: {message}"
 
 
-def write_release(out, url: str | None = None, root: Path = ROOT) -> Release:
+def write_release(out, url: str | None = None, root: Path = ROOT, term=None) -> Release:
     """Write the students' release of the course at ``root`` into ``out``.
 
     Parameters
@@ -315,6 +329,10 @@ def write_release(out, url: str | None = None, root: Path = ROOT) -> Release:
     url : str, optional
         The public repository the release is published as; default ``repository.url``
         of ``_config.yml``.
+    term : lmgrade.variants.Term, optional
+        This term's variant: ``exercises/`` is written from ``solutions/`` with the term's
+        statement, and ``lmgrade/term.json`` ships its parameters (the students' check
+        reads it).  Default: the lesson's exercises as they are in ``exercises/``.
 
     Returns
     -------
@@ -337,6 +355,14 @@ def write_release(out, url: str | None = None, root: Path = ROOT) -> Release:
             shutil.copytree(src, dst, ignore=IGNORE)
         elif src.is_file():
             shutil.copy2(src, dst)
+    shipped = out / "lmgrade" / "term.json"
+    shipped.unlink(missing_ok=True)
+    if term is not None and not term.is_lesson:
+        from .make_exercises import generate
+
+        for path, text in generate(root / "solutions", out / "exercises", term).items():
+            path.write_text(text, encoding="utf-8")
+        shipped.write_text(term.to_json(), encoding="utf-8")
     for page in INSTRUCTOR_PAGES:
         for suffix in (".md", ".ipynb"):
             (out / (page + suffix)).unlink(missing_ok=True)
@@ -351,7 +377,11 @@ def write_release(out, url: str | None = None, root: Path = ROOT) -> Release:
     for path in sorted((out / "book").glob("*.ipynb")) + sorted((out / "exercises").glob("*.ipynb")):
         _release_notebook(path, spec, tool)
     exercises = sorted(p.name for p in (out / "exercises").glob("ex*.ipynb"))
-    (out / "README.md").write_text(students_readme(url, exercises, tag), encoding="utf-8")
+    readme = students_readme(url, exercises, tag)
+    if term is not None and not term.is_lesson:
+        readme = (readme.replace(TERM_NOTE_AT, TERM_NOTE_AT + TERM_NOTE, 1)
+                  if TERM_NOTE_AT in readme else readme + TERM_NOTE)
+    (out / "README.md").write_text(readme, encoding="utf-8")
     (out / "requirements.txt").write_text(student_requirements(root / "requirements.txt"),
                                           encoding="utf-8")
     (out / ".gitignore").write_text(GITIGNORE, encoding="utf-8")
@@ -362,7 +392,9 @@ def write_release(out, url: str | None = None, root: Path = ROOT) -> Release:
 def main(args) -> int:
     """The ``release`` subcommand (``args.out``, ``args.url``)."""
     try:
-        done = write_release(args.out, args.url)
+        from .variants import active_term
+
+        done = write_release(args.out, args.url, term=active_term())
     except ValueError as exc:
         print(f"release: {exc}", file=sys.stderr)
         return 2

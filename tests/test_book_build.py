@@ -605,6 +605,20 @@ def test_prose_cross_references_are_numbered_by_the_build():
                        f"{{numref}}`fig-...`, {{ref}} or {{doc}}): {found}")
 
 
+def test_the_exercises_name_chapters_by_links_not_numbers():
+    # The students' notebooks run outside the book too (JupyterLab, Colab), where {numref} shows
+    # as raw text: they link to a chapter's notebook by its title. "Exercise 3" is the id ex03.
+    found = {}
+    for page in sorted((ROOT / "solutions").glob("ex*.ipynb")):
+        cells = [c.source for c in nbformat.read(page, as_version=4).cells
+                 if c.cell_type == "markdown"]
+        hits = [hit for cell in cells for hit in typed_numbers(cell)
+                if not hit.lower().startswith("exercise")]
+        if hits:
+            found[page.name] = hits
+    assert not found, f"typed chapter/figure/section numbers in the exercises: {found}"
+
+
 class _Images(HTMLParser):
     """Every ``<img>`` of a page's article (the theme's logos and launch icons are not content)."""
 

@@ -200,6 +200,16 @@ def _as_scan(scan) -> Scan:
     return Scan(bearings, ranges)
 
 
+def _check_sigma_r(sigma_r) -> None:
+    """A fit's ``sigma_r``: None (estimate the noise) or a finite number >= 0 [m]."""
+    if sigma_r is None:
+        return
+    if isinstance(sigma_r, bool) or not isinstance(sigma_r, (int, float, np.floating, np.integer)):
+        raise TypeError(f"sigma_r must be a number or None, got {type(sigma_r).__name__}")
+    if not (np.isfinite(sigma_r) and sigma_r >= 0):
+        raise ValueError(f"sigma_r must be a finite number >= 0, got {sigma_r!r}")
+
+
 # ----------------------------------------------------------------------------- simulation
 
 
@@ -450,12 +460,8 @@ def fit_circle(points, sigma_r: float | None = None, origin=(0.0, 0.0), max_iter
     """
     P = as_float_array(points, "points", (None, 2))
     o = as_float_array(origin, "origin", (2,))
-    if sigma_r is not None:
-        if isinstance(sigma_r, bool) or not isinstance(sigma_r, (int, float, np.floating, np.integer)):
-            raise TypeError(f"sigma_r must be a number or None, got {type(sigma_r).__name__}")
-        if not (np.isfinite(sigma_r) and sigma_r >= 0):
-            raise ValueError(f"sigma_r must be a finite number >= 0, got {sigma_r!r}")
-    elif len(P) < 4:
+    _check_sigma_r(sigma_r)
+    if sigma_r is None and len(P) < 4:
         raise ValueError("estimating the noise needs at least 4 points; pass sigma_r for 3")
     max_iter = as_positive_int(max_iter, "max_iter")
     c, rho = fit_circle_algebraic(P)
@@ -515,12 +521,8 @@ def fit_circles(points, sigma_r: float | None = None, origin=(0.0, 0.0), max_ite
     K, n = P.shape[:2]
     if n < 3:
         raise ValueError(f"points must hold at least 3 points per segment to fit a circle, got {n}")
-    if sigma_r is not None:
-        if isinstance(sigma_r, bool) or not isinstance(sigma_r, (int, float, np.floating, np.integer)):
-            raise TypeError(f"sigma_r must be a number or None, got {type(sigma_r).__name__}")
-        if not (np.isfinite(sigma_r) and sigma_r >= 0):
-            raise ValueError(f"sigma_r must be a finite number >= 0, got {sigma_r!r}")
-    elif n < 4:
+    _check_sigma_r(sigma_r)
+    if sigma_r is None and n < 4:
         raise ValueError("estimating the noise needs at least 4 points; pass sigma_r for 3")
     max_iter = as_positive_int(max_iter, "max_iter")
     if K == 0:
@@ -567,6 +569,181 @@ def fit_circles(points, sigma_r: float | None = None, origin=(0.0, 0.0), max_ite
     cov = 0.5 * (cov + cov.transpose(0, 2, 1))
     rms = np.sqrt(np.mean(e**2, axis=1))
     return [CircleFit(c[k], float(abs(rho[k])), cov[k], float(rms[k]), n) for k in range(K)]
+
+
+# ----------------------------------------------------------------------------- range-space fit
+
+MAX_INCIDENCE = np.deg2rad(65.0)   # see fit_poles: the beams that count
+
+
+def _range_model(D, c, a):
+    r"""Range along each beam to the circle, its Jacobian and the cosine of the incidence.
+
+    For a beam of unit direction :math:`\mathbf{b}_i` from the sensor and
+    :math:`\mathbf{u} = \mathbf{c} - \mathbf{o}`, with :math:`t_i = \mathbf{b}_i^\top\mathbf{u}`
+    (along the beam) and :math:`q_i = \mathbf{b}_i \times \mathbf{u}` (across it), the beam
+    meets the circle first at :math:`r_i = t_i - s_i`, :math:`s_i = \sqrt{a^2 - q_i^2}`; and
+    :math:`\cos\alpha_i = s_i / a` is the cosine of its incidence on the surface.
+
+    Parameters
+    ----------
+    D : ndarray, shape (K, n, 2)
+        Points minus the sensor's position [m].
+    c : ndarray, shape (K, 2)
+        Centres minus the sensor's position [m].
+    a : ndarray, shape (K,)
+        Radii [m].
+
+    Returns
+    -------
+    m : ndarray, shape (K, n)
+        Measured ranges :math:`\lVert\mathbf{p}_i - \mathbf{o}\rVert` [m].
+    r : ndarray, shape (K, n)
+        Predicted ranges [m] (the closest approach :math:`t_i` where a beam misses).
+    J : ndarray, shape (K, n, 3)
+        :math:`\partial r_i/\partial(c_x, c_y, a) = [\mathbf{b}_i + (q_i/s_i)\mathbf{b}_i^\perp,
+        -a/s_i]` (zero where the beam misses).
+    cos_inc : ndarray, shape (K, n)
+        :math:`\cos\alpha_i` (0 where the beam misses).
+    """
+    m = np.hypot(D[..., 0], D[..., 1])
+    b = D / m[..., None]
+    t = b[..., 0] * c[:, None, 0] + b[..., 1] * c[:, None, 1]
+    q = b[..., 0] * c[:, None, 1] - b[..., 1] * c[:, None, 0]
+    h = a[:, None] ** 2 - q**2
+    hit = h > 0
+    s = np.sqrt(np.where(hit, h, 1.0))
+    r = np.where(hit, t - s, t)
+    k = np.where(hit, q / s, 0.0)
+    J = np.stack([b[..., 0] - k * b[..., 1], b[..., 1] + k * b[..., 0],
+                  np.where(hit, -a[:, None] / s, 0.0)], axis=2)
+    cos_inc = np.where(hit, s / np.abs(a)[:, None], 0.0)
+    return m, r, J, cos_inc
+
+
+def fit_poles(points, sigma_r: float | None = None, origin=(0.0, 0.0),
+              max_incidence: float = MAX_INCIDENCE, max_iter: int = 20) -> list:
+    r"""Maximum-likelihood circle fits in range space, for scan points of poles (vectorised).
+
+    A laser's noise is along its beam, so the likelihood of a circle :math:`(\mathbf{c}, a)`
+    is a least-squares problem in the ranges: minimise
+    :math:`\sum_i w_i\,(m_i - r_i(\mathbf{c}, a))^2`, :math:`m_i` the measured range of beam
+    :math:`i` and :math:`r_i` the range at which that beam meets the circle (see
+    :func:`_range_model`). Gauss-Newton starts from the geometric fit of :func:`fit_circles`,
+    which is biased toward the sensor (its residual :math:`\lVert\mathbf{p}_i-\mathbf{c}\rVert-a`
+    grows by :math:`\delta r^2\sin^2\alpha_i/(2a)` for a range error :math:`\delta r`, always
+    outward); the range-space fit has no such term.
+
+    **Grazing beams.** :math:`\partial r_i/\partial\mathbf{c}` grows as :math:`1/\cos\alpha_i`:
+    near the limb the range is a strongly nonlinear function of the centre, and the
+    first-order information :math:`\mathbf{J}^\top\mathbf{J}/\sigma_r^2` counts such a beam as
+    far more informative than it is (the second-order term
+    :math:`\tfrac12\,\delta q^2\,a^2/s_i^3` is no longer small next to :math:`\sigma_r` once
+    :math:`s_i` is a few times :math:`\sigma_c`). Beams whose incidence at the current estimate
+    exceeds ``max_incidence`` (65 degrees: :math:`\cos\alpha < 0.42`, the outer 9 % of a
+    pole's width) get :math:`w_i = 0`, in the estimate and in its covariance alike; the others
+    :math:`w_i = 1`. The angle is a measured compromise, not a derived one: over the chapter's
+    poles a wider cut (80 degrees) leaves the covariance optimistic (mean NEES 2.42), a
+    narrower one (55 degrees) makes it pessimistic on average (1.86) and costs precision, and
+    neither brings the share inside the 99 % gate above 98.1 %.
+    The covariance is then the Cramér-Rao one of the kept beams,
+
+    .. math::
+        \boldsymbol{\Sigma}_\beta = \sigma^2(\mathbf{J}^\top\mathbf{W}\mathbf{J})^{-1}.
+
+    **Estimated noise.** Without ``sigma_r``, :math:`\hat\sigma^2 = \sum_i w_i e_i^2/\nu` with
+    :math:`\nu = m - 3` degrees of freedom (:math:`m` kept beams); every range residual has the
+    same variance, whatever the incidence, which is why the estimate is taken in range space.
+    Then :math:`d^2/2` of the centre follows :math:`F(2, \nu)`, of mean :math:`\nu/(\nu-2)`,
+    not :math:`\chi^2_2/2`: the covariance is scaled by :math:`\nu/(\nu-2)` (the Student-t
+    covariance), so that the mean NEES is 2. Its tails stay those of :math:`F(2,\nu)`: the
+    gate that keeps 99 % of such a feature is :math:`2\,F_{0.99}(2,\nu)\,(\nu-2)/\nu`
+    (:math:`F_p(2,\nu) = \tfrac{\nu}{2}((1-p)^{-2/\nu}-1)`), wider than chi-square's 9.21 for a
+    short arc (about 97 % of d^2 fall inside 9.21 at :math:`\nu = 5`).
+
+    Parameters
+    ----------
+    points : array_like, shape (K, n, 2), n >= 3
+        The end points of K segments of n returns each [m], each on its beam from ``origin``.
+    sigma_r : float, optional
+        Range noise of the scanner [m]; omit to estimate it (needs 6 kept beams or more).
+    origin : array_like, shape (2,)
+        The sensor's position, in the frame of ``points``.
+    max_incidence : float
+        Largest incidence [rad] of a beam that counts, in (0, pi/2).
+    max_iter : int
+        Gauss-Newton iterations at most (a handful suffice from the geometric fit).
+
+    Returns
+    -------
+    list of CircleFit
+        One fit per segment; ``rms`` is the RMS range residual of the kept beams and
+        ``n_points`` their number.
+
+    Raises
+    ------
+    ValueError
+        Where :func:`fit_circles` does, or when fewer than 3 beams (6 with the noise
+        estimated) stay within ``max_incidence``.
+    """
+    P = as_float_array(points, "points", (None, None, 2))
+    o = as_float_array(origin, "origin", (2,))
+    _check_sigma_r(sigma_r)
+    max_inc = float(max_incidence)
+    if not 0.0 < max_inc < np.pi / 2:
+        raise ValueError(f"max_incidence must be an angle in (0, pi/2) rad, got {max_incidence!r}")
+    max_iter = as_positive_int(max_iter, "max_iter")
+    if len(P) == 0:
+        return []
+    start = fit_circles(P, sigma_r=1.0, origin=o)          # sigma_r: only the start is used
+    D = P - o
+    if np.any(np.hypot(D[..., 0], D[..., 1]) == 0):
+        raise ValueError("a point lies on the origin: it is on no beam")
+    c = np.array([f.centre for f in start]) - o
+    a = np.array([f.radius for f in start])
+    cos_min = np.cos(max_inc)
+    need = 3 if sigma_r is not None else 6
+    for _ in range(max_iter):
+        m, r, J, cos_inc = _range_model(D, c, a)
+        w = (cos_inc > cos_min).astype(float)
+        Jt = J.transpose(0, 2, 1)
+        A = (Jt * w[:, None, :]) @ J
+        if np.any(w.sum(axis=1) < 3):
+            break                                          # reported below
+        step = np.linalg.solve(A, (Jt @ (w * (m - r))[..., None]))[..., 0]
+        c, a = c + step[:, :2], a + step[:, 2]
+        if np.all(np.max(np.abs(step), axis=1) < 1e-10):
+            break
+    m, r, J, cos_inc = _range_model(D, c, a)
+    w = cos_inc > cos_min
+    kept = w.sum(axis=1)
+    if np.any(kept < need):
+        raise ValueError(f"fewer than {need} beams meet the fitted circle at an incidence below "
+                         f"max_incidence: the pole is not determined")
+    e = np.where(w, m - r, 0.0)
+    Jt = J.transpose(0, 2, 1)
+    A = (Jt * w[:, None, :]) @ J
+    if not np.all(np.isfinite(a)) or np.any(np.linalg.cond(A) > 1e12):
+        raise ValueError("points are (nearly) collinear: centre and radius are not determined")
+    A_inv = np.linalg.inv(A)
+    if sigma_r is not None:
+        var = np.full(len(P), float(sigma_r) ** 2)
+    else:
+        nu = kept - 3.0
+        var = np.sum(e * e, axis=1) / nu * nu / (nu - 2.0)
+    cov = var[:, None, None] * A_inv
+    cov = 0.5 * (cov + cov.transpose(0, 2, 1))
+    rms = np.sqrt(np.sum(e * e, axis=1) / kept)
+    return [CircleFit(c[k] + o, float(abs(a[k])), cov[k], float(rms[k]), int(kept[k]))
+            for k in range(len(P))]
+
+
+def fit_pole(points, sigma_r: float | None = None, origin=(0.0, 0.0),
+             max_incidence: float = MAX_INCIDENCE, max_iter: int = 20) -> CircleFit:
+    """:func:`fit_poles` on one segment: points of shape (n, 2), one CircleFit."""
+    P = as_float_array(points, "points", (None, 2))
+    return fit_poles(P[None], sigma_r=sigma_r, origin=origin, max_incidence=max_incidence,
+                     max_iter=max_iter)[0]
 
 
 # ----------------------------------------------------------------------------- measurements
@@ -652,7 +829,7 @@ def extract_features(scan: Scan, *, jump: float = 0.2, min_points: int = 6, sigm
     jump, min_points
         See :func:`segment_scan`.
     sigma_r : float, optional
-        The scanner's range noise [m], for the fits' covariances (see :func:`fit_circle`).
+        The scanner's range noise [m], for the fits' covariances (see :func:`fit_pole`).
     radius_range, max_rms, max_sd
         See :func:`is_pole`.
 
@@ -672,8 +849,8 @@ def extract_features(scan: Scan, *, jump: float = 0.2, min_points: int = 6, sigm
         if np.max(np.hypot(*(pts[idx] - pts[idx[0]]).T)) > reach:
             continue
         try:
-            fit = fit_circle(pts[idx], sigma_r=sigma_r)
-        except ValueError:                         # collinear points: a wall, not a pole
+            fit = fit_pole(pts[idx], sigma_r=sigma_r)
+        except ValueError:            # collinear points (a wall) or too few beams that count
             continue
         if not is_pole(fit, pts[idx], radius_range=radius_range, max_rms=max_rms, max_sd=max_sd):
             continue

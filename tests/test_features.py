@@ -347,7 +347,7 @@ def test_extraction_skips_only_segments_no_pole_fit_would_pass():
         expected = []
         for idx in F.segment_scan(scan, jump=0.2, min_points=6):
             try:
-                fit = F.fit_circle(pts[idx], sigma_r=sc.sigma_r)
+                fit = F.fit_pole(pts[idx], sigma_r=sc.sigma_r)
             except ValueError:
                 continue
             if F.is_pole(fit, pts[idx]):

@@ -407,15 +407,16 @@ N_HEADINGS, N_SCANS = 10, 40
 CHI2_2_AT_99 = 9.210340371976184          # -2 ln(0.01): chi-square(2) at 0.99, closed form
 
 
-def _feature_nees(sigma_known: bool, seed: int) -> np.ndarray:
+def _feature_nees(sigma_known: bool, seed: int) -> tuple:
     """d^2 of every extracted centre against the truth, with the fit's own covariance.
 
     The route is independent of the covariance formula: the truth is the pole's centre, and
-    only fits that extract_features would keep (six points or more, is_pole) are counted.
+    only fits that extract_features would keep (six points or more, fit_pole succeeds,
+    is_pole) are counted. Returns d^2 and each fit's degrees of freedom (kept beams - 3).
     """
     rng = np.random.default_rng(seed)
     sc = LaserScanner(sigma_r=0.01, dropout=0.0)      # no dropouts: the same beams every scan
-    d2 = []
+    d2, nu = [], []
     for radius in NEES_RADII:
         for d in NEES_RANGES:
             world = PoleWorld(np.array([[d, 0.0]]), np.array([radius]), NO_WALLS)
@@ -427,16 +428,26 @@ def _feature_nees(sigma_known: bool, seed: int) -> np.ndarray:
                     continue
                 for p in P:
                     try:
-                        fit = F.fit_circle(p, sigma_r=sc.sigma_r if sigma_known else None)
+                        fit = F.fit_pole(p, sigma_r=sc.sigma_r if sigma_known else None)
                     except ValueError:
                         continue
                     if F.is_pole(fit, p):
                         e = fit.centre - truth
                         d2.append(e @ np.linalg.solve(fit.cov[:2, :2], e))
-    return np.array(d2)
+                        nu.append(fit.n_points - 3)
+    return np.array(d2), np.array(nu, dtype=float)
 
 
-def _assert_nees_honest(d2):
+def _f_gate(nu, p=0.99):
+    """The d^2 gate holding a share p of a Student-t-scaled feature with nu degrees of freedom.
+
+    d^2 (nu - 2) / (2 nu) follows F(2, nu), whose CDF is 1 - (1 + 2x/nu)^(-nu/2) (closed
+    form), so its p quantile is nu/2 ((1 - p)^(-2/nu) - 1).
+    """
+    return 2.0 * nu / 2.0 * ((1.0 - p) ** (-2.0 / nu) - 1.0) * (nu - 2.0) / nu
+
+
+def _assert_nees_honest(d2, gate=CHI2_2_AT_99):
     """Mean d^2 within 2 +- 0.1 and 99 +- 0.5 % inside the 99 % gate (issue 24's bands)."""
     n = len(d2)
     # Monte Carlo standard errors: chi-square(2) has variance 4, so the mean of n draws has
@@ -444,7 +455,7 @@ def _assert_nees_honest(d2):
     # (0.17 % at p = 0.99). The bands are about 3 standard errors wide at that n.
     se_mean, se_share = 2.0 / np.sqrt(n), np.sqrt(0.99 * 0.01 / n)
     assert abs(np.mean(d2) - 2.0) < max(0.1, 3 * se_mean)
-    assert abs(np.mean(d2 < CHI2_2_AT_99) - 0.99) < max(0.005, 3 * se_share)
+    assert abs(np.mean(d2 < gate) - 0.99) < max(0.005, 3 * se_share)
 
 
 def test_the_nees_bands_accept_chi_square_and_reject_a_covariance_10_percent_small():
@@ -456,12 +467,35 @@ def test_the_nees_bands_accept_chi_square_and_reject_a_covariance_10_percent_sma
         _assert_nees_honest(1.1 * d2)                 # R 10 % too small: mean 2.2
 
 
-@pytest.mark.xfail(strict=True, reason="issue 24 item 6 is open: the geometric fit's first-order "
-                   "covariance is optimistic with sigma_r known (mean NEES 2.38, 96.8 % inside "
-                   "the 99 % gate) and too large but heavy-tailed when sigma_r is estimated "
-                   "(1.73, 98.7 %)")
-@pytest.mark.parametrize("sigma_known", [True, False])
-def test_feature_covariance_is_honest_over_the_chapters_poles(sigma_known):
-    d2 = _feature_nees(sigma_known, seed=24)
+def test_the_f_gate_holds_99_percent_of_student_t_scaled_d2():
+    # Draws of an honest estimated-noise d^2 = 2 F(2, nu) (nu - 2) / nu, with numpy's F
+    # sampler as the independent route: mean 2, 99 % inside the F gate, about 97 % inside
+    # chi-square's at nu = 5; the chi-square gate must fail the bands, the F gate pass them.
+    rng = np.random.default_rng(4)
+    nu = rng.integers(3, 60, 20000).astype(float)
+    d2 = 2.0 * rng.f(2.0, nu) * (nu - 2.0) / nu
+    _assert_nees_honest(d2, _f_gate(nu))
+    with pytest.raises(AssertionError):
+        _assert_nees_honest(d2)
+    five = 2.0 * rng.f(2.0, 5.0, 20000) * 3.0 / 5.0
+    assert np.mean(five < CHI2_2_AT_99) == pytest.approx(0.97, abs=0.005)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 24 item 6 is open for a known sigma_r: the "
+                   "range-space fit's covariance is still optimistic in its tails (mean NEES "
+                   "2.13, 97.4 % inside the 99 % gate over the chapter's poles)")
+def test_feature_covariance_is_honest_over_the_chapters_poles_with_sigma_known():
+    d2, _ = _feature_nees(True, seed=24)
     assert len(d2) > 3000
     _assert_nees_honest(d2)
+
+
+def test_feature_covariance_is_honest_over_the_chapters_poles_with_sigma_estimated():
+    # With the noise estimated from nu = kept beams - 3 residuals, an honest d^2 is
+    # 2 F(2, nu) (nu - 2) / nu, not chi-square(2): its mean is 2 (fit_poles scales the
+    # covariance by nu / (nu - 2)), but for the short arcs of far poles (nu of 3 to 10)
+    # fewer than 99 % fall inside chi-square's 9.21 however honest the covariance is.
+    # So the target is the mean and the share inside the F(2, nu) gate (see fit_poles).
+    d2, nu = _feature_nees(False, seed=24)
+    assert len(d2) > 3000
+    _assert_nees_honest(d2, _f_gate(nu))

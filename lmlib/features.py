@@ -14,20 +14,33 @@ closes that gap in four small steps, each a pure function:
    :math:`e_i = \lVert \mathbf{p}_i - \mathbf{c} \rVert - a`, with the covariance of
    :math:`(c_x, c_y, a)`; :func:`fit_circles` does the same for many segments of one
    length at once (a Monte Carlo over repeated scans).
+   :func:`fit_pole` refines that fit by maximum likelihood in the ranges of the beams.
 4. :func:`fit_measurement`: the centre seen from the sensor as a range-bearing
    measurement :math:`\mathbf{z} = \mathbf{h}(\mathbf{0}, \mathbf{c})` with
    :math:`\mathbf{R} = \mathbf{H}\,\boldsymbol{\Sigma}_c\,\mathbf{H}^\top`, where
    :math:`\mathbf{H}` is :func:`lmlib.jacobians.landmark_jacobian` (its one home).
 
-The covariances are first order, and not yet honest (issue 24, item 6). Over the poles of
-the book's feature chapter (radii 8 to 25 cm at 1 to 7 m, :math:`\sigma_r` = 1 cm) the
-centre's mean NEES is 2.38 with 96.8 % inside the 99 % gate when ``sigma_r`` is given, and
-1.73 with 98.7 % when it is estimated (the common residual variance ignores the beam
-incidence, and with n - 3 degrees of freedom an estimated-noise d^2 is F-distributed, not
-chi-square). The geometric fit is also biased: with noise along the beams the centre comes
-out toward the sensor, by tenths of a standard deviation at 1 cm and by more than one at
-3 cm on small poles. ``test_feature_covariance_is_honest_over_the_chapters_poles`` in
-``tests/test_features.py`` measures it (a strict xfail until this is fixed).
+The geometric fit's covariance is first order and its centre is biased toward the sensor
+(with noise along the beams its residual grows outward by a second-order term).
+:func:`fit_pole` (:func:`fit_poles` vectorised), the fit :func:`extract_features` uses,
+refines it by maximum likelihood in range space and leaves out grazing beams. Over the
+poles of the book's feature chapter (radii 8 to 25 cm at 1 to 7 m, :math:`\sigma_r` = 1 cm;
+``test_feature_covariance_is_honest_over_the_chapters_poles_*`` in ``tests/test_features.py``):
+
+========================  ==================  ======================================
+fit                       sigma_r given       sigma_r estimated
+========================  ==================  ======================================
+geometric (fit_circle)    NEES 2.38, 96.8 %   NEES 1.73, 98.7 % (chi-square gate)
+range space (fit_pole)    NEES 2.13, 97.4 %   NEES 1.97, 98.7 % (F(2, nu) gate)
+========================  ==================  ======================================
+
+(mean NEES of the centre; share inside the 99 % gate). The estimated-noise case meets
+issue 24's target (2 +- 0.1, 99 +- 0.5 % inside the gate that is right for it); with
+``sigma_r`` given the covariance is still optimistic in its tails (issue 24, item 6 stays
+open there: short effective arcs of far and small poles). The grazing-beam cut costs
+precision: at 1 m the centre's standard deviation along the line of sight is 30 to 60 %
+larger than the geometric fit's. At 3 cm noise small near poles lose too many beams to the
+cut and are not fitted.
 
 :func:`extract_features` chains 2-4 and rejects segments that are not poles (too few points,
 radius outside the expected range, residuals larger than the noise explains, or an arc that

@@ -286,6 +286,74 @@ def test_fit_rejects_degenerate_and_bad_input():
         F.fit_measurement((np.zeros(2), 1.0))
 
 
+def _pole_beams(centre, radius, origin, n_beams=361):
+    """Noise-free scan points of one pole from a sensor at origin, and each beam's incidence."""
+    world = PoleWorld(np.array([centre]), np.array([radius]), NO_WALLS)
+    phi = LaserScanner(n_beams=n_beams).bearings()
+    t = F.true_ranges([*origin, 0.0], world, phi)
+    hit = np.isfinite(t)
+    b = np.column_stack([np.cos(phi[hit]), np.sin(phi[hit])])
+    P = np.asarray(origin) + t[hit, None] * b
+    normal = (P - centre) / radius                   # outward normal at each hit
+    return P, np.arccos(np.clip(-np.sum(b * normal, axis=1), -1.0, 1.0))
+
+
+@pytest.mark.parametrize("centre, radius", [((4.3, 0.5), 0.2), ((1.3, -1.0), 0.08), ((1.5, 6.0), 0.4)])
+def test_fit_pole_gives_back_a_noise_free_pole_and_keeps_the_non_grazing_beams(centre, radius):
+    origin = (0.3, -0.2)
+    P, incidence = _pole_beams(centre, radius, origin)
+    fit = F.fit_pole(P, sigma_r=0.01, origin=origin)
+    np.testing.assert_allclose(fit.centre, centre, atol=1e-9)
+    assert fit.radius == pytest.approx(radius, abs=1e-9)
+    assert fit.rms < 1e-9
+    # The kept beams, counted from the hit geometry (outward normals), not from the fit.
+    assert fit.n_points == np.sum(incidence < F.MAX_INCIDENCE) < len(P)
+    (batch,) = F.fit_poles(P[None], sigma_r=0.01, origin=origin)
+    np.testing.assert_array_equal(batch.centre, fit.centre)
+
+
+def test_fit_pole_covariance_matches_monte_carlo_of_range_noise():
+    # A well-sampled pole: 2,000 scans, each centre error against the fit's own covariance.
+    world = PoleWorld(np.array([[2.0, 0.3]]), np.array([0.2]), NO_WALLS)
+    sc = LaserScanner(sigma_r=0.01, dropout=0.0)
+    scans = F.simulate_scans([0.0, 0.0, 0.0], world, sc, np.random.default_rng(17), 2000)
+    P = np.array([s.points()[~np.isnan(s.ranges)] for s in scans])
+    fits = F.fit_poles(P, sigma_r=sc.sigma_r)
+    err = np.array([f.centre for f in fits]) - [2.0, 0.3]
+    predicted = np.mean([f.cov[:2, :2] for f in fits], axis=0)
+    # 2,000 draws: a variance to about 3 %, so 10 % leaves room for the linearisation.
+    np.testing.assert_allclose(np.diag(predicted), np.var(err, axis=0), rtol=0.1)
+
+
+def test_fit_pole_estimated_noise_has_the_student_t_covariance():
+    # Estimated noise: cov = s^2 nu / (nu - 2) (J^T J)^-1, s^2 = sum e^2 / nu over the kept
+    # beams' range residuals. Against the fit with sigma_r given (cov = sigma_r^2 (J^T J)^-1):
+    # the same centre, and every entry scaled by s^2 nu / (nu - 2) / sigma_r^2.
+    world = PoleWorld(np.array([[3.0, 0.0]]), np.array([0.25]), NO_WALLS)
+    scan = F.simulate_scan([0.0, 0.0, 0.1], world, LaserScanner(dropout=0.0), np.random.default_rng(2))
+    P = scan.points()[~np.isnan(scan.ranges)]
+    known = F.fit_pole(P, sigma_r=0.01)
+    est = F.fit_pole(P)
+    np.testing.assert_allclose(est.centre, known.centre, atol=1e-12)
+    nu = est.n_points - 3
+    s2 = est.rms**2 * est.n_points / nu
+    np.testing.assert_allclose(est.cov, known.cov * s2 * nu / (nu - 2) / 0.01**2, rtol=1e-9)
+
+
+def test_fit_pole_rejects_bad_input():
+    P, _ = _pole_beams((3.0, 0.0), 0.2, (0.0, 0.0))
+    for bad in (0.0, np.pi / 2, -0.1):
+        with pytest.raises(ValueError, match="max_incidence"):
+            F.fit_pole(P, sigma_r=0.01, max_incidence=bad)
+    with pytest.raises(ValueError, match="fewer than 6 beams"):
+        F.fit_pole(P[:5])                            # noise estimated from too few beams
+    with pytest.raises(TypeError, match="sigma_r"):
+        F.fit_pole(P, sigma_r="0.01")
+    with pytest.raises(ValueError, match="points"):
+        F.fit_pole(np.zeros((5, 3)))
+    assert F.fit_poles(np.zeros((0, 6, 2)), sigma_r=0.01) == []
+
+
 # ----------------------------------------------------------------------------- extraction
 
 

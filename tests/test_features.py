@@ -475,7 +475,7 @@ N_HEADINGS, N_SCANS = 10, 40
 CHI2_2_AT_99 = 9.210340371976184          # -2 ln(0.01): chi-square(2) at 0.99, closed form
 
 
-def _feature_nees(sigma_known: bool, seed: int) -> tuple:
+def _feature_nees(sigma_known: bool, seed: int, sigma_r: float = 0.01) -> tuple:
     """d^2 of every extracted centre against the truth, with the fit's own covariance.
 
     The route is independent of the covariance formula: the truth is the pole's centre, and
@@ -483,7 +483,7 @@ def _feature_nees(sigma_known: bool, seed: int) -> tuple:
     is_pole) are counted. Returns d^2 and each fit's degrees of freedom (kept beams - 3).
     """
     rng = np.random.default_rng(seed)
-    sc = LaserScanner(sigma_r=0.01, dropout=0.0)      # no dropouts: the same beams every scan
+    sc = LaserScanner(sigma_r=sigma_r, dropout=0.0)   # no dropouts: the same beams every scan
     d2, nu = [], []
     for radius in NEES_RADII:
         for d in NEES_RANGES:

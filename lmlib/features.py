@@ -39,8 +39,9 @@ issue 24's target (2 +- 0.1, 99 +- 0.5 % inside the gate that is right for it); 
 ``sigma_r`` given the covariance is still optimistic in its tails (issue 24, item 6 stays
 open there: short effective arcs of far and small poles). The grazing-beam cut costs
 precision: the centre's standard deviation along the line of sight is 46 % (25 cm pole)
-and 64 % (15 cm) larger than the geometric fit's at 1 m, 23 % (25 cm) at 3 m, and fits with fewer than 3 kept beams (6 with the noise
-estimated) are refused: 3,397 and 3,117 of the 3,570 fits the geometric route keeps remain.
+and 64 % (15 cm) larger than the geometric fit's at 1 m, 23 % (25 cm) at 3 m; and fits
+with fewer than 3 kept beams (6 with the noise estimated) are refused: 3,397 and 3,117 of
+the 3,570 fits the geometric route keeps remain.
 At 3 cm noise (``_feature_nees(..., sigma_r=0.03)`` in the tests) the range-space fit gives
 NEES 2.07 and 97.3 % (sigma_r given; geometric 6.70 and 78.6 %) but keeps only 1,642 of
 3,073 fits: on small poles too few beams stay within the cut.

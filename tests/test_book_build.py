@@ -566,6 +566,118 @@ def test_prose_cross_references_are_numbered_by_the_build():
                        f"{{numref}}`fig-...`, {{ref}} or {{doc}}): {found}")
 
 
+#: The most characters a code line or a printed output line may have. Measured in Chromium at
+#: 1280x800 on a built page: a code cell's text box is 684 px wide less 2 x 16 px padding, so
+#: 652 px, and an output's 656 px; the theme's 14 px monospace (DejaVu Sans Mono on Debian,
+#: and Menlo, Cascadia Code and Source Code Pro alike: 0.6 em) is 8.43 px a character, so 77
+#: characters fit (649 px). One character (8 px) is kept as a margin for a wider fallback
+#: font: 76. The browser test (test_browser.py) measures the real overflow in pixels.
+MAX_LINE_CHARS = 76
+#: Outputs that the page shows instead of their text/plain (myst-nb's render priority).
+RICH_MIME = ("text/html", "image/png", "image/jpeg", "image/svg+xml", "text/markdown",
+             "text/latex", "application/javascript")
+ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
+#: A fence line in markdown: ``` or ~~~ and an info string (a language, a {directive}, none).
+FENCE = re.compile(r"^\s*(`{3,}|~{3,})\s*(.*?)\s*$")
+#: The info strings of fenced blocks that show code as typed ({math}, {exercise}: not code).
+CODE_LANGUAGES = {"", "python", "ipython", "ipython3", "bash", "console", "text", "sh"}
+
+
+def _shown_output_text(output: nbformat.NotebookNode) -> str:
+    """The text a reader sees for one stored output ("" for figures, tables, glue)."""
+    if output.get("output_type") == "stream":
+        return output.get("text", "")
+    if output.get("output_type") == "error":
+        return "\n".join(output.get("traceback", []))
+    data = output.get("data", {})
+    if "scrapbook" in output.get("metadata", {}) or any(m in data for m in RICH_MIME):
+        return ""
+    return data.get("text/plain", "")
+
+
+def _fenced_code(markdown: str) -> list[str]:
+    """The lines inside markdown's fenced code blocks (```python, ```bash, plain ```), also
+    when nested in a directive's fence (````{solution} ... ```python ... ``` ... ````)."""
+    lines, stack = [], []                    # stack of (fence, is code)
+    for line in markdown.splitlines():
+        m = FENCE.match(line)
+        inside_code = bool(stack) and stack[-1][1]
+        if m and stack and not m.group(2) and m.group(1)[0] == stack[-1][0][0] \
+                and len(m.group(1)) >= len(stack[-1][0]):
+            stack.pop()
+        elif m and not inside_code:
+            stack.append((m.group(1), m.group(2) in CODE_LANGUAGES))
+        elif inside_code:
+            lines.append(line)
+    return lines
+
+
+def wide_lines(page: Path, limit: int = MAX_LINE_CHARS) -> list[str]:
+    """Every code line and printed output line of ``page`` (a notebook or a markdown file)
+    longer than ``limit`` characters, as "cell N, code|output line L: C chars: text..."."""
+    found = []
+
+    def check(where: str, text: str) -> None:
+        for number, line in enumerate(ANSI.sub("", text).expandtabs(8).splitlines(), 1):
+            if len(line.rstrip()) > limit:
+                found.append(f"{where} line {number}: {len(line.rstrip())} chars: {line[:50]}...")
+
+    if page.suffix == ".md":
+        check("fenced code", "\n".join(_fenced_code(page.read_text(encoding="utf-8"))))
+        return found
+    for index, cell in enumerate(nbformat.read(page, as_version=4).cells):
+        tags = set(cell.get("metadata", {}).get("tags", []))
+        if "remove-cell" in tags:
+            continue
+        if cell.cell_type == "markdown":
+            check(f"cell {index}, fenced code", "\n".join(_fenced_code(cell.source)))
+            continue
+        if cell.cell_type != "code":
+            continue
+        if "remove-input" not in tags:
+            check(f"cell {index}, code", cell.source)
+        if "remove-output" not in tags:
+            for output in cell.get("outputs", []):
+                check(f"cell {index}, output", _shown_output_text(output))
+    return found
+
+
+def test_wide_lines_are_found(tmp_path):
+    """The check itself: a long code line, printed line and fenced line are found; the same
+    content at the limit, a figure's text/plain, a hidden cell and glue are not."""
+    long, ok = "x" * (MAX_LINE_CHARS + 1), "x" * MAX_LINE_CHARS
+    nb = nbformat.v4.new_notebook(cells=[
+        nbformat.v4.new_markdown_cell(f"Text {long}\n\n```python\n{long}\n```\n\n```{{math}}\n{long}\n```"),
+        nbformat.v4.new_code_cell(f"{ok}\n{long}", outputs=[
+            nbformat.v4.new_output("stream", name="stdout", text=f"\x1b[1m{ok}\x1b[0m\n{long}\n"),
+            nbformat.v4.new_output("display_data", data={"text/plain": long, "image/png": ""}),
+            nbformat.v4.new_output("execute_result", data={"text/plain": long}, execution_count=1),
+        ]),
+        nbformat.v4.new_code_cell(long, metadata={"tags": ["remove-cell"]}),
+    ])
+    path = tmp_path / "page.ipynb"
+    nbformat.write(nb, path)
+    found = wide_lines(path)
+    assert [f.split(":")[0] for f in found] == [
+        "cell 0, fenced code line 1", "cell 1, code line 2", "cell 1, output line 2",
+        "cell 1, output line 1"], found
+    (tmp_path / "page.md").write_text(f"# T\n\n```bash\n{ok}\n{long}\n```\n{long}\n")
+    assert [f.split(":")[0] for f in wide_lines(tmp_path / "page.md")] == ["fenced code line 2"]
+
+
+BOOK_PAGES = sorted((ROOT / "book").glob("*.ipynb")) + sorted((ROOT / "book").glob("*.md"))
+
+
+@pytest.mark.parametrize("page", BOOK_PAGES, ids=[p.name for p in BOOK_PAGES])
+def test_code_and_printed_lines_fit_the_column(page):
+    """At 1280 px no code line and no printed output line of a page is wider than the text
+    column (MAX_LINE_CHARS; one test per page, so that each chapter reports on its own)."""
+    found = wide_lines(page)
+    assert not found, (f"{page.name}: {len(found)} lines longer than {MAX_LINE_CHARS} "
+                       "characters (wrap the code; format the output: fewer digits or columns, "
+                       "np.set_printoptions(linewidth=76)):\n  " + "\n  ".join(found))
+
+
 class _Images(HTMLParser):
     """Every ``<img>`` of a page's article (the theme's logos and launch icons are not content)."""
 

@@ -338,6 +338,71 @@ def check_layout(page) -> list[str]:
     return page.evaluate(LAYOUT)
 
 
+# At laptop width every code line and printed output line fits its box (a code cell's or an
+# output's <pre>), and nothing else in the article is wider than the text column: only display
+# maths and wide tables may scroll, inside a box that carries book-layout.js's cue. A reader
+# who must scroll a code cell or an output to see its end misses numbers under discussion.
+COLUMN = r"""() => {
+  const article = document.querySelector('article.bd-article') || document.querySelector('article');
+  if (!article) return [];
+  const cs = getComputedStyle(article);
+  const box = article.getBoundingClientRect();
+  const colLeft = box.left + parseFloat(cs.paddingLeft), colRight = box.right - parseFloat(cs.paddingRight);
+  const cellName = el => {
+    const cell = el.closest('div.cell');
+    const cells = [...article.querySelectorAll('div.cell')];
+    const section = el.closest('section[id]');
+    const kind = el.closest('.cell_output, .output') ? 'output' : 'code';
+    return (cell ? `cell ${cells.indexOf(cell) + 1} of ${cells.length} (${kind})`
+                 : 'a code block') + (section ? ` in #${section.id}` : '');
+  };
+  const problems = [];
+  for (const pre of article.querySelectorAll('pre')) {
+    if (pre.getClientRects().length === 0) continue;                 // not displayed
+    const over = pre.scrollWidth - pre.clientWidth;
+    if (over > 1) {
+      const lines = pre.textContent.split('\n');
+      const longest = lines.reduce((a, b) => (b.length > a.length ? b : a), '');
+      problems.push(`width: ${cellName(pre)}: a line overflows its box by ${over} px ` +
+                    `(${longest.length} chars: "${longest.trim().slice(0, 40)}...")`);
+    }
+  }
+  const scrollsWithCue = el => {
+    for (let a = el; a && a !== article; a = a.parentElement) {
+      const ox = getComputedStyle(a).overflowX;
+      if (ox === 'auto' || ox === 'scroll') {
+        const r = a.getBoundingClientRect();
+        return a.classList.contains('lm-scrolls') && r.right <= colRight + 1 && r.left >= colLeft - 1;
+      }
+    }
+    return false;
+  };
+  for (const el of article.querySelectorAll('*')) {
+    if (el.closest('pre') || el.parentElement.closest('mjx-container, svg')) continue;
+    const r = el.getBoundingClientRect();
+    if (r.width === 0 || r.height === 0) continue;
+    const past = Math.max(r.right - colRight, colLeft - r.left);
+    if (past <= 1 || scrollsWithCue(el)) continue;
+    // report the outermost offender only, not each of its children
+    const parent = el.parentElement.getBoundingClientRect();
+    if (el.parentElement !== article && Math.max(parent.right - colRight, colLeft - parent.left) > 1
+        && !scrollsWithCue(el.parentElement)) continue;
+    const tag = el.tagName.toLowerCase() + (el.className && typeof el.className === 'string'
+                ? '.' + el.className.split(/\s+/).slice(0, 2).join('.') : '');
+    const section = el.closest('section[id]');
+    problems.push(`width: ${tag}${section ? ' in #' + section.id : ''} (${Math.round(r.width)} px) ` +
+                  `runs ${Math.round(past)} px past the ${Math.round(colRight - colLeft)} px column`);
+  }
+  return problems;
+}"""
+
+
+def check_column(page) -> list[str]:
+    """Code and output lines wider than their box, and elements wider than the text column
+    that do not scroll with the cue (see COLUMN); each problem starts with "width: "."""
+    return page.evaluate(COLUMN)
+
+
 # The figures' PNGs carry their resolution (matplotlib writes it into the pHYs chunk): a
 # figure drawn 6.3 in wide at savefig.dpi is meant to be shown 6.3 in (605 CSS px) wide, so
 # that a 10 pt font shows as 10 pt. A PNG without the chunk is taken to be the book's 2x.
@@ -516,7 +581,7 @@ def laptop_http(context, book):
         accessibility = axe_problems(page)
         page.evaluate("document.querySelectorAll('article details').forEach(d => d.open = true)")
         page.evaluate("() => window.lmLayoutRefresh && window.lmLayoutRefresh()")
-        return check_figure_sizes(page, book.html) + accessibility
+        return check_figure_sizes(page, book.html) + accessibility + check_column(page)
 
     return _visit_every_page(context, book, _serve(book.html), True, figure_sizes)
 
@@ -599,8 +664,17 @@ def test_figures_are_not_shrunk_on_a_laptop(laptop_http):
     """At 1280 px every figure is shown at no less than 0.9 of its intended width, with at
     least two bitmap pixels per CSS pixel, and undistorted."""
     failures = {page: found for page, problems in laptop_http[1].items()
-                if (found := [p for p in problems if not p.startswith("axe ")])}
+                if (found := [p for p in problems if not p.startswith(("axe ", "width: "))])}
     assert not failures, "at laptop width (1280 px):\n" + _report(failures)
+
+
+def test_every_page_fits_its_column_on_a_laptop(laptop_http):
+    """At 1280 px no code line and no printed output line is wider than its box (the page,
+    the cell and the overflow in px are reported), and no element is wider than the text
+    column except display maths and tables that scroll in a box with the scroll cue."""
+    failures = {page: found for page, problems in laptop_http[1].items()
+                if (found := [p for p in problems if p.startswith("width: ")])}
+    assert not failures, "too wide for the column at 1280 px:\n" + _report(failures)
 
 
 def test_no_page_has_a_serious_accessibility_violation(laptop_http):
@@ -693,6 +767,27 @@ def test_the_layout_checks_catch_overflow(phone, context, tmp_path):
     page.close()
     assert any("soft.png" in p and "high-density" in p for p in problems), problems
     assert any("fig.png" in p and "distorted" in p for p in problems), problems
+
+
+def test_the_column_check_catches_wide_lines_and_elements(context, tmp_path):
+    """A code line wider than its box and a div wider than the column fail, with the cell
+    and the overflow in px; short lines, and a wide table in a scrolling box with the cue
+    that fits the column, pass."""
+    cell = ("<div class='cell'><div class='cell_input'><pre style='overflow-x:auto;"
+            "font:14px monospace'>{}</pre></div></div>")
+    (tmp_path / "column.html").write_text(
+        "<html><body><article class='bd-article' style='width:600px;padding:0 10px'>"
+        "<section id='s'>" + cell.format("x = 1") + cell.format("y = " + "1 + " * 60 + "1")
+        + "<div id='wide' style='width:900px'>wide</div>"
+        "<div class='lm-scrolls' style='overflow-x:auto'><table><tr>"
+        + "<td>cellcellcell</td>" * 20 + "</tr></table></div></section></article></body></html>")
+    page, _ = open_page(context, _serve(tmp_path) + "column.html")
+    problems = check_column(page)
+    page.close()
+    assert len(problems) == 2, problems
+    assert problems[0].startswith("width: cell 2 of 2 (code) in #s: a line overflows its box by ")
+    assert int(problems[0].split("by ")[1].split(" px")[0]) > 100, problems
+    assert "div" in problems[1] and "(900 px) runs 300 px past the 600 px column" in problems[1]
 
 
 def test_the_checks_catch_broken_pages(context, tmp_path):

@@ -143,3 +143,72 @@ def test_drawing_chapters_keep_to_the_style(path, nb, code):
                     assert shown is not None, "a figure without its display width (not retina)"
                     assert abs(width - 2 * shown) <= 2, f"a {width} px figure shown at {shown} px"
                     assert shown <= COLUMN_PX + 2, f"a figure {shown} px wide is shrunk to the column"
+
+
+# --- labels on a phone --------------------------------------------------------------------
+#: The text column of a 390 px phone screen: an article's content box and a cell output are
+#: 358 CSS px wide there (measured in Chromium on a built page at 390x844, scale factor 1).
+PHONE_COLUMN_PX = 358
+#: The smallest label size a reader should meet on a phone, in CSS px.
+MIN_PHONE_LABEL_PX = 9.0
+#: The resolution of the book's PNGs: "retina", twice figure.dpi.
+PNG_DPI = 2 * BOOK_STYLE["figure.dpi"]
+
+
+def phone_label_px(font_pt: float, png_px: int, shown_px: float,
+                   phone_column_px: float = PHONE_COLUMN_PX, dpi: float = PNG_DPI) -> float:
+    """The displayed size, in CSS px, of a ``font_pt`` font in a figure on a phone.
+
+    The figure's PNG is ``png_px`` pixels wide, drawn at ``dpi`` (so a font of ``font_pt``
+    points is ``font_pt * dpi / 72`` of its pixels), and the page shows it ``shown_px`` CSS
+    px wide, shrunk to the phone's column when that is narrower.
+    """
+    shown = min(shown_px, phone_column_px)
+    return font_pt * dpi / 72 * shown / png_px
+
+
+def smallest_font_pt(code: str, style: dict = BOOK_STYLE) -> float:
+    """The smallest font, in points, that the book's style or a cell's code asks for
+    (``fontsize=8``, ``fontsize="small"``: named sizes scale the style's font.size)."""
+    from matplotlib.font_manager import font_scalings
+
+    sizes = [float(style[key]) for key in FONT_KEYS]
+    sizes += [float(s) for s in re.findall(r"fontsize\s*=\s*([0-9.]+)", code)]
+    sizes += [font_scalings[s] * style["font.size"]
+              for s in re.findall(r"fontsize\s*=\s*['\"]([a-z-]+)['\"]", code) if s in font_scalings]
+    return min(sizes)
+
+
+def test_phone_label_px_agrees_with_points_and_css_pixels():
+    # Independently: 10 pt is 10 * 96 / 72 = 13.33 CSS px at 1:1; a 604 px figure shown in a
+    # 358 px column is scaled by 358 / 604.
+    assert phone_label_px(10, 1208, 604) == pytest.approx(10 * 96 / 72 * 358 / 604)
+    # A figure narrower than the phone's column is not shrunk.
+    assert phone_label_px(10, 600, 300) == pytest.approx(10 * 96 / 72)
+    assert smallest_font_pt("ax.text(0, 0, 'a', fontsize=8)") == 8
+    assert smallest_font_pt("ax.legend(fontsize='small')") == pytest.approx(
+        0.833 * BOOK_STYLE["font.size"], rel=1e-3)
+
+
+@pytest.mark.parametrize("path, nb, code", _drawing_chapters(), ids=lambda v: getattr(v, "name", ""))
+def test_figure_labels_are_readable_on_a_phone(path, nb, code):
+    """On a 390 px phone every stored figure's smallest label (the style's smallest font, or
+    a smaller one its cell sets) shows at MIN_PHONE_LABEL_PX CSS px or more; one test per
+    chapter, each figure that fails named with its cell and its label size."""
+    small = []
+    for index, cell in enumerate(nb["cells"]):
+        font = smallest_font_pt("".join(cell["source"])) if cell["cell_type"] == "code" else 0
+        for out in cell.get("outputs", []):
+            for key in PNG_KEYS:
+                png = out.get("data", {}).get(key)
+                if not png:
+                    continue
+                width, _ = _png_size(base64.b64decode(png))
+                meta = out.get("metadata", {})
+                shown = (meta.get(key) or meta.get("image/png") or {}).get("width", width / 2)
+                px = phone_label_px(font, width, shown)
+                if px < MIN_PHONE_LABEL_PX:
+                    small.append(f"cell {index}: {font:g} pt in a {width} px figure shown at "
+                                 f"{min(shown, PHONE_COLUMN_PX):.0f} px: {px:.1f} CSS px")
+    assert not small, (f"{path.name}: figure labels below {MIN_PHONE_LABEL_PX:g} CSS px on a "
+                       "390 px phone:\n  " + "\n  ".join(small))

@@ -24,12 +24,16 @@ BOOK_STYLE = {
     "savefig.dpi": 192,            # figures saved to files at twice that (the notebook's
                                    # inline PNGs are doubled by use_book_style's "retina")
     "figure.constrained_layout.use": True,
-    "font.size": 10.5,
-    "axes.titlesize": 11,
-    "axes.labelsize": 10.5,
-    "xtick.labelsize": 10,
-    "ytick.labelsize": 10,
-    "legend.fontsize": 10,
+    # Sized for a phone: a 390 px screen shows a column-wide figure (605 CSS px) in its
+    # 358 px column, at 0.59 of its size, so a font of n pt shows as n * 96/72 * 358/605
+    # CSS px. 11.5 pt, the smallest here, shows as 9.1 px there (tests/test_plotting.py
+    # checks every stored figure against 9 px) and as 15 px on a laptop.
+    "font.size": 12,
+    "axes.titlesize": 12.5,
+    "axes.labelsize": 12,
+    "xtick.labelsize": 11.5,
+    "ytick.labelsize": 11.5,
+    "legend.fontsize": 11.5,
     "legend.framealpha": 0.85,
     "lines.linewidth": 1.6,
     "axes.grid": True,
@@ -40,7 +44,8 @@ BOOK_STYLE = {
 
 
 def use_book_style() -> None:
-    """Apply the book's figure style: column-wide figures, fonts of at least 10 pt as shown.
+    """Apply the book's figure style: column-wide figures, fonts of at least 11.5 pt (15 CSS
+    px on a laptop, 9 CSS px on a 390 px phone).
 
     Every chapter calls this once, in its first (hidden) cell, so all figures share one
     size, font and colour cycle. Use :func:`figsize` for figures with several panels.

@@ -92,5 +92,39 @@ def roundoff_bound(value, bound: float = 1e-12) -> float:
     return float(bound)
 
 
+#: Digits and minus sign as Unicode superscripts, for exponents in prose.
+_SUPERSCRIPT = str.maketrans("-0123456789", "\u207b\u2070\u00b9\u00b2\u00b3\u2074"
+                                            "\u2075\u2076\u2077\u2078\u2079")
+
+
+def sci_text(value: float, digits: int = 0) -> str:
+    """A number in scientific notation as prose writes it: ``10⁻¹²``, ``8.7 × 10⁻⁶``.
+
+    For glued numbers in a sentence, where ``1e-12`` or ``inf`` would read as code.
+    ``digits`` is the number of decimals of the mantissa. Numbers between 0.1 and 99 are
+    written as plain decimals with as many significant digits (``0.74``), zero as ``0``;
+    infinities and NaN become ``"infinity"``, ``"minus infinity"`` and ``"not a number"``.
+    """
+    import math
+
+    value = float(value)
+    if math.isnan(value):
+        return "not a number"
+    if math.isinf(value):
+        return "infinity" if value > 0 else "minus infinity"
+    if value == 0:
+        return "0"
+    minus = "\u2212"                       # a typographic minus, as in the superscript
+    mantissa, exponent = f"{value:.{int(digits)}e}".split("e")
+    exponent = int(exponent)
+    if -1 <= exponent <= 1:                 # 0.74, 1.1, 10: plain decimals read better
+        plain = f"{float(mantissa) * 10.0**exponent:.{max(int(digits) - exponent, 0)}f}"
+        return plain.replace("-", minus)
+    power = "10" + str(exponent).translate(_SUPERSCRIPT)
+    if float(mantissa) == 1.0:
+        return power
+    return mantissa.replace("-", minus) + " \u00d7 " + power
+
+
 def _is_figure(value) -> bool:
     return type(value).__name__ == "Figure" and type(value).__module__.startswith("matplotlib")

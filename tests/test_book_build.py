@@ -665,6 +665,19 @@ def test_wide_lines_are_found(tmp_path):
     assert [f.split(":")[0] for f in wide_lines(tmp_path / "page.md")] == ["fenced code line 2"]
 
 
+def test_sci_text_writes_numbers_as_prose():
+    """Glued numbers in sentences: powers of ten with superscripts, no "1e-12" or "inf"."""
+    from lmlib.booktools import sci_text
+
+    assert sci_text(1e-12) == "10\u207b\u00b9\u00b2"
+    assert sci_text(8.7e-06, 1) == "8.7 \u00d7 10\u207b\u2076"
+    assert sci_text(-2.5e-3, 1) == "\u22122.5 \u00d7 10\u207b\u00b3"
+    assert sci_text(1e50) == "10\u2075\u2070"
+    assert (sci_text(0.0, 1), sci_text(0.74, 1), sci_text(-1.1, 1)) == ("0", "0.74", "\u22121.1")
+    assert [sci_text(float(x)) for x in ("inf", "-inf", "nan")] == [
+        "infinity", "minus infinity", "not a number"]
+
+
 BOOK_PAGES = sorted((ROOT / "book").glob("*.ipynb")) + sorted((ROOT / "book").glob("*.md"))
 
 

@@ -10,8 +10,11 @@ open on click, and a console with no errors and no failed requests.
 On a phone (390 px) no equation, image, flowchart or table of any page runs past the edge
 of the screen or is clipped unless it sits in a box that scrolls sideways, and such a box
 shows a scroll cue (``book/_ext/static/book-layout.{css,js}``). On a laptop (1280 px) no
-figure is shrunk much below its intended size, so the text in figures (at least 10 pt in
-``lmlib.plotting.BOOK_STYLE``) stays legible as displayed.
+figure is shrunk much below its intended size, so the text in figures (at least 11.5 pt in
+``lmlib.plotting.BOOK_STYLE``) stays legible as displayed; no code line or printed output
+line is wider than its box, and nothing but display maths and tables in a scrolling box
+with the cue is wider than the text column (``COLUMN``; the source-level twin, in
+characters, is ``test_book_build.MAX_LINE_CHARS``).
 
 Screenshots of a few pages at laptop (1280 px) and phone (390 px) width go to
 ``artifacts/screenshots/``. Needs Debian's ``chromium`` (``.ci/apt-packages``) and the

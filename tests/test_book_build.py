@@ -566,13 +566,17 @@ def test_prose_cross_references_are_numbered_by_the_build():
                        f"{{numref}}`fig-...`, {{ref}} or {{doc}}): {found}")
 
 
-#: The most characters a code line or a printed output line may have. Measured in Chromium at
-#: 1280x800 on a built page: a code cell's text box is 684 px wide less 2 x 16 px padding, so
-#: 652 px, and an output's 656 px; the theme's 14 px monospace (DejaVu Sans Mono on Debian,
-#: and Menlo, Cascadia Code and Source Code Pro alike: 0.6 em) is 8.43 px a character, so 77
-#: characters fit (649 px). One character (8 px) is kept as a margin for a wider fallback
-#: font: 76. The browser test (test_browser.py) measures the real overflow in pixels.
-MAX_LINE_CHARS = 76
+#: The most characters a code line or a printed output line may have, per kind of box.
+#: Measured in Chromium at 1280x860 on the built book (DejaVu Sans Mono, the theme's 14 px
+#: monospace: 8.43 px a character; Menlo, Cascadia Code and Source Code Pro are 0.6 em too):
+#: a code cell's box is 684 px wide and an output's 688 px, less 2 x 16 px padding, so 652
+#: and 656 px: 77 characters (649 px). A cell whose code is hidden behind "Show code cell
+#: source" (tag hide-input) opens into a 666 px box: 75 characters. A code block inside a
+#: solution dropdown (a directive's fence) is 619 px: 69 characters.
+#: test_browser.COLUMN measures the real overflow in pixels on every page.
+MAX_LINE_CHARS = 77
+MAX_HIDDEN_CODE_CHARS = 75
+MAX_BOXED_CODE_CHARS = 69
 #: Outputs that the page shows instead of their text/plain (myst-nb's render priority).
 RICH_MIME = ("text/html", "image/png", "image/jpeg", "image/svg+xml", "text/markdown",
              "text/latex", "application/javascript")
@@ -595,9 +599,10 @@ def _shown_output_text(output: nbformat.NotebookNode) -> str:
     return data.get("text/plain", "")
 
 
-def _fenced_code(markdown: str) -> list[str]:
-    """The lines inside markdown's fenced code blocks (```python, ```bash, plain ```), also
-    when nested in a directive's fence (````{solution} ... ```python ... ``` ... ````)."""
+def _fenced_code(markdown: str) -> list[tuple[str, bool]]:
+    """The lines inside markdown's fenced code blocks (```python, ```bash, plain ```), each
+    with whether its block sits inside a directive's fence (````{solution} ... ```python
+    ... ``` ... ````), whose box is narrower."""
     lines, stack = [], []                    # stack of (fence, is code)
     for line in markdown.splitlines():
         m = FENCE.match(line)
@@ -608,44 +613,58 @@ def _fenced_code(markdown: str) -> list[str]:
         elif m and not inside_code:
             stack.append((m.group(1), m.group(2) in CODE_LANGUAGES))
         elif inside_code:
-            lines.append(line)
+            lines.append((line, len(stack) > 1))
     return lines
 
 
-def wide_lines(page: Path, limit: int = MAX_LINE_CHARS) -> list[str]:
+def wide_lines(page: Path) -> list[str]:
     """Every code line and printed output line of ``page`` (a notebook or a markdown file)
-    longer than ``limit`` characters, as "cell N, code|output line L: C chars: text..."."""
+    longer than its box holds (MAX_LINE_CHARS, MAX_HIDDEN_CODE_CHARS, MAX_BOXED_CODE_CHARS),
+    as "cell N, code|output|fenced code line L: C chars (limit X): text..."."""
     found = []
 
-    def check(where: str, text: str) -> None:
+    def check(where: str, text: str, limit: int) -> None:
         for number, line in enumerate(ANSI.sub("", text).expandtabs(8).splitlines(), 1):
             if len(line.rstrip()) > limit:
-                found.append(f"{where} line {number}: {len(line.rstrip())} chars: {line[:50]}...")
+                found.append(f"{where} line {number}: {len(line.rstrip())} chars (limit "
+                             f"{limit}): {line[:50]}...")
+
+    def check_fenced(where: str, markdown: str) -> None:
+        fenced = _fenced_code(markdown)
+        for boxed, limit in ((False, MAX_LINE_CHARS), (True, MAX_BOXED_CODE_CHARS)):
+            check(where + (" in a box" if boxed else ""),
+                  "\n".join(line if b == boxed else "" for line, b in fenced), limit)
 
     if page.suffix == ".md":
-        check("fenced code", "\n".join(_fenced_code(page.read_text(encoding="utf-8"))))
+        check_fenced("fenced code", page.read_text(encoding="utf-8"))
         return found
     for index, cell in enumerate(nbformat.read(page, as_version=4).cells):
         tags = set(cell.get("metadata", {}).get("tags", []))
         if "remove-cell" in tags:
             continue
         if cell.cell_type == "markdown":
-            check(f"cell {index}, fenced code", "\n".join(_fenced_code(cell.source)))
+            check_fenced(f"cell {index}, fenced code", cell.source)
             continue
         if cell.cell_type != "code":
             continue
         if "remove-input" not in tags:
-            check(f"cell {index}, code", cell.source)
+            limit = MAX_HIDDEN_CODE_CHARS if "hide-input" in tags else MAX_LINE_CHARS
+            check(f"cell {index}, code", cell.source, limit)
         if "remove-output" not in tags:
             for output in cell.get("outputs", []):
-                check(f"cell {index}, output", _shown_output_text(output))
+                check(f"cell {index}, output", _shown_output_text(output), MAX_LINE_CHARS)
     return found
 
 
 def test_wide_lines_are_found(tmp_path):
-    """The check itself: a long code line, printed line and fenced line are found; the same
-    content at the limit, a figure's text/plain, a hidden cell and glue are not."""
-    long, ok = "x" * (MAX_LINE_CHARS + 1), "x" * MAX_LINE_CHARS
+    """The check itself: long code, printed and fenced lines are found, each against its
+    box (a hidden cell's and an exercise's are narrower); the same content at its limit,
+    a figure's text/plain, a removed cell and glue are not."""
+    def x(n):
+        return "x" * n
+    long, ok = x(MAX_LINE_CHARS + 1), x(MAX_LINE_CHARS)
+    boxed = (f"````{{solution}} ex\n```python\n{x(MAX_BOXED_CODE_CHARS)}\n"
+             f"{x(MAX_BOXED_CODE_CHARS + 1)}\n```\n````")
     nb = nbformat.v4.new_notebook(cells=[
         nbformat.v4.new_markdown_cell(f"Text {long}\n\n```python\n{long}\n```\n\n```{{math}}\n{long}\n```"),
         nbformat.v4.new_code_cell(f"{ok}\n{long}", outputs=[
@@ -654,13 +673,16 @@ def test_wide_lines_are_found(tmp_path):
             nbformat.v4.new_output("execute_result", data={"text/plain": long}, execution_count=1),
         ]),
         nbformat.v4.new_code_cell(long, metadata={"tags": ["remove-cell"]}),
+        nbformat.v4.new_code_cell(f"{x(MAX_HIDDEN_CODE_CHARS)}\n{x(MAX_HIDDEN_CODE_CHARS + 1)}",
+                                  metadata={"tags": ["hide-input"]}),
+        nbformat.v4.new_markdown_cell(boxed),
     ])
     path = tmp_path / "page.ipynb"
     nbformat.write(nb, path)
     found = wide_lines(path)
     assert [f.split(":")[0] for f in found] == [
         "cell 0, fenced code line 1", "cell 1, code line 2", "cell 1, output line 2",
-        "cell 1, output line 1"], found
+        "cell 1, output line 1", "cell 3, code line 2", "cell 4, fenced code in a box line 2"], found
     (tmp_path / "page.md").write_text(f"# T\n\n```bash\n{ok}\n{long}\n```\n{long}\n")
     assert [f.split(":")[0] for f in wide_lines(tmp_path / "page.md")] == ["fenced code line 2"]
 
@@ -683,12 +705,13 @@ BOOK_PAGES = sorted((ROOT / "book").glob("*.ipynb")) + sorted((ROOT / "book").gl
 
 @pytest.mark.parametrize("page", BOOK_PAGES, ids=[p.name for p in BOOK_PAGES])
 def test_code_and_printed_lines_fit_the_column(page):
-    """At 1280 px no code line and no printed output line of a page is wider than the text
-    column (MAX_LINE_CHARS; one test per page, so that each chapter reports on its own)."""
+    """At 1280 px no code line and no printed output line of a page is wider than its box
+    (MAX_LINE_CHARS and the narrower boxes' limits; one test per page, so that each chapter
+    reports on its own)."""
     found = wide_lines(page)
-    assert not found, (f"{page.name}: {len(found)} lines longer than {MAX_LINE_CHARS} "
-                       "characters (wrap the code; format the output: fewer digits or columns, "
-                       "np.set_printoptions(linewidth=76)):\n  " + "\n  ".join(found))
+    assert not found, (f"{page.name}: {len(found)} lines longer than their box holds (wrap "
+                       "the code; format the output: fewer digits or columns, "
+                       "np.set_printoptions(linewidth=77)):\n  " + "\n  ".join(found))
 
 
 class _Images(HTMLParser):

@@ -619,6 +619,154 @@ def test_the_exercises_name_chapters_by_links_not_numbers():
     assert not found, f"typed chapter/figure/section numbers in the exercises: {found}"
 
 
+#: The most characters a code line or a printed output line may have, per kind of box.
+#: Measured in Chromium at 1280x860 on the built book (DejaVu Sans Mono, the theme's 14 px
+#: monospace: 8.43 px a character; Menlo, Cascadia Code and Source Code Pro are 0.6 em too):
+#: a code cell's box is 684 px wide and an output's 688 px, less 2 x 16 px padding, so 652
+#: and 656 px: 77 characters (649 px). A cell whose code is hidden behind "Show code cell
+#: source" (tag hide-input) opens into a 666 px box: 75 characters. A code block inside a
+#: solution dropdown (a directive's fence) is 619 px: 69 characters.
+#: test_browser.COLUMN measures the real overflow in pixels on every page.
+MAX_LINE_CHARS = 77
+MAX_HIDDEN_CODE_CHARS = 75
+MAX_BOXED_CODE_CHARS = 69
+#: Outputs that the page shows instead of their text/plain (myst-nb's render priority).
+RICH_MIME = ("text/html", "image/png", "image/jpeg", "image/svg+xml", "text/markdown",
+             "text/latex", "application/javascript")
+ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
+#: A fence line in markdown: ``` or ~~~ and an info string (a language, a {directive}, none).
+FENCE = re.compile(r"^\s*(`{3,}|~{3,})\s*(.*?)\s*$")
+#: The info strings of fenced blocks that show code as typed ({math}, {exercise}: not code).
+CODE_LANGUAGES = {"", "python", "ipython", "ipython3", "bash", "console", "text", "sh"}
+
+
+def _shown_output_text(output: nbformat.NotebookNode) -> str:
+    """The text a reader sees for one stored output ("" for figures, tables, glue)."""
+    if output.get("output_type") == "stream":
+        return output.get("text", "")
+    if output.get("output_type") == "error":
+        return "\n".join(output.get("traceback", []))
+    data = output.get("data", {})
+    if "scrapbook" in output.get("metadata", {}) or any(m in data for m in RICH_MIME):
+        return ""
+    return data.get("text/plain", "")
+
+
+def _fenced_code(markdown: str) -> list[tuple[str, bool]]:
+    """The lines inside markdown's fenced code blocks (```python, ```bash, plain ```), each
+    with whether its block sits inside a directive's fence (````{solution} ... ```python
+    ... ``` ... ````), whose box is narrower."""
+    lines, stack = [], []                    # stack of (fence, is code)
+    for line in markdown.splitlines():
+        m = FENCE.match(line)
+        inside_code = bool(stack) and stack[-1][1]
+        if m and stack and not m.group(2) and m.group(1)[0] == stack[-1][0][0] \
+                and len(m.group(1)) >= len(stack[-1][0]):
+            stack.pop()
+        elif m and not inside_code:
+            stack.append((m.group(1), m.group(2) in CODE_LANGUAGES))
+        elif inside_code:
+            lines.append((line, len(stack) > 1))
+    return lines
+
+
+def wide_lines(page: Path) -> list[str]:
+    """Every code line and printed output line of ``page`` (a notebook or a markdown file)
+    longer than its box holds (MAX_LINE_CHARS, MAX_HIDDEN_CODE_CHARS, MAX_BOXED_CODE_CHARS),
+    as "cell N, code|output|fenced code line L: C chars (limit X): text..."."""
+    found = []
+
+    def check(where: str, text: str, limit: int) -> None:
+        for number, line in enumerate(ANSI.sub("", text).expandtabs(8).splitlines(), 1):
+            if len(line.rstrip()) > limit:
+                found.append(f"{where} line {number}: {len(line.rstrip())} chars (limit "
+                             f"{limit}): {line[:50]}...")
+
+    def check_fenced(where: str, markdown: str) -> None:
+        fenced = _fenced_code(markdown)
+        for boxed, limit in ((False, MAX_LINE_CHARS), (True, MAX_BOXED_CODE_CHARS)):
+            check(where + (" in a box" if boxed else ""),
+                  "\n".join(line if b == boxed else "" for line, b in fenced), limit)
+
+    if page.suffix == ".md":
+        check_fenced("fenced code", page.read_text(encoding="utf-8"))
+        return found
+    for index, cell in enumerate(nbformat.read(page, as_version=4).cells):
+        tags = set(cell.get("metadata", {}).get("tags", []))
+        if "remove-cell" in tags:
+            continue
+        if cell.cell_type == "markdown":
+            check_fenced(f"cell {index}, fenced code", cell.source)
+            continue
+        if cell.cell_type != "code":
+            continue
+        if "remove-input" not in tags:
+            limit = MAX_HIDDEN_CODE_CHARS if "hide-input" in tags else MAX_LINE_CHARS
+            check(f"cell {index}, code", cell.source, limit)
+        if "remove-output" not in tags:
+            for output in cell.get("outputs", []):
+                check(f"cell {index}, output", _shown_output_text(output), MAX_LINE_CHARS)
+    return found
+
+
+def test_wide_lines_are_found(tmp_path):
+    """The check itself: long code, printed and fenced lines are found, each against its
+    box (a hidden cell's and an exercise's are narrower); the same content at its limit,
+    a figure's text/plain, a removed cell and glue are not."""
+    def x(n):
+        return "x" * n
+    long, ok = x(MAX_LINE_CHARS + 1), x(MAX_LINE_CHARS)
+    boxed = (f"````{{solution}} ex\n```python\n{x(MAX_BOXED_CODE_CHARS)}\n"
+             f"{x(MAX_BOXED_CODE_CHARS + 1)}\n```\n````")
+    nb = nbformat.v4.new_notebook(cells=[
+        nbformat.v4.new_markdown_cell(f"Text {long}\n\n```python\n{long}\n```\n\n```{{math}}\n{long}\n```"),
+        nbformat.v4.new_code_cell(f"{ok}\n{long}", outputs=[
+            nbformat.v4.new_output("stream", name="stdout", text=f"\x1b[1m{ok}\x1b[0m\n{long}\n"),
+            nbformat.v4.new_output("display_data", data={"text/plain": long, "image/png": ""}),
+            nbformat.v4.new_output("execute_result", data={"text/plain": long}, execution_count=1),
+        ]),
+        nbformat.v4.new_code_cell(long, metadata={"tags": ["remove-cell"]}),
+        nbformat.v4.new_code_cell(f"{x(MAX_HIDDEN_CODE_CHARS)}\n{x(MAX_HIDDEN_CODE_CHARS + 1)}",
+                                  metadata={"tags": ["hide-input"]}),
+        nbformat.v4.new_markdown_cell(boxed),
+    ])
+    path = tmp_path / "page.ipynb"
+    nbformat.write(nb, path)
+    found = wide_lines(path)
+    assert [f.split(":")[0] for f in found] == [
+        "cell 0, fenced code line 1", "cell 1, code line 2", "cell 1, output line 2",
+        "cell 1, output line 1", "cell 3, code line 2", "cell 4, fenced code in a box line 2"], found
+    (tmp_path / "page.md").write_text(f"# T\n\n```bash\n{ok}\n{long}\n```\n{long}\n")
+    assert [f.split(":")[0] for f in wide_lines(tmp_path / "page.md")] == ["fenced code line 2"]
+
+
+def test_sci_text_writes_numbers_as_prose():
+    """Glued numbers in sentences: powers of ten with superscripts, no "1e-12" or "inf"."""
+    from lmlib.booktools import sci_text
+
+    assert sci_text(1e-12) == "10\u207b\u00b9\u00b2"
+    assert sci_text(8.7e-06, 1) == "8.7 \u00d7 10\u207b\u2076"
+    assert sci_text(-2.5e-3, 1) == "\u22122.5 \u00d7 10\u207b\u00b3"
+    assert sci_text(1e50) == "10\u2075\u2070"
+    assert (sci_text(0.0, 1), sci_text(0.74, 1), sci_text(-1.1, 1)) == ("0", "0.74", "\u22121.1")
+    assert [sci_text(float(x)) for x in ("inf", "-inf", "nan")] == [
+        "infinity", "minus infinity", "not a number"]
+
+
+BOOK_PAGES = sorted((ROOT / "book").glob("*.ipynb")) + sorted((ROOT / "book").glob("*.md"))
+
+
+@pytest.mark.parametrize("page", BOOK_PAGES, ids=[p.name for p in BOOK_PAGES])
+def test_code_and_printed_lines_fit_the_column(page):
+    """At 1280 px no code line and no printed output line of a page is wider than its box
+    (MAX_LINE_CHARS and the narrower boxes' limits; one test per page, so that each chapter
+    reports on its own)."""
+    found = wide_lines(page)
+    assert not found, (f"{page.name}: {len(found)} lines longer than their box holds (wrap "
+                       "the code; format the output: fewer digits or columns, "
+                       "np.set_printoptions(linewidth=77)):\n  " + "\n  ".join(found))
+
+
 class _Images(HTMLParser):
     """Every ``<img>`` of a page's article (the theme's logos and launch icons are not content)."""
 

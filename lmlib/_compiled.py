@@ -267,10 +267,14 @@ def _unlink(i, head, nxt, prv, cell_of):
 
 
 @_jit
-def map_run(start, P, Z, pose_of, R00, R01, R11, gate, sigma0_sq, lam_small,
+def map_run(start, P, Z, pose_of, R00a, R01a, R11a, r_step, gate, sigma0_sq, lam_small,
             grid, head, n, lam_wide,
             mx, my, s00, s01, s11, counts, lam, nxt, prv, cell_of, assoc, stats):
     """Run the mapper from measurement ``start`` until the end or until the storage is full.
+
+    ``R00a``, ``R01a``, ``R11a`` hold the entries of R (``R01a`` the mean of the two
+    off-diagonal ones): one per measurement (``r_step`` = 1, a noise model) or
+    one for all (``r_step`` = 0, a constant R).
 
     ``grid`` = (x0, y0, c_wide, nx_wide, ny_wide, c_narrow, nx_narrow, ny_narrow) as
     floats; ``head`` holds the first landmark of every cell of both grids (wide first).
@@ -291,6 +295,8 @@ def map_run(start, P, Z, pose_of, R00, R01, R11, gate, sigma0_sq, lam_small,
         p = pose_of[k]
         px, py, th = P[p, 0], P[p, 1], P[p, 2]
         z0, z1 = Z[k, 0], Z[k, 1]
+        kr = k * r_step
+        R00, R01, R11 = R00a[kr], R01a[kr], R11a[kr]
         cx, cy = inverse_model(px, py, th, z0, z1)
         best = -1
         best_d2 = np.inf

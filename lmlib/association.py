@@ -17,7 +17,6 @@ import numpy as np
 from ._validation import (
     SYMMETRY_RTOL,
     _try_float_array,
-    as_covariance,
     as_covariances,
     as_float_array,
     as_measurement,
@@ -28,6 +27,7 @@ from ._validation import (
 from .angles import _wrap
 from .gating import _d2_2x2
 from .jacobians import _H
+from .noise import NoiseModel, as_noise
 
 
 class Innovations(NamedTuple):
@@ -56,8 +56,9 @@ def innovations(pose, z, means, covs, R) -> Innovations:
         Landmark means; N may be 0.
     covs : array_like, shape (N, 2, 2)
         Landmark covariances, symmetric positive-definite.
-    R : array_like, shape (2, 2)
-        Measurement noise covariance.
+    R : array_like, shape (2, 2), or lmlib.noise.NoiseModel
+        Measurement noise covariance; or a noise model, evaluated at ``z`` (at
+        each row of ``z`` for one measurement per landmark).
 
     Returns
     -------
@@ -78,7 +79,63 @@ def innovations(pose, z, means, covs, R) -> Innovations:
     if len(Sig) != len(mu):
         raise ValueError(f"covs must hold one 2x2 matrix per mean: {len(mu)} means, "
                          f"{len(Sig)} covariances")
-    return _innovations(x, zz, mu, Sig, as_covariance(R, "R", 2))
+    noise = as_noise(R)
+    if isinstance(noise, NoiseModel):
+        # zz is (2,) or transposed (2, n): the model wants rows (r, bearing)
+        noise = _model_covariances(noise, zz.T if zz.ndim == 2 else zz)
+    return _innovations(x, zz, mu, Sig, noise)
+
+
+def _model_covariances(model, z):
+    """``model.covariance(z)`` checked: (2, 2) or (n, 2, 2), each symmetric positive-definite.
+
+    A model written by a user can return anything; a covariance that is not a
+    finite SPD matrix is reported with the measurement it was evaluated at.
+    """
+    try:
+        Rz = np.asarray(model.covariance(z), dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise type(exc)(f"R: the noise model {type(model).__name__} failed on z: {exc}") from None
+    want = np.shape(z)[:-1] + (2, 2)
+    if Rz.shape != want:
+        raise ValueError(f"R: the noise model {type(model).__name__} must return covariances "
+                         f"of shape {want} for z of shape {np.shape(z)}, got shape {Rz.shape}")
+    a, b, c, d = Rz[..., 0, 0], Rz[..., 0, 1], Rz[..., 1, 0], Rz[..., 1, 1]
+    ok = (np.isfinite(Rz).all(axis=(-1, -2)) & (a > 0.0) & (a * d - b * c > 0.0)
+          & (np.abs(b - c) <= SYMMETRY_RTOL * np.maximum(np.abs(a), np.abs(d))))
+    if not np.all(ok):
+        k = int(np.argmin(np.ravel(ok)))
+        zk = np.reshape(z, (-1, 2))[k]
+        Rk = np.reshape(Rz, (-1, 2, 2))[k]
+        raise ValueError(f"R: the noise model {type(model).__name__} must give a finite "
+                         f"symmetric positive-definite 2x2 covariance, got {Rk.tolist()!r} "
+                         f"at z = {zk.tolist()!r}")
+    return Rz
+
+
+def _noise_entries(R, Z):
+    """The entries ``(R_rr, R_rb, R_bb)`` of every measurement's R, as arrays, for the mappers.
+
+    Parameters
+    ----------
+    R : ndarray, shape (2, 2), or NoiseModel
+        Checked by :func:`lmlib.noise.as_noise`.
+    Z : ndarray, shape (M, 2)
+        The measurements ``(r, bearing)``.
+
+    Returns
+    -------
+    R_rr, R_rb, R_bb : ndarray, shape (M,), or shape (1,) for a constant R
+        m^2, m rad, rad^2; ``R_rb`` is the mean of the two off-diagonal entries,
+        as :func:`_innovation_terms` forms it.  A constant R stays one entry (the
+        mappers' fast case); a model is evaluated once, vectorised, for all M.
+    """
+    if isinstance(R, NoiseModel):
+        Rz = _model_covariances(R, Z) if len(Z) else np.zeros((0, 2, 2))
+    else:
+        Rz = np.asarray(R, dtype=float)[None]
+    return (np.ascontiguousarray(Rz[:, 0, 0]), 0.5 * (Rz[:, 0, 1] + Rz[:, 1, 0]),
+            np.ascontiguousarray(Rz[:, 1, 1]))
 
 
 def _as_z(z, n):
@@ -156,9 +213,11 @@ def _innovation_terms(pose, z, means, covs, R):
     s00, s01, s11 = covs[:, 0, 0], covs[:, 0, 1], covs[:, 1, 1]
     u0, u1 = s00 * h00 + s01 * h01, s01 * h00 + s11 * h01  # Sigma h_r
     w0, w1 = s00 * h10 + s01 * h11, s01 * h10 + s11 * h11  # Sigma h_b
-    S_rr = h00 * u0 + h01 * u1 + R[0, 0]
-    S_bb = h10 * w0 + h11 * w1 + R[1, 1]
-    S_rb = 0.5 * ((h00 * w0 + h01 * w1) + (h10 * u0 + h11 * u1)) + 0.5 * (R[0, 1] + R[1, 0])
+    # R is one (2, 2) matrix, or one per landmark (N, 2, 2): the same entries either way
+    S_rr = h00 * u0 + h01 * u1 + R[..., 0, 0]
+    S_bb = h10 * w0 + h11 * w1 + R[..., 1, 1]
+    S_rb = (0.5 * ((h00 * w0 + h01 * w1) + (h10 * u0 + h11 * u1))
+            + 0.5 * (R[..., 0, 1] + R[..., 1, 0]))
     return y_r, y_b, S_rr, S_rb, S_bb, at_sensor
 
 
@@ -175,8 +234,8 @@ def associate(pose, z, means, covs, R, gate):
         Landmark means; N may be 0 (an empty map).
     covs : array_like, shape (N, 2, 2)
         Landmark covariances, each symmetric positive-definite.
-    R : array_like, shape (2, 2)
-        Measurement noise covariance.
+    R : array_like, shape (2, 2), or lmlib.noise.NoiseModel
+        Measurement noise covariance, or a noise model evaluated at ``z``.
     gate : float > 0
         Threshold on d^2, e.g. ``chi2_gate(0.99)``.
 
@@ -196,7 +255,9 @@ def associate(pose, z, means, covs, R, gate):
     if len(Sig) != len(mu):
         raise ValueError(f"covs must hold one 2x2 matrix per mean: {len(mu)} means, "
                          f"{len(Sig)} covariances")
-    R_ = as_covariance(R, "R", 2)
+    R_ = as_noise(R)
+    if isinstance(R_, NoiseModel):
+        R_ = _model_covariances(R_, zz)
     g = as_positive(gate, "gate")
     if len(mu) == 0:
         return -1, float("inf")

@@ -87,11 +87,12 @@ import warnings
 
 import numpy as np
 
-from ._validation import ArgumentTypeError, as_covariance, as_covariances, as_points, as_positive
-from .association import _innovation_terms
+from ._validation import ArgumentTypeError, as_covariances, as_points, as_positive
+from .association import _innovation_terms, _model_covariances, _noise_entries
 from .ekf import _innovation, _update, _update_floats
 from .gating import _d2_2x2
 from .maptypes import LESSON_GATE, LESSON_SIGMA0, GrowingMap, LandmarkMap, _check_scans_flat, check_scans
+from .noise import NoiseModel, as_noise
 from .sensor import _inverse
 from .spatial_index import GridIndex, _gate_radius, max_eigenvalue
 
@@ -130,8 +131,11 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
         Known robot poses ``(x, y, theta)``, one per scan.
     measurements : list of array_like
         ``K`` arrays of shape (M_k, 2), the measurements ``(r, bearing)`` of each scan.
-    R : array_like, shape (2, 2)
-        Measurement noise covariance.
+    R : array_like, shape (2, 2), or lmlib.noise.NoiseModel
+        Measurement noise covariance; or a noise model, whose covariance
+        :math:`\mathbf{R}(\mathbf{z})` is evaluated once for every measurement
+        (vectorised, before the run).  Every method takes either and gives the
+        same map for it.
     gate : float > 0, optional
         Threshold on d^2 (default: the lesson's 9.21, i.e. chi-square(2) at 0.99).
     sigma0 : float > 0, optional
@@ -190,7 +194,7 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
             return map_landmarks(poses, measurements, R, options.gate, options.sigma0)
         return map_landmarks_robust(poses, measurements, R, options)
     P, scans, Z, lens = _check_scans_flat(poses, measurements)
-    R_ = as_covariance(R, "R", 2)
+    R_ = as_noise(R)
     g = LESSON_GATE if gate is None else as_positive(gate, "gate")
     s0 = LESSON_SIGMA0 if sigma0 is None else as_positive(sigma0, "sigma0")
     if method is not None and not isinstance(method, str):
@@ -204,6 +208,8 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
         method = "indexed"  # the same map (see the module docstring), in numpy
     if method == "compiled":
         return _map_compiled(P, scans, R_, g, s0 * s0, start, flat=(Z, lens))
+    if isinstance(R_, NoiseModel) and len(Z):
+        _model_covariances(R_, Z)  # a bad model is named before the run, as for "compiled"
     run = _MapperRun(R_, g, s0 * s0 * np.eye(2), method)
     if start is not None:
         run.load(start)
@@ -300,6 +306,8 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
                   flat=None):
     """``map_landmarks(method="compiled")`` on checked inputs (see :mod:`lmlib._compiled`).
 
+    ``R`` is a checked 2x2 matrix or a noise model (evaluated here for every
+    measurement, vectorised; a constant R is passed as one entry, the fast case).
     ``flat`` is ``(Z, lens)`` of :func:`lmlib.maptypes._check_scans_flat` when the
     caller has them; ``stats``, a dict, receives the kernel's counters.
     """
@@ -318,7 +326,11 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
         lam0 = max(lam0, float(np.max(_max_eigenvalues(start.covs))))
     if lam_small is None:
         lam_small = LAM_SMALL_FRACTION * sigma0_sq
-    R00, R01, R11 = float(R[0, 0]), 0.5 * float(R[0, 1] + R[1, 0]), float(R[1, 1])
+    R00, R01, R11 = _noise_entries(R, Z)
+    # one R per measurement (stride 1), or the constant one for all (stride 0)
+    r_step = 1 if len(R00) == M and isinstance(R, NoiseModel) else 0
+    if r_step == 0 and len(R00) == 0:
+        R00, R01, R11 = np.ones(1), np.zeros(1), np.ones(1)  # no measurement reads them
     # The grids cover where the measurements put landmarks (and the initial means),
     # and nothing else: an extent taken from the data alone makes the cells, and so
     # the landmarks visited per measurement, the same for a world translated far from
@@ -328,8 +340,10 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
     r_typ = float(np.median(Z[:, 0])) if M else 1.0
     max_cells = 4 * (M + n0) + 4096
     grid, offsets = [x0, y0], 0
+    # the cells' size only sets how many cells a query visits (any size is exact)
+    R_rr, R_bb = float(np.median(R00)), float(np.median(R11))
     for lam in (lam0, lam_small):
-        c = C.gate_radius(r_typ, lam, gate, R00, R11)
+        c = C.gate_radius(r_typ, lam, gate, R_rr, R_bb)
         c = max(c, math.sqrt(w * h / max_cells))
         nx, ny = int(w // c) + 1, int(h // c) + 1
         grid += [c, nx, ny]
@@ -349,8 +363,9 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
     counters = np.zeros(2, dtype=np.int64)
     k, n, lam_wide = 0, n0, lam0
     while True:
-        k, n, lam_wide = C.map_run(k, P, Z, pose_of, R00, R01, R11, gate, sigma0_sq, lam_small,
-                                   grid, head, n, lam_wide, *st.arrays(), assoc, counters)
+        k, n, lam_wide = C.map_run(k, P, Z, pose_of, R00, R01, R11, r_step, gate, sigma0_sq,
+                                   lam_small, grid, head, n, lam_wide, *st.arrays(), assoc,
+                                   counters)
         if k == M:
             break
         st.grow()
@@ -446,6 +461,7 @@ class _MapperRun:
     """
 
     def __init__(self, R, gate, Sigma0, method):
+        # R: a checked 2x2 matrix, or a noise model evaluated scan by scan (_scan_noise)
         self.R, self.gate, self.Sigma0, self.method = R, gate, Sigma0, method
         self.store = _GrowingMap()
         self.associations: list = []
@@ -454,7 +470,18 @@ class _MapperRun:
         self.lam = max_eigenvalue(Sigma0)
         # Cells as wide as twice the range half-width of the gate for a fresh (the
         # widest) landmark: a query then visits a handful of cells.
-        self.index = GridIndex(2.0 * math.sqrt(gate * (self.lam + float(R[0, 0]))))
+        R_cell = R.covariance(np.array([1.0, 0.0])) if isinstance(R, NoiseModel) else R
+        self.index = GridIndex(2.0 * math.sqrt(gate * (self.lam + float(R_cell[0, 0]))))
+
+    def _scan_noise(self, scan):
+        """Every measurement's R in ``scan``: the constant matrix, or the model's (vectorised).
+
+        The model's values are those :func:`_map_compiled` evaluates for the whole
+        run at once (the same elementwise operations), so the decisions agree.
+        """
+        if isinstance(self.R, NoiseModel):
+            return _model_covariances(self.R, scan) if len(scan) else []
+        return [self.R] * len(scan)
 
     def load(self, start: LandmarkMap) -> None:
         """Continue from the checked map ``start`` instead of an empty one."""
@@ -489,10 +516,10 @@ class _MapperRun:
         if self.method == "indexed":
             self._process_indexed(P, scans)
             return
-        store, R, gate, Sigma0, method = self.store, self.R, self.gate, self.Sigma0, self.method
+        store, gate, Sigma0, method = self.store, self.gate, self.Sigma0, self.method
         for pose, scan in zip(P, scans):
             chosen = np.empty(len(scan), dtype=np.int64)
-            for j, z in enumerate(scan):
+            for j, (z, R) in enumerate(zip(scan, self._scan_noise(scan))):
                 best, best_d2 = _nearest(store, pose, z, R, method)
                 if best >= 0 and best_d2 <= gate:
                     if method == "loop":  # the oracle: lmlib.ekf's own update
@@ -516,13 +543,14 @@ class _MapperRun:
         d^2 comes from the same :func:`_d2_kernel` as ``"scan"``: so the
         chosen landmark, the gate decision and the update are those of ``"scan"``.
         """
-        store, index, R, gate, Sigma0 = self.store, self.index, self.R, self.gate, self.Sigma0
-        R_rr, R_bb = float(R[0, 0]), float(R[1, 1])
+        store, index, gate, Sigma0 = self.store, self.index, self.gate, self.Sigma0
         lam = self.lam
         for pose, scan in zip(P, scans):
             chosen = np.empty(len(scan), dtype=np.int64)
             px, py, th = float(pose[0]), float(pose[1]), float(pose[2])
-            for j, z in enumerate(scan):
+            for j, (z, R) in enumerate(zip(scan, self._scan_noise(scan))):
+                # the radius of this measurement's R: the proof holds for each R
+                R_rr, R_bb = float(R[0, 0]), float(R[1, 1])
                 r, phi = float(z[0]), float(z[1])
                 # g(x, z): where this measurement puts its landmark (the disc's centre).
                 cx, cy = _inverse(px, py, th, r, phi)

@@ -189,16 +189,76 @@ def d2(px, py, th, z0, z1, mx, my, s00, s01, s11, R00, R01, R11):
     return d2_2x2(y_r, y_b, S_rr, S_rb, S_bb)
 
 
+#: The range pre-test's margins (see :func:`d2_within`): it rejects only when the
+#: range alone puts d^2 above ``gate (1 + _PRE_MARGIN)`` and S is far from singular.
+_PRE_MARGIN = 2.0 ** -20
+_PRE_COND = 2.0 ** -10
+
+
+@_jit
+def d2_within(px, py, th, z0, z1, mx, my, s00, s01, s11, R00, R01, R11, gate):
+    r""":func:`d2` and the bearing innovation, or ``inf`` where the range alone exceeds the gate.
+
+    Returns ``(d2, y_b)``.  The same operations as :func:`d2` in the same order,
+    so where it returns a d^2 it is :func:`d2`'s bit for bit; before the
+    ``atan2`` (the dearest step), it returns ``(inf, 0)`` when
+
+    .. math:: y_r^2 > g\,(1 + 2^{-20})\, S_{rr}
+              \quad\text{and}\quad \det S \ge 2^{-10} S_{rr} S_{\beta\beta}.
+
+    Why that never rejects a landmark the full test accepts: for any SPD S,
+    :math:`\mathbf{y}^\top\mathbf{S}^{-1}\mathbf{y} \ge y_r^2 / S_{rr}` whatever
+    :math:`y_\beta` (the minimum over :math:`y_\beta` is the Schur complement),
+    so the exact quadratic form of the computed ``y_r, y_b, S`` exceeds
+    :math:`g(1 + 2^{-20})`.  The closed form :func:`d2_2x2` computes it with a
+    relative error below :math:`(5\frac{1+\rho}{1-\rho} + 2\frac{1+\rho^2}{1-\rho^2} + 1)u`
+    (:math:`u = 2^{-53}`, :math:`\rho` the correlation of S), which the condition
+    on det S (:math:`1 - \rho^2 \ge 2^{-10}`) bounds by about :math:`2.7\times10^{-12}`,
+    far inside the margin; so the computed d^2 is above the gate, and the
+    measurement's decision (the lowest d^2 within the gate, or a new landmark)
+    is the one :func:`d2` gives.  ``y_b`` lets the update of the chosen landmark
+    skip its own ``atan2`` (:func:`ekf_step_given`).
+    """
+    dx = mx - px
+    dy = my - py
+    if dx * dx + dy * dy < _Q_MIN:  # on or next to the sensor: unobservable
+        return np.inf, 0.0
+    h00, h01, h10, h11 = landmark_jacobian(dx, dy)
+    r = math.sqrt(dx * dx + dy * dy)
+    y_r = z0 - r
+    u0, u1 = s00 * h00 + s01 * h01, s01 * h00 + s11 * h01
+    w0, w1 = s00 * h10 + s01 * h11, s01 * h10 + s11 * h11
+    S_rr = h00 * u0 + h01 * u1 + R00
+    S_bb = h10 * w0 + h11 * w1 + R11
+    S_rb = 0.5 * ((h00 * w0 + h01 * w1) + (h10 * u0 + h11 * u1)) + R01
+    if (y_r * y_r > gate * (1.0 + _PRE_MARGIN) * S_rr
+            and S_rr * S_bb - S_rb * S_rb >= _PRE_COND * (S_rr * S_bb)):
+        return np.inf, 0.0
+    y_b = wrap(z1 - math.atan2(dy, dx) + th)
+    return d2_2x2(y_r, y_b, S_rr, S_rb, S_bb), y_b
+
+
 @_jit
 def ekf_step(mx, my, s00, s01, s11, px, py, th, z0, z1, r00, r01, r11):
     """Copy of :func:`lmlib.ekf._update_floats` (the Joseph-form update of :func:`lmlib.ekf.ekf_update`).
 
     Returns ``(mu_x, mu_y, Sigma_00, Sigma_01, Sigma_11)``.
     """
+    y1 = wrap(z1 - math.atan2(my - py, mx - px) + th)
+    return ekf_step_given(mx, my, s00, s01, s11, px, py, z0, y1, r00, r01, r11)
+
+
+@_jit
+def ekf_step_given(mx, my, s00, s01, s11, px, py, z0, y1, r00, r01, r11):
+    """:func:`ekf_step` with the bearing innovation ``y1`` already computed (by :func:`d2_within`).
+
+    The same operations as :func:`lmlib.ekf._update_floats` after its ``atan2``:
+    the map loop passes the ``y_b`` of the chosen landmark's d^2, the same
+    expression on the same floats, so the update is the same bit for bit.
+    """
     dx, dy = mx - px, my - py
     r = math.sqrt(dx * dx + dy * dy)
     y0 = z0 - r
-    y1 = wrap(z1 - math.atan2(dy, dx) + th)
     h00, h01, h10, h11 = landmark_jacobian(dx, dy)
     p00, p01 = s00 * h00 + s01 * h01, s00 * h10 + s01 * h11
     p10, p11 = s01 * h00 + s11 * h01, s01 * h10 + s11 * h11
@@ -300,6 +360,7 @@ def map_run(start, P, Z, pose_of, R00a, R01a, R11a, r_step, gate, sigma0_sq, lam
         cx, cy = inverse_model(px, py, th, z0, z1)
         best = -1
         best_d2 = np.inf
+        best_yb = 0.0
         for tier in range(2):
             if tier == 0:
                 rho = gate_radius(z0, lam_wide, gate, R00, R11)
@@ -320,16 +381,16 @@ def map_run(start, P, Z, pose_of, R00a, R01a, R11a, r_step, gate, sigma0_sq, lam
                         ex, ey = mx[i] - cx, my[i] - cy
                         if ex * ex + ey * ey <= rho2:
                             stats[0] += 1
-                            d = d2(px, py, th, z0, z1, mx[i], my[i], s00[i], s01[i], s11[i],
-                                   R00, R01, R11)
+                            d, yb = d2_within(px, py, th, z0, z1, mx[i], my[i], s00[i],
+                                              s01[i], s11[i], R00, R01, R11, gate)
                             # the lowest index among equal d^2, as argmin over the map
                             if d < best_d2 or (d == best_d2 and i < best):
-                                best, best_d2 = i, d
+                                best, best_d2, best_yb = i, d, yb
                         i = nxt[i]
         if best >= 0 and best_d2 <= gate:
             i = best
-            a, b, c_, d_, e_ = ekf_step(mx[i], my[i], s00[i], s01[i], s11[i],
-                                        px, py, th, z0, z1, R00, R01, R11)
+            a, b, c_, d_, e_ = ekf_step_given(mx[i], my[i], s00[i], s01[i], s11[i],
+                                              px, py, z0, best_yb, R00, R01, R11)
             mx[i], my[i], s00[i], s01[i], s11[i] = a, b, c_, d_, e_
             counts[i] += 1
             lam_i = max_eigenvalue(c_, d_, e_)
@@ -356,6 +417,21 @@ def map_run(start, P, Z, pose_of, R00a, R01a, R11a, r_step, gate, sigma0_sq, lam
         assoc[k] = i
         k += 1
     return k, n, lam_wide
+
+
+@_jit
+def extent(P, Z, pose_of):
+    """``(x_min, y_min, x_max, y_max)`` of every ``g(x, z)`` (``inf``, ``-inf`` when there is none).
+
+    :func:`lmlib.mapper._data_extent` in one pass, without the (M,) temporaries.
+    """
+    x_lo, y_lo, x_hi, y_hi = np.inf, np.inf, -np.inf, -np.inf
+    for k in range(len(Z)):
+        p = pose_of[k]
+        x, y = inverse_model(P[p, 0], P[p, 1], P[p, 2], Z[k, 0], Z[k, 1])
+        x_lo, x_hi = min(x_lo, x), max(x_hi, x)
+        y_lo, y_hi = min(y_lo, y), max(y_hi, y)
+    return x_lo, y_lo, x_hi, y_hi
 
 
 @_jit

@@ -336,7 +336,8 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
     # the landmarks visited per measurement, the same for a world translated far from
     # the origin (UTM coordinates) or rotated.  Any extent keeps the queries exact
     # (points outside are clamped to the border cells).
-    x0, y0, w, h = _data_extent(P, Z, pose_of, None if start is None else start.means)
+    x0, y0, w, h = _data_extent(P, Z, pose_of, None if start is None else start.means,
+                                box=C.extent)
     r_typ = float(np.median(Z[:, 0])) if M else 1.0
     max_cells = 4 * (M + n0) + 4096
     grid, offsets = [x0, y0], 0
@@ -383,7 +384,7 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
                        associations)
 
 
-def _data_extent(P, Z, pose_of, means=None):
+def _data_extent(P, Z, pose_of, means=None, box=None):
     """``(x0, y0, width, height)`` of the box holding every ``g(x, z)`` and ``means``, 1 m margin.
 
     Parameters
@@ -394,6 +395,9 @@ def _data_extent(P, Z, pose_of, means=None):
         The pose of each measurement.
     means : ndarray, shape (n, 2), optional
         Landmarks of an initial map.
+    box : callable, optional
+        ``box(P, Z, pose_of)`` -> ``(x_min, y_min, x_max, y_max)`` of the ``g(x, z)``
+        (the compiled one-pass :func:`lmlib._compiled.extent`); numpy by default.
 
     Returns
     -------
@@ -401,9 +405,13 @@ def _data_extent(P, Z, pose_of, means=None):
         Lower-left corner and side lengths, metres; a 2 m square around the first
         pose (or the origin) when there is nothing to cover.
     """
-    heading = P[pose_of, 2] + Z[:, 1]
-    xs = [P[pose_of, 0] + Z[:, 0] * np.cos(heading)]
-    ys = [P[pose_of, 1] + Z[:, 0] * np.sin(heading)]
+    if box is not None and len(Z):
+        x_lo, y_lo, x_hi, y_hi = box(P, Z, pose_of)
+        xs, ys = [np.array([x_lo, x_hi])], [np.array([y_lo, y_hi])]
+    else:
+        heading = P[pose_of, 2] + Z[:, 1]
+        xs = [P[pose_of, 0] + Z[:, 0] * np.cos(heading)]
+        ys = [P[pose_of, 1] + Z[:, 0] * np.sin(heading)]
     if means is not None:
         xs.append(means[:, 0])
         ys.append(means[:, 1])

@@ -17,6 +17,10 @@ the lesson's sensor, seed 0), mapped with ``lmlib.map_landmarks`` by each method
   the candidates), ``lmlib.innovations`` on the candidates and ``lmlib.ekf_update``.
 * ``loop``: the lesson's landmark-by-landmark search.
 
+The compiled mapper also maps each world with a noise model for R
+(``NOISE_MODEL``, range-dependent, the lesson's R at 4 m), side by side with
+the matrix run: ``compiled_noise_model`` and its ``matrix_rate_over_this``.
+
 The compiled mapper maps the whole run.  A method whose cost grows with the map
 (or that is simply slow) is timed on a *window* when a full run would take too
 long: the last W measurements of the run, continued (``initial=``) from the map
@@ -64,6 +68,9 @@ DENSITY = 0.05
 SEED = 0
 GATE, SIGMA0 = lmlib.LESSON_GATE, lmlib.LESSON_SIGMA0
 METHODS = ("indexed", "scan", "kdtree", "loop")
+#: A range-dependent noise model with the lesson's R at 4 m (0.15 m, 2 degrees): the
+#: compiled default's rate with a model is compared with its rate with the matrix.
+NOISE_MODEL = lmlib.RangeDependentNoise(0.10, 0.0125, 0.0262, 0.0022)
 
 # Window sizes (measurements) per method and N; None = the whole run, 0 = not run.
 FULL = {"sizes": [100, 1000, 10000, 100000],
@@ -223,12 +230,17 @@ def bench_one(n: int, plan: dict) -> dict:
     reference, c_comp, t_comp = timed("compiled", P, scans, R, repeats=plan["repeats"])
     rate = m_total / c_comp
     c_kernel = kernel_cpu(P, scans, R)
+    # the same run with a noise model for R (evaluated per measurement), side by side
+    _, c_model, t_model = timed("compiled", P, scans, NOISE_MODEL, repeats=plan["repeats"])
     row = {"N": n, "landmarks_mapped": reference.n_landmarks, "measurements": m_total,
            "poses": len(P), "world_cpu_s": t_world,
            "compiled": {"cpu_s": c_comp, "wall_s": t_comp, "per_cpu_s": rate,
                         "us_per_measurement": 1e6 * c_comp / m_total,
                         "kernel_cpu_s": c_kernel, "kernel_per_cpu_s": m_total / c_kernel,
-                        "python_share": max(0.0, 1.0 - c_kernel / c_comp)}}
+                        "python_share": max(0.0, 1.0 - c_kernel / c_comp)},
+           "compiled_noise_model": {"cpu_s": c_model, "wall_s": t_model,
+                                    "per_cpu_s": m_total / c_model,
+                                    "matrix_rate_over_this": rate / (m_total / c_model)}}
     for method in METHODS:
         size = plan[method].get(n, 0)
         if size == 0:
@@ -495,6 +507,10 @@ def targets(rows) -> dict:
     if big:
         out["min_kernel_rate_1e3_to_1e5_per_cpu_s"] = min(r["compiled"]["kernel_per_cpu_s"]
                                                            for r in big)
+        out["min_noise_model_rate_1e3_to_1e5_per_cpu_s"] = min(
+            r["compiled_noise_model"]["per_cpu_s"] for r in big)
+        out["max_matrix_over_noise_model_rate"] = max(
+            r["compiled_noise_model"]["matrix_rate_over_this"] for r in big)
         utm = [r["frames"]["utm"]["per_cpu_s"] for r in big]
         out["min_utm_rate_1e3_to_1e5_per_cpu_s"] = min(utm)
         out["max_original_over_utm_rate"] = max(r["frames"]["utm"]["original_rate_over_this"]
@@ -569,6 +585,11 @@ def main(argv=None) -> int:
               f"original / UTM at most {tg['max_original_over_utm_rate']:.2f}x (target <= 1.5); "
               f"floor (the compiled loop alone) at least "
               f"{tg['min_kernel_rate_1e3_to_1e5_per_cpu_s']:.0f} per CPU s")
+    if "max_matrix_over_noise_model_rate" in tg:
+        q = tg["max_matrix_over_noise_model_rate"]
+        print(f"noise model for R (lmlib.RangeDependentNoise): at least "
+              f"{tg['min_noise_model_rate_1e3_to_1e5_per_cpu_s']:.0f} per CPU s, matrix / model "
+              f"at most {q:.2f}x (target <= 2): {'met' if q <= 2 else 'NOT met'}")
     print(f"wrote {args.out} in {result['total_s']:.0f} s "
           f"({result['total_cpu_s']:.0f} s of CPU; load average {load0[0]:.1f} at the start)")
     ok = all((r[m] or {}).get("agrees", True) for r in rows for m in METHODS)

@@ -214,3 +214,53 @@ def test_innovations_terms_are_H_sigma_H_transpose():
             assert d2[i] == pytest.approx(mahalanobis2(y[i], S[i]), rel=1e-9)
         terms = _innovation_terms(pose, z, means, covs, R)
         np.testing.assert_array_equal(_d2_2x2(*terms[:5]), d2)
+
+
+def test_the_range_pre_test_never_rejects_what_the_full_d2_accepts():
+    # d2_within returns d2's value bit for bit, or inf only where d2 is above the gate.
+    # Half the cases put y_b at the minimiser S_rb y_r / S_rr (d^2 = y_r^2 / S_rr, the
+    # pre-test's own bound) with y_r^2 / S_rr within 1e-8 of the gate on either side.
+    rejected = kept_at_edge = 0
+    for k in range(4000):
+        pose = np.array([*RNG.uniform(-5, 5, 2), RNG.uniform(-np.pi, np.pi)])
+        mu = pose[:2] + RNG.uniform(-8, 8, 2)
+        Sig = random_spd(RNG, scale=10 ** RNG.uniform(-4, 0.5), cond=10 ** RNG.uniform(0, 4))
+        Sig = 0.5 * (Sig + Sig.T)
+        R = random_spd(RNG, scale=10 ** RNG.uniform(-4, -1), cond=10)
+        R01 = 0.5 * (R[0, 1] + R[1, 0])
+        gate = RNG.uniform(1.0, 40.0)
+        H = landmark_jacobian(pose, mu)
+        S = H @ Sig @ H.T + R
+        d = mu - pose[:2]
+        if k % 2:
+            t = gate * (1 + RNG.choice([-1e-8, 1e-8, -1e-12, 1e-12, 0.0]))
+            y_r = RNG.choice([-1, 1]) * math.sqrt(t * S[0, 0])
+            y_b = S[0, 1] / S[0, 0] * y_r
+        else:
+            y_r, y_b = RNG.normal(0, 3, 2) * np.sqrt(np.diag(S))
+        z = np.array([math.hypot(*d) + y_r, math.atan2(d[1], d[0]) - pose[2] + y_b])
+        args = (*pose, *z, *mu, Sig[0, 0], Sig[0, 1], Sig[1, 1], R[0, 0], R01, R[1, 1])
+        full = C.d2(*args)
+        pre, yb = C.d2_within(*args, gate)
+        if math.isinf(pre):
+            rejected += 1
+            assert full > gate, (k, full, gate)
+        else:
+            assert pre == full
+            assert yb == C.wrap(z[1] - math.atan2(d[1], d[0]) + pose[2])
+            kept_at_edge += k % 2 and full > gate
+    assert rejected > 200 and kept_at_edge > 100  # it rejects, and keeps a margin
+
+
+def test_the_update_given_the_bearing_innovation_is_the_update():
+    for _ in range(500):
+        pose = np.array([*RNG.uniform(-5, 5, 2), RNG.uniform(-np.pi, np.pi)])
+        mu = pose[:2] + RNG.uniform(-8, 8, 2)
+        Sig = random_spd(RNG, scale=10 ** RNG.uniform(-3, 0.5), cond=100)
+        R = random_spd(RNG, scale=0.01, cond=10)
+        z = np.array([RNG.uniform(0.5, 9), RNG.uniform(-np.pi, np.pi)])
+        R01 = 0.5 * (R[0, 1] + R[1, 0])
+        args = (*mu, Sig[0, 0], Sig[0, 1], Sig[1, 1])
+        _, yb = C.d2_within(*pose, *z, *args, R[0, 0], R01, R[1, 1], np.inf)
+        assert (C.ekf_step_given(*args, *pose[:2], z[0], yb, R[0, 0], R01, R[1, 1])
+                == C.ekf_step(*args, *pose, *z, R[0, 0], R01, R[1, 1]))

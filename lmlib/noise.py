@@ -21,7 +21,9 @@ the same :math:`\mathbf{R}` to first order).  Two models:
   first and last knot.
 
 Everywhere an ``R`` is accepted with a noise model (:func:`lmlib.ekf_update`,
-:func:`lmlib.init_landmark`, :func:`lmlib.map_landmarks_robust`), a constant
+:func:`lmlib.init_landmark`, :func:`lmlib.map_landmarks` with every method,
+:func:`lmlib.map_landmarks_robust`, :func:`lmlib.associate`,
+:func:`lmlib.innovations`), a constant
 2x2 matrix is still accepted and behaves exactly as before; the one function
 that turns either into the 2x2 matrix of a measurement is :func:`noise_covariance`.
 """
@@ -52,9 +54,10 @@ class NoiseModel(abc.ABC):
         # A function that wants a constant matrix converts R with numpy; say what to do
         # instead of letting numpy make an object array of it.
         raise TypeError(f"{type(self).__name__} is a noise model, not a 2x2 matrix: "
-                        "lmlib.map_landmarks_robust, lmlib.ekf_update and lmlib.init_landmark "
-                        "accept it; elsewhere (lmlib.map_landmarks, lmlib.associate) pass a "
-                        "constant R, e.g. lmlib.noise_covariance(model, z) at a typical z")
+                        "lmlib.map_landmarks, lmlib.map_landmarks_robust, lmlib.associate, "
+                        "lmlib.innovations, lmlib.ekf_update and lmlib.init_landmark "
+                        "accept it; elsewhere pass a constant R, e.g. "
+                        "lmlib.noise_covariance(model, z) at a typical z")
 
     def covariance(self, z) -> np.ndarray:
         r"""The covariance :math:`\mathbf{R}(\mathbf{z})` of one or many measurements.

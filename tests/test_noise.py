@@ -95,7 +95,6 @@ def test_functions_that_need_a_matrix_say_what_accepts_a_model():
     model = RangeDependentNoise(0.1, 0.01, 0.02, 0.0)
     with pytest.raises(TypeError, match="map_landmarks_robust"):
         np.asarray(model, dtype=float)
+    # the mappers and associate take a model now (tests/test_mapper_noise.py)
     w = lmlib.simulate_lesson_world()
-    with pytest.raises(ValueError, match="R must be") as info:
-        lmlib.map_landmarks(w.poses, w.measurements, model)
-    assert "map_landmarks_robust" in str(info.value.__cause__)
+    assert lmlib.map_landmarks(w.poses, w.measurements, model).n_landmarks > 0

@@ -86,6 +86,13 @@ def test_committed_results_cover_the_issue():
     assert first["empty_cache"]["measurements"] == 106
     assert first["read_only_nobody"]["compiled_second_process"]["map_cpu_s"] > 0
     assert result["break_even"]["rows"]
+    # issue 23: the compiled rate with a noise model for R, beside the matrix's, per N
+    for r in rows.values():
+        model = r["compiled_noise_model"]
+        assert model["per_cpu_s"] > 0
+        assert model["matrix_rate_over_this"] == pytest.approx(
+            r["compiled"]["per_cpu_s"] / model["per_cpu_s"])
+    assert "max_matrix_over_noise_model_rate" in result["targets"]
 
 
 def test_the_kdtree_baseline_rebuilds_only_when_the_map_changed_enough(monkeypatch):

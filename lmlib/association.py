@@ -81,8 +81,10 @@ def innovations(pose, z, means, covs, R) -> Innovations:
                          f"{len(Sig)} covariances")
     noise = as_noise(R)
     if isinstance(noise, NoiseModel):
-        # zz is (2,) or transposed (2, n): the model wants rows (r, bearing)
-        noise = _model_covariances(noise, zz.T if zz.ndim == 2 else zz)
+        # zz is (2,) or transposed (2, n): the model wants rows (r, bearing), and
+        # _innovation_terms one R per landmark as (2, 2, n)
+        noise = (_model_covariances(noise, zz.T).transpose(1, 2, 0) if zz.ndim == 2
+                 else _model_covariances(noise, zz))
     return _innovations(x, zz, mu, Sig, noise)
 
 
@@ -213,11 +215,11 @@ def _innovation_terms(pose, z, means, covs, R):
     s00, s01, s11 = covs[:, 0, 0], covs[:, 0, 1], covs[:, 1, 1]
     u0, u1 = s00 * h00 + s01 * h01, s01 * h00 + s11 * h01  # Sigma h_r
     w0, w1 = s00 * h10 + s01 * h11, s01 * h10 + s11 * h11  # Sigma h_b
-    # R is one (2, 2) matrix, or one per landmark (N, 2, 2): the same entries either way
-    S_rr = h00 * u0 + h01 * u1 + R[..., 0, 0]
-    S_bb = h10 * w0 + h11 * w1 + R[..., 1, 1]
-    S_rb = (0.5 * ((h00 * w0 + h01 * w1) + (h10 * u0 + h11 * u1))
-            + 0.5 * (R[..., 0, 1] + R[..., 1, 0]))
+    # R is one (2, 2) matrix, or one per landmark stored as (2, 2, N): R[a, b] is then
+    # the (N,) row of entries (the robust mapper's d^2 tables use the same layout)
+    S_rr = h00 * u0 + h01 * u1 + R[0, 0]
+    S_bb = h10 * w0 + h11 * w1 + R[1, 1]
+    S_rb = 0.5 * ((h00 * w0 + h01 * w1) + (h10 * u0 + h11 * u1)) + 0.5 * (R[0, 1] + R[1, 0])
     return y_r, y_b, S_rr, S_rb, S_bb, at_sensor
 
 

@@ -60,7 +60,7 @@ BEARING_UNITS = ("radian", "degree")
 DIRECTIONS = ("counterclockwise", "clockwise")
 CONFIDENCE_UNITS = ("fraction", "percent")
 KEYS = ("name", "seed", "mount_forward", "mount_left", "bearing_direction", "bearing_unit",
-        "range_unit", "confidence_unit")
+        "range_unit", "confidence_unit", "cell_bytes", "landmark_bytes")
 #: A seed's choices (each key drawn on its own): a forward offset is never 0, so a seeded
 #: term changes every measurement; the confidence becomes a percentage (its only variant).
 SEEDED = {
@@ -70,7 +70,12 @@ SEEDED = {
     "bearing_unit": BEARING_UNITS,
     "range_unit": ("cm", "mm"),
     "confidence_unit": ("percent",),
+    # ex08's Problem 5 sizes (the lesson's are 4 and 56 bytes): never the lesson's under a seed
+    "cell_bytes": (1, 2, 8),
+    "landmark_bytes": (24, 32, 40, 48, 64, 72),
 }
+#: The lesson's sizes of ex08's Problem 5: bytes per grid cell, bytes per landmark.
+LESSON_BYTES = (4, 56)
 
 
 class TermError(ValueError):
@@ -94,6 +99,9 @@ class Term(NamedTuple):
         ``"m"`` (the lesson's), ``"cm"`` or ``"mm"``.
     confidence_unit : str
         ``"fraction"`` (the lesson's, 0.95) or ``"percent"`` (95).
+    cell_bytes, landmark_bytes : int
+        ex08's Problem 5: the default bytes per grid cell and per landmark (the lesson's 4
+        and 56).
     """
 
     name: str = "the lesson's conventions"
@@ -102,6 +110,8 @@ class Term(NamedTuple):
     bearing_unit: str = "radian"
     range_unit: str = "m"
     confidence_unit: str = "fraction"
+    cell_bytes: int = LESSON_BYTES[0]
+    landmark_bytes: int = LESSON_BYTES[1]
 
     @property
     def is_lesson(self) -> bool:
@@ -112,7 +122,8 @@ class Term(NamedTuple):
         """The parameters as one line (the notebooks' metadata; names do not count)."""
         return (f"mount={self.mount[0]:g},{self.mount[1]:g}; bearing={self.bearing_direction},"
                 f"{self.bearing_unit}; range={self.range_unit}; "
-                f"confidence={self.confidence_unit}")
+                f"confidence={self.confidence_unit}; "
+                f"bytes={self.cell_bytes},{self.landmark_bytes}")
 
     def to_json(self) -> str:
         """The term with explicit parameters, as JSON: what a release and the Gradescope
@@ -120,7 +131,8 @@ class Term(NamedTuple):
         table = {"name": self.name, "mount_forward": self.mount[0],
                  "mount_left": self.mount[1], "bearing_direction": self.bearing_direction,
                  "bearing_unit": self.bearing_unit, "range_unit": self.range_unit,
-                 "confidence_unit": self.confidence_unit}
+                 "confidence_unit": self.confidence_unit, "cell_bytes": self.cell_bytes,
+                 "landmark_bytes": self.landmark_bytes}
         return json.dumps(table, indent=2) + "\n"
 
 
@@ -156,6 +168,16 @@ def _offset(table: dict, key: str, seed) -> float:
     return float(value)
 
 
+def _bytes(table: dict, key: str, seed) -> int:
+    value = table.get(key)
+    if value is None:
+        return LESSON._asdict()[key] if seed is None else int(_seeded_choice(seed, key))
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 4096:
+        raise TermError(f"term: {key} must be an integer number of bytes in [1, 4096], "
+                        f"got {value!r}")
+    return value
+
+
 def parse_term(table: dict) -> Term:
     """A term from the key/value pairs of a term file (see ``term.example.toml``).
 
@@ -187,7 +209,9 @@ def parse_term(table: dict) -> Term:
                 bearing_direction=_choice(table, "bearing_direction", DIRECTIONS, seed),
                 bearing_unit=_choice(table, "bearing_unit", BEARING_UNITS, seed),
                 range_unit=_choice(table, "range_unit", tuple(RANGE_UNITS), seed),
-                confidence_unit=_choice(table, "confidence_unit", CONFIDENCE_UNITS, seed))
+                confidence_unit=_choice(table, "confidence_unit", CONFIDENCE_UNITS, seed),
+                cell_bytes=_bytes(table, "cell_bytes", seed),
+                landmark_bytes=_bytes(table, "landmark_bytes", seed))
 
 
 def read_term(path) -> Term:
@@ -535,6 +559,142 @@ def _angle_out(term, args, result):
     return _convert(result, lambda a: a / angle_scale(term))
 
 
+# --- ex08, ex09's fit_circle, ex10: lengths in the term's unit, confidences, sizes ----------
+
+def _scale(k):
+    return lambda v: v * k
+
+
+def _confidence_in(term, args):
+    out = dict(args)
+    c = out.get("confidence")
+    if isinstance(c, (int, float)) and not isinstance(c, bool):
+        out["confidence"] = to_term_confidence(term, c)
+    return out
+
+
+def _gaussians_in(term, args):
+    """Means in the term's length unit (``k`` per metre), covariances in its square."""
+    k = range_scale(term)
+    out = _confidence_in(term, args)
+    for name in ("mu_a", "mu_b", "mu", "means", "truth", "z"):
+        if name in out:
+            out[name] = _convert(out[name], _scale(k))
+    for name in ("Sigma_a", "Sigma_b", "Sigma", "covs", "R"):
+        if name in out:
+            out[name] = _convert(out[name], _scale(k * k))
+    return out
+
+
+def _gaussian_out(term, args, result):
+    """``(mean, covariance, ...)`` back in metres (the fields after the first two unit-free)."""
+    if not isinstance(result, (list, tuple)) or len(result) < 2:
+        return result
+    k = range_scale(term)
+    return (_convert(result[0], _scale(1.0 / k)), _convert(result[1], _scale(1.0 / (k * k))),
+            *result[2:])
+
+
+def _memory_in(term, args):
+    k = range_scale(term)
+    out = dict(args)
+    for name, power in (("area", 2), ("resolution", 1), ("density", -2)):
+        if name in out:
+            out[name] = _convert(out[name], _scale(k ** power))
+    return out
+
+
+def _default_bytes(term, args):
+    """The lesson's sizes over the term's, for each size the call left to its default: the
+    test's expected values use the lesson's defaults, the student's function the term's."""
+    return (LESSON_BYTES[0] / term.cell_bytes if "cell_bytes" not in args else 1.0,
+            LESSON_BYTES[1] / term.landmark_bytes if "landmark_bytes" not in args else 1.0)
+
+
+def _memory_out(term, args, result):
+    if not _tuple_of(result, 2):
+        return result
+    cell, landmark = _default_bytes(term, args)
+    return (_convert(result[0], _scale(cell)), _convert(result[1], _scale(landmark)))
+
+
+def _break_even_out(term, args, result):
+    cell, landmark = _default_bytes(term, args)
+    # Delta = sqrt(b_cell / (b_lm rho)): in the term's unit, with the term's default sizes
+    return _convert(result, _scale(np.sqrt(cell / landmark) / range_scale(term)))
+
+
+def _circle_in(term, args):
+    k = range_scale(term)
+    out = dict(args)
+    for name in ("points", "sigma_r", "origin"):
+        if out.get(name) is not None:
+            out[name] = _convert(out[name], _scale(k))
+    return out
+
+
+def _circle_out(term, args, result):
+    if not _tuple_of(result, 3):
+        return result
+    k = range_scale(term)
+    return (_convert(result[0], _scale(1.0 / k)), _convert(result[1], _scale(1.0 / k)),
+            _convert(result[2], _scale(1.0 / (k * k))))
+
+
+def _residuals_in(term, args):
+    """``residuals``: robot poses, every scan's detections in the term's units (landmarks
+    stay in metres, as in ex01-ex07)."""
+    out = dict(args)
+    if "poses" in out:
+        out["poses"] = _convert(out["poses"], lambda P: robot_pose(term, P), last=3)
+    scans = out.get("scans")
+    if isinstance(scans, (list, tuple)):
+        out["scans"] = [_convert(z, lambda z: to_term_measurement(term, z), last=2)
+                        for z in scans]
+    return out
+
+
+def _residuals_out(term, args, result):
+    if not _tuple_of(result, 2):
+        return result
+    return (_convert(result[0], lambda e: from_term_measurement(term, e), last=2),
+            _convert(result[1], _scale(1.0 / range_scale(term))))
+
+
+def _spread(term):
+    """Term units per lesson unit of a standard deviation (range, bearing): positive."""
+    return np.abs(np.diag(measurement_scale(term)))
+
+
+def _sigma_in(term, args):
+    k = range_scale(term)
+    out = dict(args)
+    if "e" in out:
+        out["e"] = _convert(out["e"], lambda e: to_term_measurement(term, e, wrap=False), last=2)
+    for name in ("r", "bin_edges"):
+        if name in out:
+            out[name] = _convert(out[name], _scale(k))
+    return out
+
+
+def _sigma_out(term, args, result):
+    return _convert(result, lambda s: s / _spread(term), shape=(2,))
+
+
+def _calibration_out(term, args, result):
+    """The calibration's fields back: ``bias`` signed, sigmas positive, ranges in metres."""
+    fields = result if isinstance(result, dict) else (
+        result._asdict() if hasattr(result, "_asdict") else None)
+    if fields is None:
+        return result
+    back = {"bias": lambda b: from_term_measurement(term, b),
+            "sigma": lambda s: s / _spread(term), "bin_sigma": lambda s: s / _spread(term),
+            "bin_ranges": _scale(1.0 / range_scale(term))}
+    out = {key: (_convert(v, back[key], last=2 if key != "bin_ranges" else None)
+                 if key in back else v) for key, v in fields.items()}
+    return out if isinstance(result, dict) else type(result)(**out)
+
+
 CONVERSIONS = {
     "wrap_angle": Conversion(("a",), _angle_in, _angle_out),
     "range_bearing": Conversion(("pose", "landmark"), _pose_in, _measurement_out),
@@ -551,13 +711,34 @@ CONVERSIONS = {
                                 _same),
     "segment_scan": Conversion(("bearings", "ranges", "jump", "min_points", "max_gap"),
                                _scan_in, _same),
+    "fit_circle": Conversion(("points", "sigma_r", "origin"), _circle_in, _circle_out),
+    # ex08
+    "fuse_gaussians": Conversion(("mu_a", "Sigma_a", "mu_b", "Sigma_b"), _gaussians_in,
+                                 _gaussian_out),
+    "difference_d2": Conversion(("mu_a", "Sigma_a", "mu_b", "Sigma_b"), _gaussians_in, _same),
+    "merge_duplicates": Conversion(("means", "covs", "counts", "confidence"), _gaussians_in,
+                                   _gaussian_out),
+    "linear_map_estimate": Conversion(("mu", "Sigma", "H", "z", "R"), _gaussians_in,
+                                      _gaussian_out),
+    "memory_bytes": Conversion(("area", "resolution", "density", "cell_bytes",
+                                "landmark_bytes"), _memory_in, _memory_out),
+    "break_even_resolution": Conversion(("density", "cell_bytes", "landmark_bytes"),
+                                        _memory_in, _break_even_out),
+    # ex10
+    "residuals": Conversion(("poses", "scans", "landmarks", "ids"), _residuals_in,
+                            _residuals_out),
+    "robust_sigma": Conversion(("e",), _sigma_in, _sigma_out),
+    "calibrate": Conversion(("e", "r", "bin_edges", "min_per_bin"), _sigma_in,
+                            _calibration_out),
+    "nees": Conversion(("means", "covs", "truth"), _gaussians_in, _same),
+    "mean_band": Conversion(("n", "dof", "confidence"), _confidence_in, _same),
+    "consistency_test": Conversion(("values", "dof", "confidence"), _confidence_in, _same),
 }
 #: The sympy exercise: ``derive_landmark_jacobian()`` in the robot's pose symbols.
 SYMBOLIC = {"derive_landmark_jacobian": "landmark_jacobian"}
 
-#: The exercises whose graded functions the term changes or converts: all of them but ex09's
-#: fit_circle (points in metres); ex08's Gaussian fusion has no sensor convention to change.
-COVERED = ("ex01", "ex02", "ex03", "ex04", "ex05", "ex06", "ex07", "ex09")
+#: The exercises whose graded functions the term changes or converts: all of them.
+COVERED = ("ex01", "ex02", "ex03", "ex04", "ex05", "ex06", "ex07", "ex08", "ex09", "ex10")
 
 
 def _split(params, args, kwargs):
@@ -598,7 +779,7 @@ class TermStudent:
 
     def _through(self, name, args, kwargs, call):
         conv = CONVERSIONS.get(name)
-        if conv is None:            # the lesson's function (fit_circle): nothing to annotate
+        if conv is None:            # a function with no conversion: nothing to annotate
             self._last = None
             return call(args, kwargs)
         named = _split(conv.params, args, kwargs)

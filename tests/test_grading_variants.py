@@ -226,7 +226,7 @@ def test_a_seed_picks_the_same_parameters_every_time_and_changes_every_measureme
     assert terms == [V.parse_term({"seed": s}) for s in range(12)]
     assert len(set(terms)) > 3
     assert all(t.mount[0] > 0 and t.range_unit != "m" and t.confidence_unit == "percent"
-               for t in terms)
+               and t.cell_bytes != 4 and t.landmark_bytes != 56 for t in terms)
     # an explicit key wins over the seed's choice
     assert V.parse_term({"seed": 7, "range_unit": "m"}).range_unit == "m"
 
@@ -259,8 +259,8 @@ def test_no_term_runs_the_tests_on_the_student_itself(monkeypatch):
     _in_force(monkeypatch, V.LESSON)
     assert V.for_run(EXERCISES["ex01"], sentinel)[0] is sentinel
     _in_force(monkeypatch, _term("seed_7"))
-    assert V.for_run(EXERCISES["ex08"], sentinel)[0] is sentinel     # not covered: as today
-    assert isinstance(V.for_run(EXERCISES["ex01"], sentinel)[0], V.TermStudent)
+    for ex_id in ("ex01", "ex08", "ex09"):                            # every one is covered
+        assert isinstance(V.for_run(EXERCISES[ex_id], sentinel)[0], V.TermStudent)
 
 
 # --- proofs on the exercises' own tests --------------------------------------------------
@@ -274,7 +274,8 @@ def _adapted_source(term: V.Term) -> str:
                   SB=(-1.0 if term.bearing_direction == "clockwise" else 1.0)
                   * (180.0 / np.pi if deg else 1.0),
                   HALF=180.0 if deg else np.pi,
-                  PCT=100.0 if term.confidence_unit == "percent" else 1.0)
+                  PCT=100.0 if term.confidence_unit == "percent" else 1.0,
+                  CB=term.cell_bytes, LB=term.landmark_bytes)
     ex09 = graded_source(ROOT / "solutions" / EXERCISES["ex09"].notebook)
     fit_circle = ex09[ex09.index("def fit_circle"):]          # the lesson's, as it stands
     return ADAPTED.read_text(encoding="utf-8") + "\n" + fit_circle + "\n" + "".join(
@@ -293,17 +294,31 @@ def _lmlib_student(exercise):
     return student
 
 
-#: ex09's fit_circle tests: points in metres, no term convention (lmlib's code passes them).
+#: The tests lmlib's (the lesson's) code passes under any term: their functions are
+#: scale-free, so the term's length unit changes their inputs and their answers alike.
+#: ex09's fit_circle (points, centre and radius in the term's unit):
 LESSONS_OWN = {"noise_free_arcs_come_back_exactly", "minimises_the_geometric_distances",
                "covariance_from_range_noise", "covariance_matches_monte_carlo",
                "covariance_estimated_from_residuals", "fit_circle_rejects_degenerate_input"}
+#: ex08: fusion, d^2 and Problem 4 (means k, covariances k^2), and Problem 5 with every size
+#: given (area k^2, resolution k, density 1/k^2: the bytes do not change);
+SCALE_FREE = {"fuse_matches_information_form", "fuse_properties", "difference_d2_values",
+              "map_estimate_equals_kalman_update", "memory_formulas", "break_even",
+              "problem5_rejects_bad_input",
+              # ex10: sigmas and calibration (residuals and ranges in the term's units) and
+              # NEES (unit-free: e^T Sigma^-1 e)
+              "robust_sigma_worked_example", "robust_sigma_ignores_outliers_and_bias",
+              "robust_sigma_rejects_no_residuals", "calibration_bias_and_pooled_sigma",
+              "calibration_range_bins", "calibration_drops_sparse_bins",
+              "calibration_rejects_bad_edges", "nees_worked_example", "nees_random_correlated"}
 
 
 def _covered(key):
     """The exercises checked under term ``key``: all covered ones under the first term; the
     mapper (ex07, the slowest) only there."""
-    return V.COVERED if key == "degrees_clockwise_cm" else tuple(
-        e for e in V.COVERED if e != "ex07")
+    # ex10 is the newest exercise: a branch without it checks the others
+    present = tuple(e for e in V.COVERED if e in EXERCISES)
+    return present if key == "degrees_clockwise_cm" else tuple(e for e in present if e != "ex07")
 
 
 def _score(exercise, student):
@@ -325,10 +340,13 @@ def test_lmlibs_code_fails_every_covered_exercise_under_a_term(monkeypatch, key)
         radians = _term(key).bearing_unit == "radian"
         allowed = {t.name for t in exercise.tests
                    if (t.name.startswith("wrap_angle") and radians)
-                   or t.name.startswith("d2_") or t.name == "round_trip"} | LESSONS_OWN
+                   or t.name.startswith("d2_") or t.name == "round_trip"} | LESSONS_OWN \
+            | SCALE_FREE
         assert passed <= allowed, (ex_id, sorted(passed - allowed))
-        if ex_id != "ex09":                   # ex09: only segment_scan has a convention
-            assert score <= 0.45 * exercise.max_score, (ex_id, score)
+        # ex09: fit_circle is scale-free; ex08 and ex10: about half of their points are
+        if ex_id != "ex09":
+            limit = 0.5 if ex_id in ("ex08", "ex10") else 0.45
+            assert score <= limit * exercise.max_score, (ex_id, score)
 
 
 @pytest.mark.parametrize("key", sorted(TERMS))
@@ -517,7 +535,7 @@ if __name__ == "__main__":
     V.active_term = lambda: term
     adapted = LocalStudent.from_source(_adapted_source(term))
     print(f"{term.name}: {term.fingerprint()}")
-    for ex_id in V.COVERED:
+    for ex_id in (e for e in V.COVERED if e in EXERCISES):
         exercise = EXERCISES[ex_id]
         pasted = sum(r.score for r in run_tests(exercise, _lmlib_student(exercise)))
         ours = sum(r.score for r in run_tests(exercise, adapted))

@@ -1,18 +1,22 @@
-# Reference solutions of ex01-ex07 and ex09 adapted BY HAND to a term's conventions: a fixture of
-# tests/test_grading_variants.py, which appends the solution's fit_circle (ex09's, which has
-# no term convention) and the term's constants (they are read when a
-# function runs, so the values below are only placeholders, the lesson's):
+# Reference solutions of ex01-ex10 adapted BY HAND to a term's conventions: a fixture of
+# tests/test_grading_variants.py, which appends the solution's fit_circle (ex09's: it is
+# scale-free, so the lesson's code already works in the term's length unit) and the term's
+# constants (they are read when a function runs, so the values below are only placeholders,
+# the lesson's; defaults that depend on them are None, filled in at the call):
 #   A, B   the mount (forward, left), metres
-#   KR     range units per metre (100 for cm)
+#   KR     range units per metre (100 for cm); also ex08's and ex10's length unit
 #   SB     bearing units per radian counter-clockwise (-180/pi: degrees clockwise)
 #   HALF   half a turn in the angle unit (180 or pi)
 #   PCT    confidence units per fraction (100 for percent)
+#   CB, LB ex08's default bytes per grid cell and per landmark
 # Written from the statement's formulas, not from lmgrade.variants (an independent route).
+from typing import NamedTuple
+
 import numpy as np
 import sympy as sp
 from scipy import stats
 
-A, B, KR, SB, HALF, PCT = 0.0, 0.0, 1.0, 1.0, np.pi, 1.0
+A, B, KR, SB, HALF, PCT, CB, LB = 0.0, 0.0, 1.0, 1.0, np.pi, 1.0, 4, 56
 NEAR = 1e-9       # "at the sensor": closer than this, in metres (the statement's rule)
 
 
@@ -203,3 +207,159 @@ def segment_scan(bearings, ranges, jump=0.2, min_points=3, max_gap=2):
     if len(current) >= min_points:
         segments.append(np.array(current, dtype=int))
     return segments
+
+
+# --- ex08: lengths in the term's unit (means k, covariances k^2), the merge's confidence ---
+
+def fuse_gaussians(mu_a, Sigma_a, mu_b, Sigma_b):
+    mu_a, mu_b = np.asarray(mu_a, dtype=float), np.asarray(mu_b, dtype=float)
+    Sa, Sb = np.asarray(Sigma_a, dtype=float), np.asarray(Sigma_b, dtype=float)
+    K = Sa @ np.linalg.inv(Sa + Sb)                    # the gain form
+    P = (np.eye(len(mu_a)) - K) @ Sa
+    return mu_a + K @ (mu_b - mu_a), 0.5 * (P + P.T)
+
+
+def difference_d2(mu_a, Sigma_a, mu_b, Sigma_b):
+    e = np.asarray(mu_a, dtype=float) - np.asarray(mu_b, dtype=float)
+    return float(e @ np.linalg.solve(np.asarray(Sigma_a, dtype=float)
+                                     + np.asarray(Sigma_b, dtype=float), e))
+
+
+def merge_duplicates(means, covs, counts, confidence=None):
+    gate = chi2_gate(0.99 * PCT if confidence is None else confidence, 2)
+    means = [np.asarray(m, dtype=float) for m in np.reshape(means, (-1, 2))]
+    covs = [np.asarray(c, dtype=float) for c in np.reshape(covs, (-1, 2, 2))]
+    counts = [int(n) for n in np.reshape(counts, -1)]
+    labels = np.arange(len(means))
+    while len(means) > 1:
+        d2, i, j = min((difference_d2(means[i], covs[i], means[j], covs[j]), i, j)
+                       for i in range(len(means)) for j in range(i + 1, len(means)))
+        if d2 > gate:
+            break
+        means[i], covs[i] = fuse_gaussians(means[i], covs[i], means[j], covs[j])
+        counts[i] += counts.pop(j)
+        del means[j], covs[j]
+        labels[labels == j] = i
+        labels[labels > j] -= 1
+    return (np.reshape(means, (-1, 2)), np.reshape(covs, (-1, 2, 2)),
+            np.array(counts, dtype=np.int64), labels)
+
+
+def linear_map_estimate(mu, Sigma, H, z, R):
+    mu, Sigma, H = (np.asarray(v, dtype=float) for v in (mu, Sigma, H))
+    z, R = np.asarray(z, dtype=float), np.asarray(R, dtype=float)
+    # the minimiser of J: (Sigma^-1 + H^T R^-1 H) m = Sigma^-1 mu + H^T R^-1 z
+    Lam = np.linalg.inv(Sigma) + H.T @ np.linalg.solve(R, H)
+    P = np.linalg.inv(Lam)
+    m = P @ (np.linalg.solve(Sigma, mu) + H.T @ np.linalg.solve(R, z))
+    return m, 0.5 * (P + P.T)
+
+
+def _positive(value, name):
+    value = float(value)
+    if not value > 0:
+        raise ValueError(f"{name} must be > 0, got {value}")
+    return value
+
+
+def memory_bytes(area, resolution, density, cell_bytes=None, landmark_bytes=None):
+    cb = _positive(CB if cell_bytes is None else cell_bytes, "cell_bytes")
+    lb = _positive(LB if landmark_bytes is None else landmark_bytes, "landmark_bytes")
+    a = _positive(area, "area")
+    return (cb * a / _positive(resolution, "resolution") ** 2,
+            lb * _positive(density, "density") * a)
+
+
+def break_even_resolution(density, cell_bytes=None, landmark_bytes=None):
+    cb = _positive(CB if cell_bytes is None else cell_bytes, "cell_bytes")
+    lb = _positive(LB if landmark_bytes is None else landmark_bytes, "landmark_bytes")
+    return float(np.sqrt(cb / (lb * _positive(density, "density"))))
+
+
+# --- ex10: detections and residuals in the term's units, the band's confidence ---------
+
+def residuals(poses, scans, landmarks, ids):
+    poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+    landmarks = np.asarray(landmarks, dtype=float).reshape(-1, 2)
+    if not len(poses) == len(scans) == len(ids):
+        raise ValueError("poses, scans and ids must have one entry per scan")
+    e, r = [], []
+    for pose, z, lab in zip(poses, scans, ids):
+        z = np.asarray(z, dtype=float).reshape(-1, 2)
+        lab = np.asarray(lab, dtype=int).reshape(-1)
+        if len(lab) != len(z) or np.any(lab >= len(landmarks)):
+            raise ValueError("ids must hold one label below the number of landmarks per "
+                             "detection")
+        xs, ys, th = _sensor(pose)
+        for zk, i in zip(z, lab):
+            if i < 0:
+                continue                                   # clutter: no landmark
+            dx, dy = landmarks[i, 0] - xs, landmarks[i, 1] - ys
+            e.append([zk[0] - KR * np.hypot(dx, dy),
+                      wrap_angle(zk[1] - SB * (np.arctan2(dy, dx) - th))])
+            r.append(zk[0])
+    return np.reshape(e, (-1, 2)), np.array(r, dtype=float)
+
+
+def robust_sigma(e):
+    e = np.asarray(e, dtype=float)
+    if e.ndim != 2 or len(e) == 0:
+        raise ValueError("e must be a non-empty (n, k) array")
+    return 1.4826 * np.median(np.abs(e - np.median(e, axis=0)), axis=0)
+
+
+class NoiseCalibration(NamedTuple):
+    bias: np.ndarray
+    sigma: np.ndarray
+    bin_ranges: np.ndarray
+    bin_sigma: np.ndarray
+    bin_counts: np.ndarray
+
+
+def calibrate(e, r, bin_edges, min_per_bin=20):
+    e, r = np.asarray(e, dtype=float).reshape(-1, 2), np.asarray(r, dtype=float).reshape(-1)
+    edges = np.asarray(bin_edges, dtype=float).reshape(-1)
+    if len(edges) < 2 or not np.all(edges[1:] > edges[:-1]) or len(e) != len(r):
+        raise ValueError("bin_edges must be two or more increasing ranges, e and r one length")
+    kept = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        inside = (r >= lo) & (r < hi)
+        if inside.sum() >= min_per_bin:
+            kept.append((np.median(r[inside]), robust_sigma(e[inside]), int(inside.sum())))
+    return NoiseCalibration(np.median(e, axis=0), robust_sigma(e),
+                            np.array([k[0] for k in kept]),
+                            np.reshape([k[1] for k in kept], (-1, 2)),
+                            np.array([k[2] for k in kept], dtype=int))
+
+
+def nees(means, covs, truth):
+    err = np.asarray(means, dtype=float) - np.asarray(truth, dtype=float)
+    return np.array([d @ np.linalg.solve(C, d)
+                     for d, C in zip(err, np.asarray(covs, dtype=float))])
+
+
+def mean_band(n, dof=2, confidence=None):
+    c = (0.95 * PCT if confidence is None else confidence) / PCT
+    if n < 1 or dof < 1:
+        raise ValueError("n and dof must be >= 1")
+    if not 0.0 < c < 1.0:
+        raise ValueError(f"confidence must lie strictly between 0 and {PCT:g}")
+    # n times the mean of n chi-square(dof) values is chi-square(n dof)
+    low, high = stats.chi2.ppf([(1.0 - c) / 2.0, (1.0 + c) / 2.0], n * dof) / n
+    return float(low), float(high)
+
+
+class Band(NamedTuple):
+    value: float
+    low: float
+    high: float
+    inside: bool
+
+
+def consistency_test(values, dof=2, confidence=None):
+    values = np.asarray(values, dtype=float).reshape(-1)
+    if len(values) == 0:
+        raise ValueError("values must hold at least one value")
+    low, high = mean_band(len(values), dof, confidence)
+    value = float(values.mean())
+    return Band(value, low, high, bool(low <= value <= high))

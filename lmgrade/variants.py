@@ -10,9 +10,16 @@ changes the conventions the graded functions follow, not the mathematics of the 
   radians or degrees, wrapped into ``[-half turn, half turn)``;
 * the range unit: metres, centimetres or millimetres (a covariance ``R`` of a measurement
   is in the measurement's units);
-* the gate's confidence: a fraction (0.95) or a percentage (95).
+* the gate's confidence: a fraction (0.95) or a percentage (95), wherever an exercise
+  takes one (ex04's gate, ex08's merge, ex10's band);
+* the term's length unit (``range_unit``) for ex08 (means ``k``, covariances ``k^2``,
+  Problem 5's area, resolution and density), ex09's ``fit_circle`` (points, centre,
+  radius) and ex10's residuals, sigmas and range bins;
+* ex08's Problem 5 sizes: the default bytes per grid cell and per landmark
+  (``cell_bytes``, ``landmark_bytes``; the lesson's 4 and 56).
 
-Landmark positions, their means and covariances, and poses stay in metres and radians.
+In ex01-ex07 (and ex10's ``residuals``) landmark positions, means, covariances and poses
+stay in metres and radians; ex10's ``nees`` is unit-free and stays the lesson's.
 
 How the grade follows the term: every built-in test keeps its inputs and its expected
 values in the lesson's conventions (its independent routes, lmlib, its knife edges), and
@@ -24,8 +31,12 @@ and ``S`` by the chain rule).  A test ``want == f(x)`` thus checks exactly
 :data:`REFERENCES` computes from lmlib the same way (used in the feedback, and checked
 against independent routes in ``tests/test_grading_variants.py``).
 
-Covered (:data:`COVERED`): ex01-ex07 and ex09's ``segment_scan``; ex08 (Gaussian fusion)
-and ex09's ``fit_circle`` (points in metres) have no sensor convention and stay the lesson's.
+Covered (:data:`COVERED`): every exercise, ex01-ex10.  What a term cannot change: a
+scale-free function gives the lesson's answer in any unit, so the lesson's code still
+passes ex08's fusion, d^2, Problem 4 and Problem 5 with every size given, ex09's
+``fit_circle``, ex10's ``robust_sigma``, ``calibrate`` and ``nees`` (about half of ex08's
+and ex10's points); it fails ex08's merge (the confidence) and Problem 5's defaults, and
+ex10's residuals (mount, units, bearing convention) and bands (the confidence).
 Tolerances stay those of the tests, in the lesson's units.  One rule changes with a mount:
 the sensor's position is computed, so "a landmark at the sensor" means closer than 1e-9 m
 (the statement says so).  A notebook records the term it states (``metadata.lmgrade``);
@@ -730,7 +741,7 @@ CONVERSIONS = {
     "robust_sigma": Conversion(("e",), _sigma_in, _sigma_out),
     "calibrate": Conversion(("e", "r", "bin_edges", "min_per_bin"), _sigma_in,
                             _calibration_out),
-    "nees": Conversion(("means", "covs", "truth"), _gaussians_in, _same),
+    # nees stays the lesson's: e^T Sigma^-1 e is unit-free, no convention changes it
     "mean_band": Conversion(("n", "dof", "confidence"), _confidence_in, _same),
     "consistency_test": Conversion(("values", "dof", "confidence"), _confidence_in, _same),
 }
@@ -873,7 +884,7 @@ def statement(term: Term, functions) -> str:
     forward, left = term.mount
     measures = functions & {"range_bearing", "inverse_range_bearing", "landmark_jacobian",
                             "inverse_jacobians", "derive_landmark_jacobian", "ekf_update",
-                            "init_landmark", "associate", "map_landmarks"}
+                            "init_landmark", "associate", "map_landmarks", "residuals"}
     lines = [f"**This term's conventions** ({term.name}). The functions you write follow "
              "these, not the lesson's: the chapters and the worked examples in this notebook "
              "use metres, radians counter-clockwise and a sensor at the robot's centre. "
@@ -908,14 +919,36 @@ def statement(term: Term, functions) -> str:
         if "init_landmark" in functions:
             lines.append("- `pose_cov` is the covariance of the robot's pose (metres, "
                          "radians).")
+    length = term.range_unit
+    if "residuals" in functions:
+        lines.append(f"- `residuals` takes the robot's `poses` and the scans' detections in "
+                     f"the units of $z$ (`landmarks` in metres) and returns `e` in the units "
+                     f"of $z$ (the bearing residual wrapped) and `r` in {length}; "
+                     f"`robust_sigma` and `calibrate` take and return residuals in those "
+                     f"units, `bin_edges` and `bin_ranges` in {length}. `nees` is unit-free "
+                     "and stays the lesson's (metres).")
+    if functions & {"fuse_gaussians", "difference_d2", "merge_duplicates",
+                    "linear_map_estimate"}:
+        lines.append(f"- Positions and means are in {length}, their covariances in "
+                     f"{length}$^2$ (`z` and `R` of `linear_map_estimate` too); a $d^2$ has "
+                     "no unit.")
+    if "memory_bytes" in functions:
+        lines.append(f"- Problem 5: `area` in {length}$^2$, `resolution` in {length}, "
+                     f"`density` in landmarks per {length}$^2$; the default sizes are "
+                     f"`cell_bytes={term.cell_bytes}` and `landmark_bytes="
+                     f"{term.landmark_bytes}` bytes; `break_even_resolution` returns "
+                     f"{length}.")
     if "segment_scan" in functions:
         lines.append(f"- `segment_scan` takes the beams' bearings in {unit}, "
                      f"{_direction_words(term)}, and their ranges in {term.range_unit}; `jump` "
-                     "stays in metres. `fit_circle` is the lesson's (points in metres).")
+                     f"stays in metres. `fit_circle` takes `points`, `sigma_r` and `origin` in "
+                     f"{length} and returns the centre and radius in {length}, their "
+                     f"covariance in {length}$^2$.")
     if "wrap_angle" in functions:
         lines.append(f"- `wrap_angle` takes and returns {unit}, wrapped into "
                      f"$[-{half}, {half})$.")
-    if functions & {"chi2_gate", "gate_acceptance_rate"}:
+    if functions & {"chi2_gate", "gate_acceptance_rate", "merge_duplicates", "mean_band",
+                    "consistency_test"}:
         how = ("a percentage (95 means 95 %)" if term.confidence_unit == "percent"
                else "a fraction (0.95)")
         lines.append(f"- A `confidence` argument is {how}.")

@@ -245,6 +245,8 @@ def test_the_example_term_file_reads(tmp_path):
     ('bearing_direction = "left"\n', "bearing_direction"),
     ("mount_left = 5.0\n", "mount_left"),
     ('seed = "seven"\n', "seed"),
+    ("cell_bytes = 0\n", "cell_bytes"),
+    ("landmark_bytes = 2.5\n", "landmark_bytes"),
     ("seed = \n", "not valid TOML"),
 ])
 def test_a_bad_term_file_is_refused_by_name(tmp_path, text, named):
@@ -318,6 +320,7 @@ def _covered(key):
     mapper (ex07, the slowest) only there."""
     # ex10 is the newest exercise: a branch without it checks the others
     present = tuple(e for e in V.COVERED if e in EXERCISES)
+    assert present[:9] == tuple(f"ex0{k}" for k in range(1, 10))
     return present if key == "degrees_clockwise_cm" else tuple(e for e in present if e != "ex07")
 
 
@@ -338,10 +341,12 @@ def test_lmlibs_code_fails_every_covered_exercise_under_a_term(monkeypatch, key)
         # mahalanobis2's (d^2 is the same in any units), and the round trip h(g(z)) = z
         # (which any consistent pair of conventions passes).
         radians = _term(key).bearing_unit == "radian"
+        # Problem 5's defaults: the lesson's code passes only a term that keeps 4 and 56 bytes
+        lesson_bytes = (_term(key).cell_bytes, _term(key).landmark_bytes) == (4, 56)
         allowed = {t.name for t in exercise.tests
                    if (t.name.startswith("wrap_angle") and radians)
                    or t.name.startswith("d2_") or t.name == "round_trip"} | LESSONS_OWN \
-            | SCALE_FREE
+            | (SCALE_FREE if lesson_bytes else SCALE_FREE - {"memory_formulas"})
         assert passed <= allowed, (ex_id, sorted(passed - allowed))
         # ex09: fit_circle is scale-free; ex08 and ex10: about half of their points are
         if ex_id != "ex09":

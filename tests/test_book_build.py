@@ -753,14 +753,20 @@ def test_sci_text_writes_numbers_as_prose():
         "infinity", "minus infinity", "not a number"]
 
 
-BOOK_PAGES = sorted((ROOT / "book").glob("*.ipynb")) + sorted((ROOT / "book").glob("*.md"))
+#: The chapters, the exercise notebooks the book shows (_toc.yml's Exercises part) and the
+#: solutions they are generated from (a line wrapped there is wrapped in both; the
+#: instructor reads the solution in the same Jupyter column).
+BOOK_PAGES = (sorted((ROOT / "book").glob("*.ipynb")) + sorted((ROOT / "book").glob("*.md"))
+              + sorted((ROOT / "exercises").glob("*.ipynb"))
+              + sorted((ROOT / "solutions").glob("*.ipynb")))
 
 
-@pytest.mark.parametrize("page", BOOK_PAGES, ids=[p.name for p in BOOK_PAGES])
+@pytest.mark.parametrize("page", BOOK_PAGES, ids=[
+    p.name if p.parent.name == "book" else f"{p.parent.name}/{p.name}" for p in BOOK_PAGES])
 def test_code_and_printed_lines_fit_the_column(page):
     """At 1280 px no code line and no printed output line of a page is wider than its box
     (MAX_LINE_CHARS and the narrower boxes' limits; one test per page, so that each chapter
-    reports on its own)."""
+    and each exercise reports on its own)."""
     found = wide_lines(page)
     assert not found, (f"{page.name}: {len(found)} lines longer than their box holds (wrap "
                        "the code; format the output: fewer digits or columns, "

@@ -46,10 +46,21 @@ KERNEL = "python3"
 
 
 def toc_notebooks() -> list[Path]:
-    """The chapters of ``_toc.yml`` that are notebooks, in book order."""
+    """The notebooks of ``_toc.yml`` that the build executes, in book order.
+
+    Pages that ``_config.yml``'s ``execute.exclude_patterns`` leaves unexecuted (the
+    students' exercises, shown as they are handed out) cost the build nothing to run.
+    """
+    import fnmatch
+
+    import yaml
+
     toc = (ROOT / "_toc.yml").read_text()
     files = re.findall(r"(?:root|file):\s*(\S+)", toc)
-    return [ROOT / f"{f}.ipynb" for f in files if (ROOT / f"{f}.ipynb").is_file()]
+    config = yaml.safe_load((ROOT / "_config.yml").read_text())
+    skipped = config.get("execute", {}).get("exclude_patterns", [])
+    return [ROOT / f"{f}.ipynb" for f in files if (ROOT / f"{f}.ipynb").is_file()
+            and not any(fnmatch.fnmatch(f"{f}.ipynb", pat) for pat in skipped)]
 
 
 def _execute_one(path: str, timeout: int) -> None:

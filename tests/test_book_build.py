@@ -691,21 +691,29 @@ def wide_lines(page: Path) -> list[str]:
     if page.suffix == ".md":
         check_fenced("fenced code", page.read_text(encoding="utf-8"))
         return found
+    in_solution = False          # between {solution-start} and {solution-end}: the dropdown's box
     for index, cell in enumerate(nbformat.read(page, as_version=4).cells):
         tags = set(cell.get("metadata", {}).get("tags", []))
         if "remove-cell" in tags:
             continue
         if cell.cell_type == "markdown":
             check_fenced(f"cell {index}, fenced code", cell.source)
+            if "{solution-start}" in cell.source:
+                in_solution = True
+            if "{solution-end}" in cell.source:
+                in_solution = False
             continue
         if cell.cell_type != "code":
             continue
+        where, box = f"cell {index}", MAX_LINE_CHARS
+        if in_solution:
+            where, box = f"cell {index} in a solution", MAX_BOXED_CODE_CHARS
         if "remove-input" not in tags:
-            limit = MAX_HIDDEN_CODE_CHARS if "hide-input" in tags else MAX_LINE_CHARS
-            check(f"cell {index}, code", cell.source, limit)
+            limit = min(box, MAX_HIDDEN_CODE_CHARS) if "hide-input" in tags else box
+            check(f"{where}, code", cell.source, limit)
         if "remove-output" not in tags:
             for output in cell.get("outputs", []):
-                check(f"cell {index}, output", _shown_output_text(output), MAX_LINE_CHARS)
+                check(f"{where}, output", _shown_output_text(output), box)
     return found
 
 
@@ -729,13 +737,19 @@ def test_wide_lines_are_found(tmp_path):
         nbformat.v4.new_code_cell(f"{x(MAX_HIDDEN_CODE_CHARS)}\n{x(MAX_HIDDEN_CODE_CHARS + 1)}",
                                   metadata={"tags": ["hide-input"]}),
         nbformat.v4.new_markdown_cell(boxed),
+        # a gated solution: its code cells sit in the dropdown's narrower box
+        nbformat.v4.new_markdown_cell("````{solution-start} ex\n````"),
+        nbformat.v4.new_code_cell(f"{x(MAX_BOXED_CODE_CHARS)}\n{x(MAX_BOXED_CODE_CHARS + 1)}"),
+        nbformat.v4.new_markdown_cell("````{solution-end}\n````"),
+        nbformat.v4.new_code_cell(x(MAX_BOXED_CODE_CHARS + 1)),
     ])
     path = tmp_path / "page.ipynb"
     nbformat.write(nb, path)
     found = wide_lines(path)
     assert [f.split(":")[0] for f in found] == [
         "cell 0, fenced code line 1", "cell 1, code line 2", "cell 1, output line 2",
-        "cell 1, output line 1", "cell 3, code line 2", "cell 4, fenced code in a box line 2"], found
+        "cell 1, output line 1", "cell 3, code line 2", "cell 4, fenced code in a box line 2",
+        "cell 6 in a solution, code line 2"], found
     (tmp_path / "page.md").write_text(f"# T\n\n```bash\n{ok}\n{long}\n```\n{long}\n")
     assert [f.split(":")[0] for f in wide_lines(tmp_path / "page.md")] == ["fenced code line 2"]
 

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from _helpers import exact_ekf_update
 
 from lmlib import LESSON_R, make_world, map_landmarks, simulate_lesson_world
 
@@ -128,30 +129,6 @@ def test_malformed_scan_is_named(scan):
         map_landmarks(poses, [np.zeros((0, 2)), scan], LESSON_R)
 
 
-def _exact_update(mu, Sigma, pose, z, R):
-    """The EKF update (plain form; equal to Joseph's for the optimal gain) in 60-digit arithmetic.
-
-    An independent route: mpmath matrices, the textbook equations, no lmlib code.
-    """
-    import mpmath as mp
-
-    with mp.workdps(60):
-        dx, dy = mp.mpf(mu[0]) - mp.mpf(pose[0]), mp.mpf(mu[1]) - mp.mpf(pose[1])
-        q = dx * dx + dy * dy
-        r = mp.sqrt(q)
-        H = mp.matrix([[dx / r, dy / r], [-dy / q, dx / q]])
-        P, Rm = mp.matrix(Sigma.tolist()), mp.matrix(R.tolist())
-        S = H * P * H.T + Rm
-        K = P * H.T * S**-1
-        bearing = mp.mpf(z[1]) - mp.atan2(dy, dx) + mp.mpf(pose[2])
-        bearing -= 2 * mp.pi * mp.nint(bearing / (2 * mp.pi))  # wrapped into [-pi, pi]
-        y = mp.matrix([mp.mpf(z[0]) - r, bearing])
-        m = mp.matrix(list(mu)) + K * y
-        Pn = (mp.eye(2) - K * H) * P
-        return (np.array([float(m[0]), float(m[1])]),
-                np.array([[float(Pn[i, j]) for j in range(2)] for i in range(2)]))
-
-
 @pytest.mark.parametrize("scale", [1.0, 1e10, 1e20, 1e30])
 @pytest.mark.parametrize("method", ["compiled", "scan", "indexed"])
 def test_the_mappers_update_is_accurate_for_wide_priors(method, scale):
@@ -168,29 +145,9 @@ def test_the_mappers_update_is_accurate_for_wide_priors(method, scale):
                       sigma0=np.sqrt(scale), method=method)
     assert m.counts.tolist() == [2]
     start = map_landmarks(pose0[None], [z0[None]], LESSON_R, sigma0=np.sqrt(scale), method=method)
-    mu, Sigma = _exact_update(start.means[0], scale * np.eye(2), pose1, z1, LESSON_R)
+    mu, Sigma = exact_ekf_update(start.means[0], scale * np.eye(2), pose1, z1, LESSON_R)
     np.testing.assert_allclose(m.means[0], mu, rtol=1e-12)
     np.testing.assert_allclose(m.covs[0], Sigma, rtol=1e-12, atol=1e-12 * np.abs(Sigma).max())
-
-
-@pytest.mark.parametrize("scale", [1.0, 1e20, 1e30])
-def test_the_update_on_floats_is_accurate_for_correlated_wide_priors(scale):
-    from lmlib.ekf import _update_floats
-
-    rng = np.random.default_rng(3)
-    for _ in range(20):
-        pose = np.array([*rng.uniform(-5, 5, 2), rng.uniform(-3, 3)])
-        a = rng.uniform(-3, 3)
-        mu = pose[:2] + rng.uniform(1, 8) * np.array([np.cos(a), np.sin(a)])
-        B = rng.normal(size=(2, 2))
-        Sigma = scale * (np.eye(2) + 0.3 * B @ B.T)
-        d = mu - pose[:2]
-        z = np.array([np.hypot(*d) + 0.1, np.arctan2(d[1], d[0]) - pose[2] + 0.02])
-        z[1] = (z[1] + np.pi) % (2 * np.pi) - np.pi
-        m, S = _update_floats(mu, Sigma, pose, z, LESSON_R)
-        m_ref, S_ref = _exact_update(mu, Sigma, pose, z, LESSON_R)
-        np.testing.assert_allclose(m, m_ref, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(S, S_ref, rtol=0, atol=1e-12 * np.abs(S_ref).max())
 
 
 @pytest.mark.parametrize("method", ["compiled", "indexed", "scan", "loop"])

@@ -131,6 +131,32 @@ def test_no_decision_in_the_scenarios_is_within_round_off_of_flipping(n):
     assert to_gate.min() > 1e-6 and to_tie.min() > 1e-6
 
 
+# The appendix shows each source whole through {literalinclude}; its code box at 1280 px
+# holds 77 characters, and a longer line overflows it (issue 27).
+SOURCE_WIDTH = 77
+
+
+def _overlong_lines(text, width=SOURCE_WIDTH):
+    """The (line number, length) of every line of ``text`` longer than ``width`` characters."""
+    return [(n, len(line)) for n, line in enumerate(text.splitlines(), 1) if len(line) > width]
+
+
+def test_every_lab_source_line_fits_the_books_code_box():
+    """Every file the appendix includes, and it includes each lab's source."""
+    cells = json.loads(APPENDIX.read_text(encoding="utf-8"))["cells"]
+    text = "".join("".join(c["source"]) for c in cells if c["cell_type"] == "markdown")
+    shown = re.findall(r"^```\{literalinclude\} (\S+)$", text, flags=re.MULTILINE)
+    paths = sorted((APPENDIX.parent / p).resolve() for p in shown)
+    assert paths == sorted(lab.source.resolve() for lab in parity.LABS)
+    for path in paths:
+        assert _overlong_lines(path.read_text(encoding="utf-8")) == [], path.name
+
+
+def test_the_width_check_sees_one_character_too_many():
+    assert _overlong_lines("x" * SOURCE_WIDTH + "\n" + "y" * 10) == []
+    assert _overlong_lines("ok\n" + "x" * (SOURCE_WIDTH + 1) + "\n") == [(2, SOURCE_WIDTH + 1)]
+
+
 # --- the recorded table the appendix shows ----------------------------------------------------
 
 @pytest.mark.toolchain

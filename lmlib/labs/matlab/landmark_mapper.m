@@ -1,12 +1,15 @@
 function landmark_mapper(scenario_file, map_file)
-%LANDMARK_MAPPER The lesson's landmark mapper with known poses (MATLAB and GNU Octave).
-%   LANDMARK_MAPPER(SCENARIO_FILE, MAP_FILE) reads a scenario file of lmlib.scenario,
-%   maps its landmarks and writes the map file in the same format.
+%LANDMARK_MAPPER The lesson's landmark mapper with known poses.
+%   For MATLAB and GNU Octave.
 %
-%   For each scan in order and each measurement of the scan in order: find the
-%   landmark nearest in Mahalanobis distance; if its d^2 is within the gate,
-%   update it with the EKF (Joseph-form covariance), otherwise start a new
-%   landmark at g(x, z) with covariance sigma0^2 I.
+%   LANDMARK_MAPPER(SCENARIO_FILE, MAP_FILE) reads a scenario file of
+%   lmlib.scenario, maps its landmarks and writes the map file in the same
+%   format.
+%
+%   For each scan in order and each measurement of the scan in order: find
+%   the landmark nearest in Mahalanobis distance; if its d^2 is within the
+%   gate, update it with the EKF (Joseph-form covariance), otherwise start a
+%   new landmark at g(x, z) with covariance sigma0^2 I.
 %
 %   From a shell, in the folder of this file:
 %     octave-cli --eval "landmark_mapper('scenario.csv', 'map.csv')"
@@ -34,7 +37,8 @@ for j = 1:M
     best = 0;
     best_d2 = Inf;
     for i = 1:size(map.mu, 2)
-        [y, H, S, d2] = innovate(map.mu(:, i), map.Sigma(:, :, i), x, z, sc.R);
+        [y, H, S, d2] = innovate(map.mu(:, i), map.Sigma(:, :, i), x, z, ...
+                                 sc.R);
         if d2 < best_d2             % strict: a tie keeps the lower index
             best = i;
             best_d2 = d2;
@@ -43,7 +47,8 @@ for j = 1:M
     end
     if best > 0 && best_d2 <= sc.gate
         [map.mu(:, best), map.Sigma(:, :, best)] = ...
-            ekf_update(map.mu(:, best), map.Sigma(:, :, best), best_y, best_H, best_S, sc.R);
+            ekf_update(map.mu(:, best), map.Sigma(:, :, best), ...
+                       best_y, best_H, best_S, sc.R);
         map.count(best) = map.count(best) + 1;
     else
         best = size(map.mu, 2) + 1;
@@ -58,7 +63,8 @@ map.scan = sc.scan;
 end
 
 function [y, H, S, d2] = innovate(mu, Sigma, x, z, R)
-% Innovation y = z - h(x, mu), its Jacobian H = dh/dm, S = H Sigma H' + R and d^2.
+% Innovation y = z - h(x, mu), its Jacobian H = dh/dm,
+% S = H Sigma H' + R and d^2.
 d = mu - x(1:2);
 q = d' * d;
 if q == 0                           % a mean on the sensor is unobservable
@@ -105,7 +111,8 @@ for n = 1:numel(lines)
     end
     if ~format_seen
         if ~strcmp(line, 'format,lmlib-scenario,1')
-            error('landmark_mapper:format', '%s line %d: expected format,lmlib-scenario,1', file, n);
+            error('landmark_mapper:format', ...
+                  '%s line %d: expected format,lmlib-scenario,1', file, n);
         end
         format_seen = true;
         continue
@@ -113,7 +120,8 @@ for n = 1:numel(lines)
     f = strsplit(line, ',');
     v = str2double(f(2:end));
     if any(~isfinite(v))
-        error('landmark_mapper:number', '%s line %d: not a finite number in "%s"', file, n, line);
+        error('landmark_mapper:number', ...
+              '%s line %d: not a finite number in "%s"', file, n, line);
     end
     switch f{1}
         case 'R'
@@ -128,26 +136,32 @@ for n = 1:numel(lines)
         case 'pose'
             need(4);
             if v(1) ~= K
-                error('landmark_mapper:order', '%s line %d: poses out of order', file, n);
+                error('landmark_mapper:order', ...
+                      '%s line %d: poses out of order', file, n);
             end
             K = K + 1;
             poses(:, K) = v(2:4)';
         case 'z'
             need(4);
             if v(1) < 0 || v(1) >= K
-                error('landmark_mapper:order', '%s line %d: z before its pose', file, n);
+                error('landmark_mapper:order', ...
+                      '%s line %d: z before its pose', file, n);
             end
             M = M + 1;
             scan(M) = v(1) + 1;
             z(:, M) = v(2:3)';
         otherwise
-            error('landmark_mapper:record', '%s line %d: unknown record "%s"', file, n, f{1});
+            error('landmark_mapper:record', ...
+                  '%s line %d: unknown record "%s"', file, n, f{1});
     end
 end
 if ~format_seen || isempty(sc.R) || isempty(sc.gate) || isempty(sc.sigma0)
-    error('landmark_mapper:incomplete', '%s lacks one of the format, R, gate or sigma0 records', file);
+    error('landmark_mapper:incomplete', ...
+          ['%s lacks one of the format, R, gate ', ...
+           'or sigma0 records'], file);
 end
-% Measurements are processed scan by scan; sort is stable, so the order within a scan is kept.
+% Measurements are processed scan by scan; sort is stable, so the order
+% within a scan is kept.
 [scan, order] = sort(scan(1:M));
 sc.scan = scan;
 sc.z = z(:, order);
@@ -155,7 +169,9 @@ sc.poses = poses(:, 1:K);
 
     function need(count)
         if numel(v) ~= count
-            error('landmark_mapper:fields', '%s line %d: "%s" needs %d fields', file, n, f{1}, count + 1);
+            error('landmark_mapper:fields', ...
+                  '%s line %d: "%s" needs %d fields', file, n, f{1}, ...
+                  count + 1);
         end
     end
 end
@@ -170,8 +186,9 @@ fprintf(fid, 'format,lmlib-map,1\nscans,%d\n', n_scans);
 for i = 1:size(map.mu, 2)
     S = map.Sigma(:, :, i);
     % %.17g: 17 significant digits read back to the same double
-    fprintf(fid, 'landmark,%d,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d\n', i - 1, map.mu(:, i), ...
-            S(1, 1), S(1, 2), S(2, 1), S(2, 2), map.count(i));
+    fprintf(fid, 'landmark,%d,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d\n', ...
+            i - 1, map.mu(:, i), S(1, 1), S(1, 2), S(2, 1), S(2, 2), ...
+            map.count(i));
 end
 j = 0;
 for m = 1:numel(map.assoc)

@@ -16,7 +16,13 @@ changes the conventions the graded functions follow, not the mathematics of the 
   Problem 5's area, resolution and density), ex09's ``fit_circle`` (points, centre,
   radius) and ex10's residuals, sigmas and range bins;
 * ex08's Problem 5 sizes: the default bytes per grid cell and per landmark
-  (``cell_bytes``, ``landmark_bytes``; the lesson's 4 and 56).
+  (``cell_bytes``, ``landmark_bytes``; the lesson's 4 and 56);
+* what the scale-free functions are asked (:data:`ASKED`), since no unit changes a d^2, a
+  fusion, a radius, a robust sigma or a count of cells: information matrices instead of
+  covariances (ex04's ``mahalanobis2``, ex08's fusion, d^2, merge and Problem 4, ex10's
+  ``nees``), the circle's diameter (ex09's ``fit_circle``), variances (ex10's
+  ``robust_sigma`` and ``calibrate``), a grid resolution in cells per unit length (ex08's
+  Problem 5).
 
 In ex01-ex07 (and ex10's ``residuals``) landmark positions, means, covariances and poses
 stay in metres and radians; ex10's ``nees`` is unit-free and stays the lesson's.
@@ -31,12 +37,10 @@ and ``S`` by the chain rule).  A test ``want == f(x)`` thus checks exactly
 :data:`REFERENCES` computes from lmlib the same way (used in the feedback, and checked
 against independent routes in ``tests/test_grading_variants.py``).
 
-Covered (:data:`COVERED`): every exercise, ex01-ex10.  What a term cannot change: a
-scale-free function gives the lesson's answer in any unit, so the lesson's code still
-passes ex08's fusion, d^2, Problem 4 and Problem 5 with every size given, ex09's
-``fit_circle``, ex10's ``robust_sigma``, ``calibrate`` and ``nees`` (about half of ex08's
-and ex10's points); it fails ex08's merge (the confidence) and Problem 5's defaults, and
-ex10's residuals (mount, units, bearing convention) and bands (the confidence).
+Covered (:data:`COVERED`): every exercise, ex01-ex10.  Under ``term.example.toml`` the
+lesson's code scores 0 of 155 points; under a seed alone only ex01's ``wrap_angle`` in
+radians and the round trip ``h(g(z)) = z`` survive.  A term that keeps the lesson's
+questions (``uncertainty = "covariance"`` and so on) leaves it the scale-free tests.
 Tolerances stay those of the tests, in the lesson's units.  One rule changes with a mount:
 the sensor's position is computed, so "a landmark at the sensor" means closer than 1e-9 m
 (the statement says so).  A notebook records the term it states (``metadata.lmgrade``);
@@ -70,8 +74,16 @@ RANGE_UNITS = {"m": 1.0, "cm": 100.0, "mm": 1000.0}
 BEARING_UNITS = ("radian", "degree")
 DIRECTIONS = ("counterclockwise", "clockwise")
 CONFIDENCE_UNITS = ("fraction", "percent")
+#: What some functions are asked for (the first is the lesson's): no unit can change a
+#: scale-free answer (d^2, a fusion, a radius, a robust sigma, a count of cells), so these
+#: change the question itself.
+UNCERTAINTIES = ("covariance", "information")
+CIRCLE_SIZES = ("radius", "diameter")
+SPREADS = ("sigma", "variance")
+GRID_RESOLUTIONS = ("cell_size", "cells_per_unit")
 KEYS = ("name", "seed", "mount_forward", "mount_left", "bearing_direction", "bearing_unit",
-        "range_unit", "confidence_unit", "cell_bytes", "landmark_bytes")
+        "range_unit", "confidence_unit", "cell_bytes", "landmark_bytes", "uncertainty",
+        "circle_size", "spread", "grid_resolution")
 #: A seed's choices (each key drawn on its own): a forward offset is never 0, so a seeded
 #: term changes every measurement; the confidence becomes a percentage (its only variant).
 SEEDED = {
@@ -84,6 +96,11 @@ SEEDED = {
     # ex08's Problem 5 sizes (the lesson's are 4 and 56 bytes): never the lesson's under a seed
     "cell_bytes": (1, 2, 8),
     "landmark_bytes": (24, 32, 40, 48, 64, 72),
+    # what is asked: never the lesson's under a seed, or lmlib's code would answer it
+    "uncertainty": UNCERTAINTIES[1:],
+    "circle_size": CIRCLE_SIZES[1:],
+    "spread": SPREADS[1:],
+    "grid_resolution": GRID_RESOLUTIONS[1:],
 }
 #: The lesson's sizes of ex08's Problem 5: bytes per grid cell, bytes per landmark.
 LESSON_BYTES = (4, 56)
@@ -113,6 +130,19 @@ class Term(NamedTuple):
     cell_bytes, landmark_bytes : int
         ex08's Problem 5: the default bytes per grid cell and per landmark (the lesson's 4
         and 56).
+    uncertainty : str
+        ``"covariance"`` (the lesson's) or ``"information"``: ex04's ``mahalanobis2``, ex08's
+        fusion, d^2, merge and Problem 4, and ex10's ``nees`` take (and return) information
+        matrices ``W = Sigma^-1`` where the lesson's take covariances.
+    circle_size : str
+        ``"radius"`` (the lesson's) or ``"diameter"``: what ex09's ``fit_circle`` returns
+        (and the last row and column of its covariance).
+    spread : str
+        ``"sigma"`` (the lesson's) or ``"variance"``: ex10's ``robust_sigma`` and
+        ``calibrate`` (``sigma``, ``bin_sigma``) return variances, sigma squared.
+    grid_resolution : str
+        ``"cell_size"`` (the lesson's, a length) or ``"cells_per_unit"`` (cells per unit of
+        length): ex08's Problem 5 ``resolution`` and ``break_even_resolution``'s answer.
     """
 
     name: str = "the lesson's conventions"
@@ -123,6 +153,10 @@ class Term(NamedTuple):
     confidence_unit: str = "fraction"
     cell_bytes: int = LESSON_BYTES[0]
     landmark_bytes: int = LESSON_BYTES[1]
+    uncertainty: str = UNCERTAINTIES[0]
+    circle_size: str = CIRCLE_SIZES[0]
+    spread: str = SPREADS[0]
+    grid_resolution: str = GRID_RESOLUTIONS[0]
 
     @property
     def is_lesson(self) -> bool:
@@ -130,11 +164,16 @@ class Term(NamedTuple):
         return self._replace(name=LESSON.name) == LESSON
 
     def fingerprint(self) -> str:
-        """The parameters as one line (the notebooks' metadata; names do not count)."""
+        """The parameters as one line (the notebooks' metadata; names do not count).
+
+        What is asked (``uncertainty`` ... ``grid_resolution``) appears only where it is not
+        the lesson's, so a term written before those keys existed keeps its fingerprint."""
+        asked = "".join(f"; {key}={getattr(self, key)}" for key in ASKED
+                        if getattr(self, key) != getattr(LESSON, key))
         return (f"mount={self.mount[0]:g},{self.mount[1]:g}; bearing={self.bearing_direction},"
                 f"{self.bearing_unit}; range={self.range_unit}; "
                 f"confidence={self.confidence_unit}; "
-                f"bytes={self.cell_bytes},{self.landmark_bytes}")
+                f"bytes={self.cell_bytes},{self.landmark_bytes}" + asked)
 
     def to_json(self) -> str:
         """The term with explicit parameters, as JSON: what a release and the Gradescope
@@ -143,11 +182,14 @@ class Term(NamedTuple):
                  "mount_left": self.mount[1], "bearing_direction": self.bearing_direction,
                  "bearing_unit": self.bearing_unit, "range_unit": self.range_unit,
                  "confidence_unit": self.confidence_unit, "cell_bytes": self.cell_bytes,
-                 "landmark_bytes": self.landmark_bytes}
+                 "landmark_bytes": self.landmark_bytes,
+                 **{key: getattr(self, key) for key in ASKED}}
         return json.dumps(table, indent=2) + "\n"
 
 
 LESSON = Term()
+#: The term's fields that change what a function is asked for, not its units.
+ASKED = ("uncertainty", "circle_size", "spread", "grid_resolution")
 
 
 # --- reading a term file --------------------------------------------------------------------
@@ -222,7 +264,11 @@ def parse_term(table: dict) -> Term:
                 range_unit=_choice(table, "range_unit", tuple(RANGE_UNITS), seed),
                 confidence_unit=_choice(table, "confidence_unit", CONFIDENCE_UNITS, seed),
                 cell_bytes=_bytes(table, "cell_bytes", seed),
-                landmark_bytes=_bytes(table, "landmark_bytes", seed))
+                landmark_bytes=_bytes(table, "landmark_bytes", seed),
+                uncertainty=_choice(table, "uncertainty", UNCERTAINTIES, seed),
+                circle_size=_choice(table, "circle_size", CIRCLE_SIZES, seed),
+                spread=_choice(table, "spread", SPREADS, seed),
+                grid_resolution=_choice(table, "grid_resolution", GRID_RESOLUTIONS, seed))
 
 
 def read_term(path) -> Term:
@@ -362,6 +408,69 @@ def to_term_confidence(term: Term, p):
 
 def from_term_confidence(term: Term, p):
     return float(p) / 100.0 if term.confidence_unit == "percent" else p
+
+
+def _inverse_or_same(C):
+    """``C^-1`` for a finite invertible square matrix (or stack), else ``C`` itself.
+
+    Inversion keeps what a graded function must refuse: the inverse of an indefinite matrix
+    is indefinite, and a singular or non-finite one (no inverse) goes on unchanged, not
+    positive-definite in either form.  A symmetric ``C`` gets an exactly symmetric inverse
+    (LU round-off would otherwise break a student's symmetry check); a non-symmetric one
+    keeps its asymmetry."""
+    C = np.asarray(C, dtype=float)
+    if C.ndim < 2 or C.shape[-1] != C.shape[-2] or not np.all(np.isfinite(C)):
+        return C
+    try:
+        with np.errstate(all="ignore"):
+            W = np.linalg.inv(C)
+    except np.linalg.LinAlgError:
+        return C
+    if not np.all(np.isfinite(W)):
+        return C
+    if np.array_equal(C, np.swapaxes(C, -1, -2)):
+        W = 0.5 * (W + np.swapaxes(W, -1, -2))
+    return W
+
+
+def to_term_uncertainty(term: Term, C):
+    """A covariance as the term asks for it: itself, or the information matrix ``C^-1``."""
+    return _inverse_or_same(C) if term.uncertainty == "information" else C
+
+
+def from_term_uncertainty(term: Term, W):
+    """The term's uncertainty matrix back as a covariance (inversion is its own inverse)."""
+    return _inverse_or_same(W) if term.uncertainty == "information" else W
+
+
+def circle_size_scale(term: Term) -> float:
+    """What ``fit_circle`` returns per unit of radius: 1, or 2 for the diameter."""
+    return 2.0 if term.circle_size == "diameter" else 1.0
+
+
+def from_term_spread(term: Term, v):
+    """A spread as the term returns it (a sigma or a variance) back as a sigma, same unit: a
+    negative variance becomes nan, which no test accepts."""
+    if term.spread != "variance":
+        return v
+    with np.errstate(invalid="ignore"):
+        return np.sqrt(v)
+
+
+def to_term_resolution(term: Term, delta):
+    """A grid's resolution as the term gives it: the cell's side (a length), or the cells
+    per unit of length ``1 / delta``.  A side that is not positive (which must be refused)
+    stays as it is: its reciprocal would be no more valid."""
+    if term.grid_resolution != "cells_per_unit":
+        return delta
+    delta = np.asarray(delta, dtype=float)
+    with np.errstate(divide="ignore"):
+        return np.where(delta > 0, 1.0 / np.where(delta > 0, delta, 1.0), delta)[()]
+
+
+def from_term_resolution(term: Term, q):
+    """The term's resolution back as the cell's side (the reciprocal is its own inverse)."""
+    return to_term_resolution(term, q)
 
 
 # --- the term's answers, from lmlib (the feedback's "this term's answer") --------------------
@@ -532,6 +641,22 @@ def _same(term, args, result):
     return result
 
 
+def _d2_in(term, args):
+    """``mahalanobis2``: ``S`` (one matrix or a stack) as the term asks (maybe ``S^-1``)."""
+    out = dict(args)
+    if "S" in out:
+        out["S"] = _convert(out["S"], lambda S: to_term_uncertainty(term, S))
+    return out
+
+
+def _nees_in(term, args):
+    """``nees``: every covariance as the term asks (positions stay in metres: unit-free)."""
+    out = dict(args)
+    if "covs" in out:
+        out["covs"] = _convert(out["covs"], lambda C: to_term_uncertainty(term, C))
+    return out
+
+
 def _measurement_out(term, args, result):
     return _convert(result, lambda z: from_term_measurement(term, z), last=2)
 
@@ -593,7 +718,7 @@ def _gaussians_in(term, args):
             out[name] = _convert(out[name], _scale(k))
     for name in ("Sigma_a", "Sigma_b", "Sigma", "covs", "R"):
         if name in out:
-            out[name] = _convert(out[name], _scale(k * k))
+            out[name] = _convert(out[name], lambda C: to_term_uncertainty(term, k * k * C))
     return out
 
 
@@ -602,7 +727,8 @@ def _gaussian_out(term, args, result):
     if not isinstance(result, (list, tuple)) or len(result) < 2:
         return result
     k = range_scale(term)
-    return (_convert(result[0], _scale(1.0 / k)), _convert(result[1], _scale(1.0 / (k * k))),
+    return (_convert(result[0], _scale(1.0 / k)),
+            _convert(result[1], lambda W: from_term_uncertainty(term, W) / (k * k)),
             *result[2:])
 
 
@@ -612,6 +738,8 @@ def _memory_in(term, args):
     for name, power in (("area", 2), ("resolution", 1), ("density", -2)):
         if name in out:
             out[name] = _convert(out[name], _scale(k ** power))
+    if "resolution" in out:
+        out["resolution"] = _convert(out["resolution"], lambda d: to_term_resolution(term, d))
     return out
 
 
@@ -632,7 +760,8 @@ def _memory_out(term, args, result):
 def _break_even_out(term, args, result):
     cell, landmark = _default_bytes(term, args)
     # Delta = sqrt(b_cell / (b_lm rho)): in the term's unit, with the term's default sizes
-    return _convert(result, _scale(np.sqrt(cell / landmark) / range_scale(term)))
+    factor = np.sqrt(cell / landmark) / range_scale(term)
+    return _convert(result, lambda q: from_term_resolution(term, q) * factor)
 
 
 def _circle_in(term, args):
@@ -647,9 +776,11 @@ def _circle_in(term, args):
 def _circle_out(term, args, result):
     if not _tuple_of(result, 3):
         return result
-    k = range_scale(term)
-    return (_convert(result[0], _scale(1.0 / k)), _convert(result[1], _scale(1.0 / k)),
-            _convert(result[2], _scale(1.0 / (k * k))))
+    k, size = range_scale(term), circle_size_scale(term)
+    # (c_x, c_y, size) = diag(1, 1, size per radius) (c_x, c_y, radius), in the term's unit
+    J = np.diag([1.0 / k, 1.0 / k, 1.0 / (k * size)])
+    return (_convert(result[0], _scale(1.0 / k)), _convert(result[1], _scale(1.0 / (k * size))),
+            _convert(result[2], lambda C: J @ C @ J, shape=(3, 3)))
 
 
 def _residuals_in(term, args):
@@ -689,7 +820,7 @@ def _sigma_in(term, args):
 
 
 def _sigma_out(term, args, result):
-    return _convert(result, lambda s: s / _spread(term), shape=(2,))
+    return _convert(result, lambda s: from_term_spread(term, s) / _spread(term), shape=(2,))
 
 
 def _calibration_out(term, args, result):
@@ -699,7 +830,8 @@ def _calibration_out(term, args, result):
     if fields is None:
         return result
     back = {"bias": lambda b: from_term_measurement(term, b),
-            "sigma": lambda s: s / _spread(term), "bin_sigma": lambda s: s / _spread(term),
+            "sigma": lambda s: from_term_spread(term, s) / _spread(term),
+            "bin_sigma": lambda s: from_term_spread(term, s) / _spread(term),
             "bin_ranges": _scale(1.0 / range_scale(term))}
     out = {key: (_convert(v, back[key], last=2 if key != "bin_ranges" else None)
                  if key in back else v) for key, v in fields.items()}
@@ -714,6 +846,7 @@ CONVERSIONS = {
     "inverse_jacobians": Conversion(("pose", "z"), _pose_in, _inverse_jacobians_out),
     "ekf_update": Conversion(("mu", "Sigma", "pose", "z", "R"), _pose_in, _ekf_out),
     "init_landmark": Conversion(("pose", "z", "R", "pose_cov"), _pose_in, _same),
+    "mahalanobis2": Conversion(("y", "S"), _d2_in, _same),
     "chi2_gate": Conversion(("confidence", "dof"), _pose_in, _same),
     "gate_acceptance_rate": Conversion(("S", "confidence", "n_samples", "seed"), _pose_in,
                                        _same),
@@ -741,7 +874,8 @@ CONVERSIONS = {
     "robust_sigma": Conversion(("e",), _sigma_in, _sigma_out),
     "calibrate": Conversion(("e", "r", "bin_edges", "min_per_bin"), _sigma_in,
                             _calibration_out),
-    # nees stays the lesson's: e^T Sigma^-1 e is unit-free, no convention changes it
+    # nees is unit-free (e^T Sigma^-1 e): only the uncertainty's form changes it
+    "nees": Conversion(("means", "covs", "truth"), _nees_in, _same),
     "mean_band": Conversion(("n", "dof", "confidence"), _confidence_in, _same),
     "consistency_test": Conversion(("values", "dof", "confidence"), _confidence_in, _same),
 }
@@ -925,25 +1059,29 @@ def statement(term: Term, functions) -> str:
                      f"the units of $z$ (`landmarks` in metres) and returns `e` in the units "
                      f"of $z$ (the bearing residual wrapped) and `r` in {length}; "
                      f"`robust_sigma` and `calibrate` take and return residuals in those "
-                     f"units, `bin_edges` and `bin_ranges` in {length}. `nees` is unit-free "
-                     "and stays the lesson's (metres).")
+                     f"units, `bin_edges` and `bin_ranges` in {length}. `nees` takes its means "
+                     "and truth in metres (a NEES has no unit).")
     if functions & {"fuse_gaussians", "difference_d2", "merge_duplicates",
                     "linear_map_estimate"}:
+        inverse = (f" (given as information matrices, in {length}$^{{-2}}$: see below)"
+                   if term.uncertainty == "information" else "")
         lines.append(f"- Positions and means are in {length}, their covariances in "
-                     f"{length}$^2$ (`z` and `R` of `linear_map_estimate` too); a $d^2$ has "
-                     "no unit.")
+                     f"{length}$^2${inverse} (`z` and `R` of `linear_map_estimate` too); a "
+                     "$d^2$ has no unit.")
     if "memory_bytes" in functions:
-        lines.append(f"- Problem 5: `area` in {length}$^2$, `resolution` in {length}, "
+        per = "cells per " if term.grid_resolution == "cells_per_unit" else ""
+        lines.append(f"- Problem 5: `area` in {length}$^2$, `resolution` in {per}{length}, "
                      f"`density` in landmarks per {length}$^2$; the default sizes are "
                      f"`cell_bytes={term.cell_bytes}` and `landmark_bytes="
                      f"{term.landmark_bytes}` bytes; `break_even_resolution` returns "
-                     f"{length}.")
+                     f"{per}{length}.")
     if "segment_scan" in functions:
         lines.append(f"- `segment_scan` takes the beams' bearings in {unit}, "
                      f"{_direction_words(term)}, and their ranges in {term.range_unit}; `jump` "
                      f"stays in metres. `fit_circle` takes `points`, `sigma_r` and `origin` in "
-                     f"{length} and returns the centre and radius in {length}, their "
-                     f"covariance in {length}$^2$.")
+                     f"{length} and returns the centre and {term.circle_size} in {length}, "
+                     f"their covariance in {length}$^2$.")
+    lines += _asked_lines(term, functions)
     if "wrap_angle" in functions:
         lines.append(f"- `wrap_angle` takes and returns {unit}, wrapped into "
                      f"$[-{half}, {half})$.")
@@ -953,6 +1091,41 @@ def statement(term: Term, functions) -> str:
                else "a fraction (0.95)")
         lines.append(f"- A `confidence` argument is {how}.")
     return "\n".join(lines)
+
+
+def _asked_lines(term: Term, functions) -> list:
+    """The statement's lines for what the term asks differently (not its units)."""
+    length, lines = term.range_unit, []
+    if term.uncertainty == "information":
+        if "mahalanobis2" in functions:
+            lines.append("- `mahalanobis2(y, S)` takes the **information matrix** "
+                         "$W = S^{-1}$ as its second argument, not $S$: $d^2 = y^\\top W y$. "
+                         "It raises `ValueError` when $W$ is not symmetric positive-definite "
+                         "(one $W$ or a stack of them, as for $S$).")
+        if functions & {"fuse_gaussians", "difference_d2", "merge_duplicates",
+                        "linear_map_estimate"}:
+            lines.append("- Every Gaussian is given by its mean and its **information matrix** "
+                         "$\\Sigma^{-1}$ (in "
+                         f"{length}$^{{-2}}$), not its covariance: the arguments `Sigma_a`, "
+                         "`Sigma_b`, `covs` and `Sigma`, `R` of `linear_map_estimate` "
+                         "are information matrices, and so are the matrices these functions "
+                         "return.")
+        if "nees" in functions:
+            lines.append("- `nees(means, covs, truth)` takes **information matrices** "
+                         "$\\Sigma^{-1}$ as `covs`: NEES $= e^\\top \\Sigma^{-1} e$.")
+    if term.grid_resolution == "cells_per_unit" and "memory_bytes" in functions:
+        lines.append(f"- Problem 5's `resolution` is the number of cells per {length} (a "
+                     f"cell's side is 1 / `resolution` {length}), and "
+                     f"`break_even_resolution` returns cells per {length}.")
+    if term.circle_size == "diameter" and "fit_circle" in functions:
+        lines.append("- `fit_circle` returns `(centre, diameter, cov)`: the circle's "
+                     "**diameter** $2a$ instead of its radius, and `cov` the covariance of "
+                     "$(c_x, c_y, 2a)$.")
+    if term.spread == "variance" and functions & {"robust_sigma", "calibrate"}:
+        lines.append("- `robust_sigma` returns **variances**, the squares of the robust "
+                     "sigmas (in the squared units of `e`); `calibrate`'s fields `sigma` and "
+                     "`bin_sigma` hold variances too.")
+    return lines
 
 
 def notebook_metadata(term: Term) -> dict:

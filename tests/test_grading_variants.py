@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -38,19 +39,25 @@ from mutants._harness import LocalStudent, graded_source  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 ADAPTED = Path(__file__).resolve().parent / "data" / "variants" / "adapted_solutions.py"
 
-#: Three terms: every family changed; the other units and the mount on the other side;
-#: and a seed alone (which picks the parameters).
+#: Three terms: term.example.toml (every family changed); the other units and the mount on
+#: the other side, asking the lesson's questions; and a seed alone (which picks the rest).
 TERMS = {
-    "degrees_clockwise_cm": dict(name="degrees clockwise", mount_forward=0.25, mount_left=-0.1,
-                                 bearing_direction="clockwise", bearing_unit="degree",
-                                 range_unit="cm", confidence_unit="percent"),
+    # the instructor's example: every family changed, what is asked included
+    "example": None,                # read from ROOT / "term.example.toml" (TOML: Python 3.11+)
     "radians_mm": dict(name="radians mm", mount_forward=0.4, mount_left=0.2, range_unit="mm",
                        confidence_unit="percent"),
     "seed_7": dict(seed=7),
 }
 
 
+EXAMPLE = ROOT / "term.example.toml"
+
+
 def _term(key) -> V.Term:
+    if key == "example":
+        if sys.version_info < (3, 11):
+            pytest.skip("term.example.toml is TOML, which Python reads from 3.11 on")
+        return V.read_term(EXAMPLE)
     return V.parse_term(TERMS[key])
 
 
@@ -188,7 +195,7 @@ def test_conversions_around_the_terms_answers_give_the_lessons():
     the lesson's arguments, lmlib's lesson values: the conversions invert the references."""
     import lmlib
 
-    term = _term("degrees_clockwise_cm")
+    term = _term("example")
 
     class TermAnswers:
         crashed = False
@@ -219,6 +226,30 @@ def test_conversions_around_the_terms_answers_give_the_lessons():
         assert student.chi2_gate(0.95, 2) == pytest.approx(lmlib.chi2_gate(0.95, 2), rel=1e-12)
 
 
+def test_what_is_asked_keeps_what_a_function_must_refuse():
+    """The information form and the cells-per-unit resolution carry valid inputs to valid
+    ones (a symmetric W exactly symmetric, so a strict symmetry check passes) and invalid
+    ones to invalid ones: the bad-input tests keep their meaning under a term."""
+    term = _term("example")
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        A = rng.normal(size=(3, 3))
+        S = A @ A.T + 0.1 * np.eye(3)
+        W = V.to_term_uncertainty(term, S)
+        assert np.array_equal(W, W.T)
+        np.testing.assert_allclose(W @ S, np.eye(3), atol=1e-8)
+        np.testing.assert_allclose(V.from_term_uncertainty(term, W), S, rtol=1e-8)
+    indefinite = np.array([[1.0, 2.0], [2.0, 1.0]])
+    assert np.linalg.eigvalsh(V.to_term_uncertainty(term, indefinite)).min() < 0
+    for kept in (np.ones((2, 2)), np.array([[np.nan, 0.0], [0.0, 1.0]]), np.zeros((0, 2, 2))):
+        assert np.array_equal(V.to_term_uncertainty(term, kept), kept, equal_nan=True)
+    skew = np.array([[2.0, 1.0], [0.0, 2.0]])
+    assert not np.allclose(V.to_term_uncertainty(term, skew), V.to_term_uncertainty(term, skew).T)
+    assert V.to_term_resolution(term, 0.25) == pytest.approx(4.0)
+    assert [float(V.to_term_resolution(term, d)) for d in (0.0, -2.0)] == [0.0, -2.0]
+    assert V.to_term_uncertainty(V.LESSON, S) is S
+
+
 # --- the term file --------------------------------------------------------------------------
 
 def test_a_seed_picks_the_same_parameters_every_time_and_changes_every_measurement():
@@ -226,7 +257,9 @@ def test_a_seed_picks_the_same_parameters_every_time_and_changes_every_measureme
     assert terms == [V.parse_term({"seed": s}) for s in range(12)]
     assert len(set(terms)) > 3
     assert all(t.mount[0] > 0 and t.range_unit != "m" and t.confidence_unit == "percent"
-               and t.cell_bytes != 4 and t.landmark_bytes != 56 for t in terms)
+               and t.cell_bytes != 4 and t.landmark_bytes != 56
+               # what is asked: never the lesson's question under a seed
+               and all(getattr(t, f) != getattr(V.LESSON, f) for f in V.ASKED) for t in terms)
     # an explicit key wins over the seed's choice
     assert V.parse_term({"seed": 7, "range_unit": "m"}).range_unit == "m"
 
@@ -247,6 +280,10 @@ def test_the_example_term_file_reads(tmp_path):
     ('seed = "seven"\n', "seed"),
     ("cell_bytes = 0\n", "cell_bytes"),
     ("landmark_bytes = 2.5\n", "landmark_bytes"),
+    ('uncertainty = "precision"\n', "uncertainty"),
+    ('circle_size = "radii"\n', "circle_size"),
+    ('spread = "mad"\n', "spread"),
+    ('grid_resolution = "dpi"\n', "grid_resolution"),
     ("seed = \n", "not valid TOML"),
 ])
 def test_a_bad_term_file_is_refused_by_name(tmp_path, text, named):
@@ -277,9 +314,12 @@ def _adapted_source(term: V.Term) -> str:
                   * (180.0 / np.pi if deg else 1.0),
                   HALF=180.0 if deg else np.pi,
                   PCT=100.0 if term.confidence_unit == "percent" else 1.0,
-                  CB=term.cell_bytes, LB=term.landmark_bytes)
+                  CB=term.cell_bytes, LB=term.landmark_bytes,
+                  INFO=term.uncertainty == "information", DIAM=term.circle_size == "diameter",
+                  VAR=term.spread == "variance", PER=term.grid_resolution == "cells_per_unit")
     ex09 = graded_source(ROOT / "solutions" / EXERCISES["ex09"].notebook)
-    fit_circle = ex09[ex09.index("def fit_circle"):]          # the lesson's, as it stands
+    fit_circle = ex09[ex09.index("def fit_circle"):].replace(  # the lesson's, as it stands
+        "def fit_circle(", "def _lesson_fit_circle(", 1)
     return ADAPTED.read_text(encoding="utf-8") + "\n" + fit_circle + "\n" + "".join(
         f"{k} = {v!r}\n" for k, v in consts.items())
 
@@ -296,23 +336,28 @@ def _lmlib_student(exercise):
     return student
 
 
-#: The tests lmlib's (the lesson's) code passes under any term: their functions are
-#: scale-free, so the term's length unit changes their inputs and their answers alike.
-#: ex09's fit_circle (points, centre and radius in the term's unit):
-LESSONS_OWN = {"noise_free_arcs_come_back_exactly", "minimises_the_geometric_distances",
-               "covariance_from_range_noise", "covariance_matches_monte_carlo",
-               "covariance_estimated_from_residuals", "fit_circle_rejects_degenerate_input"}
-#: ex08: fusion, d^2 and Problem 4 (means k, covariances k^2), and Problem 5 with every size
-#: given (area k^2, resolution k, density 1/k^2: the bytes do not change);
-SCALE_FREE = {"fuse_matches_information_form", "fuse_properties", "difference_d2_values",
-              "map_estimate_equals_kalman_update", "memory_formulas", "break_even",
-              "problem5_rejects_bad_input",
-              # ex10: sigmas and calibration (residuals and ranges in the term's units) and
-              # NEES (unit-free: e^T Sigma^-1 e)
-              "robust_sigma_worked_example", "robust_sigma_ignores_outliers_and_bias",
-              "robust_sigma_rejects_no_residuals", "calibration_bias_and_pooled_sigma",
-              "calibration_range_bins", "calibration_drops_sparse_bins",
-              "calibration_rejects_bad_edges", "nees_worked_example", "nees_random_correlated"}
+#: The tests lmlib's (the lesson's) code passes under a term that changes only units: their
+#: functions are scale-free, so the term's length unit changes their inputs and their answers
+#: alike.  Each set is keyed by the term's field that asks something else, and fails lmlib.
+SCALE_FREE = {
+    # ex04's d^2, ex08's fusion, d^2 and Problem 4 (means k, covariances k^2), ex10's NEES
+    "uncertainty": {"d2_worked_example", "d2_random_correlated", "d2_stack_of_innovations",
+                    "d2_rejects_indefinite_S", "fuse_matches_information_form",
+                    "fuse_properties", "difference_d2_values",
+                    "map_estimate_equals_kalman_update", "nees_worked_example",
+                    "nees_random_correlated"},
+    # ex09's fit_circle (points, centre and radius in the term's unit)
+    "circle_size": {"noise_free_arcs_come_back_exactly", "minimises_the_geometric_distances",
+                    "covariance_from_range_noise", "covariance_matches_monte_carlo",
+                    "covariance_estimated_from_residuals", "fit_circle_rejects_degenerate_input"},
+    # ex10's sigmas and calibration (residuals and ranges in the term's units)
+    "spread": {"robust_sigma_worked_example", "robust_sigma_ignores_outliers_and_bias",
+               "robust_sigma_rejects_no_residuals", "calibration_bias_and_pooled_sigma",
+               "calibration_range_bins", "calibration_drops_sparse_bins",
+               "calibration_rejects_bad_edges"},
+    # ex08's Problem 5 with every size given (area k^2, resolution k, density 1/k^2)
+    "grid_resolution": {"memory_formulas", "break_even", "problem5_rejects_bad_input"},
+}
 
 
 def _covered(key):
@@ -321,7 +366,7 @@ def _covered(key):
     # ex10 is the newest exercise: a branch without it checks the others
     present = tuple(e for e in V.COVERED if e in EXERCISES)
     assert present[:9] == tuple(f"ex0{k}" for k in range(1, 10))
-    return present if key == "degrees_clockwise_cm" else tuple(e for e in present if e != "ex07")
+    return present if key == "example" else tuple(e for e in present if e != "ex07")
 
 
 def _score(exercise, student):
@@ -332,26 +377,35 @@ def _score(exercise, student):
 
 @pytest.mark.parametrize("key", sorted(TERMS))
 def test_lmlibs_code_fails_every_covered_exercise_under_a_term(monkeypatch, key):
-    _in_force(monkeypatch, _term(key))
+    term = _term(key)
+    _in_force(monkeypatch, term)
+    asks_the_lessons = {f for f in V.ASKED if getattr(term, f) == getattr(V.LESSON, f)}
+    # Problem 5's defaults: the lesson's code passes only a term that keeps 4 and 56 bytes
+    lesson_bytes = (term.cell_bytes, term.landmark_bytes) == (4, 56)
+    scale_free = set().union(*(SCALE_FREE[f] for f in asks_the_lessons))
+    if not lesson_bytes:
+        scale_free.discard("memory_formulas")
+    total = 0
     for ex_id in _covered(key):
         exercise = EXERCISES[ex_id]
         score, results = _score(exercise, _lmlib_student(exercise))
         passed = {r.name for r in results if r.passed}
-        # The only tests lmlib's code may pass: wrap_angle's in radians (no unit to change),
-        # mahalanobis2's (d^2 is the same in any units), and the round trip h(g(z)) = z
-        # (which any consistent pair of conventions passes).
-        radians = _term(key).bearing_unit == "radian"
-        # Problem 5's defaults: the lesson's code passes only a term that keeps 4 and 56 bytes
-        lesson_bytes = (_term(key).cell_bytes, _term(key).landmark_bytes) == (4, 56)
+        # The only other tests lmlib's code may pass: wrap_angle's in radians (no unit to
+        # change) and the round trip h(g(z)) = z (any consistent pair of conventions).
+        radians = term.bearing_unit == "radian"
         allowed = {t.name for t in exercise.tests
                    if (t.name.startswith("wrap_angle") and radians)
-                   or t.name.startswith("d2_") or t.name == "round_trip"} | LESSONS_OWN \
-            | (SCALE_FREE if lesson_bytes else SCALE_FREE - {"memory_formulas"})
+                   or t.name == "round_trip"} | scale_free
         assert passed <= allowed, (ex_id, sorted(passed - allowed))
-        # ex09: fit_circle is scale-free; ex08 and ex10: about half of their points are
-        if ex_id != "ex09":
+        total += score
+        if not asks_the_lessons:
+            # a term that asks its own questions leaves lmlib nothing beyond ex01's angles
+            assert score <= (0.45 * exercise.max_score if ex_id == "ex01" else 0), (ex_id, score)
+        elif ex_id != "ex09":
             limit = 0.5 if ex_id in ("ex08", "ex10") else 0.45
             assert score <= limit * exercise.max_score, (ex_id, score)
+    if key == "example":            # the README's and the guide's figure: 0 of all 155 points
+        assert total == 0 and len(_covered(key)) == len(EXERCISES) == 10
 
 
 @pytest.mark.parametrize("key", sorted(TERMS))
@@ -375,7 +429,7 @@ def test_the_adapted_solutions_with_the_lessons_constants_are_the_lessons(monkey
 
 
 def test_a_failure_under_a_term_shows_the_call_in_the_terms_units(monkeypatch):
-    term = _term("degrees_clockwise_cm")
+    term = _term("example")
     _in_force(monkeypatch, term)
     results = run_tests(EXERCISES["ex01"], _lmlib_student(EXERCISES["ex01"]),
                         tests=[t for t in EXERCISES["ex01"].tests
@@ -410,9 +464,8 @@ def variant_run(tmp_path_factory):
     """make_exercises twice with one term file; three submissions graded twice."""
     tmp = tmp_path_factory.mktemp("variant")
     term_file = tmp / "term.toml"
-    term_file.write_text("\n".join(f"{k} = {json.dumps(v)}" for k, v in
-                                   TERMS["degrees_clockwise_cm"].items()) + "\n", "utf-8")
-    term = V.read_term(term_file)
+    term = _term("example")
+    shutil.copyfile(EXAMPLE, term_file)
     out = tmp / "exercises1"
     out.mkdir()
     done = subprocess.run([sys.executable, "-m", "lmgrade.make_exercises", "--term",
@@ -504,7 +557,7 @@ def test_the_release_and_the_gradescope_bundle_carry_the_term(tmp_path, variant_
     from lmgrade.gradescope import write_bundle
     from lmgrade.release import write_release
 
-    term = _term("degrees_clockwise_cm")
+    term = _term("example")
     bundle = write_bundle(tmp_path / "autograder.zip", term=term)
     with zipfile.ZipFile(bundle) as zf:
         names = zf.namelist()

@@ -1,6 +1,7 @@
 # Reference solutions of ex01-ex10 adapted BY HAND to a term's conventions: a fixture of
 # tests/test_grading_variants.py, which appends the solution's fit_circle (ex09's: it is
-# scale-free, so the lesson's code already works in the term's length unit) and the term's
+# scale-free, so the lesson's code already works in the term's length unit; renamed
+# _lesson_fit_circle and wrapped below for the diameter) and the term's
 # constants (they are read when a function runs, so the values below are only placeholders,
 # the lesson's; defaults that depend on them are None, filled in at the call):
 #   A, B   the mount (forward, left), metres
@@ -9,6 +10,10 @@
 #   HALF   half a turn in the angle unit (180 or pi)
 #   PCT    confidence units per fraction (100 for percent)
 #   CB, LB ex08's default bytes per grid cell and per landmark
+#   INFO   True: uncertainties are information matrices (ex04's mahalanobis2, ex08, ex10's nees)
+#   DIAM   True: ex09's fit_circle returns the diameter (and the covariance of cx, cy, 2a)
+#   VAR    True: ex10's robust_sigma and calibrate return variances
+#   PER    True: ex08's Problem 5 resolution is in cells per unit of length
 # Written from the statement's formulas, not from lmgrade.variants (an independent route).
 from typing import NamedTuple
 
@@ -17,6 +22,7 @@ import sympy as sp
 from scipy import stats
 
 A, B, KR, SB, HALF, PCT, CB, LB = 0.0, 0.0, 1.0, 1.0, np.pi, 1.0, 4, 56
+INFO = DIAM = VAR = PER = False
 NEAR = 1e-9       # "at the sensor": closer than this, in metres (the statement's rule)
 
 
@@ -112,7 +118,8 @@ def init_landmark(pose, z, R, pose_cov=None):
     return inverse_range_bearing(pose, z), 0.5 * (Sigma + Sigma.T)
 
 
-def mahalanobis2(y, S):
+def _d2(y, S):
+    """y^T S^-1 y through the Cholesky factor of the covariance S."""
     y, S = np.asarray(y, dtype=float), np.asarray(S, dtype=float)
     try:
         L = np.linalg.cholesky(S)
@@ -124,6 +131,24 @@ def mahalanobis2(y, S):
     L = np.broadcast_to(L, (len(y),) + L.shape[-2:])
     u = np.linalg.solve(L, y[..., None])[..., 0]
     return np.sum(u * u, axis=1)
+
+
+def _d2_information(y, W):
+    """y^T W y with W = L L^T: |L^T y|^2 (Cholesky refuses a W that is not positive-definite)."""
+    y, W = np.asarray(y, dtype=float), np.asarray(W, dtype=float)
+    if not np.allclose(W, np.swapaxes(W, -1, -2), rtol=1e-12, atol=0):
+        raise ValueError("W must be symmetric positive-definite")
+    try:
+        L = np.linalg.cholesky(W)
+    except np.linalg.LinAlgError:
+        raise ValueError("W must be symmetric positive-definite") from None
+    u = np.einsum("...ji,...j->...i", L, y)
+    d2 = np.sum(u * u, axis=-1)
+    return float(d2) if y.ndim == 1 else d2
+
+
+def mahalanobis2(y, S):
+    return _d2_information(y, S) if INFO else _d2(y, S)
 
 
 def chi2_gate(confidence, dof=2):
@@ -140,7 +165,7 @@ def gate_acceptance_rate(S, confidence, n_samples, seed):
     gate = chi2_gate(confidence, S.shape[0])
     L = np.linalg.cholesky(S)
     y = np.random.default_rng(seed).standard_normal((int(n_samples), S.shape[0])) @ L.T
-    return float(np.mean(mahalanobis2(y, S) <= gate))
+    return float(np.mean(_d2(y, S) <= gate))
 
 
 def associate(pose, z, means, covs, R, gate):
@@ -156,7 +181,7 @@ def associate(pose, z, means, covs, R, gate):
         H = landmark_jacobian(pose, m)
         y = z - range_bearing(pose, m)
         y[1] = wrap_angle(y[1])
-        d2.append(mahalanobis2(y, H @ C @ H.T + R))
+        d2.append(_d2(y, H @ C @ H.T + R))
     best = int(np.argmin(d2))
     return (best if d2[best] <= gate else -1), float(d2[best])
 
@@ -214,6 +239,9 @@ def segment_scan(bearings, ranges, jump=0.2, min_points=3, max_gap=2):
 def fuse_gaussians(mu_a, Sigma_a, mu_b, Sigma_b):
     mu_a, mu_b = np.asarray(mu_a, dtype=float), np.asarray(mu_b, dtype=float)
     Sa, Sb = np.asarray(Sigma_a, dtype=float), np.asarray(Sigma_b, dtype=float)
+    if INFO:                        # information form: W = W_a + W_b, W mu = W_a mu_a + W_b mu_b
+        W = Sa + Sb
+        return np.linalg.solve(W, Sa @ mu_a + Sb @ mu_b), 0.5 * (W + W.T)
     K = Sa @ np.linalg.inv(Sa + Sb)                    # the gain form
     P = (np.eye(len(mu_a)) - K) @ Sa
     return mu_a + K @ (mu_b - mu_a), 0.5 * (P + P.T)
@@ -221,8 +249,10 @@ def fuse_gaussians(mu_a, Sigma_a, mu_b, Sigma_b):
 
 def difference_d2(mu_a, Sigma_a, mu_b, Sigma_b):
     e = np.asarray(mu_a, dtype=float) - np.asarray(mu_b, dtype=float)
-    return float(e @ np.linalg.solve(np.asarray(Sigma_a, dtype=float)
-                                     + np.asarray(Sigma_b, dtype=float), e))
+    Sa, Sb = np.asarray(Sigma_a, dtype=float), np.asarray(Sigma_b, dtype=float)
+    if INFO:                        # the difference's covariance is W_a^-1 + W_b^-1
+        Sa, Sb = np.linalg.inv(Sa), np.linalg.inv(Sb)
+    return float(e @ np.linalg.solve(Sa + Sb, e))
 
 
 def merge_duplicates(means, covs, counts, confidence=None):
@@ -248,6 +278,9 @@ def merge_duplicates(means, covs, counts, confidence=None):
 def linear_map_estimate(mu, Sigma, H, z, R):
     mu, Sigma, H = (np.asarray(v, dtype=float) for v in (mu, Sigma, H))
     z, R = np.asarray(z, dtype=float), np.asarray(R, dtype=float)
+    if INFO:                        # Sigma and R are information matrices: no inverse needed
+        Lam = Sigma + H.T @ R @ H
+        return np.linalg.solve(Lam, Sigma @ mu + H.T @ R @ z), 0.5 * (Lam + Lam.T)
     # the minimiser of J: (Sigma^-1 + H^T R^-1 H) m = Sigma^-1 mu + H^T R^-1 z
     Lam = np.linalg.inv(Sigma) + H.T @ np.linalg.solve(R, H)
     P = np.linalg.inv(Lam)
@@ -266,14 +299,16 @@ def memory_bytes(area, resolution, density, cell_bytes=None, landmark_bytes=None
     cb = _positive(CB if cell_bytes is None else cell_bytes, "cell_bytes")
     lb = _positive(LB if landmark_bytes is None else landmark_bytes, "landmark_bytes")
     a = _positive(area, "area")
-    return (cb * a / _positive(resolution, "resolution") ** 2,
-            lb * _positive(density, "density") * a)
+    q = _positive(resolution, "resolution")
+    cells = a * q**2 if PER else a / q**2          # PER: q cells per unit of length
+    return cb * cells, lb * _positive(density, "density") * a
 
 
 def break_even_resolution(density, cell_bytes=None, landmark_bytes=None):
     cb = _positive(CB if cell_bytes is None else cell_bytes, "cell_bytes")
     lb = _positive(LB if landmark_bytes is None else landmark_bytes, "landmark_bytes")
-    return float(np.sqrt(cb / (lb * _positive(density, "density"))))
+    side = np.sqrt(cb / (lb * _positive(density, "density")))
+    return float(1.0 / side if PER else side)
 
 
 # --- ex10: detections and residuals in the term's units, the band's confidence ---------
@@ -305,7 +340,8 @@ def robust_sigma(e):
     e = np.asarray(e, dtype=float)
     if e.ndim != 2 or len(e) == 0:
         raise ValueError("e must be a non-empty (n, k) array")
-    return 1.4826 * np.median(np.abs(e - np.median(e, axis=0)), axis=0)
+    sigma = 1.4826 * np.median(np.abs(e - np.median(e, axis=0)), axis=0)
+    return sigma**2 if VAR else sigma
 
 
 class NoiseCalibration(NamedTuple):
@@ -334,8 +370,17 @@ def calibrate(e, r, bin_edges, min_per_bin=20):
 
 def nees(means, covs, truth):
     err = np.asarray(means, dtype=float) - np.asarray(truth, dtype=float)
-    return np.array([d @ np.linalg.solve(C, d)
+    return np.array([d @ C @ d if INFO else d @ np.linalg.solve(C, d)
                      for d, C in zip(err, np.asarray(covs, dtype=float))])
+
+
+def fit_circle(points, sigma_r=None, origin=(0.0, 0.0)):
+    """The lesson's fit (appended below as _lesson_fit_circle), its size as the term asks."""
+    c, a, cov = _lesson_fit_circle(points, sigma_r, origin)  # noqa: F821 - appended below
+    if not DIAM:
+        return c, a, cov
+    J = np.diag([1.0, 1.0, 2.0])                  # (cx, cy, 2a) from (cx, cy, a)
+    return c, 2.0 * a, J @ np.asarray(cov) @ J
 
 
 def mean_band(n, dof=2, confidence=None):

@@ -599,3 +599,23 @@ if __name__ == "__main__":
         ours = sum(r.score for r in run_tests(exercise, adapted))
         print(f"{ex_id}: lmlib's code {pasted:g} / {exercise.max_score:g}, "
               f"adapted by hand {ours:g} / {exercise.max_score:g}")
+
+
+def test_the_sandboxed_check_follows_what_is_asked(variant_run, tmp_path):
+    """ex10 in the sandbox under the example term: calibrate's result object crosses the
+    sandbox and comes back converted from variances; NEES takes information matrices.  The
+    adapted solution earns every point, the lesson's code none."""
+    name = EXERCISES["ex10"].notebook
+    stated = variant_run["texts"][0][name]
+    scores = {}
+    for who, source in (("adapted", _adapted_source(variant_run["term"])),
+                        ("pasted", graded_source(ROOT / "solutions" / name))):
+        base = tmp_path / f"stated_{who}.ipynb"
+        base.write_bytes(stated)
+        (tmp_path / who).mkdir()
+        nbformat.write(_filled(base, source), tmp_path / who / name)
+        done = _cli("check", tmp_path / who / name, "--term", variant_run["term_file"])
+        scores[who] = [line for line in done.stdout.splitlines() if line.startswith("Score:")]
+    max_score = EXERCISES["ex10"].max_score
+    assert scores == {"adapted": [f"Score: {max_score:g} / {max_score:g}"],
+                      "pasted": [f"Score: 0 / {max_score:g}"]}

@@ -165,7 +165,8 @@ def run_tests(exercise, student, *, tests=None, timeout=None, begin=None, end=No
         except Failure as exc:
             passed, message = False, annotate(str(exc))
         except StudentError as exc:
-            passed, message = False, describe_student_error(exc)
+            # under a term, the call that raised is shown in the term's units as well
+            passed, message = False, annotate(describe_student_error(exc))
         except SandboxError as exc:
             passed, message = False, exc.reason
         except codec.CodecError as exc:

@@ -439,6 +439,21 @@ def test_a_failure_under_a_term_shows_the_call_in_the_terms_units(monkeypatch):
     assert "this term's answer: " in message and term.fingerprint() in message
 
 
+def test_a_function_that_raises_under_a_term_shows_the_call_it_received(monkeypatch):
+    """The student's exception (not a failed comparison) also carries the term's view of
+    the call that raised: the arguments really received."""
+    term = _term("example")
+    _in_force(monkeypatch, term)
+    student = LocalStudent.from_source("def range_bearing(pose, landmark):\n"
+                                       "    raise ValueError('no such landmark')\n")
+    results = run_tests(EXERCISES["ex01"], student,
+                        tests=[t for t in EXERCISES["ex01"].tests
+                               if t.name == "range_bearing_single"])
+    assert "no such landmark" in results[0].message
+    assert "your function's last call, in this term's units: range_bearing(pose=" \
+        in results[0].message
+
+
 # --- the command line, end to end (sandboxed, ex01 only) ---------------------------------
 
 def _cli(*args, cwd=None):

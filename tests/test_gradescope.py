@@ -562,3 +562,34 @@ def test_a_broken_hidden_test_on_gradescope_names_nothing_to_the_student(tmp_pat
     assert "hidden tests could not be loaded" in results["output"]
     for secret in ("secret_far_landmark", "SyntaxError", "broken"):
         assert secret not in json.dumps(results), results
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(3600)
+def test_the_image_grades_the_term_the_bundle_ships(graded, image):
+    """A bundle made with ``--term`` ships ``lmgrade/term.json``; the image built by
+    setup.sh grades with it: ex01's solution adapted to term.example.toml earns every point
+    (the hidden test, written in the lesson's conventions, included), the lesson's own code
+    none.  (The image here was built without a term: the file is put where the bundle
+    puts it, then removed.)"""
+    if sys.version_info < (3, 11):
+        pytest.skip("term.example.toml is TOML, which Python reads from 3.11 on")
+    from test_grading_variants import _adapted_source
+
+    from lmgrade import variants
+    from lmgrade.exercises import EXERCISES
+
+    term = variants.read_term(ROOT / "term.example.toml")
+    shipped = image.root / "source" / "course-lib" / "lmgrade" / "term.json"
+    assert not shipped.exists()
+    shipped.write_text(term.to_json(), encoding="utf-8")
+    shipped.chmod(0o600)
+    try:
+        adapted = image.grade(gs.appended(STUB, _adapted_source(term)))
+        lesson = image.grade(SOLUTION.read_bytes())
+    finally:
+        shipped.unlink()
+    assert adapted["score"] == pytest.approx(EXERCISES["ex01"].max_score + 2), adapted
+    assert all(t["status"] == "passed" for t in adapted["tests"] if t["name"].startswith("ex01 "))
+    assert lesson["score"] == 0, [t["name"] for t in lesson["tests"] if t["score"]]
+    assert "this term" in json.dumps(lesson)

@@ -601,21 +601,6 @@ def test_the_release_and_the_gradescope_bundle_carry_the_term(tmp_path, variant_
     assert done.stdout.rstrip("\n") in feedback
 
 
-if __name__ == "__main__":
-    # python tests/test_grading_variants.py TERM_FILE: per covered exercise, the score of
-    # lmlib's code and of the hand-adapted solutions under that term (in-process, no sandbox).
-    term = V.read_term(sys.argv[1])
-    V.active_term = lambda: term
-    adapted = LocalStudent.from_source(_adapted_source(term))
-    print(f"{term.name}: {term.fingerprint()}")
-    for ex_id in (e for e in V.COVERED if e in EXERCISES):
-        exercise = EXERCISES[ex_id]
-        pasted = sum(r.score for r in run_tests(exercise, _lmlib_student(exercise)))
-        ours = sum(r.score for r in run_tests(exercise, adapted))
-        print(f"{ex_id}: lmlib's code {pasted:g} / {exercise.max_score:g}, "
-              f"adapted by hand {ours:g} / {exercise.max_score:g}")
-
-
 def test_the_sandboxed_check_follows_what_is_asked(variant_run, tmp_path):
     """ex10 in the sandbox under the example term: calibrate's result object crosses the
     sandbox and comes back converted from variances; NEES takes information matrices.  The
@@ -634,3 +619,22 @@ def test_the_sandboxed_check_follows_what_is_asked(variant_run, tmp_path):
     max_score = EXERCISES["ex10"].max_score
     assert scores == {"adapted": [f"Score: {max_score:g} / {max_score:g}"],
                       "pasted": [f"Score: 0 / {max_score:g}"]}
+
+
+if __name__ == "__main__":
+    # python tests/test_grading_variants.py TERM_FILE: per covered exercise, the score of
+    # lmlib's code and of the hand-adapted solutions under that term (in-process, no sandbox).
+    term = V.read_term(sys.argv[1])
+    V.active_term = lambda: term
+    adapted = LocalStudent.from_source(_adapted_source(term))
+    print(f"{term.name}: {term.fingerprint()}")
+    total = top = 0
+    for ex_id in (e for e in V.COVERED if e in EXERCISES):
+        exercise = EXERCISES[ex_id]
+        pasted = sum(r.score for r in run_tests(exercise, _lmlib_student(exercise)))
+        ours = sum(r.score for r in run_tests(exercise, adapted))
+        print(f"{ex_id}: lmlib's code {pasted:g} / {exercise.max_score:g}, "
+              f"adapted by hand {ours:g} / {exercise.max_score:g}")
+        total += pasted
+        top += exercise.max_score
+    print(f"all: lmlib's code {total:g} / {top:g}")

@@ -36,8 +36,10 @@ range space (fit_pole)    NEES 2.13, 97.4 %   NEES 1.97, 98.7 % (F(2, nu) gate)
 
 (mean NEES of the centre; share inside the 99 % gate). The estimated-noise case meets
 issue 24's target (2 +- 0.1, 99 +- 0.5 % inside the gate that is right for it); with
-``sigma_r`` given the covariance is still optimistic in its tails (issue 24, item 6 stays
-open there: short effective arcs of far and small poles). The grazing-beam cut costs
+``sigma_r`` given the mean is about right but the tails are heavier than chi-square's
+(issue 24, item 6 stays open there). The cause is the shape of the error, not its size:
+the maximum-likelihood centre is skewed along the line of sight, which no Gaussian
+covariance describes (see "Why the tails stay heavy" in :func:`fit_poles`). The grazing-beam cut costs
 precision: the centre's standard deviation along the line of sight is 46 % (25 cm pole)
 and 64 % (15 cm) larger than the geometric fit's at 1 m, 23 % (25 cm) at 3 m; and fits
 with fewer than 3 kept beams (6 with the noise estimated) are refused: 3,397 and 3,117 of
@@ -667,6 +669,27 @@ def fit_poles(points, sigma_r: float | None = None, origin=(0.0, 0.0),
 
     .. math::
         \boldsymbol{\Sigma}_\beta = \sigma^2(\mathbf{J}^\top\mathbf{W}\mathbf{J})^{-1}.
+
+    **Why the tails stay heavy** (``sigma_r`` given). The centre lies a radius behind the
+    arc, and the radius is a nonlinear function of the ranges (like :math:`1/\kappa` of a
+    curvature :math:`\kappa` the ranges fix nearly linearly, and more so through the outer
+    kept beams, whose range is quadratic in :math:`\delta a` with coefficient
+    :math:`q_i^2/(2 s_i^3)`). So the estimate's error along the line of sight is skewed
+    toward the far side, even where its variance is right. On a 25 cm pole at 3 m with the
+    17 beams chosen once from the noise-free geometry (no selection by the noise), the
+    standard deviations of 10,000 fits match this covariance to 1 %, yet only 98.3 % of the
+    :math:`d^2` fall inside chi-square's 99 % gate: the line-of-sight error has skewness
+    0.55 (``test_the_known_noise_tails_come_from_the_skew_of_the_ml_centre_not_its_covariance``).
+    A covariance computed from the data cannot repair a skew: expanding :math:`d^2` to third
+    order in the noise, the information at the truth and at the estimate leave the same
+    cubic term with opposite signs (derived; the two measure alike), and a uniform inflation
+    that holds even 98.5 % in the gate pulls the mean to 1.7 to 1.8. Measured over the
+    chapter's poles at 1 cm (mean NEES, share inside the 99 % gate) and rejected for that
+    reason: beams chosen from the true incidence (2.32, 96.6 %) or from the segment's
+    angular extent (2.35, 96.3 %), the information at the truth (2.71, 95.5 %), a
+    second-order (curvature) bias correction (2.13, 97.4 %), and the second-order mean
+    square error :math:`\sigma^2\mathbf{A}^{-1} + E[\boldsymbol\delta_2\boldsymbol\delta_2^\top]`
+    (1.99, 97.9 %; at 3 cm 1.71, 98.4 %: the expansion no longer holds there).
 
     **Estimated noise.** Without ``sigma_r``, :math:`\hat\sigma^2 = \sum_i w_i e_i^2/\nu` with
     :math:`\nu = m - 3` degrees of freedom (:math:`m` kept beams); every range residual has the

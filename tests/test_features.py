@@ -550,8 +550,9 @@ def test_the_f_gate_holds_99_percent_of_student_t_scaled_d2():
 
 
 @pytest.mark.xfail(strict=True, reason="issue 24 item 6 is open for a known sigma_r: the "
-                   "range-space fit's covariance is still optimistic in its tails (mean NEES "
-                   "2.13, 97.4 % inside the 99 % gate over the chapter's poles)")
+                   "range-space fit's centre error is skewed along the line of sight, so its "
+                   "tails are heavier than any Gaussian covariance says (mean NEES 2.13, 97.4 % "
+                   "inside the 99 % gate over the chapter's poles; see the test below)")
 def test_feature_covariance_is_honest_over_the_chapters_poles_with_sigma_known():
     d2, _ = _feature_nees(True, seed=24)
     assert len(d2) > 3000
@@ -567,3 +568,32 @@ def test_feature_covariance_is_honest_over_the_chapters_poles_with_sigma_estimat
     d2, nu = _feature_nees(False, seed=24)
     assert len(d2) > 3000
     _assert_nees_honest(d2, _f_gate(nu))
+
+
+def test_the_known_noise_tails_come_from_the_skew_of_the_ml_centre_not_its_covariance():
+    # The diagnosis in fit_poles's docstring, on a well-sampled pole (25 cm at 3 m, 17 beams
+    # within MAX_INCIDENCE): the beams are chosen once from the noise-free geometry (the
+    # outward normals), so no selection depends on the noise, and fit_poles is given only
+    # those beams (a cut of 89.9 degrees keeps them all). Its covariance then has the right
+    # second moments (the standard deviations match 10,000 scans to 3 %: the Monte Carlo's
+    # own error is 0.7 %), yet fewer than 98.5 % of the d^2 fall inside chi-square's 99 %
+    # gate (standard error 0.1 %), because the error along the line of sight is skewed
+    # (sample skewness above 0.3, standard error 0.025), which a Gaussian cannot describe.
+    # A linear estimate (first order in the noise) has no skew and 99 % inside: the test
+    # fails on it, and would fail on a remedy that made the centre's error Gaussian.
+    centre, radius = np.array([3.0, 0.15]), 0.25
+    P0, incidence = _pole_beams(centre, radius, (0.0, 0.0))
+    keep = incidence < F.MAX_INCIDENCE
+    assert keep.sum() == 17
+    beams = P0[keep] / np.hypot(*P0[keep].T)[:, None]
+    ranges = np.hypot(*P0[keep].T) + 0.01 * np.random.default_rng(24).standard_normal((10000, 17))
+    fits = F.fit_poles(ranges[..., None] * beams, sigma_r=0.01, max_incidence=np.deg2rad(89.9))
+    assert {f.n_points for f in fits} == {17}
+    e = np.array([f.centre for f in fits]) - centre
+    cov = np.array([f.cov[:2, :2] for f in fits])
+    np.testing.assert_allclose(np.std(e, axis=0), np.sqrt(np.diag(cov.mean(axis=0))), rtol=0.03)
+    d2 = np.einsum("ki,kij,kj->k", e, np.linalg.inv(cov), e)
+    assert np.mean(d2 < CHI2_2_AT_99) < 0.985
+    los = e @ centre / np.hypot(*centre)
+    skew = np.mean((los - los.mean()) ** 3) / np.std(los) ** 3
+    assert skew > 0.3

@@ -681,11 +681,11 @@ def fit_poles(points, sigma_r: float | None = None, origin=(0.0, 0.0),
     :math:`d^2` fall inside chi-square's 99 % gate: the line-of-sight error has skewness
     0.55 (``test_the_known_noise_tails_come_from_the_skew_of_the_ml_centre_not_its_covariance``).
     A covariance computed from the data cannot repair a skew: expanding :math:`d^2` to third
-    order in the noise, its odd (cubic) term is set by the curvature of the estimate and by
-    the covariance's value at the truth, whatever smooth function of the data the
-    covariance is (the information at the truth and at the estimate give it the same size
-    and opposite signs; the two measure alike), and a uniform inflation that holds even
-    98.5 % in the gate pulls the mean to 1.7 to 1.8. Measured over the
+    order in the noise, its odd (cubic) term is the same for every smooth function of the
+    data that is the right covariance wherever the truth lies (it is then the information at
+    the estimate to first order, and its derivative is fixed with it); only the information
+    at the truth, which no fit can compute, flips its sign, and the two measure alike. A
+    uniform inflation that holds even 98.5 % in the gate pulls the mean to 1.7 to 1.8. Measured over the
     chapter's poles at 1 cm (mean NEES, share inside the 99 % gate) and rejected for that
     reason: beams chosen from the true incidence (2.32, 96.6 %) or from the segment's
     angular extent (2.35, 96.3 %), the information at the truth (2.71, 95.5 %), a

@@ -46,7 +46,9 @@ with fewer than 3 kept beams (6 with the noise estimated) are refused: 3,397 and
 the 3,570 fits the geometric route keeps remain.
 At 3 cm noise (``_feature_nees(..., sigma_r=0.03)`` in the tests) the range-space fit gives
 NEES 2.07 and 97.3 % (sigma_r given; geometric 6.70 and 78.6 %) but keeps only 1,642 of
-3,073 fits: on small poles too few beams stay within the cut.
+3,073 fits: on small poles too few beams stay within the cut. With the noise estimated,
+3 cm gives mean NEES 2.37 and 98.0 % inside the F(2, nu) gate (1,443 fits): the
+estimated-noise case meets issue 24's target at 1 cm only.
 
 :func:`extract_features` chains 2-4 and rejects segments that are not poles (too few points,
 radius outside the expected range, residuals larger than the noise explains, or an arc that

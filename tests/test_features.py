@@ -340,6 +340,21 @@ def test_fit_pole_estimated_noise_has_the_student_t_covariance():
     np.testing.assert_allclose(est.cov, known.cov * s2 * nu / (nu - 2) / 0.01**2, rtol=1e-9)
 
 
+def test_fit_poles_agrees_with_fit_pole_scan_by_scan():
+    # The vectorised fit iterates every segment until the slowest has converged; fit_pole
+    # stops each at its own step below 1e-10 m, so they agree to that tolerance.
+    world = PoleWorld(np.array([[3.0, -0.4]]), np.array([0.2]), NO_WALLS)
+    scans = F.simulate_scans([0.0, 0.0, 0.1], world, LaserScanner(dropout=0.0),
+                             np.random.default_rng(21), 40)
+    P = np.array([s.points()[~np.isnan(s.ranges)] for s in scans])
+    for sigma_r in (0.01, None):
+        for p, got in zip(P, F.fit_poles(P, sigma_r=sigma_r)):
+            want = F.fit_pole(p, sigma_r=sigma_r)
+            assert got.n_points == want.n_points
+            np.testing.assert_allclose(got.centre, want.centre, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(got.cov, want.cov, rtol=1e-6, atol=0)
+
+
 def test_fit_pole_rejects_bad_input():
     P, _ = _pole_beams((3.0, 0.0), 0.2, (0.0, 0.0))
     for bad in (0.0, np.pi / 2, -0.1):
@@ -475,12 +490,30 @@ N_HEADINGS, N_SCANS = 10, 40
 CHI2_2_AT_99 = 9.210340371976184          # -2 ln(0.01): chi-square(2) at 0.99, closed form
 
 
+def _fit_each(P, sigma_r) -> list:
+    """fit_poles on a stack of segments, or fit_pole on each (None where it is refused)."""
+    try:
+        return F.fit_poles(P, sigma_r=sigma_r)
+    except ValueError:
+        out = []
+        for p in P:
+            try:
+                out.append(F.fit_pole(p, sigma_r=sigma_r))
+            except ValueError:
+                out.append(None)
+        return out
+
+
 def _feature_nees(sigma_known: bool, seed: int, sigma_r: float = 0.01) -> tuple:
     """d^2 of every extracted centre against the truth, with the fit's own covariance.
 
     The route is independent of the covariance formula: the truth is the pole's centre, and
     only fits that extract_features would keep (six points or more, fit_pole succeeds,
     is_pole) are counted. Returns d^2 and each fit's degrees of freedom (kept beams - 3).
+    The scans of one heading are fitted at once by fit_poles (a third of the time of
+    fit_pole scan by scan), which agrees with fit_pole to its convergence tolerance
+    (test_fit_poles_agrees_with_fit_pole_scan_by_scan; d^2 to 1e-7 relative here, the
+    same fits kept); where one scan of the batch is refused, each is fitted alone.
     """
     rng = np.random.default_rng(seed)
     sc = LaserScanner(sigma_r=sigma_r, dropout=0.0)   # no dropouts: the same beams every scan
@@ -494,12 +527,8 @@ def _feature_nees(sigma_known: bool, seed: int, sigma_r: float = 0.01) -> tuple:
                 P = np.array([s.points()[~np.isnan(s.ranges)] for s in scans])
                 if P.shape[1] < 6:
                     continue
-                for p in P:
-                    try:
-                        fit = F.fit_pole(p, sigma_r=sc.sigma_r if sigma_known else None)
-                    except ValueError:
-                        continue
-                    if F.is_pole(fit, p):
+                for p, fit in zip(P, _fit_each(P, sc.sigma_r if sigma_known else None)):
+                    if fit is not None and F.is_pole(fit, p):
                         e = fit.centre - truth
                         d2.append(e @ np.linalg.solve(fit.cov[:2, :2], e))
                         nu.append(fit.n_points - 3)
@@ -549,13 +578,18 @@ def test_the_f_gate_holds_99_percent_of_student_t_scaled_d2():
     assert np.mean(five < CHI2_2_AT_99) == pytest.approx(0.97, abs=0.005)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 24 item 6 is open for a known sigma_r: the "
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="issue 24 item 6 is open for a known sigma_r: the "
                    "range-space fit's centre error is skewed along the line of sight, so its "
-                   "tails are heavier than any Gaussian covariance says (mean NEES 2.13, 97.4 % "
-                   "inside the 99 % gate over the chapter's poles; see the test below)")
-def test_feature_covariance_is_honest_over_the_chapters_poles_with_sigma_known():
-    d2, _ = _feature_nees(True, seed=24)
-    assert len(d2) > 3000
+                   "tails are heavier than any Gaussian covariance says (mean NEES 2.13 and "
+                   "2.07, 97.4 and 97.3 % inside the 99 % gate over the chapter's poles at 1 "
+                   "and 3 cm; see the skew test below)")
+@pytest.mark.parametrize("sigma_r, at_least", [(0.01, 3000), (0.03, 1500)])
+def test_feature_covariance_is_honest_over_the_chapters_poles_with_sigma_known(sigma_r, at_least):
+    # At 3 cm fewer fits pass (1,642 of 3,073 at this seed): on small poles too few beams
+    # stay within the grazing cut, or is_pole finds the centre too poorly determined.
+    d2, _ = _feature_nees(True, seed=24, sigma_r=sigma_r)
+    assert len(d2) > at_least
     _assert_nees_honest(d2)
 
 

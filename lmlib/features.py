@@ -35,11 +35,15 @@ range space (fit_pole)    NEES 2.13, 97.4 %   NEES 1.97, 98.7 % (F(2, nu) gate)
 ========================  ==================  ======================================
 
 (mean NEES of the centre; share inside the 99 % gate). The estimated-noise case meets
-issue 24's target (2 +- 0.1, 99 +- 0.5 % inside the gate that is right for it); with
-``sigma_r`` given the mean is about right but the tails are heavier than chi-square's
-(issue 24, item 6 stays open there). The cause is the shape of the error, not its size:
-the maximum-likelihood centre is skewed along the line of sight, which no Gaussian
-covariance describes (see "Why the tails stay heavy" in :func:`fit_poles`). The grazing-beam cut costs
+issue 24's target (2 +- 0.1, 99 +- 0.5 % inside the gate that is right for it) at 1 cm;
+with ``sigma_r`` given the mean is near 2 but the tails are heavier than chi-square's
+(issue 24, item 6 stays open there): at seeds 1 to 7 instead of the tests' 24, mean NEES
+1.99 to 2.06 and 97.3 to 98.2 % inside the gate. The cause is the shape of the error, not
+its size: the maximum-likelihood centre is skewed along the line of sight, which no
+Gaussian covariance describes (see "Why the tails stay heavy" in :func:`fit_poles`).
+Those seeds also show that the tests' Monte Carlo errors are larger than independent
+draws would give (0.044 on the mean and 0.32 % on the share, not 0.034 and 0.17 %): the
+40 scans of one heading share its beam geometry. The grazing-beam cut costs
 precision: the centre's standard deviation along the line of sight is 46 % (25 cm pole)
 and 64 % (15 cm) larger than the geometric fit's at 1 m, 23 % (25 cm) at 3 m; and fits
 with fewer than 3 kept beams (6 with the noise estimated) are refused: 3,397 and 3,117 of

@@ -41,9 +41,10 @@ with ``sigma_r`` given the mean is near 2 but the tails are heavier than chi-squ
 1.99 to 2.06 and 97.3 to 98.2 % inside the gate. The cause is the shape of the error, not
 its size: the maximum-likelihood centre is skewed along the line of sight, which no
 Gaussian covariance describes (see "Why the tails stay heavy" in :func:`fit_poles`).
-Those seeds also show that the tests' Monte Carlo errors are larger than independent
-draws would give (0.044 on the mean and 0.32 % on the share, not 0.034 and 0.17 %): the
-40 scans of one heading share its beam geometry. The grazing-beam cut costs
+Over those eight seeds the share inside the gate spreads by 0.33 % (standard deviation),
+twice the 0.17 % of independent draws that the tests' comments assume: the 40 scans of
+one heading share its beam geometry (the mean's 0.045, or 0.026 without seed 24, agrees
+with their 0.034). The grazing-beam cut costs
 precision: the centre's standard deviation along the line of sight is 46 % (25 cm pole)
 and 64 % (15 cm) larger than the geometric fit's at 1 m, 23 % (25 cm) at 3 m; and fits
 with fewer than 3 kept beams (6 with the noise estimated) are refused: 3,397 and 3,117 of

@@ -692,13 +692,15 @@ def fit_poles(points, sigma_r: float | None = None, origin=(0.0, 0.0),
     data that is the right covariance wherever the truth lies (it is then the information at
     the estimate to first order, and its derivative is fixed with it); only the information
     at the truth, which no fit can compute, flips its sign, and the two measure alike. A
-    uniform inflation that holds even 98.5 % in the gate pulls the mean to 1.7 to 1.8. Measured over the
-    chapter's poles at 1 cm (mean NEES, share inside the 99 % gate) and rejected for that
-    reason: beams chosen from the true incidence (2.32, 96.6 %) or from the segment's
-    angular extent (2.35, 96.3 %), the information at the truth (2.71, 95.5 %), a
-    second-order (curvature) bias correction (2.13, 97.4 %), and the second-order mean
-    square error :math:`\sigma^2\mathbf{A}^{-1} + E[\boldsymbol\delta_2\boldsymbol\delta_2^\top]`
-    (1.99, 97.9 %; at 3 cm 1.71, 98.4 %: the expansion no longer holds there).
+    uniform inflation that holds even 98.5 % in the gate pulls the mean to 1.7 to 1.8
+    (``np.quantile(d2, 0.985) / 9.21`` on the d2 of ``_feature_nees`` in the tests, at 1
+    and 3 cm). Measured over the chapter's poles with a scratch variant of this fit, and
+    rejected for that reason (none reaches 98.2 % with the mean in 2 +- 0.1): beams chosen
+    from the true incidence or from the segment's angular extent, the information at the
+    truth, a second-order (curvature) bias correction, and the second-order mean square
+    error :math:`\sigma^2\mathbf{A}^{-1} + E[\boldsymbol\delta_2\boldsymbol\delta_2^\top]`
+    (the mean in the band at 1 cm but not the share; too large at 3 cm, where the expansion
+    no longer holds).
 
     **Estimated noise.** Without ``sigma_r``, :math:`\hat\sigma^2 = \sum_i w_i e_i^2/\nu` with
     :math:`\nu = m - 3` degrees of freedom (:math:`m` kept beams); every range residual has the

@@ -35,16 +35,25 @@ range space (fit_pole)    NEES 2.13, 97.4 %   NEES 1.97, 98.7 % (F(2, nu) gate)
 ========================  ==================  ======================================
 
 (mean NEES of the centre; share inside the 99 % gate). The estimated-noise case meets
-issue 24's target (2 +- 0.1, 99 +- 0.5 % inside the gate that is right for it); with
-``sigma_r`` given the covariance is still optimistic in its tails (issue 24, item 6 stays
-open there: short effective arcs of far and small poles). The grazing-beam cut costs
+issue 24's target (2 +- 0.1, 99 +- 0.5 % inside the gate that is right for it) at 1 cm;
+with ``sigma_r`` given the mean is near 2 but the tails are heavier than chi-square's
+(issue 24, item 6 stays open there): at seeds 1 to 7 instead of the tests' 24, mean NEES
+1.99 to 2.06 and 97.3 to 98.2 % inside the gate. The cause is the shape of the error, not
+its size: the maximum-likelihood centre is skewed along the line of sight, which no
+Gaussian covariance describes (see "Why the tails stay heavy" in :func:`fit_poles`).
+Over those eight seeds the share inside the gate spreads by 0.33 % (standard deviation),
+twice the 0.17 % of independent draws that the tests' comments assume: the 40 scans of
+one heading share its beam geometry (the mean's 0.045, or 0.026 without seed 24, agrees
+with their 0.034). The grazing-beam cut costs
 precision: the centre's standard deviation along the line of sight is 46 % (25 cm pole)
 and 64 % (15 cm) larger than the geometric fit's at 1 m, 23 % (25 cm) at 3 m; and fits
 with fewer than 3 kept beams (6 with the noise estimated) are refused: 3,397 and 3,117 of
 the 3,570 fits the geometric route keeps remain.
 At 3 cm noise (``_feature_nees(..., sigma_r=0.03)`` in the tests) the range-space fit gives
 NEES 2.07 and 97.3 % (sigma_r given; geometric 6.70 and 78.6 %) but keeps only 1,642 of
-3,073 fits: on small poles too few beams stay within the cut.
+3,073 fits: on small poles too few beams stay within the cut. With the noise estimated,
+3 cm gives mean NEES 2.37 and 98.0 % inside the F(2, nu) gate (1,443 fits): the
+estimated-noise case meets issue 24's target at 1 cm only.
 
 :func:`extract_features` chains 2-4 and rejects segments that are not poles (too few points,
 radius outside the expected range, residuals larger than the noise explains, or an arc that
@@ -667,6 +676,31 @@ def fit_poles(points, sigma_r: float | None = None, origin=(0.0, 0.0),
 
     .. math::
         \boldsymbol{\Sigma}_\beta = \sigma^2(\mathbf{J}^\top\mathbf{W}\mathbf{J})^{-1}.
+
+    **Why the tails stay heavy** (``sigma_r`` given). The centre lies a radius behind the
+    arc, and the radius is a nonlinear function of the ranges (like :math:`1/\kappa` of a
+    curvature :math:`\kappa` the ranges fix nearly linearly, and more so through the outer
+    kept beams, whose range is quadratic in :math:`\delta a` with coefficient
+    :math:`q_i^2/(2 s_i^3)`). So the estimate's error along the line of sight is skewed
+    toward the far side, even where its variance is right. On a 25 cm pole at 3 m with the
+    17 beams chosen once from the noise-free geometry (no selection by the noise), the
+    standard deviations of 10,000 fits match this covariance to 1 %, yet only 98.3 % of the
+    :math:`d^2` fall inside chi-square's 99 % gate: the line-of-sight error has skewness
+    0.55 (``test_the_known_noise_tails_come_from_the_skew_of_the_ml_centre_not_its_covariance``).
+    A covariance computed from the data cannot repair a skew: expanding :math:`d^2` to third
+    order in the noise, its odd (cubic) term is the same for every smooth function of the
+    data that is the right covariance wherever the truth lies (it is then the information at
+    the estimate to first order, and its derivative is fixed with it); only the information
+    at the truth, which no fit can compute, flips its sign, and the two measure alike. A
+    uniform inflation that holds even 98.5 % in the gate pulls the mean to 1.7 to 1.8
+    (``np.quantile(d2, 0.985) / 9.21`` on the d2 of ``_feature_nees`` in the tests, at 1
+    and 3 cm). Measured over the chapter's poles with a scratch variant of this fit, and
+    rejected for that reason (none reaches 98.2 % with the mean in 2 +- 0.1): beams chosen
+    from the true incidence or from the segment's angular extent, the information at the
+    truth, a second-order (curvature) bias correction, and the second-order mean square
+    error :math:`\sigma^2\mathbf{A}^{-1} + E[\boldsymbol\delta_2\boldsymbol\delta_2^\top]`
+    (the mean in the band at 1 cm but not the share; too large at 3 cm, where the expansion
+    no longer holds).
 
     **Estimated noise.** Without ``sigma_r``, :math:`\hat\sigma^2 = \sum_i w_i e_i^2/\nu` with
     :math:`\nu = m - 3` degrees of freedom (:math:`m` kept beams); every range residual has the

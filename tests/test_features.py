@@ -340,6 +340,21 @@ def test_fit_pole_estimated_noise_has_the_student_t_covariance():
     np.testing.assert_allclose(est.cov, known.cov * s2 * nu / (nu - 2) / 0.01**2, rtol=1e-9)
 
 
+def test_fit_poles_agrees_with_fit_pole_scan_by_scan():
+    # The vectorised fit iterates every segment until the slowest has converged; fit_pole
+    # stops each at its own step below 1e-10 m, so they agree to that tolerance.
+    world = PoleWorld(np.array([[3.0, -0.4]]), np.array([0.2]), NO_WALLS)
+    scans = F.simulate_scans([0.0, 0.0, 0.1], world, LaserScanner(dropout=0.0),
+                             np.random.default_rng(21), 40)
+    P = np.array([s.points()[~np.isnan(s.ranges)] for s in scans])
+    for sigma_r in (0.01, None):
+        for p, got in zip(P, F.fit_poles(P, sigma_r=sigma_r)):
+            want = F.fit_pole(p, sigma_r=sigma_r)
+            assert got.n_points == want.n_points
+            np.testing.assert_allclose(got.centre, want.centre, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(got.cov, want.cov, rtol=1e-6, atol=0)
+
+
 def test_fit_pole_rejects_bad_input():
     P, _ = _pole_beams((3.0, 0.0), 0.2, (0.0, 0.0))
     for bad in (0.0, np.pi / 2, -0.1):
@@ -475,12 +490,30 @@ N_HEADINGS, N_SCANS = 10, 40
 CHI2_2_AT_99 = 9.210340371976184          # -2 ln(0.01): chi-square(2) at 0.99, closed form
 
 
+def _fit_each(P, sigma_r) -> list:
+    """fit_poles on a stack of segments, or fit_pole on each (None where it is refused)."""
+    try:
+        return F.fit_poles(P, sigma_r=sigma_r)
+    except ValueError:
+        out = []
+        for p in P:
+            try:
+                out.append(F.fit_pole(p, sigma_r=sigma_r))
+            except ValueError:
+                out.append(None)
+        return out
+
+
 def _feature_nees(sigma_known: bool, seed: int, sigma_r: float = 0.01) -> tuple:
     """d^2 of every extracted centre against the truth, with the fit's own covariance.
 
     The route is independent of the covariance formula: the truth is the pole's centre, and
     only fits that extract_features would keep (six points or more, fit_pole succeeds,
     is_pole) are counted. Returns d^2 and each fit's degrees of freedom (kept beams - 3).
+    The scans of one heading are fitted at once by fit_poles (a third of the time of
+    fit_pole scan by scan), which agrees with fit_pole to its convergence tolerance
+    (test_fit_poles_agrees_with_fit_pole_scan_by_scan; d^2 to 1e-7 relative here, the
+    same fits kept); where one scan of the batch is refused, each is fitted alone.
     """
     rng = np.random.default_rng(seed)
     sc = LaserScanner(sigma_r=sigma_r, dropout=0.0)   # no dropouts: the same beams every scan
@@ -494,12 +527,8 @@ def _feature_nees(sigma_known: bool, seed: int, sigma_r: float = 0.01) -> tuple:
                 P = np.array([s.points()[~np.isnan(s.ranges)] for s in scans])
                 if P.shape[1] < 6:
                     continue
-                for p in P:
-                    try:
-                        fit = F.fit_pole(p, sigma_r=sc.sigma_r if sigma_known else None)
-                    except ValueError:
-                        continue
-                    if F.is_pole(fit, p):
+                for p, fit in zip(P, _fit_each(P, sc.sigma_r if sigma_known else None)):
+                    if fit is not None and F.is_pole(fit, p):
                         e = fit.centre - truth
                         d2.append(e @ np.linalg.solve(fit.cov[:2, :2], e))
                         nu.append(fit.n_points - 3)
@@ -549,12 +578,18 @@ def test_the_f_gate_holds_99_percent_of_student_t_scaled_d2():
     assert np.mean(five < CHI2_2_AT_99) == pytest.approx(0.97, abs=0.005)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 24 item 6 is open for a known sigma_r: the "
-                   "range-space fit's covariance is still optimistic in its tails (mean NEES "
-                   "2.13, 97.4 % inside the 99 % gate over the chapter's poles)")
-def test_feature_covariance_is_honest_over_the_chapters_poles_with_sigma_known():
-    d2, _ = _feature_nees(True, seed=24)
-    assert len(d2) > 3000
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="issue 24 item 6 is open for a known sigma_r: the "
+                   "range-space fit's centre error is skewed along the line of sight, so its "
+                   "tails are heavier than any Gaussian covariance says (mean NEES 2.13 and "
+                   "2.07, 97.4 and 97.3 % inside the 99 % gate over the chapter's poles at 1 "
+                   "and 3 cm; see the skew test below)")
+@pytest.mark.parametrize("sigma_r, at_least", [(0.01, 3000), (0.03, 1500)])
+def test_feature_covariance_is_honest_over_the_chapters_poles_with_sigma_known(sigma_r, at_least):
+    # At 3 cm fewer fits pass (1,642 of 3,073 at this seed): on small poles too few beams
+    # stay within the grazing cut, or is_pole finds the centre too poorly determined.
+    d2, _ = _feature_nees(True, seed=24, sigma_r=sigma_r)
+    assert len(d2) > at_least
     _assert_nees_honest(d2)
 
 
@@ -567,3 +602,32 @@ def test_feature_covariance_is_honest_over_the_chapters_poles_with_sigma_estimat
     d2, nu = _feature_nees(False, seed=24)
     assert len(d2) > 3000
     _assert_nees_honest(d2, _f_gate(nu))
+
+
+def test_the_known_noise_tails_come_from_the_skew_of_the_ml_centre_not_its_covariance():
+    # The diagnosis in fit_poles's docstring, on a well-sampled pole (25 cm at 3 m, 17 beams
+    # within MAX_INCIDENCE): the beams are chosen once from the noise-free geometry (the
+    # outward normals), so no selection depends on the noise, and fit_poles is given only
+    # those beams (a cut of 89.9 degrees keeps them all). Its covariance then has the right
+    # second moments (the standard deviations match 10,000 scans to 3 %: the Monte Carlo's
+    # own error is 0.7 %), yet fewer than 98.5 % of the d^2 fall inside chi-square's 99 %
+    # gate (standard error 0.1 %), because the error along the line of sight is skewed
+    # (sample skewness above 0.3, standard error 0.025), which a Gaussian cannot describe.
+    # A linear estimate (first order in the noise) has no skew and 99 % inside: the test
+    # fails on it, and would fail on a remedy that made the centre's error Gaussian.
+    centre, radius = np.array([3.0, 0.15]), 0.25
+    P0, incidence = _pole_beams(centre, radius, (0.0, 0.0))
+    keep = incidence < F.MAX_INCIDENCE
+    assert keep.sum() == 17
+    beams = P0[keep] / np.hypot(*P0[keep].T)[:, None]
+    ranges = np.hypot(*P0[keep].T) + 0.01 * np.random.default_rng(24).standard_normal((10000, 17))
+    fits = F.fit_poles(ranges[..., None] * beams, sigma_r=0.01, max_incidence=np.deg2rad(89.9))
+    assert {f.n_points for f in fits} == {17}
+    e = np.array([f.centre for f in fits]) - centre
+    cov = np.array([f.cov[:2, :2] for f in fits])
+    np.testing.assert_allclose(np.std(e, axis=0), np.sqrt(np.diag(cov.mean(axis=0))), rtol=0.03)
+    d2 = np.einsum("ki,kij,kj->k", e, np.linalg.inv(cov), e)
+    assert np.mean(d2 < CHI2_2_AT_99) < 0.985
+    los = e @ centre / np.hypot(*centre)
+    skew = np.mean((los - los.mean()) ** 3) / np.std(los) ** 3
+    assert skew > 0.3

@@ -34,14 +34,16 @@ import numpy as np
 
 #: Largest page weight one interactive figure may add, in bytes (2 MB).
 MAX_BYTES = 2_000_000
+#: A quantised palette entry this close to white in every channel is drawn as white.
+_NEAR_WHITE = 252
 
 
 def figure_png(fig, dpi: int = 96, colors: int | None = None) -> bytes:
     """PNG bytes of a matplotlib figure, at ``dpi`` (the book column is 6.3 in = 605 px at 96).
 
-    ``colors`` quantises the image to a palette of that many colours: line art loses
-    nothing visible at 64 and the file shrinks about fourfold, which is what lets an
-    animation of dozens of frames ship inside a page.
+    ``colors`` quantises the image (fast octree, near-white drawn as white) to a palette
+    of that many colours: line art loses nothing visible at 64 and the file shrinks
+    about fourfold, which is what lets an animation of dozens of frames ship inside a page.
     """
     if colors is not None and (isinstance(colors, bool) or not isinstance(colors, int)
                                or not 2 <= colors <= 256):
@@ -70,7 +72,14 @@ def _png_of_image(img, colors: int) -> bytes:
     from PIL import Image
 
     img = img.convert("RGB")
-    small = img.quantize(colors=colors, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    # Fast octree, not median cut: on chapter 10's frames it keeps the outcome colours exact
+    # (median cut moved them by up to 88 of 255) with a smaller worst pixel error, in about
+    # a third of the time. Its bucket for white is (254, 254, 254); snap such near-white
+    # entries back to the page's white so that a frame's background is the page's.
+    small = img.quantize(colors=colors, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
+    palette = np.asarray(small.getpalette(), dtype=np.uint8).reshape(-1, 3)
+    palette[(palette >= _NEAR_WHITE).all(axis=1)] = 255
+    small.putpalette(palette.ravel().tolist())
     out = io.BytesIO()
     # zlib level 8, not 9 (optimize=True): an animation's frames come out 1.5 % larger in a
     # third of the time (level 9 was a quarter of a 71-frame animation's cost); same pixels.

@@ -109,7 +109,10 @@ def test_quantised_frames_are_the_pixels_of_the_figures_png(bbox):
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=73)
         want = Image.open(buf).convert("RGB").quantize(
-            colors=40, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+            colors=40, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
+        # the octree's near-white bucket is drawn as the page's white
+        want.putpalette([255 if min(want.getpalette()[i - i % 3:i - i % 3 + 3]) >= 252 else v
+                         for i, v in enumerate(want.getpalette())])
         formats, savefig = [], fig.savefig
         fig.savefig = lambda *a, **kw: (formats.append(kw.get("format")), savefig(*a, **kw))
         got = Image.open(io.BytesIO(widgets.figure_png(fig, dpi=73, colors=40)))
@@ -119,6 +122,31 @@ def test_quantised_frames_are_the_pixels_of_the_figures_png(bbox):
     assert got.size == want.size
     assert got.convert("RGB").tobytes() == want.convert("RGB").tobytes()
 
+
+
+def test_quantised_frames_keep_white_and_the_lines_colours_exact():
+    """A quantised frame's white background stays the page's white; with room in the
+    palette, its lines' colours stay exact."""
+    import io
+
+    from PIL import Image
+
+    colours = ["#0072B2", "#7A5195", "#D55E00"]            # chapter 10's outcome colours
+    fig, ax = plt.subplots(figsize=(3.1, 2.05))
+    for k, c in enumerate(colours):
+        ax.plot([0, 1], [k, k + 0.5], color=c, lw=4)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=73)
+    want = np.asarray(Image.open(buf).convert("RGB"))
+    got = np.asarray(Image.open(io.BytesIO(widgets.figure_png(fig, dpi=73, colors=48))).convert("RGB"))
+    plt.close(fig)
+    white = (want == 255).all(axis=2)
+    assert white.mean() > 0.5 and (got[white] == 255).all()
+    for c in colours:
+        rgb = np.array([int(c[i:i + 2], 16) for i in (1, 3, 5)])
+        exact = (want == rgb).all(axis=2)
+        assert exact.sum() > 20, c
+        assert (got[exact] == rgb).all(), c
 
 def _moving_figure():
     """A laid-out figure whose lines, spines and title change per frame, as chapter 10's player."""

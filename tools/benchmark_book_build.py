@@ -8,7 +8,10 @@ Each chapter listed in ``_toc.yml`` that is a notebook is executed top to bottom
 ``python3`` kernel, in a child process, exactly as ``jupyter-book build`` executes it (its own
 folder as working directory); nothing is written back to the notebook. Its **CPU time** is
 the user + system time of that child and everything it reaped (the kernel and anything the
-kernel started), its **wall time** the elapsed time. The full build is
+kernel started), its **wall time** the elapsed time. That CPU time includes the child's own
+start (importing nbformat and nbclient, about 2 s), which a build pays once and not per
+chapter, so each chapter also records ``kernel_cpu_seconds``, the kernel alone: what the
+full build pays to execute that chapter. The full build is
 ``jupyter-book build -W -n --keep-going`` into a fresh temporary folder (no jupyter-cache, and
 an empty numba cache, as on a fresh clone), measured the same way. Both run with the build's
 own matplotlib backend (the kernel's inline backend, which renders every displayed figure).
@@ -43,6 +46,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 BUDGET_CPU_SECONDS = 90.0      # the whole book, idle 2-core machine
 KERNEL = "python3"
+KERNEL_CPU_TAG = "kernel CPU seconds: "   # the child's last line of output
 
 
 def toc_notebooks() -> list[Path]:
@@ -71,6 +75,9 @@ def _execute_one(path: str, timeout: int) -> None:
     nb = nbformat.read(path, as_version=4)
     NotebookClient(nb, timeout=timeout, kernel_name=KERNEL,
                    resources={"metadata": {"path": str(Path(path).parent)}}).execute()
+    # The kernel has been shut down and reaped by now: its CPU time is this process's children's.
+    kernel = resource.getrusage(resource.RUSAGE_CHILDREN)
+    print(KERNEL_CPU_TAG + json.dumps(round(kernel.ru_utime + kernel.ru_stime, 2)))
 
 
 def _measured(cmd: list[str], cwd: Path, env: dict | None = None) -> dict:
@@ -91,7 +98,10 @@ def benchmark_chapter(path: Path, timeout: int) -> dict:
     env["PYTHONHASHSEED"] = "0"
     run = _measured([sys.executable, __file__, "--_execute-one", str(path), "--timeout", str(timeout)],
                     cwd=path.parent, env=env)
+    kernel = [line[len(KERNEL_CPU_TAG):] for line in run["output"].splitlines()
+              if line.startswith(KERNEL_CPU_TAG)]
     result = {"chapter": path.relative_to(ROOT).as_posix(), "cpu_seconds": run["cpu_seconds"],
+              "kernel_cpu_seconds": json.loads(kernel[-1]) if kernel else None,
               "wall_seconds": run["wall_seconds"], "ok": run["returncode"] == 0}
     if run["returncode"] != 0:
         result["error"] = run["output"].strip().splitlines()[-1:] or [""]
@@ -168,9 +178,11 @@ def main(argv: list[str] | None = None) -> int:
     for path in chapters:
         r = benchmark_chapter(path, args.timeout)
         results.append(r)
-        print(f"{r['chapter']:40s} {r['cpu_seconds']:7.1f} s CPU {r['wall_seconds']:7.1f} s wall"
+        print(f"{r['chapter']:40s} {r['cpu_seconds']:7.1f} s CPU "
+              f"({r['kernel_cpu_seconds'] or 0:5.1f} s kernel) {r['wall_seconds']:7.1f} s wall"
               f"{'' if r['ok'] else '  FAILED ' + str(r.get('error'))}", flush=True)
     total_cpu = round(sum(r["cpu_seconds"] for r in results), 1)
+    total_kernel = round(sum(r["kernel_cpu_seconds"] or 0.0 for r in results), 1)
     report = {
         "what": "CPU (user + system, kernel included) and wall time to execute each chapter "
                 "in a fresh kernel, and of a full jupyter-book build from scratch",
@@ -181,9 +193,10 @@ def main(argv: list[str] | None = None) -> int:
         "budget_cpu_seconds_whole_book_idle_2_cores": BUDGET_CPU_SECONDS,
         "chapters": results,
         "chapters_total_cpu_seconds": total_cpu,
+        "chapters_total_kernel_cpu_seconds": total_kernel,
         "heaviest_chapters": [r["chapter"] for r in sorted(results, key=lambda r: -r["cpu_seconds"])[:3]],
     }
-    print(f"{'chapters, total':40s} {total_cpu:7.1f} s CPU")
+    print(f"{'chapters, total':40s} {total_cpu:7.1f} s CPU ({total_kernel:5.1f} s kernel)")
     if not args.no_full_build and not args.chapters:
         runs = []
         for _ in range(max(args.repeat, 1)):
@@ -209,7 +222,9 @@ def main(argv: list[str] | None = None) -> int:
         merged = [fresh.pop(r["chapter"], r) for r in old["chapters"]] + list(fresh.values())
         heaviest = sorted(merged, key=lambda r: -r["cpu_seconds"])[:3]
         old.update(chapters=merged, heaviest_chapters=[r["chapter"] for r in heaviest],
-                   chapters_total_cpu_seconds=round(sum(r["cpu_seconds"] for r in merged), 1))
+                   chapters_total_cpu_seconds=round(sum(r["cpu_seconds"] for r in merged), 1),
+                   chapters_total_kernel_cpu_seconds=round(
+                       sum(r.get("kernel_cpu_seconds") or 0.0 for r in merged), 1))
         old.setdefault("merged", []).append({"date_utc": report["date_utc"], "chapters": sorted(
             r["chapter"] for r in results), "load_average_before": report["load_average_before"]})
         report = old

@@ -109,7 +109,14 @@ _Q_MIN = 1e-200
 @_jit
 def wrap(a):
     """Copy of :func:`lmlib.angles._wrap` (the home of :func:`lmlib.angles.wrap_angle`) for one float."""
-    w = (a + _PI) % _TWO_PI - _PI
+    t = a + _PI
+    # For t in [0, 2 pi), ``t % 2 pi`` is t itself, exactly (fmod of a smaller
+    # non-negative number returns it unchanged): skip the fmod, the dearest step
+    # here, and subtract pi from the same t.  Bit for bit the same as the home.
+    if 0.0 <= t < _TWO_PI:
+        w = t - _PI
+    else:
+        w = t % _TWO_PI - _PI
     if w >= _PI:
         w -= _TWO_PI
     return w
@@ -134,6 +141,23 @@ def landmark_jacobian(dx, dy):
 def max_eigenvalue(a, b, c):
     """Copy of :func:`lmlib.spatial_index.max_eigenvalue` for ``[[a, b], [b, c]]``."""
     return 0.5 * (a + c) + math.hypot(0.5 * (a - c), b)
+
+
+@_jit
+def max_eigenvalue_fast(a, b, c):
+    r""":func:`max_eigenvalue` with ``sqrt(h^2 + b^2)`` for the ``hypot`` (a few ulps from it).
+
+    The map loop's bound on a landmark's covariance: glibc's correctly rounded
+    ``hypot`` costs several times a square root, and the bound needs no last
+    bit (it feeds :func:`gate_radius`, which inflates it by ``_SAFETY`` = 1e-6,
+    and the choice of grid, which any consistent value keeps exact).  Falls back
+    to ``hypot`` where the squares overflow.
+    """
+    h = 0.5 * (a - c)
+    s = math.sqrt(h * h + b * b)
+    if s == np.inf:
+        s = math.hypot(h, b)
+    return 0.5 * (a + c) + s
 
 
 @_jit
@@ -165,6 +189,31 @@ def d2_2x2(y0, y1, S00, S01, S11):
 
 
 @_jit
+def innovation_terms(px, py, z0, mx, my, s00, s01, s11, R00, R01, R11):
+    r"""The terms of :func:`lmlib.association._innovation_terms` for one landmark, but ``y_b``.
+
+    Returns ``(dx, dy, r, h00, h01, h10, h11, y_r, p00, p01, p10, p11, S_rr, S_rb, S_bb)``:
+    the offset ``mu - (x, y)``, its length, H, the range innovation,
+    :math:`\boldsymbol{\Sigma}\mathbf{H}^\top` (``p01`` = row 0, column 1) and S.
+    :func:`lmlib.ekf._update_floats` forms the same products in the same order
+    (its ``P = Sigma H^T`` is this one), so :func:`d2_within` and the update
+    of the chosen landmark (:func:`ekf_finish`) share them instead of computing
+    them twice; the caller checks the mean is not on the sensor.
+    """
+    dx = mx - px
+    dy = my - py
+    h00, h01, h10, h11 = landmark_jacobian(dx, dy)
+    r = math.sqrt(dx * dx + dy * dy)
+    y_r = z0 - r
+    p00, p01 = s00 * h00 + s01 * h01, s00 * h10 + s01 * h11
+    p10, p11 = s01 * h00 + s11 * h01, s01 * h10 + s11 * h11
+    S_rr = h00 * p00 + h01 * p10 + R00
+    S_bb = h10 * p01 + h11 * p11 + R11
+    S_rb = 0.5 * ((h00 * p01 + h01 * p11) + (h10 * p00 + h11 * p10)) + R01
+    return dx, dy, r, h00, h01, h10, h11, y_r, p00, p01, p10, p11, S_rr, S_rb, S_bb
+
+
+@_jit
 def d2(px, py, th, z0, z1, mx, my, s00, s01, s11, R00, R01, R11):
     r"""Copy of the d^2 of :func:`lmlib.association.innovations` for one landmark.
 
@@ -177,22 +226,28 @@ def d2(px, py, th, z0, z1, mx, my, s00, s01, s11, R00, R01, R11):
     dy = my - py
     if dx * dx + dy * dy < _Q_MIN:  # on or next to the sensor: unobservable
         return np.inf
-    h00, h01, h10, h11 = landmark_jacobian(dx, dy)
-    r = math.sqrt(dx * dx + dy * dy)
-    y_r = z0 - r
+    t = innovation_terms(px, py, z0, mx, my, s00, s01, s11, R00, R01, R11)
     y_b = wrap(z1 - math.atan2(dy, dx) + th)
-    u0, u1 = s00 * h00 + s01 * h01, s01 * h00 + s11 * h01
-    w0, w1 = s00 * h10 + s01 * h11, s01 * h10 + s11 * h11
-    S_rr = h00 * u0 + h01 * u1 + R00
-    S_bb = h10 * w0 + h11 * w1 + R11
-    S_rb = 0.5 * ((h00 * w0 + h01 * w1) + (h10 * u0 + h11 * u1)) + R01
-    return d2_2x2(y_r, y_b, S_rr, S_rb, S_bb)
+    return d2_2x2(t[7], y_b, t[12], t[13], t[14])
 
 
 #: The range pre-test's margins (see :func:`d2_within`): it rejects only when the
 #: range alone puts d^2 above ``gate (1 + _PRE_MARGIN)`` and S is far from singular.
 _PRE_MARGIN = 2.0 ** -20
 _PRE_COND = 2.0 ** -10
+
+
+@_jit
+def d2_given(th, z1, dx, dy, y_r, S_rr, S_rb, S_bb, gate):
+    r"""The d^2 of :func:`d2` and ``y_b`` from :func:`innovation_terms`, or ``(inf, 0)`` by the range pre-test.
+
+    The pre-test of :func:`d2_within` (which see), then ``atan2`` and the closed form.
+    """
+    if (y_r * y_r > gate * (1.0 + _PRE_MARGIN) * S_rr
+            and S_rr * S_bb - S_rb * S_rb >= _PRE_COND * (S_rr * S_bb)):
+        return np.inf, 0.0
+    y_b = wrap(z1 - math.atan2(dy, dx) + th)
+    return d2_2x2(y_r, y_b, S_rr, S_rb, S_bb), y_b
 
 
 @_jit
@@ -223,19 +278,8 @@ def d2_within(px, py, th, z0, z1, mx, my, s00, s01, s11, R00, R01, R11, gate):
     dy = my - py
     if dx * dx + dy * dy < _Q_MIN:  # on or next to the sensor: unobservable
         return np.inf, 0.0
-    h00, h01, h10, h11 = landmark_jacobian(dx, dy)
-    r = math.sqrt(dx * dx + dy * dy)
-    y_r = z0 - r
-    u0, u1 = s00 * h00 + s01 * h01, s01 * h00 + s11 * h01
-    w0, w1 = s00 * h10 + s01 * h11, s01 * h10 + s11 * h11
-    S_rr = h00 * u0 + h01 * u1 + R00
-    S_bb = h10 * w0 + h11 * w1 + R11
-    S_rb = 0.5 * ((h00 * w0 + h01 * w1) + (h10 * u0 + h11 * u1)) + R01
-    if (y_r * y_r > gate * (1.0 + _PRE_MARGIN) * S_rr
-            and S_rr * S_bb - S_rb * S_rb >= _PRE_COND * (S_rr * S_bb)):
-        return np.inf, 0.0
-    y_b = wrap(z1 - math.atan2(dy, dx) + th)
-    return d2_2x2(y_r, y_b, S_rr, S_rb, S_bb), y_b
+    t = innovation_terms(px, py, z0, mx, my, s00, s01, s11, R00, R01, R11)
+    return d2_given(th, z1, dx, dy, t[7], t[12], t[13], t[14], gate)
 
 
 @_jit
@@ -252,19 +296,23 @@ def ekf_step(mx, my, s00, s01, s11, px, py, th, z0, z1, r00, r01, r11):
 def ekf_step_given(mx, my, s00, s01, s11, px, py, z0, y1, r00, r01, r11):
     """:func:`ekf_step` with the bearing innovation ``y1`` already computed (by :func:`d2_within`).
 
-    The same operations as :func:`lmlib.ekf._update_floats` after its ``atan2``:
-    the map loop passes the ``y_b`` of the chosen landmark's d^2, the same
-    expression on the same floats, so the update is the same bit for bit.
+    The same operations as :func:`lmlib.ekf._update_floats` after its ``atan2``
+    (:func:`innovation_terms`, then :func:`ekf_finish`): the map loop passes the
+    ``y_b`` and the terms of the chosen landmark's d^2, the same expressions on
+    the same floats, so the update is the same bit for bit.
     """
-    dx, dy = mx - px, my - py
-    r = math.sqrt(dx * dx + dy * dy)
-    y0 = z0 - r
-    h00, h01, h10, h11 = landmark_jacobian(dx, dy)
-    p00, p01 = s00 * h00 + s01 * h01, s00 * h10 + s01 * h11
-    p10, p11 = s01 * h00 + s11 * h01, s01 * h10 + s11 * h11
-    S00 = h00 * p00 + h01 * p10 + r00
-    S11 = h10 * p01 + h11 * p11 + r11
-    S01 = 0.5 * ((h00 * p01 + h01 * p11) + (h10 * p00 + h11 * p10)) + r01
+    t = innovation_terms(px, py, z0, mx, my, s00, s01, s11, r00, r01, r11)
+    return ekf_finish(mx, my, s00, s01, s11, y1, r00, r01, r11, *t)
+
+
+@_jit
+def ekf_finish(mx, my, s00, s01, s11, y1, r00, r01, r11,
+               dx, dy, r, h00, h01, h10, h11, y0, p00, p01, p10, p11, S00, S01, S11):
+    """The rest of :func:`lmlib.ekf._update_floats` from its S: gain, mean, Joseph form.
+
+    ``dx`` .. ``S11`` are :func:`innovation_terms` of the landmark (``y0`` its
+    ``y_r``, ``S01`` its ``S_rb``).  Returns ``(mu_x, mu_y, Sigma_00, Sigma_01, Sigma_11)``.
+    """
     det = S00 * S11 - S01 * S01
     i00, i01, i11 = S11 / det, -S01 / det, S00 / det
     k00, k01 = p00 * i00 + p01 * i01, p00 * i01 + p01 * i11
@@ -327,10 +375,14 @@ def _unlink(i, head, nxt, prv, cell_of):
 
 
 @_jit
-def map_run(start, P, Z, pose_of, R00a, R01a, R11a, r_step, gate, sigma0_sq, lam_small,
+def map_run(start, P, Z, pose_of, G, R00a, R01a, R11a, r_step, gate, sigma0_sq, lam_small,
             grid, head, n, lam_wide,
             mx, my, s00, s01, s11, counts, lam, nxt, prv, cell_of, assoc, stats):
     """Run the mapper from measurement ``start`` until the end or until the storage is full.
+
+    ``G`` (M, 2) holds every ``g(x, z)`` (:func:`inverse_all`): computed in a pass
+    of its own, whose iterations do not wait for one another, instead of at the
+    head of each measurement's chain of dependent steps.
 
     ``R00a``, ``R01a``, ``R11a`` hold the entries of R (``R01a`` the mean of the two
     off-diagonal ones): one per measurement (``r_step`` = 1, a noise model) or
@@ -348,16 +400,18 @@ def map_run(start, P, Z, pose_of, R00a, R01a, R11a, r_step, gate, sigma0_sq, lam
     off_n = nxw * nyw
     cap = len(mx)
     m_total = len(Z)
+    # the counters live in registers, not in ``stats``, inside the loop
+    n_d2, n_visited = 0, 0
     k = start
     while k < m_total:
         if n == cap:
-            return k, n, lam_wide
+            break
         p = pose_of[k]
         px, py, th = P[p, 0], P[p, 1], P[p, 2]
         z0, z1 = Z[k, 0], Z[k, 1]
         kr = k * r_step
         R00, R01, R11 = R00a[kr], R01a[kr], R11a[kr]
-        cx, cy = inverse_model(px, py, th, z0, z1)
+        cx, cy = G[k, 0], G[k, 1]
         best = -1
         best_d2 = np.inf
         best_yb = 0.0
@@ -377,15 +431,20 @@ def map_run(start, P, Z, pose_of, R00a, R01a, R11a, r_step, gate, sigma0_sq, lam
                 for iy in range(iy0, iy1 + 1):
                     i = head[off + ix * ny + iy]
                     while i >= 0:
-                        stats[1] += 1
-                        ex, ey = mx[i] - cx, my[i] - cy
+                        n_visited += 1
+                        mxi, myi = mx[i], my[i]
+                        ex, ey = mxi - cx, myi - cy
                         if ex * ex + ey * ey <= rho2:
-                            stats[0] += 1
-                            d, yb = d2_within(px, py, th, z0, z1, mx[i], my[i], s00[i],
-                                              s01[i], s11[i], R00, R01, R11, gate)
-                            # the lowest index among equal d^2, as argmin over the map
-                            if d < best_d2 or (d == best_d2 and i < best):
-                                best, best_d2, best_yb = i, d, yb
+                            n_d2 += 1
+                            dx, dy = mxi - px, myi - py
+                            if dx * dx + dy * dy >= _Q_MIN:  # else unobservable: d^2 = inf
+                                t = innovation_terms(px, py, z0, mxi, myi, s00[i], s01[i],
+                                                     s11[i], R00, R01, R11)
+                                d, yb = d2_given(th, z1, dx, dy, t[7], t[12], t[13], t[14],
+                                                 gate)
+                                # the lowest index among equal d^2, as argmin over the map
+                                if d < best_d2 or (d == best_d2 and i < best):
+                                    best, best_d2, best_yb = i, d, yb
                         i = nxt[i]
         if best >= 0 and best_d2 <= gate:
             i = best
@@ -393,7 +452,7 @@ def map_run(start, P, Z, pose_of, R00a, R01a, R11a, r_step, gate, sigma0_sq, lam
                                               px, py, z0, best_yb, R00, R01, R11)
             mx[i], my[i], s00[i], s01[i], s11[i] = a, b, c_, d_, e_
             counts[i] += 1
-            lam_i = max_eigenvalue(c_, d_, e_)
+            lam_i = max_eigenvalue_fast(c_, d_, e_)
             lam[i] = lam_i
             if lam_i > lam_wide:
                 lam_wide = lam_i
@@ -416,19 +475,24 @@ def map_run(start, P, Z, pose_of, R00a, R01a, R11a, r_step, gate, sigma0_sq, lam
             _link(i, cell, head, nxt, prv, cell_of)
         assoc[k] = i
         k += 1
+    stats[0] += n_d2
+    stats[1] += n_visited
     return k, n, lam_wide
 
 
 @_jit
-def extent(P, Z, pose_of):
-    """``(x_min, y_min, x_max, y_max)`` of every ``g(x, z)`` (``inf``, ``-inf`` when there is none).
+def inverse_all(P, Z, pose_of, G):
+    """Every ``g(x, z)`` into ``G`` (M, 2); returns their ``(x_min, y_min, x_max, y_max)``.
 
-    :func:`lmlib.mapper._data_extent` in one pass, without the (M,) temporaries.
+    The box is ``inf``, ``-inf`` when there is no measurement.  The ``g`` are
+    :func:`inverse_model`'s, bit for bit, as :func:`map_run` needs them (a new
+    landmark starts at its measurement's ``g``).
     """
     x_lo, y_lo, x_hi, y_hi = np.inf, np.inf, -np.inf, -np.inf
     for k in range(len(Z)):
         p = pose_of[k]
         x, y = inverse_model(P[p, 0], P[p, 1], P[p, 2], Z[k, 0], Z[k, 1])
+        G[k, 0], G[k, 1] = x, y
         x_lo, x_hi = min(x_lo, x), max(x_hi, x)
         y_lo, y_hi = min(y_lo, y), max(y_hi, y)
     return x_lo, y_lo, x_hi, y_hi

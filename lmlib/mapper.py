@@ -336,8 +336,9 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
     # the landmarks visited per measurement, the same for a world translated far from
     # the origin (UTM coordinates) or rotated.  Any extent keeps the queries exact
     # (points outside are clamped to the border cells).
+    G = np.empty((M, 2))  # every g(x, z), filled by the box's pass (C.inverse_all)
     x0, y0, w, h = _data_extent(P, Z, pose_of, None if start is None else start.means,
-                                box=C.extent)
+                                box=lambda P, Z, pose_of: C.inverse_all(P, Z, pose_of, G))
     r_typ = float(np.median(Z[:, 0])) if M else 1.0
     max_cells = 4 * (M + n0) + 4096
     grid, offsets = [x0, y0], 0
@@ -364,7 +365,7 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
     counters = np.zeros(2, dtype=np.int64)
     k, n, lam_wide = 0, n0, lam0
     while True:
-        k, n, lam_wide = C.map_run(k, P, Z, pose_of, R00, R01, R11, r_step, gate, sigma0_sq,
+        k, n, lam_wide = C.map_run(k, P, Z, pose_of, G, R00, R01, R11, r_step, gate, sigma0_sq,
                                    lam_small, grid, head, n, lam_wide, *st.arrays(), assoc,
                                    counters)
         if k == M:

@@ -91,13 +91,14 @@ from ._validation import ArgumentTypeError, as_covariances, as_points, as_positi
 from .association import _innovation_terms, _model_covariances, _noise_entries
 from .ekf import _innovation, _update, _update_floats
 from .gating import _d2_2x2
-from .maptypes import LESSON_GATE, LESSON_SIGMA0, GrowingMap, LandmarkMap, _check_scans_flat, check_scans
+from .maptypes import (LESSON_GATE, LESSON_SIGMA0, FlatScans, GrowingMap, LandmarkMap,
+                       _check_scans_flat, _offsets_of, check_flat, check_scans, flatten_scans)
 from .noise import NoiseModel, as_noise
 from .sensor import _inverse
 from .spatial_index import GridIndex, _gate_radius, max_eigenvalue
 
-__all__ = ["LESSON_GATE", "LESSON_SIGMA0", "METHODS", "LandmarkMap", "check_scans",
-           "default_method", "map_landmarks"]
+__all__ = ["LESSON_GATE", "LESSON_SIGMA0", "METHODS", "FlatScans", "LandmarkMap", "check_scans",
+           "default_method", "flatten_scans", "map_landmarks"]
 
 METHODS = ("compiled", "indexed", "scan", "loop")
 
@@ -122,15 +123,18 @@ _GrowingMap = GrowingMap
 
 
 def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
-                  method=None, options=None, initial=None):
+                  method=None, options=None, initial=None, scan_offsets=None):
     r"""Build a landmark map from known poses and range-bearing scans (the lesson's algorithm).
 
     Parameters
     ----------
     poses : array_like, shape (K, 3)
         Known robot poses ``(x, y, theta)``, one per scan.
-    measurements : list of array_like
-        ``K`` arrays of shape (M_k, 2), the measurements ``(r, bearing)`` of each scan.
+    measurements : list of array_like, or array_like of shape (M, 2)
+        ``K`` arrays of shape (M_k, 2), the measurements ``(r, bearing)`` of each
+        scan; or, with ``scan_offsets``, all of them in one (M, 2) array (the flat
+        form, :func:`lmlib.maptypes.flatten_scans`: no Python step per scan, the
+        fastest way in).
     R : array_like, shape (2, 2), or lmlib.noise.NoiseModel
         Measurement noise covariance; or a noise model, whose covariance
         :math:`\mathbf{R}(\mathbf{z})` is evaluated once for every measurement
@@ -165,16 +169,23 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
         the first scans): its landmarks keep their indices, new ones are numbered
         after them, and the result's ``associations`` are ``initial.associations``
         followed by those of these scans.  Its covariances are symmetrised exactly.
+    scan_offsets : array_like of int, shape (K + 1,), optional
+        With a flat ``measurements``: scan ``k`` is
+        ``measurements[scan_offsets[k]:scan_offsets[k + 1]]`` (0 first, M last,
+        never decreasing).  The map is the one the list of scans gives.
 
     Returns
     -------
     LandmarkMap
+        Its ``assignments`` and ``scan_offsets`` hold the associations in flat
+        form; the per-scan list ``associations`` is made when first read.
 
     Raises
     ------
     TypeError
-        When ``method`` is not a string, ``initial`` not a LandmarkMap, or
-        ``measurements`` not a list of scans.
+        When ``method`` is not a string, ``initial`` not a LandmarkMap,
+        ``measurements`` not a list of scans (without ``scan_offsets``), or
+        ``scan_offsets`` not integers.
     ValueError
         On any malformed array, a non-positive gate or sigma0, an unknown method,
         or ``options`` together with ``gate``, ``sigma0``, ``method`` or ``initial``.
@@ -182,6 +193,8 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
     if options is not None:
         given = {k: v for k, v in dict(gate=gate, sigma0=sigma0, method=method,
                                        initial=initial).items() if v is not None}
+        if scan_offsets is not None:  # the robust mapper takes scans
+            measurements = _scans_of(*check_flat(poses, measurements, scan_offsets)[1:])
         if given:
             raise ValueError("with options, the gate and sigma0 are options.gate and "
                              "options.sigma0 and the association is options.association: "
@@ -193,7 +206,14 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
             # every remedy off: the lesson's algorithm, so the lesson's fast path
             return map_landmarks(poses, measurements, R, options.gate, options.sigma0)
         return map_landmarks_robust(poses, measurements, R, options)
-    P, scans, Z, lens = _check_scans_flat(poses, measurements)
+    if scan_offsets is not None:
+        P, Z, offsets = check_flat(poses, measurements, scan_offsets)
+        scans = None
+    else:
+        # the compiled mapper reads Z alone: the scans are wanted only for another method
+        P, scans, Z, lens = _check_scans_flat(poses, measurements,
+                                              want_scans=method not in (None, "compiled"))
+        offsets = _offsets_of(lens)
     R_ = as_noise(R)
     g = LESSON_GATE if gate is None else as_positive(gate, "gate")
     s0 = LESSON_SIGMA0 if sigma0 is None else as_positive(sigma0, "sigma0")
@@ -207,7 +227,9 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
     if method == "compiled" and not _numba_available():
         method = "indexed"  # the same map (see the module docstring), in numpy
     if method == "compiled":
-        return _map_compiled(P, scans, R_, g, s0 * s0, start, flat=(Z, lens))
+        return _map_compiled(P, scans, R_, g, s0 * s0, start, flat=(Z, offsets))
+    if scans is None:
+        scans = _scans_of(Z, offsets)
     if isinstance(R_, NoiseModel) and len(Z):
         _model_covariances(R_, Z)  # a bad model is named before the run, as for "compiled"
     run = _MapperRun(R_, g, s0 * s0 * np.eye(2), method)
@@ -298,8 +320,10 @@ def _check_initial(initial):
     if counts.shape != (len(means),) or not np.issubdtype(counts.dtype, np.integer):
         raise ValueError(f"initial.counts must be {len(means)} integers, got {initial.counts!r}")
     covs = 0.5 * (covs + np.swapaxes(covs, 1, 2))
-    assoc = [np.asarray(a, dtype=np.int64).copy() for a in initial.associations]
-    return LandmarkMap(means.copy(), covs, counts.astype(np.int64), assoc)
+    # the flat form (no Python step per scan of the initial map)
+    return LandmarkMap(means.copy(), covs, counts.astype(np.int64),
+                       assignments=np.array(initial.assignments, dtype=np.int64),
+                       scan_offsets=np.array(initial.scan_offsets, dtype=np.int64))
 
 
 def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stats=None,
@@ -308,18 +332,20 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
 
     ``R`` is a checked 2x2 matrix or a noise model (evaluated here for every
     measurement, vectorised; a constant R is passed as one entry, the fast case).
-    ``flat`` is ``(Z, lens)`` of :func:`lmlib.maptypes._check_scans_flat` when the
-    caller has them; ``stats``, a dict, receives the kernel's counters.
+    ``flat`` is ``(Z, scan_offsets)``, the measurements in flat form, when the
+    caller has them (then ``scans`` is not read); ``stats``, a dict, receives the
+    kernel's counters.
     """
     from . import _compiled as C  # lazy: importing lmlib must not import numba
 
     if flat is None:
         lens = np.fromiter(map(len, scans), dtype=np.int64, count=len(scans))
         Z = np.concatenate(scans) if len(scans) else np.zeros((0, 2))
+        scan_off = _offsets_of(lens)
     else:
-        Z, lens = flat
+        Z, scan_off = flat
     M = len(Z)
-    pose_of = np.repeat(np.arange(len(P), dtype=np.int64), lens)
+    pose_of = np.repeat(np.arange(len(P), dtype=np.int64), np.diff(scan_off))
     n0 = 0 if start is None else len(start.means)
     lam0 = sigma0_sq
     if n0:
@@ -339,11 +365,15 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
     G = np.empty((M, 2))  # every g(x, z), filled by the box's pass (C.inverse_all)
     x0, y0, w, h = _data_extent(P, Z, pose_of, None if start is None else start.means,
                                 box=lambda P, Z, pose_of: C.inverse_all(P, Z, pose_of, G))
-    r_typ = float(np.median(Z[:, 0])) if M else 1.0
+    # a typical range and R for the cells' size (any size is exact): the median of
+    # a fixed subsample, as good for this and a fraction of a full median's cost
+    step = max(1, M // 4096)
+    r_typ = float(np.median(Z[::step, 0])) if M else 1.0
     max_cells = 4 * (M + n0) + 4096
     grid, offsets = [x0, y0], 0
     # the cells' size only sets how many cells a query visits (any size is exact)
-    R_rr, R_bb = float(np.median(R00)), float(np.median(R11))
+    step = max(1, len(R00) // 4096)
+    R_rr, R_bb = float(np.median(R00[::step])), float(np.median(R11[::step]))
     for lam in (lam0, lam_small):
         c = C.gate_radius(r_typ, lam, gate, R_rr, R_bb)
         c = max(c, math.sqrt(w * h / max_cells))
@@ -352,7 +382,9 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
         offsets += nx * ny
     grid = np.array(grid, dtype=float)
     head = np.full(offsets, -1, dtype=np.int32)
-    cap = max(64, 2 * n0)
+    # room for a first guess of the map (the lesson's worlds start about one landmark
+    # in six measurements); the loop returns when it is full and the store doubles
+    cap = max(64, 2 * n0, n0 + M // 4)
     st = _CompiledStore(cap)
     if n0:
         st.mx[:n0], st.my[:n0] = start.means[:, 0], start.means[:, 1]
@@ -377,12 +409,18 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
     covs = np.empty((n, 2, 2))
     covs[:, 0, 0], covs[:, 0, 1], covs[:, 1, 0], covs[:, 1, 1] = (st.s00[:n], st.s01[:n],
                                                                   st.s01[:n], st.s11[:n])
-    associations = [] if start is None else list(start.associations)
-    ends = np.cumsum(lens).tolist()
-    # views of one array (np.split costs microseconds a piece)
-    associations += list(map(assoc.__getitem__, map(slice, [0] + ends[:-1], ends)))
+    if start is not None:  # the initial map's associations, then these scans'
+        assoc = np.concatenate([start.assignments, assoc])
+        scan_off = np.concatenate([start.scan_offsets, start.scan_offsets[-1] + scan_off[1:]])
+    # the flat form: the per-scan list is made only if it is read (LandmarkMap)
     return LandmarkMap(np.column_stack([st.mx[:n], st.my[:n]]), covs, st.counts[:n].copy(),
-                       associations)
+                       assignments=assoc, scan_offsets=scan_off)
+
+
+def _scans_of(Z, offsets):
+    """The scans of a flat run, as views of ``Z`` (for the methods that go scan by scan)."""
+    off = offsets.tolist()
+    return list(map(Z.__getitem__, map(slice, off[:-1], off[1:])))
 
 
 def _data_extent(P, Z, pose_of, means=None, box=None):

@@ -239,7 +239,7 @@ _PRE_COND = 2.0 ** -10
 
 @_jit
 def d2_given(th, z1, dx, dy, y_r, S_rr, S_rb, S_bb, gate):
-    r"""The d^2 of :func:`d2` and ``y_b`` from :func:`innovation_terms`, or ``(inf, 0)`` by the range pre-test.
+    r"""d^2 and y_b from :func:`innovation_terms`, or ``(inf, 0)`` by the range pre-test.
 
     The pre-test of :func:`d2_within` (which see), then ``atan2`` and the closed form.
     """

@@ -91,8 +91,18 @@ from ._validation import ArgumentTypeError, as_covariances, as_points, as_positi
 from .association import _innovation_terms, _model_covariances, _noise_entries
 from .ekf import _innovation, _update, _update_floats
 from .gating import _d2_2x2
-from .maptypes import (LESSON_GATE, LESSON_SIGMA0, FlatScans, GrowingMap, LandmarkMap,
-                       _check_scans_flat, _offsets_of, check_flat, check_scans, flatten_scans)
+from .maptypes import (
+    LESSON_GATE,
+    LESSON_SIGMA0,
+    FlatScans,
+    GrowingMap,
+    LandmarkMap,
+    _check_scans_flat,
+    _offsets_of,
+    check_flat,
+    check_scans,
+    flatten_scans,
+)
 from .noise import NoiseModel, as_noise
 from .sensor import _inverse
 from .spatial_index import GridIndex, _gate_radius, max_eigenvalue

@@ -151,9 +151,10 @@ class FlatScans(NamedTuple):
 def flatten_scans(measurements) -> FlatScans:
     """K scans of shape (M_k, 2) as one (M, 2) array and K + 1 offsets (checked).
 
-    ``map_landmarks(poses, *flatten_scans(scans), R)`` is ``map_landmarks(poses,
-    scans, R)``; a caller that holds its data flat already skips this step (and
-    the Python work per scan it costs).
+    ``Z, offsets = flatten_scans(scans)``, then ``map_landmarks(poses, Z, R,
+    scan_offsets=offsets)`` is ``map_landmarks(poses, scans, R)``; a caller that
+    holds its data flat already skips this step (and the Python work per scan it
+    costs).
 
     Raises
     ------

@@ -97,6 +97,29 @@ def case_max_eigenvalue():
     return out
 
 
+def case_max_eigenvalue_fast():
+    # the map loop's bound: sqrt(h^2 + b^2) for the hypot, a few ulps from the home,
+    # far inside the radius's SAFETY of 1e-6; huge entries take the hypot
+    out = []
+    for k in range(N):
+        S = random_spd(RNG, scale=10 ** RNG.uniform(-4, 1), cond=10 ** RNG.uniform(0, 6))
+        if k < 20:
+            S = S * 1e160  # the squares overflow
+        out.append(((C.max_eigenvalue_fast(S[0, 0], S[0, 1], S[1, 1]),),
+                    (spatial_index.max_eigenvalue(S),)))
+    return out
+
+
+def case_inverse_all():
+    # every g(x, z) of the run's one pass is inverse_model's, bit for bit
+    P = RNG.uniform(-50, 50, (40, 3))
+    pose_of = RNG.integers(0, 40, N)
+    Z = np.column_stack([RNG.uniform(0.01, 30, N), RNG.uniform(-4, 4, N)])
+    G = np.empty((N, 2))
+    C.inverse_all(P, Z, pose_of, G)
+    return [((G[k],), _inverse(*P[pose_of[k]], *Z[k])) for k in range(N)]
+
+
 def case_gate_radius():
     out = []
     for _ in range(N):
@@ -118,6 +141,8 @@ TABLE = [
     # math.hypot (CPython's own) and the C library's hypot may differ in the last bit;
     # the eigenvalue feeds only the radius, which carries a relative SAFETY of 1e-6
     ("max_eigenvalue", case_max_eigenvalue, 4e-16),
+    ("max_eigenvalue_fast", case_max_eigenvalue_fast, 1e-15),
+    ("inverse_all", case_inverse_all, 0),
 ]
 
 

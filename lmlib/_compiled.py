@@ -376,13 +376,13 @@ def _unlink(i, head, nxt, prv, cell_of):
 
 @_jit
 def map_run(start, P, Z, pose_of, G, R00a, R01a, R11a, r_step, gate, sigma0_sq, lam_small,
-            grid, head, n, lam_wide,
-            mx, my, s00, s01, s11, counts, lam, nxt, prv, cell_of, assoc, stats):
+            grid, head, n, lam_wide, L, counts, nxt, prv, cell_of, assoc, stats):
     """Run the mapper from measurement ``start`` until the end or until the storage is full.
 
     ``G`` (M, 2) holds every ``g(x, z)`` (:func:`inverse_all`): computed in a pass
     of its own, whose iterations do not wait for one another, instead of at the
-    head of each measurement's chain of dependent steps.
+    head of each measurement's chain of dependent steps.  ``L`` (cap, 8) holds each
+    landmark's ``mx, my, s00, s01, s11, lam`` in one row.
 
     ``R00a``, ``R01a``, ``R11a`` hold the entries of R (``R01a`` the mean of the two
     off-diagonal ones): one per measurement (``r_step`` = 1, a noise model) or
@@ -398,7 +398,7 @@ def map_run(start, P, Z, pose_of, G, R00a, R01a, R11a, r_step, gate, sigma0_sq, 
     cw, nxw, nyw = grid[2], int(grid[3]), int(grid[4])
     cn, nxn, nyn = grid[5], int(grid[6]), int(grid[7])
     off_n = nxw * nyw
-    cap = len(mx)
+    cap = len(L)
     m_total = len(Z)
     # the counters live in registers, not in ``stats``, inside the loop
     n_d2, n_visited = 0, 0
@@ -432,43 +432,45 @@ def map_run(start, P, Z, pose_of, G, R00a, R01a, R11a, r_step, gate, sigma0_sq, 
                     i = head[off + ix * ny + iy]
                     while i >= 0:
                         n_visited += 1
-                        mxi, myi = mx[i], my[i]
+                        mxi, myi = L[i, 0], L[i, 1]
                         ex, ey = mxi - cx, myi - cy
                         if ex * ex + ey * ey <= rho2:
                             n_d2 += 1
                             dx, dy = mxi - px, myi - py
                             if dx * dx + dy * dy >= _Q_MIN:  # else unobservable: d^2 = inf
-                                t = innovation_terms(px, py, z0, mxi, myi, s00[i], s01[i],
-                                                     s11[i], R00, R01, R11)
+                                t = innovation_terms(px, py, z0, mxi, myi, L[i, 2], L[i, 3],
+                                                     L[i, 4], R00, R01, R11)
+                                # the pre-test against the best d^2 so far when lower: a
+                                # landmark whose d^2 must exceed it cannot be chosen
                                 d, yb = d2_given(th, z1, dx, dy, t[7], t[12], t[13], t[14],
-                                                 gate)
+                                                 min(gate, best_d2))
                                 # the lowest index among equal d^2, as argmin over the map
                                 if d < best_d2 or (d == best_d2 and i < best):
                                     best, best_d2, best_yb = i, d, yb
                         i = nxt[i]
         if best >= 0 and best_d2 <= gate:
             i = best
-            a, b, c_, d_, e_ = ekf_step_given(mx[i], my[i], s00[i], s01[i], s11[i],
+            a, b, c_, d_, e_ = ekf_step_given(L[i, 0], L[i, 1], L[i, 2], L[i, 3], L[i, 4],
                                               px, py, z0, best_yb, R00, R01, R11)
-            mx[i], my[i], s00[i], s01[i], s11[i] = a, b, c_, d_, e_
+            L[i, 0], L[i, 1], L[i, 2], L[i, 3], L[i, 4] = a, b, c_, d_, e_
             counts[i] += 1
             lam_i = max_eigenvalue_fast(c_, d_, e_)
-            lam[i] = lam_i
+            L[i, 5] = lam_i
             if lam_i > lam_wide:
                 lam_wide = lam_i
         else:
             i = n
             n += 1
-            mx[i], my[i] = cx, cy
-            s00[i], s01[i], s11[i] = sigma0_sq, 0.0, sigma0_sq
+            L[i, 0], L[i, 1] = cx, cy
+            L[i, 2], L[i, 3], L[i, 4] = sigma0_sq, 0.0, sigma0_sq
             counts[i] = 1
-            lam[i] = sigma0_sq
+            L[i, 5] = sigma0_sq
             cell_of[i] = -1
         # (re)file landmark i in the grid its eigenvalue belongs to
-        if lam[i] <= lam_small:
-            cell = _cell(mx[i], my[i], x0, y0, cn, nxn, nyn, off_n)
+        if L[i, 5] <= lam_small:
+            cell = _cell(L[i, 0], L[i, 1], x0, y0, cn, nxn, nyn, off_n)
         else:
-            cell = _cell(mx[i], my[i], x0, y0, cw, nxw, nyw, 0)
+            cell = _cell(L[i, 0], L[i, 1], x0, y0, cw, nxw, nyw, 0)
         if cell != cell_of[i]:
             if cell_of[i] >= 0:
                 _unlink(i, head, nxt, prv, cell_of)
@@ -499,15 +501,15 @@ def inverse_all(P, Z, pose_of, G):
 
 
 @_jit
-def file_all(n, grid, head, lam_small, mx, my, lam, nxt, prv, cell_of):
+def file_all(n, grid, head, lam_small, L, nxt, prv, cell_of):
     """File landmarks 0..n-1 of an initial map in the grid their eigenvalue belongs to."""
     x0, y0 = grid[0], grid[1]
     cw, nxw, nyw = grid[2], int(grid[3]), int(grid[4])
     cn, nxn, nyn = grid[5], int(grid[6]), int(grid[7])
     off_n = nxw * nyw
     for i in range(n):
-        if lam[i] <= lam_small:
-            cell = _cell(mx[i], my[i], x0, y0, cn, nxn, nyn, off_n)
+        if L[i, 5] <= lam_small:
+            cell = _cell(L[i, 0], L[i, 1], x0, y0, cn, nxn, nyn, off_n)
         else:
-            cell = _cell(mx[i], my[i], x0, y0, cw, nxw, nyw, 0)
+            cell = _cell(L[i, 0], L[i, 1], x0, y0, cw, nxw, nyw, 0)
         _link(i, cell, head, nxt, prv, cell_of)

@@ -402,7 +402,7 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
                                                  start.covs[:, 1, 1])
         st.counts[:n0] = start.counts
         st.lam[:n0] = _max_eigenvalues(start.covs)
-        C.file_all(n0, grid, head, lam_small, st.mx, st.my, st.lam, st.nxt, st.prv, st.cell_of)
+        C.file_all(n0, grid, head, lam_small, st.L, st.nxt, st.prv, st.cell_of)
     assoc = np.empty(M, dtype=np.int64)
     counters = np.zeros(2, dtype=np.int64)
     k, n, lam_wide = 0, n0, lam0
@@ -484,15 +484,27 @@ def _max_eigenvalues(covs):
 
 
 class _CompiledStore:
-    """The compiled mapper's per-landmark arrays, grown by doubling between kernel calls."""
+    """The compiled mapper's per-landmark arrays, grown by doubling between kernel calls.
 
-    _FIELDS = (("mx", float), ("my", float), ("s00", float), ("s01", float), ("s11", float),
-               ("counts", np.int64), ("lam", float), ("nxt", np.int32), ("prv", np.int32),
+    The floats a query reads, mean and covariance (and the eigenvalue bound), are one
+    row of ``L`` (cap, 8), 64 bytes: one cache line per landmark visited, and one
+    array for the loop to hold instead of six (fewer values spilled from registers).
+    """
+
+    _FIELDS = (("L", float), ("counts", np.int64), ("nxt", np.int32), ("prv", np.int32),
                ("cell_of", np.int64))
 
     def __init__(self, cap):
         for name, dtype in self._FIELDS:
-            setattr(self, name, np.zeros(cap, dtype=dtype))
+            setattr(self, name, np.zeros((cap, 8) if name == "L" else cap, dtype=dtype))
+
+    # the columns of L, by name (views)
+    mx = property(lambda self: self.L[:, 0])
+    my = property(lambda self: self.L[:, 1])
+    s00 = property(lambda self: self.L[:, 2])
+    s01 = property(lambda self: self.L[:, 3])
+    s11 = property(lambda self: self.L[:, 4])
+    lam = property(lambda self: self.L[:, 5])
 
     def arrays(self):
         return tuple(getattr(self, name) for name, _ in self._FIELDS)
@@ -500,7 +512,7 @@ class _CompiledStore:
     def grow(self):
         for name, dtype in self._FIELDS:
             old = getattr(self, name)
-            new = np.zeros(2 * len(old), dtype=dtype)
+            new = np.zeros((2 * len(old),) + old.shape[1:], dtype=dtype)
             new[: len(old)] = old
             setattr(self, name, new)
 

@@ -343,10 +343,16 @@ def ekf_finish(mx, my, s00, s01, s11, y1, r00, r01, r11,
 
 
 @_jit
-def _cell(x, y, x0, y0, c, nx, ny, offset):
-    """The cell holding (x, y) in a grid of ``nx`` x ``ny`` cells of side ``c`` (clamped)."""
-    ix = math.floor((x - x0) / c)
-    iy = math.floor((y - y0) / c)
+def _cell(x, y, x0, y0, inv_c, nx, ny, offset):
+    """The cell holding (x, y) in a grid of ``nx`` x ``ny`` cells of side ``1 / inv_c`` (clamped).
+
+    A product by ``inv_c`` instead of a division by the side: any cell size keeps
+    the index exact, as long as filing and querying use the same monotone map from
+    coordinate to cell (both go through ``(x - x0) * inv_c``, and rounding keeps
+    it monotone).
+    """
+    ix = math.floor((x - x0) * inv_c)
+    iy = math.floor((y - y0) * inv_c)
     ix = min(max(ix, 0), nx - 1)
     iy = min(max(iy, 0), ny - 1)
     return offset + int(ix) * ny + int(iy)
@@ -379,16 +385,18 @@ def map_run(start, P, Z, pose_of, G, R00a, R01a, R11a, r_step, gate, sigma0_sq, 
             grid, head, n, lam_wide, L, counts, nxt, prv, cell_of, assoc, stats):
     """Run the mapper from measurement ``start`` until the end or until the storage is full.
 
-    ``G`` (M, 2) holds every ``g(x, z)`` (:func:`inverse_all`): computed in a pass
-    of its own, whose iterations do not wait for one another, instead of at the
-    head of each measurement's chain of dependent steps.  ``L`` (cap, 8) holds each
+    ``G`` (M, 4) holds every ``g(x, z)`` (:func:`inverse_all`) and both query radii
+    (:func:`radii_all`; the wide one for ``grid[8]``, recomputed here once the
+    running largest eigenvalue has grown past it): computed in passes of their own,
+    whose iterations do not wait for one another, instead of at the head of each
+    measurement's chain of dependent steps.  ``L`` (cap, 8) holds each
     landmark's ``mx, my, s00, s01, s11, lam`` in one row.
 
     ``R00a``, ``R01a``, ``R11a`` hold the entries of R (``R01a`` the mean of the two
     off-diagonal ones): one per measurement (``r_step`` = 1, a noise model) or
     one for all (``r_step`` = 0, a constant R).
 
-    ``grid`` = (x0, y0, c_wide, nx_wide, ny_wide, c_narrow, nx_narrow, ny_narrow) as
+    ``grid`` = (x0, y0, c_wide, nx_wide, ny_wide, c_narrow, nx_narrow, ny_narrow, lam_pre) as
     floats; ``head`` holds the first landmark of every cell of both grids (wide first).
     Returns ``(next measurement, number of landmarks, running largest eigenvalue)``;
     the caller grows the per-landmark arrays and calls again while measurements remain.
@@ -398,6 +406,8 @@ def map_run(start, P, Z, pose_of, G, R00a, R01a, R11a, r_step, gate, sigma0_sq, 
     cw, nxw, nyw = grid[2], int(grid[3]), int(grid[4])
     cn, nxn, nyn = grid[5], int(grid[6]), int(grid[7])
     off_n = nxw * nyw
+    iw, i_n = 1.0 / cw, 1.0 / cn
+    lam_pre = grid[8]
     cap = len(L)
     m_total = len(Z)
     # the counters live in registers, not in ``stats``, inside the loop
@@ -417,16 +427,17 @@ def map_run(start, P, Z, pose_of, G, R00a, R01a, R11a, r_step, gate, sigma0_sq, 
         best_yb = 0.0
         for tier in range(2):
             if tier == 0:
-                rho = gate_radius(z0, lam_wide, gate, R00, R11)
-                c, nx, ny, off = cw, nxw, nyw, 0
+                rho = G[k, 2] if lam_wide == lam_pre else gate_radius(z0, lam_wide, gate,
+                                                                      R00, R11)
+                ic, nx, ny, off = iw, nxw, nyw, 0
             else:
-                rho = gate_radius(z0, lam_small, gate, R00, R11)
-                c, nx, ny, off = cn, nxn, nyn, off_n
+                rho = G[k, 3]
+                ic, nx, ny, off = i_n, nxn, nyn, off_n
             rho2 = rho * rho
-            ix0 = int(min(max(math.floor((cx - rho - x0) / c), 0), nx - 1))
-            ix1 = int(min(max(math.floor((cx + rho - x0) / c), 0), nx - 1))
-            iy0 = int(min(max(math.floor((cy - rho - y0) / c), 0), ny - 1))
-            iy1 = int(min(max(math.floor((cy + rho - y0) / c), 0), ny - 1))
+            ix0 = int(min(max(math.floor((cx - rho - x0) * ic), 0), nx - 1))
+            ix1 = int(min(max(math.floor((cx + rho - x0) * ic), 0), nx - 1))
+            iy0 = int(min(max(math.floor((cy - rho - y0) * ic), 0), ny - 1))
+            iy1 = int(min(max(math.floor((cy + rho - y0) * ic), 0), ny - 1))
             for ix in range(ix0, ix1 + 1):
                 for iy in range(iy0, iy1 + 1):
                     i = head[off + ix * ny + iy]
@@ -468,9 +479,9 @@ def map_run(start, P, Z, pose_of, G, R00a, R01a, R11a, r_step, gate, sigma0_sq, 
             cell_of[i] = -1
         # (re)file landmark i in the grid its eigenvalue belongs to
         if L[i, 5] <= lam_small:
-            cell = _cell(L[i, 0], L[i, 1], x0, y0, cn, nxn, nyn, off_n)
+            cell = _cell(L[i, 0], L[i, 1], x0, y0, i_n, nxn, nyn, off_n)
         else:
-            cell = _cell(L[i, 0], L[i, 1], x0, y0, cw, nxw, nyw, 0)
+            cell = _cell(L[i, 0], L[i, 1], x0, y0, iw, nxw, nyw, 0)
         if cell != cell_of[i]:
             if cell_of[i] >= 0:
                 _unlink(i, head, nxt, prv, cell_of)
@@ -501,15 +512,29 @@ def inverse_all(P, Z, pose_of, G):
 
 
 @_jit
+def radii_all(Z, R00a, R11a, r_step, lam_wide, lam_small, gate, G):
+    """Both query radii of every measurement into ``G[:, 2]`` (for ``lam_wide``) and ``G[:, 3]``.
+
+    :func:`gate_radius` of each measurement's range and R, as :func:`map_run`
+    would compute them (the same call on the same floats).
+    """
+    for k in range(len(Z)):
+        kr = k * r_step
+        G[k, 2] = gate_radius(Z[k, 0], lam_wide, gate, R00a[kr], R11a[kr])
+        G[k, 3] = gate_radius(Z[k, 0], lam_small, gate, R00a[kr], R11a[kr])
+
+
+@_jit
 def file_all(n, grid, head, lam_small, L, nxt, prv, cell_of):
     """File landmarks 0..n-1 of an initial map in the grid their eigenvalue belongs to."""
     x0, y0 = grid[0], grid[1]
     cw, nxw, nyw = grid[2], int(grid[3]), int(grid[4])
     cn, nxn, nyn = grid[5], int(grid[6]), int(grid[7])
     off_n = nxw * nyw
+    iw, i_n = 1.0 / cw, 1.0 / cn
     for i in range(n):
         if L[i, 5] <= lam_small:
-            cell = _cell(L[i, 0], L[i, 1], x0, y0, cn, nxn, nyn, off_n)
+            cell = _cell(L[i, 0], L[i, 1], x0, y0, i_n, nxn, nyn, off_n)
         else:
-            cell = _cell(L[i, 0], L[i, 1], x0, y0, cw, nxw, nyw, 0)
+            cell = _cell(L[i, 0], L[i, 1], x0, y0, iw, nxw, nyw, 0)
         _link(i, cell, head, nxt, prv, cell_of)

@@ -372,7 +372,8 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
     # the landmarks visited per measurement, the same for a world translated far from
     # the origin (UTM coordinates) or rotated.  Any extent keeps the queries exact
     # (points outside are clamped to the border cells).
-    G = np.empty((M, 2))  # every g(x, z), filled by the box's pass (C.inverse_all)
+    # every g(x, z) (filled by the box's pass, C.inverse_all) and both query radii
+    G = np.empty((M, 4))
     x0, y0, w, h = _data_extent(P, Z, pose_of, None if start is None else start.means,
                                 box=lambda P, Z, pose_of: C.inverse_all(P, Z, pose_of, G))
     # a typical range and R for the cells' size (any size is exact): the median of
@@ -390,7 +391,8 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
         nx, ny = int(w // c) + 1, int(h // c) + 1
         grid += [c, nx, ny]
         offsets += nx * ny
-    grid = np.array(grid, dtype=float)
+    grid = np.array(grid + [lam0], dtype=float)  # lam0: the wide radii of G
+    C.radii_all(Z, R00, R11, r_step, lam0, lam_small, gate, G)
     head = np.full(offsets, -1, dtype=np.int32)
     # room for a first guess of the map (the lesson's worlds start about one landmark
     # in six measurements); the loop returns when it is full and the store doubles

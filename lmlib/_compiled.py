@@ -518,10 +518,15 @@ def radii_all(Z, R00a, R11a, r_step, lam_wide, lam_small, gate, G):
     :func:`gate_radius` of each measurement's range and R, as :func:`map_run`
     would compute them (the same call on the same floats).
     """
+    if r_step == 0:  # one R: its terms of the radius are the same for all (hoisted)
+        R_rr, R_bb = R00a[0], R11a[0]
+        for k in range(len(Z)):
+            G[k, 2] = gate_radius(Z[k, 0], lam_wide, gate, R_rr, R_bb)
+            G[k, 3] = gate_radius(Z[k, 0], lam_small, gate, R_rr, R_bb)
+        return
     for k in range(len(Z)):
-        kr = k * r_step
-        G[k, 2] = gate_radius(Z[k, 0], lam_wide, gate, R00a[kr], R11a[kr])
-        G[k, 3] = gate_radius(Z[k, 0], lam_small, gate, R00a[kr], R11a[kr])
+        G[k, 2] = gate_radius(Z[k, 0], lam_wide, gate, R00a[k], R11a[k])
+        G[k, 3] = gate_radius(Z[k, 0], lam_small, gate, R00a[k], R11a[k])
 
 
 @_jit

@@ -120,6 +120,24 @@ def case_inverse_all():
     return [((G[k],), _inverse(*P[pose_of[k]], *Z[k])) for k in range(N)]
 
 
+def case_radii_all():
+    # both radii of the run's one pass are gate_radius's home values, bit for bit, for
+    # one R (the constant case, its terms hoisted) and for one R per measurement
+    Z = np.column_stack([RNG.uniform(0.05, 50, N), RNG.uniform(-4, 4, N)])
+    R00, R11 = 10 ** RNG.uniform(-5, 0, N), 10 ** RNG.uniform(-6, 0, N)
+    lam_w, lam_s, gate = 2.25, 0.01, 9.21
+    out = []
+    for r_step in (0, 1):
+        G = np.empty((N, 4))
+        C.radii_all(Z, R00, R11, r_step, lam_w, lam_s, gate, G)
+        for k in range(N):
+            kr = k * r_step
+            out.append(((G[k, 2], G[k, 3]),
+                        (spatial_index._gate_radius(Z[k, 0], lam_w, gate, R00[kr], R11[kr]),
+                         spatial_index._gate_radius(Z[k, 0], lam_s, gate, R00[kr], R11[kr]))))
+    return out
+
+
 def case_gate_radius():
     out = []
     for _ in range(N):
@@ -143,6 +161,7 @@ TABLE = [
     ("max_eigenvalue", case_max_eigenvalue, 4e-16),
     ("max_eigenvalue_fast", case_max_eigenvalue_fast, 1e-15),
     ("inverse_all", case_inverse_all, 0),
+    ("radii_all", case_radii_all, 0),
 ]
 
 

@@ -21,6 +21,15 @@ private cache directory of that user's under the temporary directory
 (:func:`_private_cache_dir`); where no location is writable at all (a
 read-only sandbox), the kernels are compiled in memory instead.
 
+The passes
+----------
+:func:`inverse_all` computes every ``g(x, z)`` (and the box the grids cover),
+:func:`radii_all` every measurement's two query radii; :func:`map_run` then
+does the dependent work, measurement after measurement.  Work that depends on
+the measurement alone is kept out of that loop: there it would wait at the head
+of each measurement's chain of dependent steps, while in a pass of its own the
+iterations overlap.
+
 The index
 ---------
 Two uniform grids over the region where measurements put landmarks (points

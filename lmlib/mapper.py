@@ -33,10 +33,13 @@ Four ways to find the nearest landmark, one result
     shrunk below ``LAM_SMALL_FRACTION`` sigma0^2 are queried with a much smaller
     radius), the d^2 of ``"scan"`` and the update of :func:`_ekf_step`, operation
     for operation.  About two d^2 per measurement instead of thirty, and no
-    Python step per measurement.  The first call in a process compiles the
-    kernels (seconds; cached on disk by numba, so later processes load them in
-    about half a second); importing lmlib compiles nothing, and a small run
-    with the default method never loads them (:func:`default_method`).
+    Python step per measurement; given the flat form (one (M, 2) array and
+    ``scan_offsets``, :func:`flatten_scans`) no Python step per scan either, in
+    or out (the result's per-scan ``associations`` are made when first read).
+    The first call in a process compiles the kernels (seconds; cached on disk
+    by numba, so later processes load them in about half a second); importing
+    lmlib compiles nothing, and a small run with the default method never loads
+    them (:func:`default_method`).
 ``method="indexed"``
     Asks a :class:`lmlib.spatial_index.GridIndex` of the landmark means for the
     landmarks within :func:`lmlib.spatial_index.gate_radius` of

@@ -93,6 +93,19 @@ def test_committed_results_cover_the_issue():
         assert model["matrix_rate_over_this"] == pytest.approx(
             r["compiled"]["per_cpu_s"] / model["per_cpu_s"])
     assert "max_matrix_over_noise_model_rate" in result["targets"]
+    # issue 24 item 3: the default given the flat form, beside the list of scans, in the
+    # original frame and in UTM coordinates, and the floor it is compared with
+    for r in rows.values():
+        flat = r["compiled_flat"]
+        assert flat["per_cpu_s"] > 0
+        assert r["compiled"]["kernel_per_cpu_s"] >= flat["per_cpu_s"]
+        assert flat["list_cpu_over_this"] == pytest.approx(
+            r["compiled"]["cpu_s"] / flat["cpu_s"])
+        assert r["frames"]["utm"]["flat_per_cpu_s"] > 0
+    for key in ("min_flat_rate_1e3_to_1e5_per_cpu_s", "max_over_min_flat_rate_1e3_to_1e5",
+                "max_original_over_utm_flat_rate", "min_kernel_rate_1e3_to_1e5_per_cpu_s"):
+        assert result["targets"][key] > 0
+    assert result["targets"]["target_rate_per_cpu_s"] == 3e6
 
 
 def test_the_kdtree_baseline_rebuilds_only_when_the_map_changed_enough(monkeypatch):

@@ -300,7 +300,9 @@ def default_method(n_measurements: int, n_initial: int = 0) -> str:
 def _kernels_loaded() -> bool:
     """Has this process already compiled (or loaded) the compiled mapper's main kernel?"""
     module = sys.modules.get(f"{__package__}._compiled")
-    return module is not None and bool(module.map_run.signatures)
+    # .overloads, not .signatures: the latter builds (and hashes) a list on every call,
+    # a tenth of a millisecond, more than a small run's mapping
+    return module is not None and bool(module.map_run.overloads)
 
 
 def _numba_available() -> bool:
@@ -381,15 +383,21 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
                                 box=lambda P, Z, pose_of: C.inverse_all(P, Z, pose_of, G))
     # a typical range and R for the cells' size (any size is exact): the median of
     # a fixed subsample, as good for this and a fraction of a full median's cost
-    step = max(1, M // 4096)
+    step = max(1, M // 1024)
     r_typ = float(np.median(Z[::step, 0])) if M else 1.0
     max_cells = 4 * (M + n0) + 4096
     grid, offsets = [x0, y0], 0
     # the cells' size only sets how many cells a query visits (any size is exact)
-    step = max(1, len(R00) // 4096)
-    R_rr, R_bb = float(np.median(R00[::step])), float(np.median(R11[::step]))
-    for lam in (lam0, lam_small):
-        c = C.gate_radius(r_typ, lam, gate, R_rr, R_bb)
+    if r_step:
+        step = max(1, len(R00) // 1024)
+        R_rr, R_bb = float(np.median(R00[::step])), float(np.median(R11[::step]))
+    else:
+        R_rr, R_bb = float(R00[0]), float(R11[0])
+    # The wide grid holds few landmarks (those seen once or twice), so its cells can be
+    # wider than its radius: fewer cells per query for a few more landmarks visited
+    # (twice the radius: 1.02 to 1.03x, measured side by side at N = 1e3 and 1e4)
+    for lam, widen in ((lam0, 2.0), (lam_small, 1.0)):
+        c = widen * C.gate_radius(r_typ, lam, gate, R_rr, R_bb)
         c = max(c, math.sqrt(w * h / max_cells))
         nx, ny = int(w // c) + 1, int(h // c) + 1
         grid += [c, nx, ny]

@@ -21,6 +21,15 @@ private cache directory of that user's under the temporary directory
 (:func:`_private_cache_dir`); where no location is writable at all (a
 read-only sandbox), the kernels are compiled in memory instead.
 
+The passes
+----------
+:func:`inverse_all` computes every ``g(x, z)`` (and the box the grids cover),
+:func:`radii_all` every measurement's two query radii; :func:`map_run` then
+does the dependent work, measurement after measurement.  Work that depends on
+the measurement alone is kept out of that loop: there it would wait at the head
+of each measurement's chain of dependent steps, while in a pass of its own the
+iterations overlap.
+
 The index
 ---------
 Two uniform grids over the region where measurements put landmarks (points
@@ -109,7 +118,14 @@ _Q_MIN = 1e-200
 @_jit
 def wrap(a):
     """Copy of :func:`lmlib.angles._wrap` (the home of :func:`lmlib.angles.wrap_angle`) for one float."""
-    w = (a + _PI) % _TWO_PI - _PI
+    t = a + _PI
+    # For t in [0, 2 pi), ``t % 2 pi`` is t itself, exactly (fmod of a smaller
+    # non-negative number returns it unchanged): skip the fmod, the dearest step
+    # here, and subtract pi from the same t.  Bit for bit the same as the home.
+    if 0.0 <= t < _TWO_PI:
+        w = t - _PI
+    else:
+        w = t % _TWO_PI - _PI
     if w >= _PI:
         w -= _TWO_PI
     return w
@@ -134,6 +150,23 @@ def landmark_jacobian(dx, dy):
 def max_eigenvalue(a, b, c):
     """Copy of :func:`lmlib.spatial_index.max_eigenvalue` for ``[[a, b], [b, c]]``."""
     return 0.5 * (a + c) + math.hypot(0.5 * (a - c), b)
+
+
+@_jit
+def max_eigenvalue_fast(a, b, c):
+    r""":func:`max_eigenvalue` with ``sqrt(h^2 + b^2)`` for the ``hypot`` (a few ulps from it).
+
+    The map loop's bound on a landmark's covariance: glibc's correctly rounded
+    ``hypot`` costs several times a square root, and the bound needs no last
+    bit (it feeds :func:`gate_radius`, which inflates it by ``_SAFETY`` = 1e-6,
+    and the choice of grid, which any consistent value keeps exact).  Falls back
+    to ``hypot`` where the squares overflow.
+    """
+    h = 0.5 * (a - c)
+    s = math.sqrt(h * h + b * b)
+    if s == np.inf:
+        s = math.hypot(h, b)
+    return 0.5 * (a + c) + s
 
 
 @_jit
@@ -165,6 +198,31 @@ def d2_2x2(y0, y1, S00, S01, S11):
 
 
 @_jit
+def innovation_terms(px, py, z0, mx, my, s00, s01, s11, R00, R01, R11):
+    r"""The terms of :func:`lmlib.association._innovation_terms` for one landmark, but ``y_b``.
+
+    Returns ``(dx, dy, r, h00, h01, h10, h11, y_r, p00, p01, p10, p11, S_rr, S_rb, S_bb)``:
+    the offset ``mu - (x, y)``, its length, H, the range innovation,
+    :math:`\boldsymbol{\Sigma}\mathbf{H}^\top` (``p01`` = row 0, column 1) and S.
+    :func:`lmlib.ekf._update_floats` forms the same products in the same order
+    (its ``P = Sigma H^T`` is this one), so :func:`d2_within` and the update
+    of the chosen landmark (:func:`ekf_finish`) share them instead of computing
+    them twice; the caller checks the mean is not on the sensor.
+    """
+    dx = mx - px
+    dy = my - py
+    h00, h01, h10, h11 = landmark_jacobian(dx, dy)
+    r = math.sqrt(dx * dx + dy * dy)
+    y_r = z0 - r
+    p00, p01 = s00 * h00 + s01 * h01, s00 * h10 + s01 * h11
+    p10, p11 = s01 * h00 + s11 * h01, s01 * h10 + s11 * h11
+    S_rr = h00 * p00 + h01 * p10 + R00
+    S_bb = h10 * p01 + h11 * p11 + R11
+    S_rb = 0.5 * ((h00 * p01 + h01 * p11) + (h10 * p00 + h11 * p10)) + R01
+    return dx, dy, r, h00, h01, h10, h11, y_r, p00, p01, p10, p11, S_rr, S_rb, S_bb
+
+
+@_jit
 def d2(px, py, th, z0, z1, mx, my, s00, s01, s11, R00, R01, R11):
     r"""Copy of the d^2 of :func:`lmlib.association.innovations` for one landmark.
 
@@ -177,22 +235,28 @@ def d2(px, py, th, z0, z1, mx, my, s00, s01, s11, R00, R01, R11):
     dy = my - py
     if dx * dx + dy * dy < _Q_MIN:  # on or next to the sensor: unobservable
         return np.inf
-    h00, h01, h10, h11 = landmark_jacobian(dx, dy)
-    r = math.sqrt(dx * dx + dy * dy)
-    y_r = z0 - r
+    t = innovation_terms(px, py, z0, mx, my, s00, s01, s11, R00, R01, R11)
     y_b = wrap(z1 - math.atan2(dy, dx) + th)
-    u0, u1 = s00 * h00 + s01 * h01, s01 * h00 + s11 * h01
-    w0, w1 = s00 * h10 + s01 * h11, s01 * h10 + s11 * h11
-    S_rr = h00 * u0 + h01 * u1 + R00
-    S_bb = h10 * w0 + h11 * w1 + R11
-    S_rb = 0.5 * ((h00 * w0 + h01 * w1) + (h10 * u0 + h11 * u1)) + R01
-    return d2_2x2(y_r, y_b, S_rr, S_rb, S_bb)
+    return d2_2x2(t[7], y_b, t[12], t[13], t[14])
 
 
 #: The range pre-test's margins (see :func:`d2_within`): it rejects only when the
 #: range alone puts d^2 above ``gate (1 + _PRE_MARGIN)`` and S is far from singular.
 _PRE_MARGIN = 2.0 ** -20
 _PRE_COND = 2.0 ** -10
+
+
+@_jit
+def d2_given(th, z1, dx, dy, y_r, S_rr, S_rb, S_bb, gate):
+    r"""d^2 and y_b from :func:`innovation_terms`, or ``(inf, 0)`` by the range pre-test.
+
+    The pre-test of :func:`d2_within` (which see), then ``atan2`` and the closed form.
+    """
+    if (y_r * y_r > gate * (1.0 + _PRE_MARGIN) * S_rr
+            and S_rr * S_bb - S_rb * S_rb >= _PRE_COND * (S_rr * S_bb)):
+        return np.inf, 0.0
+    y_b = wrap(z1 - math.atan2(dy, dx) + th)
+    return d2_2x2(y_r, y_b, S_rr, S_rb, S_bb), y_b
 
 
 @_jit
@@ -223,19 +287,8 @@ def d2_within(px, py, th, z0, z1, mx, my, s00, s01, s11, R00, R01, R11, gate):
     dy = my - py
     if dx * dx + dy * dy < _Q_MIN:  # on or next to the sensor: unobservable
         return np.inf, 0.0
-    h00, h01, h10, h11 = landmark_jacobian(dx, dy)
-    r = math.sqrt(dx * dx + dy * dy)
-    y_r = z0 - r
-    u0, u1 = s00 * h00 + s01 * h01, s01 * h00 + s11 * h01
-    w0, w1 = s00 * h10 + s01 * h11, s01 * h10 + s11 * h11
-    S_rr = h00 * u0 + h01 * u1 + R00
-    S_bb = h10 * w0 + h11 * w1 + R11
-    S_rb = 0.5 * ((h00 * w0 + h01 * w1) + (h10 * u0 + h11 * u1)) + R01
-    if (y_r * y_r > gate * (1.0 + _PRE_MARGIN) * S_rr
-            and S_rr * S_bb - S_rb * S_rb >= _PRE_COND * (S_rr * S_bb)):
-        return np.inf, 0.0
-    y_b = wrap(z1 - math.atan2(dy, dx) + th)
-    return d2_2x2(y_r, y_b, S_rr, S_rb, S_bb), y_b
+    t = innovation_terms(px, py, z0, mx, my, s00, s01, s11, R00, R01, R11)
+    return d2_given(th, z1, dx, dy, t[7], t[12], t[13], t[14], gate)
 
 
 @_jit
@@ -252,19 +305,23 @@ def ekf_step(mx, my, s00, s01, s11, px, py, th, z0, z1, r00, r01, r11):
 def ekf_step_given(mx, my, s00, s01, s11, px, py, z0, y1, r00, r01, r11):
     """:func:`ekf_step` with the bearing innovation ``y1`` already computed (by :func:`d2_within`).
 
-    The same operations as :func:`lmlib.ekf._update_floats` after its ``atan2``:
-    the map loop passes the ``y_b`` of the chosen landmark's d^2, the same
-    expression on the same floats, so the update is the same bit for bit.
+    The same operations as :func:`lmlib.ekf._update_floats` after its ``atan2``
+    (:func:`innovation_terms`, then :func:`ekf_finish`): the map loop passes the
+    ``y_b`` and the terms of the chosen landmark's d^2, the same expressions on
+    the same floats, so the update is the same bit for bit.
     """
-    dx, dy = mx - px, my - py
-    r = math.sqrt(dx * dx + dy * dy)
-    y0 = z0 - r
-    h00, h01, h10, h11 = landmark_jacobian(dx, dy)
-    p00, p01 = s00 * h00 + s01 * h01, s00 * h10 + s01 * h11
-    p10, p11 = s01 * h00 + s11 * h01, s01 * h10 + s11 * h11
-    S00 = h00 * p00 + h01 * p10 + r00
-    S11 = h10 * p01 + h11 * p11 + r11
-    S01 = 0.5 * ((h00 * p01 + h01 * p11) + (h10 * p00 + h11 * p10)) + r01
+    t = innovation_terms(px, py, z0, mx, my, s00, s01, s11, r00, r01, r11)
+    return ekf_finish(mx, my, s00, s01, s11, y1, r00, r01, r11, *t)
+
+
+@_jit
+def ekf_finish(mx, my, s00, s01, s11, y1, r00, r01, r11,
+               dx, dy, r, h00, h01, h10, h11, y0, p00, p01, p10, p11, S00, S01, S11):
+    """The rest of :func:`lmlib.ekf._update_floats` from its S: gain, mean, Joseph form.
+
+    ``dx`` .. ``S11`` are :func:`innovation_terms` of the landmark (``y0`` its
+    ``y_r``, ``S01`` its ``S_rb``).  Returns ``(mu_x, mu_y, Sigma_00, Sigma_01, Sigma_11)``.
+    """
     det = S00 * S11 - S01 * S01
     i00, i01, i11 = S11 / det, -S01 / det, S00 / det
     k00, k01 = p00 * i00 + p01 * i01, p00 * i01 + p01 * i11
@@ -295,10 +352,16 @@ def ekf_step_given(mx, my, s00, s01, s11, px, py, z0, y1, r00, r01, r11):
 
 
 @_jit
-def _cell(x, y, x0, y0, c, nx, ny, offset):
-    """The cell holding (x, y) in a grid of ``nx`` x ``ny`` cells of side ``c`` (clamped)."""
-    ix = math.floor((x - x0) / c)
-    iy = math.floor((y - y0) / c)
+def _cell(x, y, x0, y0, inv_c, nx, ny, offset):
+    """The cell holding (x, y) in a grid of ``nx`` x ``ny`` cells of side ``1 / inv_c`` (clamped).
+
+    A product by ``inv_c`` instead of a division by the side: any cell size keeps
+    the index exact, as long as filing and querying use the same monotone map from
+    coordinate to cell (both go through ``(x - x0) * inv_c``, and rounding keeps
+    it monotone).
+    """
+    ix = math.floor((x - x0) * inv_c)
+    iy = math.floor((y - y0) * inv_c)
     ix = min(max(ix, 0), nx - 1)
     iy = min(max(iy, 0), ny - 1)
     return offset + int(ix) * ny + int(iy)
@@ -327,16 +390,22 @@ def _unlink(i, head, nxt, prv, cell_of):
 
 
 @_jit
-def map_run(start, P, Z, pose_of, R00a, R01a, R11a, r_step, gate, sigma0_sq, lam_small,
-            grid, head, n, lam_wide,
-            mx, my, s00, s01, s11, counts, lam, nxt, prv, cell_of, assoc, stats):
+def map_run(start, P, Z, pose_of, G, R00a, R01a, R11a, r_step, gate, sigma0_sq, lam_small,
+            grid, head, n, lam_wide, L, counts, nxt, prv, cell_of, assoc, stats):
     """Run the mapper from measurement ``start`` until the end or until the storage is full.
+
+    ``G`` (M, 4) holds every ``g(x, z)`` (:func:`inverse_all`) and both query radii
+    (:func:`radii_all`; the wide one for ``grid[8]``, recomputed here once the
+    running largest eigenvalue has grown past it): computed in passes of their own,
+    whose iterations do not wait for one another, instead of at the head of each
+    measurement's chain of dependent steps.  ``L`` (cap, 8) holds each
+    landmark's ``mx, my, s00, s01, s11, lam`` in one row.
 
     ``R00a``, ``R01a``, ``R11a`` hold the entries of R (``R01a`` the mean of the two
     off-diagonal ones): one per measurement (``r_step`` = 1, a noise model) or
     one for all (``r_step`` = 0, a constant R).
 
-    ``grid`` = (x0, y0, c_wide, nx_wide, ny_wide, c_narrow, nx_narrow, ny_narrow) as
+    ``grid`` = (x0, y0, c_wide, nx_wide, ny_wide, c_narrow, nx_narrow, ny_narrow, lam_pre) as
     floats; ``head`` holds the first landmark of every cell of both grids (wide first).
     Returns ``(next measurement, number of landmarks, running largest eigenvalue)``;
     the caller grows the per-landmark arrays and calls again while measurements remain.
@@ -346,104 +415,140 @@ def map_run(start, P, Z, pose_of, R00a, R01a, R11a, r_step, gate, sigma0_sq, lam
     cw, nxw, nyw = grid[2], int(grid[3]), int(grid[4])
     cn, nxn, nyn = grid[5], int(grid[6]), int(grid[7])
     off_n = nxw * nyw
-    cap = len(mx)
+    iw, i_n = 1.0 / cw, 1.0 / cn
+    lam_pre = grid[8]
+    cap = len(L)
     m_total = len(Z)
+    # the counters live in registers, not in ``stats``, inside the loop
+    n_d2, n_visited = 0, 0
     k = start
     while k < m_total:
         if n == cap:
-            return k, n, lam_wide
+            break
         p = pose_of[k]
         px, py, th = P[p, 0], P[p, 1], P[p, 2]
         z0, z1 = Z[k, 0], Z[k, 1]
         kr = k * r_step
         R00, R01, R11 = R00a[kr], R01a[kr], R11a[kr]
-        cx, cy = inverse_model(px, py, th, z0, z1)
+        cx, cy = G[k, 0], G[k, 1]
         best = -1
         best_d2 = np.inf
         best_yb = 0.0
         for tier in range(2):
             if tier == 0:
-                rho = gate_radius(z0, lam_wide, gate, R00, R11)
-                c, nx, ny, off = cw, nxw, nyw, 0
+                rho = G[k, 2] if lam_wide == lam_pre else gate_radius(z0, lam_wide, gate,
+                                                                      R00, R11)
+                ic, nx, ny, off = iw, nxw, nyw, 0
             else:
-                rho = gate_radius(z0, lam_small, gate, R00, R11)
-                c, nx, ny, off = cn, nxn, nyn, off_n
+                rho = G[k, 3]
+                ic, nx, ny, off = i_n, nxn, nyn, off_n
             rho2 = rho * rho
-            ix0 = int(min(max(math.floor((cx - rho - x0) / c), 0), nx - 1))
-            ix1 = int(min(max(math.floor((cx + rho - x0) / c), 0), nx - 1))
-            iy0 = int(min(max(math.floor((cy - rho - y0) / c), 0), ny - 1))
-            iy1 = int(min(max(math.floor((cy + rho - y0) / c), 0), ny - 1))
+            ix0 = int(min(max(math.floor((cx - rho - x0) * ic), 0), nx - 1))
+            ix1 = int(min(max(math.floor((cx + rho - x0) * ic), 0), nx - 1))
+            iy0 = int(min(max(math.floor((cy - rho - y0) * ic), 0), ny - 1))
+            iy1 = int(min(max(math.floor((cy + rho - y0) * ic), 0), ny - 1))
             for ix in range(ix0, ix1 + 1):
                 for iy in range(iy0, iy1 + 1):
                     i = head[off + ix * ny + iy]
                     while i >= 0:
-                        stats[1] += 1
-                        ex, ey = mx[i] - cx, my[i] - cy
+                        n_visited += 1
+                        mxi, myi = L[i, 0], L[i, 1]
+                        ex, ey = mxi - cx, myi - cy
                         if ex * ex + ey * ey <= rho2:
-                            stats[0] += 1
-                            d, yb = d2_within(px, py, th, z0, z1, mx[i], my[i], s00[i],
-                                              s01[i], s11[i], R00, R01, R11, gate)
-                            # the lowest index among equal d^2, as argmin over the map
-                            if d < best_d2 or (d == best_d2 and i < best):
-                                best, best_d2, best_yb = i, d, yb
+                            n_d2 += 1
+                            dx, dy = mxi - px, myi - py
+                            if dx * dx + dy * dy >= _Q_MIN:  # else unobservable: d^2 = inf
+                                t = innovation_terms(px, py, z0, mxi, myi, L[i, 2], L[i, 3],
+                                                     L[i, 4], R00, R01, R11)
+                                # the pre-test against the best d^2 so far when lower: a
+                                # landmark whose d^2 must exceed it cannot be chosen
+                                d, yb = d2_given(th, z1, dx, dy, t[7], t[12], t[13], t[14],
+                                                 min(gate, best_d2))
+                                # the lowest index among equal d^2, as argmin over the map
+                                if d < best_d2 or (d == best_d2 and i < best):
+                                    best, best_d2, best_yb = i, d, yb
                         i = nxt[i]
         if best >= 0 and best_d2 <= gate:
             i = best
-            a, b, c_, d_, e_ = ekf_step_given(mx[i], my[i], s00[i], s01[i], s11[i],
+            a, b, c_, d_, e_ = ekf_step_given(L[i, 0], L[i, 1], L[i, 2], L[i, 3], L[i, 4],
                                               px, py, z0, best_yb, R00, R01, R11)
-            mx[i], my[i], s00[i], s01[i], s11[i] = a, b, c_, d_, e_
+            L[i, 0], L[i, 1], L[i, 2], L[i, 3], L[i, 4] = a, b, c_, d_, e_
             counts[i] += 1
-            lam_i = max_eigenvalue(c_, d_, e_)
-            lam[i] = lam_i
+            lam_i = max_eigenvalue_fast(c_, d_, e_)
+            L[i, 5] = lam_i
             if lam_i > lam_wide:
                 lam_wide = lam_i
         else:
             i = n
             n += 1
-            mx[i], my[i] = cx, cy
-            s00[i], s01[i], s11[i] = sigma0_sq, 0.0, sigma0_sq
+            L[i, 0], L[i, 1] = cx, cy
+            L[i, 2], L[i, 3], L[i, 4] = sigma0_sq, 0.0, sigma0_sq
             counts[i] = 1
-            lam[i] = sigma0_sq
+            L[i, 5] = sigma0_sq
             cell_of[i] = -1
         # (re)file landmark i in the grid its eigenvalue belongs to
-        if lam[i] <= lam_small:
-            cell = _cell(mx[i], my[i], x0, y0, cn, nxn, nyn, off_n)
+        if L[i, 5] <= lam_small:
+            cell = _cell(L[i, 0], L[i, 1], x0, y0, i_n, nxn, nyn, off_n)
         else:
-            cell = _cell(mx[i], my[i], x0, y0, cw, nxw, nyw, 0)
+            cell = _cell(L[i, 0], L[i, 1], x0, y0, iw, nxw, nyw, 0)
         if cell != cell_of[i]:
             if cell_of[i] >= 0:
                 _unlink(i, head, nxt, prv, cell_of)
             _link(i, cell, head, nxt, prv, cell_of)
         assoc[k] = i
         k += 1
+    stats[0] += n_d2
+    stats[1] += n_visited
     return k, n, lam_wide
 
 
 @_jit
-def extent(P, Z, pose_of):
-    """``(x_min, y_min, x_max, y_max)`` of every ``g(x, z)`` (``inf``, ``-inf`` when there is none).
+def inverse_all(P, Z, pose_of, G):
+    """Every ``g(x, z)`` into ``G`` (M, 2); returns their ``(x_min, y_min, x_max, y_max)``.
 
-    :func:`lmlib.mapper._data_extent` in one pass, without the (M,) temporaries.
+    The box is ``inf``, ``-inf`` when there is no measurement.  The ``g`` are
+    :func:`inverse_model`'s, bit for bit, as :func:`map_run` needs them (a new
+    landmark starts at its measurement's ``g``).
     """
     x_lo, y_lo, x_hi, y_hi = np.inf, np.inf, -np.inf, -np.inf
     for k in range(len(Z)):
         p = pose_of[k]
         x, y = inverse_model(P[p, 0], P[p, 1], P[p, 2], Z[k, 0], Z[k, 1])
+        G[k, 0], G[k, 1] = x, y
         x_lo, x_hi = min(x_lo, x), max(x_hi, x)
         y_lo, y_hi = min(y_lo, y), max(y_hi, y)
     return x_lo, y_lo, x_hi, y_hi
 
 
 @_jit
-def file_all(n, grid, head, lam_small, mx, my, lam, nxt, prv, cell_of):
+def radii_all(Z, R00a, R11a, r_step, lam_wide, lam_small, gate, G):
+    """Both query radii of every measurement into ``G[:, 2]`` (for ``lam_wide``) and ``G[:, 3]``.
+
+    :func:`gate_radius` of each measurement's range and R, as :func:`map_run`
+    would compute them (the same call on the same floats).
+    """
+    if r_step == 0:  # one R: its terms of the radius are the same for all (hoisted)
+        R_rr, R_bb = R00a[0], R11a[0]
+        for k in range(len(Z)):
+            G[k, 2] = gate_radius(Z[k, 0], lam_wide, gate, R_rr, R_bb)
+            G[k, 3] = gate_radius(Z[k, 0], lam_small, gate, R_rr, R_bb)
+        return
+    for k in range(len(Z)):
+        G[k, 2] = gate_radius(Z[k, 0], lam_wide, gate, R00a[k], R11a[k])
+        G[k, 3] = gate_radius(Z[k, 0], lam_small, gate, R00a[k], R11a[k])
+
+
+@_jit
+def file_all(n, grid, head, lam_small, L, nxt, prv, cell_of):
     """File landmarks 0..n-1 of an initial map in the grid their eigenvalue belongs to."""
     x0, y0 = grid[0], grid[1]
     cw, nxw, nyw = grid[2], int(grid[3]), int(grid[4])
     cn, nxn, nyn = grid[5], int(grid[6]), int(grid[7])
     off_n = nxw * nyw
+    iw, i_n = 1.0 / cw, 1.0 / cn
     for i in range(n):
-        if lam[i] <= lam_small:
-            cell = _cell(mx[i], my[i], x0, y0, cn, nxn, nyn, off_n)
+        if L[i, 5] <= lam_small:
+            cell = _cell(L[i, 0], L[i, 1], x0, y0, i_n, nxn, nyn, off_n)
         else:
-            cell = _cell(mx[i], my[i], x0, y0, cw, nxw, nyw, 0)
+            cell = _cell(L[i, 0], L[i, 1], x0, y0, iw, nxw, nyw, 0)
         _link(i, cell, head, nxt, prv, cell_of)

@@ -33,10 +33,13 @@ Four ways to find the nearest landmark, one result
     shrunk below ``LAM_SMALL_FRACTION`` sigma0^2 are queried with a much smaller
     radius), the d^2 of ``"scan"`` and the update of :func:`_ekf_step`, operation
     for operation.  About two d^2 per measurement instead of thirty, and no
-    Python step per measurement.  The first call in a process compiles the
-    kernels (seconds; cached on disk by numba, so later processes load them in
-    about half a second); importing lmlib compiles nothing, and a small run
-    with the default method never loads them (:func:`default_method`).
+    Python step per measurement; given the flat form (one (M, 2) array and
+    ``scan_offsets``, :func:`flatten_scans`) no Python step per scan either, in
+    or out (the result's per-scan ``associations`` are made when first read).
+    The first call in a process compiles the kernels (seconds; cached on disk
+    by numba, so later processes load them in about half a second); importing
+    lmlib compiles nothing, and a small run with the default method never loads
+    them (:func:`default_method`).
 ``method="indexed"``
     Asks a :class:`lmlib.spatial_index.GridIndex` of the landmark means for the
     landmarks within :func:`lmlib.spatial_index.gate_radius` of
@@ -91,13 +94,24 @@ from ._validation import ArgumentTypeError, as_covariances, as_points, as_positi
 from .association import _innovation_terms, _model_covariances, _noise_entries
 from .ekf import _innovation, _update, _update_floats
 from .gating import _d2_2x2
-from .maptypes import LESSON_GATE, LESSON_SIGMA0, GrowingMap, LandmarkMap, _check_scans_flat, check_scans
+from .maptypes import (
+    LESSON_GATE,
+    LESSON_SIGMA0,
+    FlatScans,
+    GrowingMap,
+    LandmarkMap,
+    _check_scans_flat,
+    _offsets_of,
+    check_flat,
+    check_scans,
+    flatten_scans,
+)
 from .noise import NoiseModel, as_noise
 from .sensor import _inverse
 from .spatial_index import GridIndex, _gate_radius, max_eigenvalue
 
-__all__ = ["LESSON_GATE", "LESSON_SIGMA0", "METHODS", "LandmarkMap", "check_scans",
-           "default_method", "map_landmarks"]
+__all__ = ["LESSON_GATE", "LESSON_SIGMA0", "METHODS", "FlatScans", "LandmarkMap", "check_scans",
+           "default_method", "flatten_scans", "map_landmarks"]
 
 METHODS = ("compiled", "indexed", "scan", "loop")
 
@@ -122,15 +136,18 @@ _GrowingMap = GrowingMap
 
 
 def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
-                  method=None, options=None, initial=None):
+                  method=None, options=None, initial=None, scan_offsets=None):
     r"""Build a landmark map from known poses and range-bearing scans (the lesson's algorithm).
 
     Parameters
     ----------
     poses : array_like, shape (K, 3)
         Known robot poses ``(x, y, theta)``, one per scan.
-    measurements : list of array_like
-        ``K`` arrays of shape (M_k, 2), the measurements ``(r, bearing)`` of each scan.
+    measurements : list of array_like, or array_like of shape (M, 2)
+        ``K`` arrays of shape (M_k, 2), the measurements ``(r, bearing)`` of each
+        scan; or, with ``scan_offsets``, all of them in one (M, 2) array (the flat
+        form, :func:`lmlib.maptypes.flatten_scans`: no Python step per scan, the
+        fastest way in).
     R : array_like, shape (2, 2), or lmlib.noise.NoiseModel
         Measurement noise covariance; or a noise model, whose covariance
         :math:`\mathbf{R}(\mathbf{z})` is evaluated once for every measurement
@@ -165,16 +182,23 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
         the first scans): its landmarks keep their indices, new ones are numbered
         after them, and the result's ``associations`` are ``initial.associations``
         followed by those of these scans.  Its covariances are symmetrised exactly.
+    scan_offsets : array_like of int, shape (K + 1,), optional
+        With a flat ``measurements``: scan ``k`` is
+        ``measurements[scan_offsets[k]:scan_offsets[k + 1]]`` (0 first, M last,
+        never decreasing).  The map is the one the list of scans gives.
 
     Returns
     -------
     LandmarkMap
+        Its ``assignments`` and ``scan_offsets`` hold the associations in flat
+        form; the per-scan list ``associations`` is made when first read.
 
     Raises
     ------
     TypeError
-        When ``method`` is not a string, ``initial`` not a LandmarkMap, or
-        ``measurements`` not a list of scans.
+        When ``method`` is not a string, ``initial`` not a LandmarkMap,
+        ``measurements`` not a list of scans (without ``scan_offsets``), or
+        ``scan_offsets`` not integers.
     ValueError
         On any malformed array, a non-positive gate or sigma0, an unknown method,
         or ``options`` together with ``gate``, ``sigma0``, ``method`` or ``initial``.
@@ -182,6 +206,8 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
     if options is not None:
         given = {k: v for k, v in dict(gate=gate, sigma0=sigma0, method=method,
                                        initial=initial).items() if v is not None}
+        if scan_offsets is not None:  # the robust mapper takes scans
+            measurements = _scans_of(*check_flat(poses, measurements, scan_offsets)[1:])
         if given:
             raise ValueError("with options, the gate and sigma0 are options.gate and "
                              "options.sigma0 and the association is options.association: "
@@ -193,7 +219,14 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
             # every remedy off: the lesson's algorithm, so the lesson's fast path
             return map_landmarks(poses, measurements, R, options.gate, options.sigma0)
         return map_landmarks_robust(poses, measurements, R, options)
-    P, scans, Z, lens = _check_scans_flat(poses, measurements)
+    if scan_offsets is not None:
+        P, Z, offsets = check_flat(poses, measurements, scan_offsets)
+        scans = None
+    else:
+        # the compiled mapper reads Z alone: the scans are wanted only for another method
+        P, scans, Z, lens = _check_scans_flat(poses, measurements,
+                                              want_scans=method not in (None, "compiled"))
+        offsets = _offsets_of(lens)
     R_ = as_noise(R)
     g = LESSON_GATE if gate is None else as_positive(gate, "gate")
     s0 = LESSON_SIGMA0 if sigma0 is None else as_positive(sigma0, "sigma0")
@@ -207,7 +240,9 @@ def map_landmarks(poses, measurements, R, gate=None, sigma0=None, *,
     if method == "compiled" and not _numba_available():
         method = "indexed"  # the same map (see the module docstring), in numpy
     if method == "compiled":
-        return _map_compiled(P, scans, R_, g, s0 * s0, start, flat=(Z, lens))
+        return _map_compiled(P, scans, R_, g, s0 * s0, start, flat=(Z, offsets))
+    if scans is None:
+        scans = _scans_of(Z, offsets)
     if isinstance(R_, NoiseModel) and len(Z):
         _model_covariances(R_, Z)  # a bad model is named before the run, as for "compiled"
     run = _MapperRun(R_, g, s0 * s0 * np.eye(2), method)
@@ -265,7 +300,9 @@ def default_method(n_measurements: int, n_initial: int = 0) -> str:
 def _kernels_loaded() -> bool:
     """Has this process already compiled (or loaded) the compiled mapper's main kernel?"""
     module = sys.modules.get(f"{__package__}._compiled")
-    return module is not None and bool(module.map_run.signatures)
+    # .overloads, not .signatures: the latter builds (and hashes) a list on every call,
+    # a tenth of a millisecond, more than a small run's mapping
+    return module is not None and bool(module.map_run.overloads)
 
 
 def _numba_available() -> bool:
@@ -298,8 +335,10 @@ def _check_initial(initial):
     if counts.shape != (len(means),) or not np.issubdtype(counts.dtype, np.integer):
         raise ValueError(f"initial.counts must be {len(means)} integers, got {initial.counts!r}")
     covs = 0.5 * (covs + np.swapaxes(covs, 1, 2))
-    assoc = [np.asarray(a, dtype=np.int64).copy() for a in initial.associations]
-    return LandmarkMap(means.copy(), covs, counts.astype(np.int64), assoc)
+    # the flat form (no Python step per scan of the initial map)
+    return LandmarkMap(means.copy(), covs, counts.astype(np.int64),
+                       assignments=np.array(initial.assignments, dtype=np.int64),
+                       scan_offsets=np.array(initial.scan_offsets, dtype=np.int64))
 
 
 def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stats=None,
@@ -308,18 +347,20 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
 
     ``R`` is a checked 2x2 matrix or a noise model (evaluated here for every
     measurement, vectorised; a constant R is passed as one entry, the fast case).
-    ``flat`` is ``(Z, lens)`` of :func:`lmlib.maptypes._check_scans_flat` when the
-    caller has them; ``stats``, a dict, receives the kernel's counters.
+    ``flat`` is ``(Z, scan_offsets)``, the measurements in flat form, when the
+    caller has them (then ``scans`` is not read); ``stats``, a dict, receives the
+    kernel's counters.
     """
     from . import _compiled as C  # lazy: importing lmlib must not import numba
 
     if flat is None:
         lens = np.fromiter(map(len, scans), dtype=np.int64, count=len(scans))
         Z = np.concatenate(scans) if len(scans) else np.zeros((0, 2))
+        scan_off = _offsets_of(lens)
     else:
-        Z, lens = flat
+        Z, scan_off = flat
     M = len(Z)
-    pose_of = np.repeat(np.arange(len(P), dtype=np.int64), lens)
+    pose_of = np.repeat(np.arange(len(P), dtype=np.int64), np.diff(scan_off))
     n0 = 0 if start is None else len(start.means)
     lam0 = sigma0_sq
     if n0:
@@ -336,22 +377,37 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
     # the landmarks visited per measurement, the same for a world translated far from
     # the origin (UTM coordinates) or rotated.  Any extent keeps the queries exact
     # (points outside are clamped to the border cells).
+    # every g(x, z) (filled by the box's pass, C.inverse_all) and both query radii
+    G = np.empty((M, 4))
     x0, y0, w, h = _data_extent(P, Z, pose_of, None if start is None else start.means,
-                                box=C.extent)
-    r_typ = float(np.median(Z[:, 0])) if M else 1.0
+                                box=lambda P, Z, pose_of: C.inverse_all(P, Z, pose_of, G))
+    # a typical range and R for the cells' size (any size is exact): the median of
+    # a fixed subsample, as good for this and a fraction of a full median's cost
+    step = max(1, M // 1024)
+    r_typ = float(np.median(Z[::step, 0])) if M else 1.0
     max_cells = 4 * (M + n0) + 4096
     grid, offsets = [x0, y0], 0
     # the cells' size only sets how many cells a query visits (any size is exact)
-    R_rr, R_bb = float(np.median(R00)), float(np.median(R11))
-    for lam in (lam0, lam_small):
-        c = C.gate_radius(r_typ, lam, gate, R_rr, R_bb)
+    if r_step:
+        step = max(1, len(R00) // 1024)
+        R_rr, R_bb = float(np.median(R00[::step])), float(np.median(R11[::step]))
+    else:
+        R_rr, R_bb = float(R00[0]), float(R11[0])
+    # The wide grid holds few landmarks (those seen once or twice), so its cells can be
+    # wider than its radius: fewer cells per query for a few more landmarks visited
+    # (twice the radius: 1.02 to 1.03x, measured side by side at N = 1e3 and 1e4)
+    for lam, widen in ((lam0, 2.0), (lam_small, 1.0)):
+        c = widen * C.gate_radius(r_typ, lam, gate, R_rr, R_bb)
         c = max(c, math.sqrt(w * h / max_cells))
         nx, ny = int(w // c) + 1, int(h // c) + 1
         grid += [c, nx, ny]
         offsets += nx * ny
-    grid = np.array(grid, dtype=float)
+    grid = np.array(grid + [lam0], dtype=float)  # lam0: the wide radii of G
+    C.radii_all(Z, R00, R11, r_step, lam0, lam_small, gate, G)
     head = np.full(offsets, -1, dtype=np.int32)
-    cap = max(64, 2 * n0)
+    # room for a first guess of the map (the lesson's worlds start about one landmark
+    # in six measurements); the loop returns when it is full and the store doubles
+    cap = max(64, 2 * n0, n0 + M // 4)
     st = _CompiledStore(cap)
     if n0:
         st.mx[:n0], st.my[:n0] = start.means[:, 0], start.means[:, 1]
@@ -359,12 +415,12 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
                                                  start.covs[:, 1, 1])
         st.counts[:n0] = start.counts
         st.lam[:n0] = _max_eigenvalues(start.covs)
-        C.file_all(n0, grid, head, lam_small, st.mx, st.my, st.lam, st.nxt, st.prv, st.cell_of)
+        C.file_all(n0, grid, head, lam_small, st.L, st.nxt, st.prv, st.cell_of)
     assoc = np.empty(M, dtype=np.int64)
     counters = np.zeros(2, dtype=np.int64)
     k, n, lam_wide = 0, n0, lam0
     while True:
-        k, n, lam_wide = C.map_run(k, P, Z, pose_of, R00, R01, R11, r_step, gate, sigma0_sq,
+        k, n, lam_wide = C.map_run(k, P, Z, pose_of, G, R00, R01, R11, r_step, gate, sigma0_sq,
                                    lam_small, grid, head, n, lam_wide, *st.arrays(), assoc,
                                    counters)
         if k == M:
@@ -376,12 +432,18 @@ def _map_compiled(P, scans, R, gate, sigma0_sq, start=None, lam_small=None, stat
     covs = np.empty((n, 2, 2))
     covs[:, 0, 0], covs[:, 0, 1], covs[:, 1, 0], covs[:, 1, 1] = (st.s00[:n], st.s01[:n],
                                                                   st.s01[:n], st.s11[:n])
-    associations = [] if start is None else list(start.associations)
-    ends = np.cumsum(lens).tolist()
-    # views of one array (np.split costs microseconds a piece)
-    associations += list(map(assoc.__getitem__, map(slice, [0] + ends[:-1], ends)))
+    if start is not None:  # the initial map's associations, then these scans'
+        assoc = np.concatenate([start.assignments, assoc])
+        scan_off = np.concatenate([start.scan_offsets, start.scan_offsets[-1] + scan_off[1:]])
+    # the flat form: the per-scan list is made only if it is read (LandmarkMap)
     return LandmarkMap(np.column_stack([st.mx[:n], st.my[:n]]), covs, st.counts[:n].copy(),
-                       associations)
+                       assignments=assoc, scan_offsets=scan_off)
+
+
+def _scans_of(Z, offsets):
+    """The scans of a flat run, as views of ``Z`` (for the methods that go scan by scan)."""
+    off = offsets.tolist()
+    return list(map(Z.__getitem__, map(slice, off[:-1], off[1:])))
 
 
 def _data_extent(P, Z, pose_of, means=None, box=None):
@@ -435,15 +497,27 @@ def _max_eigenvalues(covs):
 
 
 class _CompiledStore:
-    """The compiled mapper's per-landmark arrays, grown by doubling between kernel calls."""
+    """The compiled mapper's per-landmark arrays, grown by doubling between kernel calls.
 
-    _FIELDS = (("mx", float), ("my", float), ("s00", float), ("s01", float), ("s11", float),
-               ("counts", np.int64), ("lam", float), ("nxt", np.int32), ("prv", np.int32),
+    The floats a query reads, mean and covariance (and the eigenvalue bound), are one
+    row of ``L`` (cap, 8), 64 bytes: one cache line per landmark visited, and one
+    array for the loop to hold instead of six (fewer values spilled from registers).
+    """
+
+    _FIELDS = (("L", float), ("counts", np.int64), ("nxt", np.int32), ("prv", np.int32),
                ("cell_of", np.int64))
 
     def __init__(self, cap):
         for name, dtype in self._FIELDS:
-            setattr(self, name, np.zeros(cap, dtype=dtype))
+            setattr(self, name, np.zeros((cap, 8) if name == "L" else cap, dtype=dtype))
+
+    # the columns of L, by name (views)
+    mx = property(lambda self: self.L[:, 0])
+    my = property(lambda self: self.L[:, 1])
+    s00 = property(lambda self: self.L[:, 2])
+    s01 = property(lambda self: self.L[:, 3])
+    s11 = property(lambda self: self.L[:, 4])
+    lam = property(lambda self: self.L[:, 5])
 
     def arrays(self):
         return tuple(getattr(self, name) for name, _ in self._FIELDS)
@@ -451,7 +525,7 @@ class _CompiledStore:
     def grow(self):
         for name, dtype in self._FIELDS:
             old = getattr(self, name)
-            new = np.zeros(2 * len(old), dtype=dtype)
+            new = np.zeros((2 * len(old),) + old.shape[1:], dtype=dtype)
             new[: len(old)] = old
             setattr(self, name, new)
 

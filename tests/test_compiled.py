@@ -97,6 +97,47 @@ def case_max_eigenvalue():
     return out
 
 
+def case_max_eigenvalue_fast():
+    # the map loop's bound: sqrt(h^2 + b^2) for the hypot, a few ulps from the home,
+    # far inside the radius's SAFETY of 1e-6; huge entries take the hypot
+    out = []
+    for k in range(N):
+        S = random_spd(RNG, scale=10 ** RNG.uniform(-4, 1), cond=10 ** RNG.uniform(0, 6))
+        if k < 20:
+            S = S * 1e160  # the squares overflow
+        out.append(((C.max_eigenvalue_fast(S[0, 0], S[0, 1], S[1, 1]),),
+                    (spatial_index.max_eigenvalue(S),)))
+    return out
+
+
+def case_inverse_all():
+    # every g(x, z) of the run's one pass is inverse_model's, bit for bit
+    P = RNG.uniform(-50, 50, (40, 3))
+    pose_of = RNG.integers(0, 40, N)
+    Z = np.column_stack([RNG.uniform(0.01, 30, N), RNG.uniform(-4, 4, N)])
+    G = np.empty((N, 2))
+    C.inverse_all(P, Z, pose_of, G)
+    return [((G[k],), _inverse(*P[pose_of[k]], *Z[k])) for k in range(N)]
+
+
+def case_radii_all():
+    # both radii of the run's one pass are gate_radius's home values, bit for bit, for
+    # one R (the constant case, its terms hoisted) and for one R per measurement
+    Z = np.column_stack([RNG.uniform(0.05, 50, N), RNG.uniform(-4, 4, N)])
+    R00, R11 = 10 ** RNG.uniform(-5, 0, N), 10 ** RNG.uniform(-6, 0, N)
+    lam_w, lam_s, gate = 2.25, 0.01, 9.21
+    out = []
+    for r_step in (0, 1):
+        G = np.empty((N, 4))
+        C.radii_all(Z, R00, R11, r_step, lam_w, lam_s, gate, G)
+        for k in range(N):
+            kr = k * r_step
+            out.append(((G[k, 2], G[k, 3]),
+                        (spatial_index._gate_radius(Z[k, 0], lam_w, gate, R00[kr], R11[kr]),
+                         spatial_index._gate_radius(Z[k, 0], lam_s, gate, R00[kr], R11[kr]))))
+    return out
+
+
 def case_gate_radius():
     out = []
     for _ in range(N):
@@ -118,6 +159,9 @@ TABLE = [
     # math.hypot (CPython's own) and the C library's hypot may differ in the last bit;
     # the eigenvalue feeds only the radius, which carries a relative SAFETY of 1e-6
     ("max_eigenvalue", case_max_eigenvalue, 4e-16),
+    ("max_eigenvalue_fast", case_max_eigenvalue_fast, 1e-15),
+    ("inverse_all", case_inverse_all, 0),
+    ("radii_all", case_radii_all, 0),
 ]
 
 

@@ -1,4 +1,4 @@
-"""Every chapter and exercise notebook runs alone, with lmlib installed from a wheel.
+"""Every chapter, solution and exercise notebook runs alone, with lmlib installed from a wheel.
 
 This is what a reader on Colab or Binder, or one who downloaded a single ``.ipynb``,
 gets: no repository around the notebook, no editable install, only the package. The
@@ -9,10 +9,16 @@ hard-linked into the new site-packages (no download, no copy) without lmlib's
 editable finder, so ``import lmlib`` can only find the wheel's copy (checked).
 
 Each notebook is then copied alone into an empty folder and executed there by a kernel
-of that environment. Chapters must run without an error. Exercise notebooks are the
-students' stubs, whose graded cells raise NotImplementedError, so they run with errors
-allowed and only errors from the environment fail them (ModuleNotFoundError,
-ImportError, FileNotFoundError, anywhere in their outputs).
+of that environment. Chapters and solutions run under nbval (``pytest --nbval``, with
+tests/nbval_sanitize.cfg): no cell may fail and every fresh output must equal the stored
+one. This run is the suite's only nbval execution of book/ and solutions/ (pyproject's
+``testpaths`` leave them out): one execution proves both that a notebook's stored outputs
+are what the code gives now and that it needs nothing of the repository, where the suite
+used to execute every chapter twice. ``pytest book/X.ipynb`` still runs nbval in the
+repository, as before. Exercise notebooks are the students' stubs, whose graded cells
+raise NotImplementedError, so they run with errors allowed and only errors from the
+environment fail them (ModuleNotFoundError, ImportError, FileNotFoundError, anywhere in
+their outputs).
 
 The fast tests at the end check ``tools/add_setup_cell.py``, which writes the hidden
 first cell that installs the course package where ``lmlib`` is missing.
@@ -44,6 +50,7 @@ import add_setup_cell  # noqa: E402
 sys.path.pop(0)
 
 CHAPTERS = sorted((ROOT / "book").glob("*.ipynb"))
+SOLUTIONS = sorted((ROOT / "solutions").glob("ex*.ipynb"))
 EXERCISES = sorted((ROOT / "exercises").glob("ex*.ipynb"))
 ENVIRONMENT_ERRORS = ("ModuleNotFoundError", "ImportError", "FileNotFoundError")
 KERNEL = "lmlib-standalone"
@@ -138,7 +145,7 @@ def test_the_environment_has_lmlib_from_the_wheel_only(standalone):
 
 def _execute_alone(standalone, notebook: Path, allow_errors: bool):
     python, env, tmp = standalone
-    folder = tmp / "alone" / notebook.stem
+    folder = tmp / "alone" / notebook.parent.name / notebook.stem  # a solution and its exercise
     folder.mkdir(parents=True)
     copy = folder / notebook.name
     shutil.copy(notebook, copy)
@@ -147,6 +154,35 @@ def _execute_alone(standalone, notebook: Path, allow_errors: bool):
     proc = _run([str(python), str(driver), str(copy), "1" if allow_errors else "0"],
                 env=env, cwd=folder, timeout=1800)
     return json.loads(proc.stdout.strip().splitlines()[-1])["error"], nbformat.read(copy, as_version=4)
+
+
+# nbval as the repository's pyproject.toml runs it, minus xdist and the cache: the kernel
+# is the fresh environment's own interpreter (--nbval-current-env), its folder the copy's.
+NBVAL_INI = "[pytest]\naddopts =\n"
+
+
+def _nbval_alone(standalone, notebook: Path):
+    """Run ``notebook`` alone under nbval in the wheel's environment: (error or None, output)."""
+    python, env, tmp = standalone
+    folder = tmp / "alone" / notebook.parent.name / notebook.stem  # a solution and its exercise
+    folder.mkdir(parents=True)
+    copy = folder / notebook.name
+    shutil.copy(notebook, copy)
+    ini = tmp / "nbval.ini"
+    ini.write_text(NBVAL_INI)
+    # The kernel gets the backend a Jupyter kernel picks itself (inline), as under the
+    # repository's nbval, so that the stored figure outputs compare alike.
+    env = {k: v for k, v in env.items() if k != "MPLBACKEND"}
+    proc = subprocess.run(
+        [str(python), "-m", "pytest", "-c", str(ini), "--rootdir", str(folder),
+         "-p", "no:cacheprovider", "-q", "--nbval", "--nbval-current-env",
+         "--nbval-cell-timeout", "1200",
+         "--nbval-sanitize-with", str(ROOT / "tests" / "nbval_sanitize.cfg"), copy.name],
+        capture_output=True, text=True, env=env, cwd=folder, timeout=3600)
+    out = proc.stdout[-6000:] + proc.stderr[-2000:]
+    if proc.returncode != 0 or " passed" not in proc.stdout or " failed" in proc.stdout:
+        return f"nbval alone exited {proc.returncode}:\n{out}", out
+    return None, out
 
 
 def _environment_errors(nb) -> list[str]:
@@ -167,13 +203,17 @@ PARALLEL = 2
 
 @pytest.fixture(scope="module")
 def alone(standalone):
-    """Every chapter (no error allowed) and exercise (its stubs raise) run alone, once."""
+    """Every chapter and solution (nbval) and exercise (its stubs raise) run alone, once."""
     from concurrent.futures import ThreadPoolExecutor
 
-    jobs = [(nb, False) for nb in CHAPTERS] + [(nb, True) for nb in EXERCISES]
+    # The longest first, so that the two lanes end together.
+    jobs = [(nb, None) for nb in CHAPTERS + SOLUTIONS] + [(nb, True) for nb in EXERCISES]
+    jobs.sort(key=lambda job: -job[0].stat().st_size)
 
     def run(job):
         try:
+            if job[1] is None:
+                return _nbval_alone(standalone, job[0])
             return _execute_alone(standalone, *job)
         except Exception as exc:  # noqa: BLE001 - reported by that notebook's own test
             return exc
@@ -192,10 +232,35 @@ def _result(alone, notebook):
 @pytest.mark.slow
 @pytest.mark.timeout(3600)
 @pytest.mark.parametrize("notebook", CHAPTERS, ids=[p.stem for p in CHAPTERS])
-def test_chapter_runs_alone(alone, notebook):
-    error, nb = _result(alone, notebook)
+def test_chapter_runs_alone_and_gives_its_stored_outputs(alone, notebook):
+    error, _ = _result(alone, notebook)
     assert error is None, f"{notebook.name} alone: {error}"
-    assert not _environment_errors(nb)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(3600)
+@pytest.mark.parametrize("notebook", SOLUTIONS, ids=[p.stem for p in SOLUTIONS])
+def test_solution_runs_alone_and_gives_its_stored_outputs(alone, notebook):
+    error, _ = _result(alone, notebook)
+    assert error is None, f"{notebook.name} alone: {error}"
+
+
+def test_nbval_alone_fails_a_changed_output_and_a_file_of_the_repository(standalone):
+    """The nbval run above is not blind: a stored output that a fresh run does not give,
+    and a cell that reads a file beside the notebook in the repository, both fail it."""
+    nb = nbformat.v4.new_notebook(metadata={"kernelspec": {
+        "name": "python3", "display_name": "Python 3", "language": "python"}})
+    cell = nbformat.v4.new_code_cell("print(6 * 7)", execution_count=1)
+    cell.outputs = [nbformat.v4.new_output("stream", name="stdout", text="41\n")]
+    nb.cells = [cell, nbformat.v4.new_code_cell(
+        # book/../_toc.yml exists in the repository, not beside a notebook alone
+        "import pathlib; pathlib.Path('../_toc.yml').read_text()[:0]")]
+    path = standalone[2] / "probe" / "probe_nbval.ipynb"
+    path.parent.mkdir()
+    nbformat.write(nb, path)
+    error, out = _nbval_alone(standalone, path)
+    assert error is not None and "41" in out and "42" in out, out
+    assert "FileNotFoundError" in out and "2 failed" in out, out
 
 
 @pytest.mark.slow

@@ -161,28 +161,60 @@ def _execute_alone(standalone, notebook: Path, allow_errors: bool):
 NBVAL_INI = "[pytest]\naddopts =\n"
 
 
-def _nbval_alone(standalone, notebook: Path):
-    """Run ``notebook`` alone under nbval in the wheel's environment: (error or None, output)."""
+def _nbval_alone(standalone, notebooks: list[Path], lane: str = "lane"):
+    """Run each of ``notebooks`` alone under nbval in the wheel's environment.
+
+    Each is copied into an empty folder of its own and run by a kernel of its own (nbval
+    starts one per notebook, in the notebook's folder); only the pytest process that drives
+    them is shared, which saves its start-up per notebook. Returns ``{notebook: (error or
+    None, report)}``, the report being nbval's text for that notebook's failed cells.
+    """
+    import xml.etree.ElementTree as ET
+
     python, env, tmp = standalone
-    folder = tmp / "alone" / notebook.parent.name / notebook.stem  # a solution and its exercise
-    folder.mkdir(parents=True)
-    copy = folder / notebook.name
-    shutil.copy(notebook, copy)
+    copies = {}
+    for notebook in notebooks:
+        folder = tmp / "alone" / notebook.parent.name / notebook.stem  # a solution, its exercise
+        folder.mkdir(parents=True)
+        copies[notebook] = folder / notebook.name
+        shutil.copy(notebook, copies[notebook])
     ini = tmp / "nbval.ini"
     ini.write_text(NBVAL_INI)
+    report = tmp / f"{lane}.xml"
     # The kernel gets the backend a Jupyter kernel picks itself (inline), as under the
     # repository's nbval, so that the stored figure outputs compare alike.
     env = {k: v for k, v in env.items() if k != "MPLBACKEND"}
     proc = subprocess.run(
-        [str(python), "-m", "pytest", "-c", str(ini), "--rootdir", str(folder),
+        [str(python), "-m", "pytest", "-c", str(ini), "--rootdir", str(tmp / "alone"),
          "-p", "no:cacheprovider", "-q", "--nbval", "--nbval-current-env",
-         "--nbval-cell-timeout", "1200",
-         "--nbval-sanitize-with", str(ROOT / "tests" / "nbval_sanitize.cfg"), copy.name],
-        capture_output=True, text=True, env=env, cwd=folder, timeout=3600)
-    out = proc.stdout[-6000:] + proc.stderr[-2000:]
-    if proc.returncode != 0 or " passed" not in proc.stdout or " failed" in proc.stdout:
-        return f"nbval alone exited {proc.returncode}:\n{out}", out
-    return None, out
+         "--nbval-cell-timeout", "1200", "--junitxml", str(report),
+         "--nbval-sanitize-with", str(ROOT / "tests" / "nbval_sanitize.cfg"),
+         *map(str, copies.values())],
+        capture_output=True, text=True, env=env, cwd=tmp / "alone", timeout=3600)
+    tail = proc.stdout[-3000:] + proc.stderr[-2000:]
+    if not report.is_file():
+        return {nb: (f"nbval alone exited {proc.returncode} without a report:\n{tail}", tail)
+                for nb in notebooks}
+    # junit names a cell's class after its path: alone/<folder>/<stem>/<name> -> dots
+    cases: dict[str, list] = {}
+    for case in ET.parse(report).iter("testcase"):
+        cases.setdefault(case.get("classname", ""), []).append(case)
+    results = {}
+    for notebook in notebooks:
+        key = f"{notebook.parent.name}.{notebook.stem}.{notebook.name}"
+        mine = [c for name, found in cases.items() if name.endswith(key) for c in found]
+        bad = [f"{c.get('name')}: " + " ".join(f"{e.get('message', '')}\n{e.text or ''}"
+                                              for e in c if e.tag in ("failure", "error"))
+               for c in mine if any(e.tag in ("failure", "error") for e in c)]
+        text = "\n".join(bad)[-6000:]
+        if not mine:
+            results[notebook] = (f"nbval ran no cell of {notebook.name}:\n{tail}", tail)
+        elif bad:
+            results[notebook] = (f"nbval alone: {len(bad)} of {len(mine)} cells failed:\n{text}",
+                                 text)
+        else:
+            results[notebook] = (None, "")
+    return results
 
 
 def _environment_errors(nb) -> list[str]:
@@ -206,20 +238,27 @@ def alone(standalone):
     """Every chapter and solution (nbval) and exercise (its stubs raise) run alone, once."""
     from concurrent.futures import ThreadPoolExecutor
 
-    # The longest first, so that the two lanes end together.
-    jobs = [(nb, None) for nb in CHAPTERS + SOLUTIONS] + [(nb, True) for nb in EXERCISES]
-    jobs.sort(key=lambda job: -job[0].stat().st_size)
+    # The nbval notebooks in PARALLEL lanes of about equal size, one pytest process each;
+    # then the exercises, one driver each.
+    lanes = [[] for _ in range(PARALLEL)]
+    for nb in sorted(CHAPTERS + SOLUTIONS, key=lambda p: -p.stat().st_size):
+        min(lanes, key=lambda lane: sum(p.stat().st_size for p in lane)).append(nb)
+    jobs = [("nbval", lane) for lane in lanes] + [("alone", nb) for nb in EXERCISES]
 
     def run(job):
+        kind, what = job
         try:
-            if job[1] is None:
-                return _nbval_alone(standalone, job[0])
-            return _execute_alone(standalone, *job)
-        except Exception as exc:  # noqa: BLE001 - reported by that notebook's own test
-            return exc
+            if kind == "nbval":
+                return _nbval_alone(standalone, what, lane=f"lane{lanes.index(what)}")
+            return {what: _execute_alone(standalone, what, True)}
+        except Exception as exc:  # noqa: BLE001 - reported by those notebooks' own tests
+            return {nb: exc for nb in (what if kind == "nbval" else [what])}
 
+    results = {}
     with ThreadPoolExecutor(max_workers=PARALLEL) as pool:
-        return {nb: result for (nb, _), result in zip(jobs, pool.map(run, jobs))}
+        for found in pool.map(run, jobs):
+            results.update(found)
+    return results
 
 
 def _result(alone, notebook):
@@ -258,9 +297,9 @@ def test_nbval_alone_fails_a_changed_output_and_a_file_of_the_repository(standal
     path = standalone[2] / "probe" / "probe_nbval.ipynb"
     path.parent.mkdir()
     nbformat.write(nb, path)
-    error, out = _nbval_alone(standalone, path)
+    error, out = _nbval_alone(standalone, [path], lane="probe")[path]
     assert error is not None and "41" in out and "42" in out, out
-    assert "FileNotFoundError" in out and "2 failed" in out, out
+    assert "FileNotFoundError" in out and "2 of 2 cells failed" in error, error
 
 
 @pytest.mark.slow

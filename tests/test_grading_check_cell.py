@@ -62,24 +62,33 @@ def run_kernel(nb, folder: Path, only=None):
                    if o.get("output_type") == "stream").rstrip("\n")
 
 
-@pytest.fixture
-def answer_in_an_ungraded_cell(tmp_path):
-    """ex05 as a student leaves it: the stub still in the graded cell, a correct
-    ``init_landmark`` typed into a new, ordinary cell below it (saved)."""
+@pytest.fixture(scope="module")
+def _ungraded_answer_file(tmp_path_factory):
+    """The saved notebook of :func:`answer_in_an_ungraded_cell` and what the CLI prints for
+    it, made once: the two tests that use it run their kernels on the same file, and the
+    grader's verdict on one file is one fact (grading is deterministic)."""
     ex = EXERCISES["ex05"]
     nb = nbformat.read(ROOT / "exercises" / ex.notebook, as_version=4)
     k = next(i for i, c in enumerate(nb.cells) if c.source.startswith(GRADED_LINE))
     nb.cells.insert(k + 1, nbformat.v4.new_code_cell(graded_source("ex05")))
-    path = tmp_path / ex.notebook
+    path = tmp_path_factory.mktemp("ungraded") / ex.notebook
     nbformat.write(nb, path)
-    return nb, path, k + 2          # the new cell's 1-based number
+    return path, k + 2, cli(path)   # the new cell's 1-based number
+
+
+@pytest.fixture
+def answer_in_an_ungraded_cell(_ungraded_answer_file):
+    """ex05 as a student leaves it: the stub still in the graded cell, a correct
+    ``init_landmark`` typed into a new, ordinary cell below it (saved). Returns the notebook
+    (a fresh copy per test), its path, the new cell's number and the CLI's output."""
+    path, number, printed = _ungraded_answer_file
+    return nbformat.read(path, as_version=4), path, number, printed
 
 
 def test_check_prints_the_graders_score_for_an_answer_in_an_ungraded_cell(
         answer_in_an_ungraded_cell):
-    nb, path, number = answer_in_an_ungraded_cell
+    nb, path, number, expected = answer_in_an_ungraded_cell
     text = run_kernel(nb, path.parent)
-    expected = cli(path)
     assert table_of(text) == expected, text
     assert expected.split("\n")[-1].startswith("Score: 0 / ")
     first = text.split("\n")[0]
@@ -88,11 +97,11 @@ def test_check_prints_the_graders_score_for_an_answer_in_an_ungraded_cell(
 
 
 def test_check_after_a_restart_says_run_all_cells(answer_in_an_ungraded_cell):
-    nb, path, _ = answer_in_an_ungraded_cell
+    nb, path, _, expected = answer_in_an_ungraded_cell
     text = run_kernel(nb, path.parent, only=[len(nb.cells) - 1])
     assert "this kernel has not run the graded cells" in text
     assert "run all cells first" in text
-    assert table_of(text) == cli(path)
+    assert table_of(text) == expected
 
 
 def test_check_says_save_when_the_kernel_ran_another_version(tmp_path):

@@ -11,6 +11,7 @@ from pathlib import Path
 import nbformat
 import pytest
 
+from lmgrade import make_exercises
 from lmgrade.make_exercises import (
     RULE_MARK,
     SolutionMarkupError,
@@ -85,15 +86,14 @@ def test_student_notebook_has_no_outputs_and_no_solutions():
                     assert "raises-exception" in tags
 
 
-def test_stale_detects_edits_orphans_and_missing(tmp_path):
+def test_stale_detects_edits_orphans_and_missing(tmp_path, capsys):
     sol, ex = tmp_path / "solutions", tmp_path / "exercises"
     sol.mkdir()
     shutil.copy(ROOT / "solutions" / "ex01_measurement_model.ipynb", sol)
     assert stale(sol, ex) == ["missing: ex01_measurement_model.ipynb"]
-    proc = subprocess.run([sys.executable, "-m", "lmgrade.make_exercises",
-                           "--solutions", str(sol), "--exercises", str(ex)],
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stderr
+    # In process: the command line's own process is test_exercises_folder_is_up_to_date's.
+    assert make_exercises.main(["--solutions", str(sol), "--exercises", str(ex)]) == 0, \
+        capsys.readouterr()
     assert stale(sol, ex) == []
     nb = json.loads((sol / "ex01_measurement_model.ipynb").read_text())
     nb["cells"][0]["source"] = "# Edited"
@@ -101,10 +101,7 @@ def test_stale_detects_edits_orphans_and_missing(tmp_path):
     (ex / "ex09_orphan.ipynb").write_text("{}")
     assert stale(sol, ex) == ["out of date: ex01_measurement_model.ipynb",
                               "no solution notebook for: ex09_orphan.ipynb"]
-    proc = subprocess.run([sys.executable, "-m", "lmgrade.make_exercises", "--check",
-                           "--solutions", str(sol), "--exercises", str(ex)],
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 1
+    assert make_exercises.main(["--check", "--solutions", str(sol), "--exercises", str(ex)]) == 1
 
 
 SOLUTIONS = sorted((ROOT / "solutions").glob("ex*.ipynb"))
@@ -195,7 +192,7 @@ def test_readme_exercise_table_is_the_registry():
         assert all(f"`{f}`" in cells[3] for f in ex.functions)
 
 
-def test_a_stale_readme_table_fails_the_check(tmp_path):
+def test_a_stale_readme_table_fails_the_check(tmp_path, capsys):
     """Not vacuous: a README whose table lacks the last exercise makes --check exit 1, and a
     plain run rewrites it."""
     from lmgrade.make_exercises import TABLE_END
@@ -207,9 +204,8 @@ def test_a_stale_readme_table_fails_the_check(tmp_path):
     readme.write_text(text.replace(last + "\n", ""), encoding="utf-8")
     shutil.copytree(ROOT / "exercises", tmp_path / "exercises")     # nothing of the repo is written
     args = ["--readme", str(readme), "--exercises", str(tmp_path / "exercises")]
-    check = subprocess.run([sys.executable, "-m", "lmgrade.make_exercises", "--check", *args],
-                           cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert check.returncode == 1 and "exercise table" in check.stdout, check.stdout
-    subprocess.run([sys.executable, "-m", "lmgrade.make_exercises", *args], cwd=ROOT,
-                   capture_output=True, text=True, timeout=120, check=True)
+    status = make_exercises.main(["--check", *args])
+    out = capsys.readouterr().out
+    assert status == 1 and "exercise table" in out, out
+    assert make_exercises.main(args) == 0
     assert readme.read_text(encoding="utf-8") == text

@@ -97,6 +97,10 @@ SANDBOX_UID = 65534           # the student's uid inside bwrap
 BASE_UID = 200000             # + pid: the private uid of "uid" mode
 
 MAX_REPLY = 32 * 1024 * 1024          # bytes of one reply
+#: Seconds of waiting per call that the submission's waiting budget does not count: a
+#: loaded machine's pipes, page-ins and scheduler (an honest call waits milliseconds idle
+#: and tenths under load), never a student's sleep, which times out and pays its limit.
+CALL_GRACE = 0.25
 MAX_ELEMENTS = 4_000_000              # values in one reply (commas, roughly)
 MAX_CONTAINERS = 200_000              # lists and objects in one reply
 SIGNAL_NAMES = {signal.SIGKILL: "SIGKILL", signal.SIGXCPU: "SIGXCPU", signal.SIGSEGV: "SIGSEGV",
@@ -976,6 +980,7 @@ class Session:
         self.budget = budget if budget is not None else Budget(limits)
         self.allowance = 0.0        # seconds this test may wait in all
         self.test_waited = 0.0      # ... and has waited in its earlier calls
+        self.test_charged = 0.0     # ... of which the submission's budget is charged
         self.limit = self._charged = 0.0
         self._calling = None        # the function being called (None: the graded cells)
         self._t0, self._b0, self.hard_deadline = 0.0, None, 0.0
@@ -1058,7 +1063,7 @@ class Session:
         # What this test may wait: its allowance, or less when the submission's is nearly
         # spent (decided here, at the start, so the message does not depend on timing).
         self.limit = min(self.allowance, self.budget.wait_left)
-        self.test_waited = self._charged = 0.0
+        self.test_waited = self.test_charged = self._charged = 0.0
         self.deadline = time.monotonic() + self.timeout
         self.hard_deadline = time.monotonic() + self.limits.hard_wall(seconds)
 
@@ -1078,8 +1083,10 @@ class Session:
         return max(0.0, self.limit - self.test_waited)
 
     def _begin_call(self) -> None:
-        self._t0 = time.monotonic()
+        # The clock starts after the worker's statistics are read: the zygote's answer
+        # (slow on a loaded machine) is the grader's time, not the call's waiting.
         self._b0 = self._busy()
+        self._t0 = time.monotonic()
         self.deadline = self._t0 + self._wait_left()
 
     def _waited(self) -> float:
@@ -1101,8 +1108,14 @@ class Session:
             self._charged = due
 
     def _end_call(self) -> None:
-        self.test_waited += self._waited()
-        self._charge(min(self.test_waited, self.limit))
+        waited = self._waited()
+        self.test_waited += waited
+        # The submission's budget is charged what the call waited beyond CALL_GRACE: the
+        # pipes, page-ins and scheduler of a loaded machine never reach it, so they cannot
+        # make two gradings of one submission differ (a call that times out is charged its
+        # whole limit in _timeout, whatever the grace).
+        self.test_charged += max(0.0, waited - CALL_GRACE)
+        self._charge(min(self.test_charged, self.limit))
 
     def _deadline_reached(self) -> None:
         """At the wall-clock deadline: time out if the call waited its allowance away (or
@@ -1173,8 +1186,8 @@ class Session:
         return text
 
     def _send(self, message) -> None:
+        payload = codec.dumps(message)      # the grader's work: before the call's clock
         self._begin_call()
-        payload = codec.dumps(message)
         data = len(payload).to_bytes(HEADER, "big") + payload
         view = memoryview(data)
         while view:
@@ -1207,6 +1220,7 @@ class Session:
             self._fail(f"the reply is larger than {MAX_REPLY // (1024 * 1024)} MB "
                        "(or the worker's pipe was written to by the student's code)")
         raw = self._read(size)
+        self._end_call()                    # parsing the reply is the grader's time
         problem = check_reply_size(raw)
         if problem:
             self._fail(problem + ": return less")
@@ -1219,7 +1233,6 @@ class Session:
         if not ok:
             self._fail("the worker's reply was corrupted (did the code write to the "
                        "grader's pipe?)")
-        self._end_call()
         if self.test_waited > self.limit:
             self._timeout()
         return reply

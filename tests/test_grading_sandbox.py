@@ -475,3 +475,21 @@ def test_a_sleeping_submission_costs_a_stated_wait_and_regrades_identically(tmp_
     assert all(m.startswith(spent[0]) for _, _, m in runs[0]["ex04"])    # none of ex04 ran
     assert len(messages) == 4 + len(refused) + len(spent)
     assert all(score == 0.0 for rows in runs[0].values() for _, score, _ in rows)
+
+
+def test_the_machines_waits_never_reach_the_submissions_budget():
+    """Each call's first CALL_GRACE seconds of waiting (a loaded machine's pipes and page-ins)
+    are not charged: five calls of 0.2 s leave the budget whole, where charging them would
+    have taken a second off it; a longer wait is charged beyond the grace, in tenths."""
+    from lmgrade.sandbox import CALL_GRACE, Budget, Session
+
+    session = Session.__new__(Session)          # the accounting alone, no worker
+    session.budget = Budget(Limits(submission_wait=4.0))
+    session.limit, session.test_waited, session.test_charged, session._charged = 1.0, 0, 0, 0
+    waits = iter([0.2] * 5 + [CALL_GRACE + 0.35])
+    session._waited = lambda: next(waits)
+    for _ in range(5):
+        session._end_call()
+    assert session.budget.wait_left == 4.0 and session.test_waited == pytest.approx(1.0)
+    session._end_call()
+    assert session.budget.wait_left == pytest.approx(3.7)
